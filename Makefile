@@ -1,0 +1,33 @@
+# YLGS — two commands: `make run` opens the station, `make test` runs every check.
+# Both install what is missing first (scripts/setup.sh, idempotent).
+SHELL := /bin/bash
+CARGO ?= cargo
+ORT_DYLIB_PATH := $(CURDIR)/.cache/onnxruntime/libonnxruntime.so.1.31.1
+export ORT_DYLIB_PATH
+
+.PHONY: all setup setup-test build run test fmt lint screenshot clean
+
+all: build
+
+setup:
+	@bash scripts/setup.sh run
+
+setup-test:
+	@bash scripts/setup.sh test
+
+build: setup
+	$(CARGO) build --release --locked
+
+run: build
+	./target/release/ylgs
+
+test: setup-test
+	$(CARGO) fmt --check
+	$(CARGO) clippy --release --locked --all-targets -- -D warnings
+	$(CARGO) test --release --locked
+
+screenshot: build setup-test
+	bash scripts/screenshot.sh docs/screenshot.png
+
+clean:
+	$(CARGO) clean

@@ -1,0 +1,205 @@
+//! Dual-mirror galvanometer beam model: mechanical angles → beam ray in the
+//! galvo frame and back (closed form), the f-θ mapping, and 16-bit codes.
+//!
+//! Galvo frame G: origin at the pivot of the second (Y) mirror, z the exit
+//! direction at zero deflection, x horizontal, y vertical. The beam meets the
+//! X mirror first; the mirrors are `e` apart along the beam. A mirror turned
+//! by θ deflects the beam by 2θ (optical angle).
+
+use nalgebra::{Point3, Unit, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::{GeometryError, Result, ensure_finite};
+
+/// Mechanical mirror angles, radians.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MirrorAngles {
+    pub x_rad: f64,
+    pub y_rad: f64,
+}
+
+/// The beam leaving the scan head.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamRay {
+    /// Where the beam leaves the Y mirror, galvo frame.
+    pub origin_in_galvo: Point3<f64>,
+    pub direction_in_galvo: Unit<Vector3<f64>>,
+    /// Path length from the X mirror to the exit point, mm: the part of the
+    /// rangefinder's path inside the head that varies with the X angle.
+    pub internal_path_mm: f64,
+}
+
+impl BeamRay {
+    /// The point at `length_mm` along the beam from its exit point.
+    pub fn at(&self, length_mm: f64) -> Point3<f64> {
+        self.origin_in_galvo + self.direction_in_galvo.into_inner() * length_mm
+    }
+}
+
+/// Geometry of the scan head.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GalvoGeometry {
+    /// Distance between the X and Y mirrors along the beam, mm.
+    pub mirror_separation_mm: f64,
+}
+
+impl GalvoGeometry {
+    /// The beam for the given mechanical angles.
+    pub fn beam_ray(&self, angles: MirrorAngles) -> Result<BeamRay> {
+        ensure_finite("mirror angles", &[angles.x_rad, angles.y_rad])?;
+        let ax = 2.0 * angles.x_rad;
+        let ay = 2.0 * angles.y_rad;
+        if ax.abs() >= std::f64::consts::FRAC_PI_2 || ay.abs() >= std::f64::consts::FRAC_PI_2 {
+            return Err(GeometryError::OutOfDomain(
+                "mirror angle deflects the beam by 90° or more",
+            ));
+        }
+        let e = self.mirror_separation_mm;
+        let tx = ax.tan();
+        // After the X mirror the beam's x-slope, relative to its path length
+        // in the Y mirror's plane of incidence, is tan(ax); the Y mirror keeps it.
+        let direction = Unit::new_normalize(Vector3::new(tx, ay.sin(), ay.cos()));
+        Ok(BeamRay {
+            origin_in_galvo: Point3::new(e * tx, 0.0, 0.0),
+            direction_in_galvo: direction,
+            internal_path_mm: e / ax.cos(),
+        })
+    }
+
+    /// The mechanical angles whose beam passes through `target_in_galvo`.
+    pub fn angles_for_target(&self, target_in_galvo: &Point3<f64>) -> Result<MirrorAngles> {
+        ensure_finite("galvo target", target_in_galvo.coords.as_slice())?;
+        let p = target_in_galvo;
+        if p.z <= 0.0 {
+            return Err(GeometryError::OutOfDomain(
+                "target lies behind the scan head",
+            ));
+        }
+        let ay = p.y.atan2(p.z);
+        let in_plane = (p.y * p.y + p.z * p.z).sqrt();
+        let ax = (p.x / (self.mirror_separation_mm + in_plane)).atan();
+        Ok(MirrorAngles {
+            x_rad: ax / 2.0,
+            y_rad: ay / 2.0,
+        })
+    }
+}
+
+/// f-θ lens mapping of the paper (§3.2): position `f·tan θ` on the work
+/// plane for a deflection θ.
+pub fn ftheta_position_mm(focal_mm: f64, theta_rad: f64) -> f64 {
+    focal_mm * theta_rad.tan()
+}
+
+/// Inverse of [`ftheta_position_mm`].
+pub fn ftheta_angle_rad(focal_mm: f64, position_mm: f64) -> f64 {
+    (position_mm / focal_mm).atan()
+}
+
+/// Mapping between one axis's 16-bit command code and its mechanical angle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GalvoCodeMap {
+    /// The code at zero angle (32768 for a symmetric ±10 V range).
+    pub zero_code: f64,
+    /// Mechanical radians per code step.
+    pub rad_per_code: f64,
+}
+
+impl GalvoCodeMap {
+    /// A symmetric map: code 0 ↔ −max, 65535 ↔ +max (mechanical).
+    pub fn symmetric(max_mechanical_rad: f64) -> Self {
+        Self {
+            zero_code: 32768.0,
+            rad_per_code: max_mechanical_rad / 32768.0,
+        }
+    }
+
+    /// The angle a code commands.
+    pub fn angle_rad(&self, code: u16) -> f64 {
+        (f64::from(code) - self.zero_code) * self.rad_per_code
+    }
+
+    /// The nearest code to an angle; angles beyond the code range are refused.
+    pub fn code(&self, angle_rad: f64) -> Result<u16> {
+        ensure_finite("galvo angle", &[angle_rad])?;
+        let c = (angle_rad / self.rad_per_code + self.zero_code).round();
+        if !(0.0..=65535.0).contains(&c) {
+            return Err(GeometryError::OutOfDomain(
+                "angle is beyond the galvo's 16-bit code range",
+            ));
+        }
+        // In range and integral by the checks above.
+        Ok(c as u16)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use proptest::prelude::*;
+
+    const HEAD: GalvoGeometry = GalvoGeometry {
+        mirror_separation_mm: 12.0,
+    };
+
+    #[test]
+    fn zero_angles_give_the_optical_axis() {
+        let ray = HEAD.beam_ray(MirrorAngles::default()).unwrap();
+        assert_relative_eq!(ray.origin_in_galvo, Point3::origin());
+        assert_relative_eq!(ray.direction_in_galvo.into_inner(), Vector3::z());
+        assert_relative_eq!(ray.internal_path_mm, 12.0);
+    }
+
+    #[test]
+    fn plane_hit_matches_the_classic_two_mirror_formula() {
+        // On the plane z = d: y = d·tan(2θy), x = (sqrt(d² + y²) + e)·tan(2θx).
+        let a = MirrorAngles {
+            x_rad: 0.07,
+            y_rad: -0.05,
+        };
+        let ray = HEAD.beam_ray(a).unwrap();
+        let d = 1200.0;
+        let s = (d - ray.origin_in_galvo.z) / ray.direction_in_galvo.z;
+        let hit = ray.at(s);
+        let y = d * (2.0 * a.y_rad).tan();
+        let x = ((d * d + y * y).sqrt() + 12.0) * (2.0 * a.x_rad).tan();
+        assert_relative_eq!(hit.x, x, epsilon = 1e-9);
+        assert_relative_eq!(hit.y, y, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn ftheta_mapping_round_trips() {
+        let x = ftheta_position_mm(160.0, 0.1);
+        assert_relative_eq!(x, 160.0 * 0.1f64.tan());
+        assert_relative_eq!(ftheta_angle_rad(160.0, x), 0.1, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn codes_quantize_and_refuse_out_of_range() {
+        let map = GalvoCodeMap::symmetric(0.35);
+        assert_eq!(map.code(0.0).unwrap(), 32768);
+        let step = map.rad_per_code;
+        assert_eq!(map.code(10.4 * step).unwrap(), 32778);
+        assert_relative_eq!(map.angle_rad(32778), 10.0 * step, epsilon = 1e-15);
+        assert!(map.code(0.36).is_err());
+        assert!(map.code(f64::NAN).is_err());
+        assert_eq!(map.code(map.angle_rad(0)).unwrap(), 0);
+        assert_eq!(map.code(map.angle_rad(65535)).unwrap(), 65535);
+    }
+
+    proptest! {
+        #[test]
+        fn target_to_angles_to_ray_passes_through_target(
+            x in -500.0f64..500.0, y in -400.0f64..400.0, z in 300.0f64..2000.0
+        ) {
+            let target = Point3::new(x, y, z);
+            let a = HEAD.angles_for_target(&target).unwrap();
+            let ray = HEAD.beam_ray(a).unwrap();
+            let to_target = target - ray.origin_in_galvo;
+            let miss = to_target.cross(&ray.direction_in_galvo).norm();
+            prop_assert!(miss < 1e-9 * z);
+            prop_assert!(to_target.dot(&ray.direction_in_galvo) > 0.0);
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! YLGS: locates a welding-torch tip in 3D with a camera, a galvo-steered
+//! laser rangefinder and a laser-spot detector, and names the tube-sheet hole
+//! just welded. See `docs/ARCHITECTURE.md` for the modules and data flow.
+
+pub mod cli;
+pub mod geometry;
+pub mod ui;
+pub mod vision;

@@ -1,0 +1,7 @@
+//! The eframe operator application: one panel, wizard or widget per file.
+
+mod app;
+mod status;
+
+pub use app::{YlgsApp, run_native};
+pub use status::StationInfo;

@@ -1,0 +1,3 @@
+//! Detectors and the inference runtime they share.
+
+pub mod runtime;
