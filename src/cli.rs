@@ -4,7 +4,12 @@
 
 use std::process::ExitCode;
 
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+
+use crate::station::{Condition, StationConfig};
 
 use crate::ui::{self, StationInfo};
 
@@ -27,6 +32,52 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Per-stage timings (medians) on the simulated station.
+    Bench {
+        #[arg(long)]
+        json: bool,
+        /// Timed runs per stage (after a warm-up).
+        #[arg(long, default_value_t = 60)]
+        runs: usize,
+        #[arg(long)]
+        station: Option<PathBuf>,
+    },
+    /// Write a YOLO-format laser-spot dataset rendered by the simulator.
+    Dataset {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        n: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Square crop size, px (native resolution, no resizing).
+        #[arg(long, default_value_t = 320)]
+        size: u32,
+        /// Fraction of images for validation.
+        #[arg(long, default_value_t = 0.2)]
+        val_fraction: f64,
+    },
+    /// Save one frame of the simulated station as an image.
+    Snapshot {
+        #[arg(long)]
+        out: PathBuf,
+        /// Station time of the frame, seconds.
+        #[arg(long, default_value_t = 3.0)]
+        time: f64,
+        /// lab, flashlight, arc or fume.
+        #[arg(long, default_value = "lab")]
+        condition: String,
+        #[arg(long)]
+        station: Option<PathBuf>,
+    },
+}
+
+/// The station file given, or the built-in default.
+fn station_config(path: Option<&Path>) -> anyhow::Result<StationConfig> {
+    Ok(match path {
+        Some(p) => StationConfig::load(p)?,
+        None => StationConfig::default_sim()?,
+    })
 }
 
 /// Entry point used by `main`.
@@ -65,6 +116,50 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     println!("{line}");
                 }
             }
+            Ok(())
+        }
+        Command::Bench { json, runs, station } => {
+            let report = crate::eval::bench::run(station_config(station.as_deref())?, runs.max(50))
+                .map_err(anyhow::Error::msg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                println!("{}", report.machine);
+                for (k, v) in &report.details {
+                    println!("{k:24} median {:8.2} ms  p90 {:8.2} ms  ({} runs)", v.median_ms, v.p90_ms, v.runs);
+                }
+            }
+            Ok(())
+        }
+        Command::Dataset {
+            out,
+            n,
+            seed,
+            size,
+            val_fraction,
+        } => {
+            let summary = crate::sim::dataset::write(&out, n, seed, size, val_fraction)?;
+            println!("{}", serde_json::to_string(&summary)?);
+            Ok(())
+        }
+        Command::Snapshot {
+            out,
+            time,
+            condition,
+            station,
+        } => {
+            let mut config = station_config(station.as_deref())?;
+            config.sim.condition = Condition::parse(&condition)
+                .with_context(|| format!("--condition: expected lab, flashlight, arc or fume, found {condition:?}"))?;
+            config.sim.realtime = false;
+            let mut world = crate::sim::SimWorld::new(&config).map_err(anyhow::Error::msg)?;
+            if !(0.0..=3600.0).contains(&time) {
+                anyhow::bail!("--time: expected 0–3600 s, found {time}");
+            }
+            world.advance_to(std::time::Duration::from_secs_f64(time));
+            let frame = world.render_next_frame();
+            crate::vision::image_io::write_image(&out, &frame.image)?;
+            println!("wrote {}", out.display());
             Ok(())
         }
     }

@@ -3,6 +3,11 @@
 //! just welded. See `docs/ARCHITECTURE.md` for the modules and data flow.
 
 pub mod cli;
+pub mod devices;
+pub mod eval;
 pub mod geometry;
+pub mod layout;
+pub mod sim;
+pub mod station;
 pub mod ui;
 pub mod vision;

@@ -6,7 +6,7 @@
 //! X mirror first; the mirrors are `e` apart along the beam. A mirror turned
 //! by θ deflects the beam by 2θ (optical angle).
 
-use nalgebra::{Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{GeometryError, Result, ensure_finite};
@@ -18,12 +18,13 @@ pub struct MirrorAngles {
     pub y_rad: f64,
 }
 
-/// The beam leaving the scan head.
+/// The beam leaving the scan head, in the frame named by the function that
+/// returned it (`beam_in_galvo`, `beam_in_cam`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BeamRay {
-    /// Where the beam leaves the Y mirror, galvo frame.
-    pub origin_in_galvo: Point3<f64>,
-    pub direction_in_galvo: Unit<Vector3<f64>>,
+    /// Where the beam leaves the Y mirror.
+    pub origin: Point3<f64>,
+    pub direction: Unit<Vector3<f64>>,
     /// Path length from the X mirror to the exit point, mm: the part of the
     /// rangefinder's path inside the head that varies with the X angle.
     pub internal_path_mm: f64,
@@ -32,7 +33,17 @@ pub struct BeamRay {
 impl BeamRay {
     /// The point at `length_mm` along the beam from its exit point.
     pub fn at(&self, length_mm: f64) -> Point3<f64> {
-        self.origin_in_galvo + self.direction_in_galvo.into_inner() * length_mm
+        self.origin + self.direction.into_inner() * length_mm
+    }
+
+    /// The same beam expressed in another frame: `to_from_this` maps this
+    /// ray's frame into the new one.
+    pub fn transformed(&self, to_from_this: &Isometry3<f64>) -> BeamRay {
+        BeamRay {
+            origin: to_from_this.transform_point(&self.origin),
+            direction: Unit::new_unchecked(to_from_this.transform_vector(&self.direction)),
+            internal_path_mm: self.internal_path_mm,
+        }
     }
 }
 
@@ -41,14 +52,18 @@ impl BeamRay {
 pub struct GalvoGeometry {
     /// Distance between the X and Y mirrors along the beam, mm.
     pub mirror_separation_mm: f64,
+    /// Non-orthogonality of the axes: the X deflection leaks into the Y
+    /// deflection by this factor (optical `ay' = ay + skew·ax`).
+    #[serde(default)]
+    pub axis_skew_rad: f64,
 }
 
 impl GalvoGeometry {
     /// The beam for the given mechanical angles.
-    pub fn beam_ray(&self, angles: MirrorAngles) -> Result<BeamRay> {
+    pub fn beam_in_galvo(&self, angles: MirrorAngles) -> Result<BeamRay> {
         ensure_finite("mirror angles", &[angles.x_rad, angles.y_rad])?;
         let ax = 2.0 * angles.x_rad;
-        let ay = 2.0 * angles.y_rad;
+        let ay = 2.0 * angles.y_rad + self.axis_skew_rad * ax;
         if ax.abs() >= std::f64::consts::FRAC_PI_2 || ay.abs() >= std::f64::consts::FRAC_PI_2 {
             return Err(GeometryError::OutOfDomain(
                 "mirror angle deflects the beam by 90° or more",
@@ -60,8 +75,8 @@ impl GalvoGeometry {
         // in the Y mirror's plane of incidence, is tan(ax); the Y mirror keeps it.
         let direction = Unit::new_normalize(Vector3::new(tx, ay.sin(), ay.cos()));
         Ok(BeamRay {
-            origin_in_galvo: Point3::new(e * tx, 0.0, 0.0),
-            direction_in_galvo: direction,
+            origin: Point3::new(e * tx, 0.0, 0.0),
+            direction,
             internal_path_mm: e / ax.cos(),
         })
     }
@@ -80,7 +95,67 @@ impl GalvoGeometry {
         let ax = (p.x / (self.mirror_separation_mm + in_plane)).atan();
         Ok(MirrorAngles {
             x_rad: ax / 2.0,
-            y_rad: ay / 2.0,
+            y_rad: (ay - self.axis_skew_rad * ax) / 2.0,
+        })
+    }
+}
+
+/// A pair of 16-bit galvo command codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct GalvoCodes {
+    pub x: u16,
+    pub y: u16,
+}
+
+impl GalvoCodes {
+    /// Both axes at mid range.
+    pub const CENTER: GalvoCodes = GalvoCodes { x: 32768, y: 32768 };
+}
+
+/// The whole steering model: scan-head geometry, per-axis code maps and
+/// the head's pose in the camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GalvoModel {
+    pub cam_from_galvo: Isometry3<f64>,
+    pub geometry: GalvoGeometry,
+    pub x_map: GalvoCodeMap,
+    pub y_map: GalvoCodeMap,
+}
+
+impl GalvoModel {
+    /// Mechanical angles the codes command.
+    pub fn angles(&self, codes: GalvoCodes) -> MirrorAngles {
+        MirrorAngles {
+            x_rad: self.x_map.angle_rad(codes.x),
+            y_rad: self.y_map.angle_rad(codes.y),
+        }
+    }
+
+    /// The beam for given angles, camera frame.
+    pub fn beam_in_cam_for_angles(&self, angles: MirrorAngles) -> Result<BeamRay> {
+        Ok(self
+            .geometry
+            .beam_in_galvo(angles)?
+            .transformed(&self.cam_from_galvo))
+    }
+
+    /// The beam for given codes, camera frame.
+    pub fn beam_in_cam(&self, codes: GalvoCodes) -> Result<BeamRay> {
+        self.beam_in_cam_for_angles(self.angles(codes))
+    }
+
+    /// Mechanical angles that aim the beam through a camera-frame point.
+    pub fn angles_for_target_in_cam(&self, target_in_cam: &Point3<f64>) -> Result<MirrorAngles> {
+        let target_in_galvo = self.cam_from_galvo.inverse_transform_point(target_in_cam);
+        self.geometry.angles_for_target(&target_in_galvo)
+    }
+
+    /// The nearest codes that aim the beam through a camera-frame point.
+    pub fn codes_for_target_in_cam(&self, target_in_cam: &Point3<f64>) -> Result<GalvoCodes> {
+        let a = self.angles_for_target_in_cam(target_in_cam)?;
+        Ok(GalvoCodes {
+            x: self.x_map.code(a.x_rad)?,
+            y: self.y_map.code(a.y_rad)?,
         })
     }
 }
@@ -141,13 +216,14 @@ mod tests {
 
     const HEAD: GalvoGeometry = GalvoGeometry {
         mirror_separation_mm: 12.0,
+        axis_skew_rad: 0.0,
     };
 
     #[test]
     fn zero_angles_give_the_optical_axis() {
-        let ray = HEAD.beam_ray(MirrorAngles::default()).unwrap();
-        assert_relative_eq!(ray.origin_in_galvo, Point3::origin());
-        assert_relative_eq!(ray.direction_in_galvo.into_inner(), Vector3::z());
+        let ray = HEAD.beam_in_galvo(MirrorAngles::default()).unwrap();
+        assert_relative_eq!(ray.origin, Point3::origin());
+        assert_relative_eq!(ray.direction.into_inner(), Vector3::z());
         assert_relative_eq!(ray.internal_path_mm, 12.0);
     }
 
@@ -158,9 +234,9 @@ mod tests {
             x_rad: 0.07,
             y_rad: -0.05,
         };
-        let ray = HEAD.beam_ray(a).unwrap();
+        let ray = HEAD.beam_in_galvo(a).unwrap();
         let d = 1200.0;
-        let s = (d - ray.origin_in_galvo.z) / ray.direction_in_galvo.z;
+        let s = (d - ray.origin.z) / ray.direction.z;
         let hit = ray.at(s);
         let y = d * (2.0 * a.y_rad).tan();
         let x = ((d * d + y * y).sqrt() + 12.0) * (2.0 * a.x_rad).tan();
@@ -188,6 +264,22 @@ mod tests {
         assert_eq!(map.code(map.angle_rad(65535)).unwrap(), 65535);
     }
 
+    #[test]
+    fn model_codes_aim_through_a_camera_point_despite_skew_and_mount() {
+        let model = GalvoModel {
+            cam_from_galvo: Isometry3::new(Vector3::new(80.0, 40.0, 10.0), Vector3::new(0.01, -0.02, 0.005)),
+            geometry: GalvoGeometry { mirror_separation_mm: 11.0, axis_skew_rad: 0.004 },
+            x_map: GalvoCodeMap::symmetric(0.22),
+            y_map: GalvoCodeMap { zero_code: 32800.0, rad_per_code: 0.22 / 32768.0 * 1.01 },
+        };
+        let target = Point3::new(-150.0, 90.0, 1200.0);
+        let codes = model.codes_for_target_in_cam(&target).unwrap();
+        let ray = model.beam_in_cam(codes).unwrap();
+        let miss = (target - ray.origin).cross(&ray.direction).norm();
+        // One code step is ~13 µrad optical: ≤ 0.03 mm of miss at 1.2 m.
+        assert!(miss < 0.03, "miss {miss} mm");
+    }
+
     proptest! {
         #[test]
         fn target_to_angles_to_ray_passes_through_target(
@@ -195,11 +287,11 @@ mod tests {
         ) {
             let target = Point3::new(x, y, z);
             let a = HEAD.angles_for_target(&target).unwrap();
-            let ray = HEAD.beam_ray(a).unwrap();
-            let to_target = target - ray.origin_in_galvo;
-            let miss = to_target.cross(&ray.direction_in_galvo).norm();
+            let ray = HEAD.beam_in_galvo(a).unwrap();
+            let to_target = target - ray.origin;
+            let miss = to_target.cross(&ray.direction).norm();
             prop_assert!(miss < 1e-9 * z);
-            prop_assert!(to_target.dot(&ray.direction_in_galvo) > 0.0);
+            prop_assert!(to_target.dot(&ray.direction) > 0.0);
         }
     }
 }

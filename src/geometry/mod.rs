@@ -15,7 +15,7 @@ pub mod torch;
 
 pub use camera::CameraModel;
 pub use fusion::{Fused, fuse_exact, fuse_information, fuse_paper};
-pub use galvo::{BeamRay, GalvoCodeMap, GalvoGeometry, MirrorAngles};
+pub use galvo::{BeamRay, GalvoCodeMap, GalvoCodes, GalvoGeometry, GalvoModel, MirrorAngles};
 pub use metrics::ErrorStats;
 pub use plane::Plane;
 pub use torch::{RigidFit, TorchFrame};

@@ -1,3 +1,4 @@
-//! Detectors and the inference runtime they share.
+//! Detectors, image I/O and the inference runtime they share.
 
+pub mod image_io;
 pub mod runtime;

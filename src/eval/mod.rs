@@ -1,0 +1,3 @@
+//! Experiments and benchmarks: per-stage timings (`ylgs bench`).
+
+pub mod bench;

@@ -1,0 +1,33 @@
+//! Tube-sheet hole layouts: the hole type and layout generators.
+
+pub mod generate;
+
+use serde::{Deserialize, Serialize};
+
+/// One hole of a tube sheet, plate coordinates (mm, plate frame W).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hole {
+    pub id: String,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub diameter_mm: f64,
+    /// Position in the prescribed welding sequence (0-based).
+    pub sequence: usize,
+}
+
+/// A tube-sheet layout: its holes in welding-sequence order.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Layout {
+    pub name: String,
+    pub holes: Vec<Hole>,
+}
+
+impl Layout {
+    /// Radius of the smallest centred circle holding every hole, mm.
+    pub fn extent_radius_mm(&self) -> f64 {
+        self.holes
+            .iter()
+            .map(|h| h.x_mm.hypot(h.y_mm) + h.diameter_mm / 2.0)
+            .fold(0.0, f64::max)
+    }
+}

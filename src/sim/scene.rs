@@ -1,0 +1,428 @@
+//! The simulated scene: a tube-sheet plate with holes and a torch (body,
+//! fiducial face with blue stickers and ArUco tags, nozzle), with ray
+//! intersection for the renderer, the laser beam and the rangefinder.
+
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+
+use super::markers::MarkerBits;
+use crate::layout::Layout;
+
+/// Surface materials; the renderer maps them to colours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Material {
+    Plate,
+    HoleRim,
+    Hole,
+    Body,
+    Label,
+    TagBlack,
+    TagWhite,
+    Sticker,
+    Nozzle,
+}
+
+impl Material {
+    /// Linear RGB albedo.
+    pub fn albedo(self) -> [f32; 3] {
+        match self {
+            Material::Plate => [0.40, 0.41, 0.43],
+            Material::HoleRim => [0.62, 0.62, 0.63],
+            Material::Hole => [0.025, 0.025, 0.028],
+            Material::Body => [0.055, 0.055, 0.065],
+            Material::Label => [0.86, 0.86, 0.83],
+            Material::TagBlack => [0.04, 0.04, 0.04],
+            Material::TagWhite => [0.86, 0.86, 0.83],
+            Material::Sticker => [0.04, 0.20, 0.78],
+            Material::Nozzle => [0.55, 0.40, 0.22],
+        }
+    }
+
+    /// Reflectance at the laser's wavelength (drives the return strength).
+    pub fn laser_reflectance(self) -> f64 {
+        match self {
+            Material::Plate => 0.45,
+            Material::HoleRim => 0.6,
+            Material::Hole => 0.01,
+            Material::Body => 0.08,
+            Material::Label | Material::TagWhite => 0.85,
+            Material::TagBlack => 0.05,
+            Material::Sticker => 0.35,
+            Material::Nozzle => 0.5,
+        }
+    }
+
+    /// Whether the surface is shiny metal (specular highlights).
+    pub fn metallic(self) -> bool {
+        matches!(self, Material::Nozzle | Material::Plate | Material::HoleRim)
+    }
+}
+
+/// A ray–surface hit, camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Distance along the (unit) ray, mm.
+    pub t: f64,
+    pub point: Point3<f64>,
+    /// Unit surface normal, facing the ray's origin side.
+    pub normal: Vector3<f64>,
+    pub material: Material,
+    /// Plate coordinates of a plate hit (for textures).
+    pub plate_xy: Option<Point2<f64>>,
+}
+
+/// A square ArUco tag on the torch face.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TagPlacement {
+    pub bits: MarkerBits,
+    /// Centre on the face (torch x, y), mm.
+    pub center: Point2<f64>,
+    /// Outer side length (border included), mm.
+    pub side_mm: f64,
+}
+
+/// The torch in its own frame T: origin at the centre of the fiducial face,
+/// x along the face, y down the face, z out of the face (towards the viewer).
+/// The body is a box behind the face.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TorchModel {
+    /// Half sizes of the body box, mm; the box spans z ∈ [−2·half.z, 0].
+    pub body_half_mm: Vector3<f64>,
+    /// Centres of the blue stickers on the face, mm.
+    pub stickers: Vec<Point2<f64>>,
+    pub sticker_radius_mm: f64,
+    pub tags: Vec<TagPlacement>,
+    /// White label behind the tags: half sizes (x, y), mm.
+    pub label_half_mm: [f64; 2],
+    /// Nozzle axis from the body to the tip, torch frame, and its radius.
+    pub nozzle_start: Point3<f64>,
+    pub tip: Point3<f64>,
+    pub nozzle_radius_mm: f64,
+}
+
+impl TorchModel {
+    /// The standard torch: a 130 × 80 mm fiducial face with four stickers at
+    /// its corners (104 × 56 mm apart) and two 34 mm ArUco tags on a label;
+    /// the nozzle ends `tip` (the true tool offset) below and behind the face.
+    pub fn standard(tags: [MarkerBits; 2], tip: Point3<f64>) -> Self {
+        let [a, b] = tags;
+        Self {
+            body_half_mm: Vector3::new(65.0, 40.0, 20.0),
+            stickers: vec![
+                Point2::new(-52.0, -28.0),
+                Point2::new(52.0, -28.0),
+                Point2::new(52.0, 28.0),
+                Point2::new(-52.0, 28.0),
+            ],
+            sticker_radius_mm: 6.0,
+            tags: vec![
+                TagPlacement {
+                    bits: a,
+                    center: Point2::new(-21.0, 0.0),
+                    side_mm: 34.0,
+                },
+                TagPlacement {
+                    bits: b,
+                    center: Point2::new(21.0, 0.0),
+                    side_mm: 34.0,
+                },
+            ],
+            label_half_mm: [43.0, 21.0],
+            nozzle_start: Point3::new(0.0, 40.0, -20.0),
+            tip,
+            nozzle_radius_mm: 8.0,
+        }
+    }
+
+    /// The sticker centres in the torch frame (on the face, z = 0).
+    pub fn sticker_points(&self) -> Vec<Point3<f64>> {
+        self.stickers.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect()
+    }
+
+    /// Material of the face at face coordinates (x, y).
+    fn face_material(&self, x: f64, y: f64) -> Material {
+        let r2 = self.sticker_radius_mm * self.sticker_radius_mm;
+        if self
+            .stickers
+            .iter()
+            .any(|s| (x - s.x) * (x - s.x) + (y - s.y) * (y - s.y) <= r2)
+        {
+            return Material::Sticker;
+        }
+        for tag in &self.tags {
+            let h = tag.side_mm / 2.0;
+            let (u, v) = (x - tag.center.x + h, y - tag.center.y + h);
+            if (0.0..tag.side_mm).contains(&u) && (0.0..tag.side_mm).contains(&v) {
+                let n = tag.bits.side();
+                let cell = tag.side_mm / n as f64;
+                let (c, r) = ((u / cell) as usize, (v / cell) as usize);
+                return if tag.bits.cells[r.min(n - 1)][c.min(n - 1)] {
+                    Material::TagWhite
+                } else {
+                    Material::TagBlack
+                };
+            }
+        }
+        if x.abs() <= self.label_half_mm[0] && y.abs() <= self.label_half_mm[1] {
+            return Material::Label;
+        }
+        Material::Body
+    }
+
+    /// Nearest intersection with a ray given in the torch frame (unit direction).
+    pub fn intersect_local(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, Material)> {
+        let mut best: Option<(f64, Vector3<f64>, Material)> = None;
+        if let Some((t, n)) = self.intersect_box(o, d) {
+            let p = o + d * t;
+            let m = if n.z > 0.5 {
+                self.face_material(p.x, p.y)
+            } else {
+                Material::Body
+            };
+            best = Some((t, n, m));
+        }
+        if let Some((t, n)) = self.intersect_nozzle(o, d)
+            && best.is_none_or(|b| t < b.0)
+        {
+            best = Some((t, n, Material::Nozzle));
+        }
+        best
+    }
+
+    fn intersect_box(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+        let c = Vector3::new(0.0, 0.0, -self.body_half_mm.z);
+        let h = self.body_half_mm;
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        let mut axis = 0;
+        let mut sign = 1.0;
+        for i in 0..3 {
+            let oc = o[i] - c[i];
+            if d[i].abs() < 1e-12 {
+                if oc.abs() > h[i] {
+                    return None;
+                }
+                continue;
+            }
+            let inv = 1.0 / d[i];
+            let (mut a, mut b) = ((-h[i] - oc) * inv, (h[i] - oc) * inv);
+            let mut s = -1.0;
+            if a > b {
+                std::mem::swap(&mut a, &mut b);
+                s = 1.0;
+            }
+            if a > t0 {
+                t0 = a;
+                axis = i;
+                sign = s;
+            }
+            t1 = t1.min(b);
+            if t0 > t1 {
+                return None;
+            }
+        }
+        if t0 <= 1e-9 {
+            return None;
+        }
+        let mut n = Vector3::zeros();
+        n[axis] = sign;
+        Some((t0, n))
+    }
+
+    fn intersect_nozzle(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+        let a = self.nozzle_start;
+        let axis_v = self.tip - a;
+        let len = axis_v.norm();
+        let w = axis_v / len;
+        let r = self.nozzle_radius_mm;
+        let m = o - a;
+        let (dd, dm) = (d.dot(&w), m.dot(&w));
+        let (dp, mp) = (d - w * dd, m - w * dm);
+        let qa = dp.norm_squared();
+        let mut best: Option<(f64, Vector3<f64>)> = None;
+        if qa > 1e-12 {
+            let qb = 2.0 * dp.dot(&mp);
+            let qc = mp.norm_squared() - r * r;
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc >= 0.0 {
+                let t = (-qb - disc.sqrt()) / (2.0 * qa);
+                let s = dm + t * dd;
+                if t > 1e-9 && (0.0..=len).contains(&s) {
+                    let p = m + d * t;
+                    best = Some((t, (p - w * s).normalize()));
+                }
+            }
+        }
+        // End cap at the tip.
+        if dd.abs() > 1e-12 {
+            let t = (len - dm) / dd;
+            if t > 1e-9 && best.is_none_or(|b| t < b.0) {
+                let p = m + d * t;
+                if (p - w * len).norm() <= r {
+                    best = Some((t, w));
+                }
+            }
+        }
+        best
+    }
+}
+
+/// The plate: a disc of radius `radius_mm` in the plane z = 0 of its frame W,
+/// with the layout's holes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plate {
+    pub cam_from_plate: Isometry3<f64>,
+    pub radius_mm: f64,
+    pub layout: Layout,
+    /// Width of the bright chamfer around each hole, mm.
+    pub rim_mm: f64,
+}
+
+impl Plate {
+    /// Material at plate coordinates, or `None` off the disc.
+    pub fn material_at(&self, q: &Point2<f64>) -> Option<Material> {
+        if q.x.hypot(q.y) > self.radius_mm {
+            return None;
+        }
+        for h in &self.layout.holes {
+            let d = (q.x - h.x_mm).hypot(q.y - h.y_mm);
+            let r = h.diameter_mm / 2.0;
+            if d <= r {
+                return Some(Material::Hole);
+            }
+            if d <= r + self.rim_mm {
+                return Some(Material::HoleRim);
+            }
+        }
+        Some(Material::Plate)
+    }
+
+    /// Intersects a camera-frame ray with the plate plane; returns the hit on
+    /// the disc (holes included, as material `Hole`).
+    pub fn intersect(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+        let lo = self.cam_from_plate.inverse_transform_point(o);
+        let ld = self.cam_from_plate.inverse_transform_vector(d);
+        if ld.z.abs() < 1e-12 {
+            return None;
+        }
+        let t = -lo.z / ld.z;
+        if t <= 1e-9 {
+            return None;
+        }
+        let p = lo + ld * t;
+        let q = Point2::new(p.x, p.y);
+        let material = self.material_at(&q)?;
+        let mut normal = self.cam_from_plate.rotation * Vector3::z();
+        if normal.dot(d) > 0.0 {
+            normal = -normal;
+        }
+        Some(Hit {
+            t,
+            point: o + d * t,
+            normal,
+            material,
+            plate_xy: Some(q),
+        })
+    }
+}
+
+/// Plate plus a torch at a pose.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneView<'a> {
+    pub plate: &'a Plate,
+    pub torch: &'a TorchModel,
+    /// `None` when no torch is in the scene.
+    pub cam_from_torch: Option<Isometry3<f64>>,
+}
+
+impl SceneView<'_> {
+    /// Nearest hit of the torch only, camera-frame ray with unit direction.
+    pub fn intersect_torch(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+        let pose = self.cam_from_torch?;
+        let lo = pose.inverse_transform_point(o);
+        let ld = pose.inverse_transform_vector(d);
+        let (t, n, material) = self.torch.intersect_local(&lo, &ld)?;
+        Some(Hit {
+            t,
+            point: o + d * t,
+            normal: pose.rotation * n,
+            material,
+            plate_xy: None,
+        })
+    }
+
+    /// Nearest torch hit of a ray from the camera centre, given the torch
+    /// frame's view of the camera (`local_origin`, `torch_from_cam_rot`),
+    /// which callers compute once per frame.
+    pub fn intersect_torch_prepared(
+        &self,
+        local_origin: &Point3<f64>,
+        torch_from_cam_rot: &nalgebra::Matrix3<f64>,
+        cam_from_torch_rot: &nalgebra::Matrix3<f64>,
+        d: &Vector3<f64>,
+    ) -> Option<Hit> {
+        let ld = torch_from_cam_rot * d;
+        let (t, n, material) = self.torch.intersect_local(local_origin, &ld)?;
+        Some(Hit {
+            t,
+            point: Point3::from(d * t),
+            normal: cam_from_torch_rot * n,
+            material,
+            plate_xy: None,
+        })
+    }
+
+    /// Nearest hit of anything, camera-frame ray with unit direction.
+    pub fn intersect(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+        let torch = self.intersect_torch(o, d);
+        let plate = self.plate.intersect(o, d);
+        match (torch, plate) {
+            (Some(a), Some(b)) => Some(if a.t <= b.t { a } else { b }),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Whether the camera (at the origin) sees `point` unoccluded.
+    pub fn visible_from_camera(&self, point: &Point3<f64>) -> bool {
+        let dist = point.coords.norm();
+        let d = point.coords / dist;
+        match self.intersect(&Point3::origin(), &d) {
+            Some(h) => h.t >= dist - 0.05,
+            None => true,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::markers::dict_6x6_250;
+
+    fn torch() -> TorchModel {
+        TorchModel::standard(
+            [dict_6x6_250(23).unwrap(), dict_6x6_250(40).unwrap()],
+            Point3::new(0.0, 125.0, -60.0),
+        )
+    }
+
+    #[test]
+    fn face_shows_stickers_tags_and_label() {
+        let t = torch();
+        assert_eq!(t.face_material(-52.0, -28.0), Material::Sticker);
+        assert_eq!(t.face_material(-21.0 - 16.0, -16.0), Material::TagBlack); // border
+        assert_eq!(t.face_material(0.0, 0.0), Material::Label);
+        assert_eq!(t.face_material(60.0, 0.0), Material::Body);
+    }
+
+    #[test]
+    fn rays_hit_face_and_nozzle_tip() {
+        let t = torch();
+        let o = Point3::new(0.0, 0.0, 500.0);
+        let (dist, n, m) = t.intersect_local(&o, &-Vector3::z()).unwrap();
+        assert!((dist - 500.0).abs() < 1e-9 && n.z > 0.99 && m == Material::Label);
+        // Along the nozzle axis from beyond the tip: hits the end cap at the tip.
+        let axis = (t.tip - t.nozzle_start).normalize();
+        let start = t.tip + axis * 300.0;
+        let (dist, _, m) = t.intersect_local(&start, &-axis).unwrap();
+        assert_eq!(m, Material::Nozzle);
+        assert!((dist - 300.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,115 @@
+//! Ground truth and scenario control of the simulated station. These handles
+//! are for evaluation, tests and datasets; the engine never receives them.
+
+use nalgebra::{Isometry3, Point2, Point3};
+
+use super::devices::Shared;
+use super::params::TrueParameters;
+use super::world::BeamTruth;
+use crate::station::Condition;
+
+/// The truth at one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthSnapshot {
+    pub time: std::time::Duration,
+    pub cam_from_torch: Option<Isometry3<f64>>,
+    pub tip_in_cam: Option<Point3<f64>>,
+    pub arc_on: bool,
+    /// The hole being welded (arc on), by id.
+    pub welding_hole: Option<String>,
+    pub beam: Option<BeamTruth>,
+    /// True pixels of the four sticker centres (camera sees them or not).
+    pub sticker_pixels: Vec<Option<Point2<f64>>>,
+}
+
+/// Read-only access to the simulator's truth.
+#[derive(Clone)]
+pub struct GroundTruth {
+    pub(crate) world: Shared,
+}
+
+impl GroundTruth {
+    /// The hidden true parameters.
+    pub fn parameters(&self) -> Option<TrueParameters> {
+        self.world.lock().ok().map(|w| w.truth.clone())
+    }
+
+    /// Everything true about the current instant.
+    pub fn snapshot(&self) -> Option<TruthSnapshot> {
+        let w = self.world.lock().ok()?;
+        let state = w.torch_state();
+        let pose = state.map(|s| s.cam_from_torch);
+        let arc_on = state.is_some_and(|s| s.arc_on);
+        let welding_hole = state
+            .filter(|s| s.arc_on && w.static_torch.is_none())
+            .and_then(|s| w.plate.layout.holes.get(s.hole_index))
+            .map(|h| h.id.clone());
+        let sticker_pixels = w
+            .torch
+            .sticker_points()
+            .iter()
+            .map(|p| {
+                pose.and_then(|pose| w.truth.camera.project(&pose.transform_point(p)).ok())
+            })
+            .collect();
+        Some(TruthSnapshot {
+            time: w.clock(),
+            cam_from_torch: pose,
+            tip_in_cam: w.tip_in_cam(),
+            arc_on,
+            welding_hole,
+            beam: w.beam_truth(),
+            sticker_pixels,
+        })
+    }
+}
+
+/// Scenario control: fixed poses, conditions, arc, laser, noise.
+#[derive(Clone)]
+pub struct SimControl {
+    pub(crate) world: Shared,
+}
+
+impl SimControl {
+    fn with(&self, f: impl FnOnce(&mut super::world::SimWorld)) {
+        if let Ok(mut w) = self.world.lock() {
+            f(&mut w);
+        }
+    }
+
+    /// Holds the torch at a fixed pose (`None`: back to the trajectory).
+    pub fn set_static_torch(&self, pose: Option<Isometry3<f64>>) {
+        self.with(|w| w.static_torch = pose);
+    }
+
+    pub fn set_torch_hidden(&self, hidden: bool) {
+        self.with(|w| w.torch_hidden = hidden);
+    }
+
+    pub fn set_condition(&self, c: Condition) {
+        self.with(|w| w.condition = c);
+    }
+
+    pub fn force_arc(&self, on: Option<bool>) {
+        self.with(|w| w.arc_forced = on);
+    }
+
+    pub fn set_laser(&self, on: bool) {
+        self.with(|w| w.laser_on = on);
+    }
+
+    pub fn set_noise(&self, on: bool) {
+        self.with(|w| w.noise = on);
+    }
+
+    /// The pose that puts the true tip at a point with extra attitude.
+    pub fn pose_for_tip(&self, tip_in_cam: &Point3<f64>, extra_rpy: [f64; 3]) -> Option<Isometry3<f64>> {
+        let w = self.world.lock().ok()?;
+        Some(super::trajectory::pose_for_tip(&w.torch, &w.plate, tip_in_cam, extra_rpy))
+    }
+
+    /// The torch model (fiducial layout) the simulator uses.
+    pub fn torch_model(&self) -> Option<super::scene::TorchModel> {
+        self.world.lock().ok().map(|w| w.torch.clone())
+    }
+}

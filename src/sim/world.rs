@@ -1,0 +1,457 @@
+//! The simulated world: true parameters, scene, clock, galvo dynamics,
+//! rangefinder physics and the per-frame conditions. Devices and the
+//! ground-truth handle share one world behind a mutex.
+
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+
+use super::hash::{mix64, unit, value_noise};
+use super::markers::dict_6x6_250;
+use super::params::TrueParameters;
+use super::render::{Blob, FrameInputs, Haze, Renderer, SpotLook};
+use super::scene::{Hit, Plate, SceneView, TorchModel};
+use super::trajectory::{TorchState, Trajectory};
+use crate::devices::{Frame, GalvoState, Image, RANGE_WINDOW_MM, RangeReading, RangeStatus};
+use crate::geometry::dynamics::{AxisState, DiscreteSecondOrder};
+use crate::geometry::{BeamRay, GalvoCodes, MirrorAngles};
+use crate::station::{Condition, RangeNoise, StationConfig};
+
+/// Integration step of the galvo dynamics.
+const GALVO_STEP: Duration = Duration::from_micros(10);
+/// Exposure at which the renderer's reference level applies.
+const REFERENCE_EXPOSURE_MS: f64 = 4.0;
+
+/// Where the beam lands now, for ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamTruth {
+    pub beam_in_cam: BeamRay,
+    pub hit: Option<Hit>,
+    /// True optical path the rangefinder measures (inside the head + outside), mm.
+    pub optical_path_mm: Option<f64>,
+    /// The spot's true pixel, when the camera sees it.
+    pub spot_pixel: Option<Point2<f64>>,
+}
+
+/// The state of the simulated world.
+pub struct SimWorld {
+    pub config: StationConfig,
+    pub truth: TrueParameters,
+    pub plate: Plate,
+    pub torch: TorchModel,
+    trajectory: Trajectory,
+    pub condition: Condition,
+    renderer: Renderer,
+    clock: Duration,
+    frame_seq: u64,
+    pub exposure: Duration,
+    pub gain_db: f64,
+    galvo_cmd: GalvoCodes,
+    galvo_axes: [AxisState; 2],
+    galvo_disc: Option<DiscreteSecondOrder>,
+    range_rng: Pcg64,
+    /// A fixed torch pose instead of the trajectory (evaluation, datasets).
+    pub static_torch: Option<Isometry3<f64>>,
+    /// No torch in the scene at all.
+    pub torch_hidden: bool,
+    /// Forces the arc on or off regardless of the trajectory.
+    pub arc_forced: Option<bool>,
+    pub laser_on: bool,
+    pub noise: bool,
+    glints: Vec<(Point3<f64>, f64)>,
+}
+
+impl SimWorld {
+    /// Builds the world of a station configuration.
+    pub fn new(config: &StationConfig) -> Result<Self, String> {
+        let truth = TrueParameters::from_config(config);
+        let plate = Plate {
+            cam_from_plate: truth.cam_from_plate,
+            radius_mm: config.plate.radius_mm,
+            layout: config.plate.layout.build(),
+            rim_mm: 1.2,
+        };
+        let tags = [
+            dict_6x6_250(23).map_err(|e| format!("ArUco dictionary: {e}"))?,
+            dict_6x6_250(40).map_err(|e| format!("ArUco dictionary: {e}"))?,
+        ];
+        let torch = TorchModel::standard(tags, truth.tip_in_torch);
+        let seed = config.sim.seed;
+        let renderer = Renderer::new(truth.camera, &plate, seed);
+        let mut rng = Pcg64::seed_from_u64(seed ^ 0x676c_696e_7473);
+        let glints = (0..12)
+            .map(|_| {
+                let a = rng.random_range(0.0..std::f64::consts::TAU);
+                let r = plate.radius_mm * rng.random_range(0.1f64..0.95).sqrt();
+                let p = plate
+                    .cam_from_plate
+                    .transform_point(&Point3::new(r * a.cos(), r * a.sin(), 0.0));
+                (p, rng.random_range(0.0..std::f64::consts::TAU))
+            })
+            .collect();
+        let galvo_disc = truth.galvo_dynamics.discretize(GALVO_STEP).ok();
+        Ok(Self {
+            config: config.clone(),
+            plate,
+            torch,
+            trajectory: Trajectory::new(seed),
+            condition: config.sim.condition,
+            renderer,
+            clock: Duration::ZERO,
+            frame_seq: 0,
+            exposure: Duration::from_secs_f64(config.camera.exposure_ms / 1000.0),
+            gain_db: config.camera.gain_db,
+            galvo_cmd: GalvoCodes::CENTER,
+            galvo_axes: [
+                AxisState {
+                    position: 32768.0,
+                    velocity: 0.0,
+                },
+                AxisState {
+                    position: 32768.0,
+                    velocity: 0.0,
+                },
+            ],
+            galvo_disc,
+            range_rng: Pcg64::seed_from_u64(seed ^ 0x7261_6e67_65),
+            static_torch: None,
+            torch_hidden: false,
+            arc_forced: None,
+            laser_on: true,
+            noise: config.sim.noise,
+            glints,
+            truth,
+        })
+    }
+
+    pub fn clock(&self) -> Duration {
+        self.clock
+    }
+
+    pub fn frame_period(&self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.config.camera.fps)
+    }
+
+    /// Time of the next frame after the current clock.
+    pub fn next_frame_time(&self) -> Duration {
+        let period = self.frame_period().as_secs_f64();
+        let next = ((self.clock.as_secs_f64() / period).floor() + 1.0) * period;
+        Duration::from_secs_f64(next)
+    }
+
+    /// Advances the clock, integrating the galvo.
+    pub fn advance_to(&mut self, t: Duration) {
+        if t <= self.clock {
+            return;
+        }
+        if let Some(disc) = self.galvo_disc {
+            let steps = ((t - self.clock).as_nanos() / GALVO_STEP.as_nanos()).max(1);
+            let cmd = [f64::from(self.galvo_cmd.x), f64::from(self.galvo_cmd.y)];
+            for _ in 0..steps.min(1_000_000) {
+                for (axis, &c) in self.galvo_axes.iter_mut().zip(&cmd) {
+                    *axis = disc.advance(*axis, c);
+                }
+            }
+        }
+        self.clock = t;
+    }
+
+    pub fn command_galvo(&mut self, codes: GalvoCodes) {
+        self.galvo_cmd = codes;
+    }
+
+    pub fn galvo_state(&self) -> GalvoState {
+        let [x, y] = self.galvo_axes;
+        let settled = (x.position - f64::from(self.galvo_cmd.x)).abs() < 1.0
+            && (y.position - f64::from(self.galvo_cmd.y)).abs() < 1.0
+            && x.velocity.abs() < 1000.0
+            && y.velocity.abs() < 1000.0;
+        GalvoState {
+            commanded: self.galvo_cmd,
+            position_codes: [x.position, y.position],
+            settled,
+        }
+    }
+
+    /// The true mechanical angles now, limited by the mirror stops.
+    fn mirror_angles(&self) -> MirrorAngles {
+        let lim = self.truth.galvo_max_mechanical_rad;
+        let ang = |pos: f64, map: &crate::geometry::GalvoCodeMap| {
+            ((pos - map.zero_code) * map.rad_per_code).clamp(-lim, lim)
+        };
+        MirrorAngles {
+            x_rad: ang(self.galvo_axes[0].position, &self.truth.galvo.x_map),
+            y_rad: ang(self.galvo_axes[1].position, &self.truth.galvo.y_map),
+        }
+    }
+
+    /// The torch now.
+    pub fn torch_state(&self) -> Option<TorchState> {
+        if self.torch_hidden {
+            return None;
+        }
+        let mut s = match self.static_torch {
+            Some(pose) => TorchState {
+                cam_from_torch: pose,
+                arc_on: false,
+                hole_index: 0,
+            },
+            None => self.trajectory.state_at(self.clock, &self.torch, &self.plate),
+        };
+        if self.condition == Condition::Arc {
+            s.arc_on = true;
+        }
+        if let Some(a) = self.arc_forced {
+            s.arc_on = a;
+        }
+        Some(s)
+    }
+
+    fn scene_view(&self, pose: Option<Isometry3<f64>>) -> SceneView<'_> {
+        SceneView {
+            plate: &self.plate,
+            torch: &self.torch,
+            cam_from_torch: pose,
+        }
+    }
+
+    /// Where the beam is and what it hits, now.
+    pub fn beam_truth(&self) -> Option<BeamTruth> {
+        let beam = self.truth.galvo.beam_in_cam_for_angles(self.mirror_angles()).ok()?;
+        let pose = self.torch_state().map(|s| s.cam_from_torch);
+        let view = self.scene_view(pose);
+        let hit = view.intersect(&beam.origin, &beam.direction);
+        let optical_path_mm = hit.filter(|h| h.material != super::scene::Material::Hole).map(|h| beam.internal_path_mm + h.t);
+        let spot_pixel = hit
+            .filter(|h| h.material != super::scene::Material::Hole && self.laser_on)
+            .filter(|h| view.visible_from_camera(&h.point))
+            .and_then(|h| self.truth.camera.project(&h.point).ok())
+            .filter(|p| self.truth.camera.contains(p));
+        Some(BeamTruth {
+            beam_in_cam: beam,
+            hit,
+            optical_path_mm,
+            spot_pixel,
+        })
+    }
+
+    /// How the camera sees the spot of a beam.
+    pub fn spot_look_pub(&self, beam: &BeamTruth) -> Option<SpotLook> {
+        self.spot_look(beam)
+    }
+
+    fn spot_look(&self, beam: &BeamTruth) -> Option<SpotLook> {
+        let (hit, center) = (beam.hit?, beam.spot_pixel?);
+        let d = hit.t;
+        let cos = hit.normal.dot(&beam.beam_in_cam.direction).abs().max(0.05);
+        let waist_mm = 0.8 + 0.0006 * d;
+        let px_per_mm = self.truth.camera.fx / hit.point.z.max(1.0);
+        let core_sigma_px = (0.5 * waist_mm * px_per_mm).max(0.7);
+        let rho = hit.material.laser_reflectance();
+        let core_peak = (25.0 * rho / 0.45 * cos * (1200.0 / d).powi(2)) as f32;
+        Some(SpotLook {
+            center,
+            core_sigma_px,
+            halo_sigma_px: 2.2 + 1.2 * core_sigma_px,
+            core_peak,
+        })
+    }
+
+    /// Light sources and haze of the current condition.
+    fn condition_inputs(&self, torch: Option<&TorchState>, inputs: &mut FrameInputs) {
+        let t = self.clock.as_secs_f64();
+        let cam = &self.truth.camera;
+        let view = self.scene_view(torch.map(|s| s.cam_from_torch));
+        // Specular glints on the plate: tiny, white, flickering.
+        let count = if self.condition == Condition::Lab { 6 } else { 12 };
+        for (p, phase) in self.glints.iter().take(count) {
+            let s = (t * 2.3 + phase).sin().max(0.0).powi(6) as f32;
+            if s > 0.02
+                && view.visible_from_camera(p)
+                && let Ok(px) = cam.project(p)
+            {
+                inputs.blobs.push(Blob {
+                    center: px,
+                    sigma_px: 0.6,
+                    peak_rgb: [3.0 * s, 3.0 * s, 3.0 * s],
+                });
+            }
+        }
+        let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+        if self.condition == Condition::Flashlight {
+            let c = Point2::new(w / 2.0 + 0.3 * w * (0.31 * t).cos(), h / 2.0 + 0.3 * h * (0.43 * t).sin());
+            inputs.blobs.push(Blob {
+                center: c,
+                sigma_px: 40.0,
+                peak_rgb: [2.6, 2.5, 2.3],
+            });
+            inputs.blobs.push(Blob {
+                center: c,
+                sigma_px: 150.0,
+                peak_rgb: [0.35, 0.34, 0.32],
+            });
+            inputs.scene_light *= 1.15;
+        }
+        if let Some(s) = torch.filter(|s| s.arc_on) {
+            let tip = s.cam_from_torch.transform_point(&self.torch.tip);
+            if let Ok(p) = cam.project(&tip) {
+                let f = 0.85 + 0.3 * unit(mix64(self.config.sim.seed ^ self.frame_seq)) as f32;
+                inputs.blobs.push(Blob {
+                    center: p,
+                    sigma_px: 5.0,
+                    peak_rgb: [30.0 * f, 32.0 * f, 40.0 * f],
+                });
+                inputs.blobs.push(Blob {
+                    center: p,
+                    sigma_px: 45.0,
+                    peak_rgb: [1.1 * f, 1.15 * f, 1.3 * f],
+                });
+                inputs.blobs.push(Blob {
+                    center: p,
+                    sigma_px: 140.0,
+                    peak_rgb: [0.22 * f, 0.23 * f, 0.26 * f],
+                });
+                // Flare ghosts on the line through the image centre.
+                let c = Point2::new(w / 2.0, h / 2.0);
+                for (k, r, a) in [(0.5, 18.0, 0.10f32), (1.1, 30.0, 0.07), (1.6, 12.0, 0.12)] {
+                    inputs.blobs.push(Blob {
+                        center: c + (c - p) * k,
+                        sigma_px: r,
+                        peak_rgb: [a * 0.8 * f, a * f, a * 1.2 * f],
+                    });
+                }
+                inputs.scene_light *= 1.0 + 0.8 * f;
+            }
+        }
+        if self.condition == Condition::Fume {
+            let (cols, rows) = (33usize, 19usize);
+            let seed = self.config.sim.seed ^ 0x6675_6d65;
+            let transmission = (0..rows * cols)
+                .map(|i| {
+                    let (r, c) = ((i / cols) as f64, (i % cols) as f64);
+                    let n = value_noise(seed, c * 0.22 + 0.25 * t, r * 0.22 + 0.07 * t);
+                    (0.35 + 0.45 * n) as f32
+                })
+                .collect();
+            inputs.haze = Some(Haze {
+                cols,
+                rows,
+                transmission,
+                airlight: 0.42,
+            });
+        }
+    }
+
+    /// Advances to the next frame time and renders it.
+    pub fn render_next_frame(&mut self) -> Frame {
+        let t = self.next_frame_time();
+        self.advance_to(t);
+        self.frame_seq += 1;
+        let torch = self.torch_state();
+        let mut inputs = FrameInputs {
+            seq: self.frame_seq,
+            seed: self.config.sim.seed,
+            cam_from_torch: torch.map(|s| s.cam_from_torch),
+            scene_light: 1.0,
+            exposure_gain: (self.exposure.as_secs_f64() * 1000.0 / REFERENCE_EXPOSURE_MS) as f32,
+            gain: 10f32.powf(self.gain_db as f32 / 20.0),
+            noise: self.noise,
+            ..Default::default()
+        };
+        if let Some(beam) = self.beam_truth() {
+            inputs.spot = self.spot_look(&beam);
+        }
+        self.condition_inputs(torch.as_ref(), &mut inputs);
+        let mut image = Image::new(self.truth.camera.width, self.truth.camera.height);
+        let pose = inputs.cam_from_torch;
+        let view = SceneView {
+            plate: &self.plate,
+            torch: &self.torch,
+            cam_from_torch: pose,
+        };
+        self.renderer.render(&view, &inputs, self.config.sim.seed, &mut image);
+        Frame {
+            seq: self.frame_seq,
+            timestamp: self.clock,
+            image: std::sync::Arc::new(image),
+        }
+    }
+
+    /// One rangefinder measurement: takes `measure_ms` of world time and
+    /// measures along the beam as it is at the end of that time.
+    pub fn measure_range(&mut self) -> RangeReading {
+        let dt = Duration::from_secs_f64(self.config.rangefinder.measure_ms / 1000.0);
+        self.advance_to(self.clock + dt);
+        let timestamp = self.clock;
+        let none = |status| RangeReading {
+            distance_mm: None,
+            strength: 0,
+            status,
+            timestamp,
+        };
+        let Some(beam) = self.beam_truth() else {
+            return none(RangeStatus::NoTarget);
+        };
+        let (Some(hit), Some(path)) = (beam.hit, beam.optical_path_mm) else {
+            return none(RangeStatus::NoTarget);
+        };
+        let cos = hit.normal.dot(&beam.beam_in_cam.direction).abs();
+        let strength = (40_000.0 * hit.material.laser_reflectance() * cos * (1000.0 / path).powi(2)).min(65_535.0);
+        let noise = self.noise;
+        let rng = &mut self.range_rng;
+        if noise && rng.random::<f64>() < 0.01 {
+            return none(RangeStatus::NoTarget);
+        }
+        if strength < 250.0 {
+            return RangeReading {
+                strength: strength as u16,
+                ..none(RangeStatus::WeakSignal)
+            };
+        }
+        if strength >= 65_000.0 {
+            return RangeReading {
+                strength: 65_535,
+                ..none(RangeStatus::Saturated)
+            };
+        }
+        let mut reading = (path - self.truth.range_b_mm) / self.truth.range_k;
+        if noise {
+            let sigma = match self.config.rangefinder.noise {
+                RangeNoise::MmClass => 1.0 + 0.0005 * path,
+                RangeNoise::PaperLike => 0.005 * path,
+            } * (2000.0 / strength).sqrt().max(1.0);
+            let n: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+            reading += sigma * n;
+            if rng.random::<f64>() < 0.003 {
+                reading += rng.random_range(-300.0..300.0);
+            }
+        }
+        if !RANGE_WINDOW_MM.contains(&reading) {
+            return none(RangeStatus::OutOfWindow);
+        }
+        RangeReading {
+            distance_mm: Some(reading),
+            strength: strength as u16,
+            status: RangeStatus::Ok,
+            timestamp,
+        }
+    }
+
+    /// The true tip, camera frame.
+    pub fn tip_in_cam(&self) -> Option<Point3<f64>> {
+        self.torch_state()
+            .map(|s| s.cam_from_torch.transform_point(&self.torch.tip))
+    }
+
+    /// True position of a torch-frame point in the camera frame.
+    pub fn torch_point_in_cam(&self, p: &Point3<f64>) -> Option<Point3<f64>> {
+        self.torch_state().map(|s| s.cam_from_torch.transform_point(p))
+    }
+
+    /// A unit direction of the true camera ray through a pixel.
+    pub fn true_ray(&self, px: &Point2<f64>) -> Option<Vector3<f64>> {
+        self.truth.camera.pixel_to_ray(px).ok().map(|r| r.into_inner())
+    }
+}

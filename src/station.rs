@@ -1,0 +1,461 @@
+//! Station configuration (TOML in `calib/`) and the set of devices built
+//! from it. `calib/sim-station.toml` is the default: every device simulated.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::devices::{Camera, Galvo, Rangefinder};
+use crate::geometry::dynamics::SecondOrder;
+use crate::geometry::{CameraModel, GalvoCodeMap, GalvoGeometry, GalvoModel};
+use crate::layout::{Layout, generate};
+use crate::sim::{self, GroundTruth, SimControl};
+
+/// Schema version this build reads and writes.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// The default station file, relative to the project root.
+pub const DEFAULT_STATION: &str = "calib/sim-station.toml";
+
+/// A station configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: field `{field}`: {message}")]
+    Invalid {
+        path: PathBuf,
+        field: &'static str,
+        message: String,
+    },
+}
+
+/// Which implementation drives a device role.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeviceKind {
+    #[default]
+    Sim,
+}
+
+/// Which implementation drives each role.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct DevicesConfig {
+    pub camera: DeviceKind,
+    pub galvo: DeviceKind,
+    pub rangefinder: DeviceKind,
+}
+
+/// Nominal camera intrinsics and capture settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// k1 k2 p1 p2 k3
+    pub dist: [f64; 5],
+    pub exposure_ms: f64,
+    pub gain_db: f64,
+}
+
+impl CameraConfig {
+    pub fn model(&self) -> CameraModel {
+        CameraModel {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            dist: self.dist,
+            width: self.width,
+            height: self.height,
+        }
+    }
+}
+
+/// Nominal galvo mount, geometry, range and dynamics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GalvoConfig {
+    /// Position of the galvo frame's origin in the camera frame, mm.
+    pub translation_mm: [f64; 3],
+    /// Rotation of the galvo frame, roll-pitch-yaw about x, y, z, degrees.
+    pub rotation_deg: [f64; 3],
+    pub mirror_separation_mm: f64,
+    pub max_mechanical_deg: f64,
+    pub tau_us: f64,
+    pub zeta: f64,
+}
+
+impl GalvoConfig {
+    pub fn cam_from_galvo(&self) -> Isometry3<f64> {
+        let [r, p, y] = self.rotation_deg.map(f64::to_radians);
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation_mm)),
+            UnitQuaternion::from_euler_angles(r, p, y),
+        )
+    }
+
+    pub fn model(&self) -> GalvoModel {
+        let map = GalvoCodeMap::symmetric(self.max_mechanical_deg.to_radians());
+        GalvoModel {
+            cam_from_galvo: self.cam_from_galvo(),
+            geometry: GalvoGeometry {
+                mirror_separation_mm: self.mirror_separation_mm,
+                axis_skew_rad: 0.0,
+            },
+            x_map: map,
+            y_map: map,
+        }
+    }
+
+    pub fn dynamics(&self) -> SecondOrder {
+        SecondOrder {
+            gain: 1.0,
+            tau_s: self.tau_us * 1e-6,
+            zeta: self.zeta,
+        }
+    }
+}
+
+/// Rangefinder noise profile of the simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RangeNoise {
+    /// σ = 1 mm + 0.05 % of range (phase-shift modules).
+    #[default]
+    MmClass,
+    /// σ ≈ 0.5 % of range (the paper, §3.2).
+    PaperLike,
+}
+
+/// Nominal rangefinder calibration and behaviour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangefinderConfig {
+    /// Calibration `D_true = k·D_meas + b`.
+    pub k: f64,
+    pub b_mm: f64,
+    pub noise: RangeNoise,
+    /// Time one measurement takes, ms.
+    pub measure_ms: f64,
+}
+
+/// Nominal torch tool calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TorchConfig {
+    /// Nozzle tip in the torch frame, mm.
+    pub nozzle_offset_mm: [f64; 3],
+}
+
+/// The layout on the plate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum LayoutConfig {
+    Rings {
+        rings: usize,
+        pitch_mm: f64,
+        diameter_mm: f64,
+    },
+    Square {
+        radius_mm: f64,
+        pitch_mm: f64,
+        diameter_mm: f64,
+    },
+    Triangular {
+        radius_mm: f64,
+        pitch_mm: f64,
+        diameter_mm: f64,
+    },
+}
+
+impl LayoutConfig {
+    pub fn build(&self) -> Layout {
+        match *self {
+            LayoutConfig::Rings {
+                rings,
+                pitch_mm,
+                diameter_mm,
+            } => generate::circular_rings(rings, pitch_mm, diameter_mm),
+            LayoutConfig::Square {
+                radius_mm,
+                pitch_mm,
+                diameter_mm,
+            } => generate::square_pitch(radius_mm, pitch_mm, diameter_mm),
+            LayoutConfig::Triangular {
+                radius_mm,
+                pitch_mm,
+                diameter_mm,
+            } => generate::triangular_pitch(radius_mm, pitch_mm, diameter_mm),
+        }
+    }
+}
+
+/// Nominal plate (tube sheet) pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlateConfig {
+    /// Distance of the plate centre along the optical axis, mm.
+    pub distance_mm: f64,
+    /// Lateral offset of the plate centre (x, y), mm.
+    pub offset_mm: [f64; 2],
+    /// Tilt about the camera x and y axes, degrees.
+    pub tilt_deg: [f64; 2],
+    /// Radius of the plate disc, mm.
+    pub radius_mm: f64,
+    pub layout: LayoutConfig,
+}
+
+impl PlateConfig {
+    /// Pose of the plate frame W in the camera frame; W's z (the plate
+    /// normal) points back towards the camera.
+    pub fn cam_from_plate(&self) -> Isometry3<f64> {
+        let [tx, ty] = self.tilt_deg.map(f64::to_radians);
+        // Start facing the camera: W z = −C z, W x = C x, W y = −C y.
+        let facing = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+        let tilt = UnitQuaternion::from_euler_angles(tx, ty, 0.0);
+        Isometry3::from_parts(
+            Translation3::new(self.offset_mm[0], self.offset_mm[1], self.distance_mm),
+            tilt * facing,
+        )
+    }
+}
+
+/// Scene conditions of the simulator (DESIGN §1, issue 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Condition {
+    /// Even lab lighting.
+    #[default]
+    Lab,
+    /// The paper's lab glare: a wandering flashlight bloom.
+    Flashlight,
+    /// A welding arc burning at the tip: bloom, luminance jump, flare.
+    Arc,
+    /// Welding fume: drifting haze that lowers contrast.
+    Fume,
+}
+
+impl Condition {
+    pub const ALL: [Condition; 4] = [Condition::Lab, Condition::Flashlight, Condition::Arc, Condition::Fume];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Lab => "lab",
+            Condition::Flashlight => "flashlight",
+            Condition::Arc => "arc",
+            Condition::Fume => "fume",
+        }
+    }
+
+    /// Parses a condition name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == s)
+    }
+}
+
+/// Simulator settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    pub seed: u64,
+    pub condition: Condition,
+    /// Pace frames at the camera rate (the GUI); off for tests and benchmarks.
+    pub realtime: bool,
+    /// How far the hidden truth departs from the nominal values (1 = realistic, 0 = none).
+    pub truth_scale: f64,
+    /// Sensor noise on (shot, read, range noise).
+    pub noise: bool,
+}
+
+/// A whole station file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StationConfig {
+    pub schema_version: u32,
+    pub name: String,
+    #[serde(default)]
+    pub devices: DevicesConfig,
+    pub camera: CameraConfig,
+    pub galvo: GalvoConfig,
+    pub rangefinder: RangefinderConfig,
+    pub torch: TorchConfig,
+    pub plate: PlateConfig,
+    pub sim: SimConfig,
+}
+
+impl StationConfig {
+    /// The built-in default simulated station (same as `calib/sim-station.toml`).
+    pub fn default_sim() -> Result<Self, ConfigError> {
+        // The shipped file is embedded so the default works from any folder.
+        Self::parse(include_str!("../calib/sim-station.toml"), Path::new(DEFAULT_STATION))
+    }
+
+    /// Reads and checks a station file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and checks station TOML; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: StationConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let invalid = |field: &'static str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field,
+            message,
+        };
+        if self.schema_version != SCHEMA_VERSION {
+            return Err(invalid(
+                "schema_version",
+                format!("expected {SCHEMA_VERSION}, found {}", self.schema_version),
+            ));
+        }
+        let c = &self.camera;
+        if c.width < 64 || c.height < 64 || c.width > 8192 || c.height > 8192 {
+            return Err(invalid("camera.width", format!("image size {}×{} is not 64–8192 px", c.width, c.height)));
+        }
+        if !(c.fps > 0.0 && c.fps <= 1000.0) {
+            return Err(invalid("camera.fps", format!("expected 0–1000, found {}", c.fps)));
+        }
+        if let Err(e) = c.model().validate() {
+            return Err(invalid("camera.fx", e.to_string()));
+        }
+        if !(c.exposure_ms > 0.0 && c.exposure_ms < 1000.0 / c.fps) {
+            return Err(invalid("camera.exposure_ms", format!("expected 0 < exposure < frame period, found {}", c.exposure_ms)));
+        }
+        let g = &self.galvo;
+        if !(g.max_mechanical_deg > 0.0 && g.max_mechanical_deg < 40.0) {
+            return Err(invalid("galvo.max_mechanical_deg", format!("expected 0–40, found {}", g.max_mechanical_deg)));
+        }
+        if !(g.tau_us > 0.0 && g.zeta > 0.0) {
+            return Err(invalid("galvo.tau_us", "time constant and damping must be positive".into()));
+        }
+        if !(g.mirror_separation_mm >= 0.0 && g.mirror_separation_mm < 100.0) {
+            return Err(invalid("galvo.mirror_separation_mm", format!("expected 0–100, found {}", g.mirror_separation_mm)));
+        }
+        let r = &self.rangefinder;
+        if !(r.k > 0.5 && r.k < 2.0 && r.b_mm.is_finite()) {
+            return Err(invalid("rangefinder.k", format!("expected 0.5 < k < 2, found {}", r.k)));
+        }
+        if !(r.measure_ms > 0.0 && r.measure_ms < 1000.0) {
+            return Err(invalid("rangefinder.measure_ms", format!("expected 0–1000, found {}", r.measure_ms)));
+        }
+        let p = &self.plate;
+        if !(p.distance_mm >= 300.0 && p.distance_mm <= 5000.0) {
+            return Err(invalid("plate.distance_mm", format!("expected 300–5000, found {}", p.distance_mm)));
+        }
+        if !(p.radius_mm > 10.0) {
+            return Err(invalid("plate.radius_mm", format!("expected > 10, found {}", p.radius_mm)));
+        }
+        if p.layout.build().holes.is_empty() {
+            return Err(invalid("plate.layout", "the layout has no holes".into()));
+        }
+        if !(self.sim.truth_scale >= 0.0 && self.sim.truth_scale <= 10.0) {
+            return Err(invalid("sim.truth_scale", format!("expected 0–10, found {}", self.sim.truth_scale)));
+        }
+        Ok(())
+    }
+
+    /// Nominal tip in the torch frame.
+    pub fn nozzle_offset(&self) -> Point3<f64> {
+        Point3::from(Vector3::from(self.torch.nozzle_offset_mm))
+    }
+}
+
+/// The devices of one station.
+pub struct Station {
+    pub config: StationConfig,
+    pub camera: Box<dyn Camera>,
+    pub galvo: Box<dyn Galvo>,
+    pub rangefinder: Box<dyn Rangefinder>,
+}
+
+/// An opened station: its devices and, for a simulated one, the
+/// ground-truth and scenario handles (never given to the engine).
+pub struct OpenedStation {
+    pub station: Station,
+    pub truth: Option<GroundTruth>,
+    pub control: Option<SimControl>,
+}
+
+/// Builds the station's devices.
+pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
+    match (config.devices.camera, config.devices.galvo, config.devices.rangefinder) {
+        (DeviceKind::Sim, DeviceKind::Sim, DeviceKind::Sim) => {
+            let rig = sim::SimRig::new(&config)?;
+            let truth = rig.ground_truth();
+            let control = rig.control();
+            let (camera, galvo, rangefinder) = rig.into_devices();
+            Ok(OpenedStation {
+                station: Station {
+                    config,
+                    camera: Box::new(camera),
+                    galvo: Box::new(galvo),
+                    rangefinder: Box::new(rangefinder),
+                },
+                truth: Some(truth),
+                control: Some(control),
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_station_parses_and_validates() {
+        let c = StationConfig::default_sim().unwrap();
+        assert_eq!(c.camera.width, 1280);
+        assert_eq!(c.sim.condition, Condition::Lab);
+        assert!(c.plate.layout.build().holes.len() > 50);
+    }
+
+    #[test]
+    fn bad_station_files_name_the_file_and_field() {
+        let good = include_str!("../calib/sim-station.toml");
+        let p = Path::new("calib/broken.toml");
+        let e = StationConfig::parse(&good.replace("fps = 30.0", "fps = -3.0"), p).unwrap_err();
+        assert_eq!(e.to_string(), "calib/broken.toml: field `camera.fps`: expected 0–1000, found -3");
+        let e = StationConfig::parse(&good.replace("schema_version = 1", "schema_version = 7"), p).unwrap_err();
+        assert!(e.to_string().contains("`schema_version`: expected 1, found 7"), "{e}");
+        let e = StationConfig::parse(&good.replace("fx = ", "fxx = "), p).unwrap_err();
+        assert!(e.to_string().starts_with("calib/broken.toml: "), "{e}");
+        assert!(e.to_string().contains("fxx"), "{e}");
+        let e = StationConfig::load(Path::new("/nonexistent/station.toml")).unwrap_err();
+        assert!(e.to_string().contains("cannot read /nonexistent/station.toml"), "{e}");
+    }
+
+    #[test]
+    fn plate_normal_faces_the_camera() {
+        let c = StationConfig::default_sim().unwrap();
+        let pose = c.plate.cam_from_plate();
+        let n = pose.rotation * Vector3::z();
+        assert!(n.z < -0.9, "{n:?}");
+    }
+}
