@@ -25,7 +25,11 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Open the operator window (the default).
-    Gui,
+    Gui {
+        /// Station file (default: the built-in simulated station).
+        #[arg(long)]
+        station: Option<PathBuf>,
+    },
     /// Print what this build and machine provide (OpenCV, ONNX Runtime).
     Info {
         /// Print JSON instead of text.
@@ -105,8 +109,10 @@ fn init_tracing() {
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command.unwrap_or(Command::Gui) {
-        Command::Gui => ui::run_native(StationInfo::probe()),
+    match cli.command.unwrap_or(Command::Gui { station: None }) {
+        Command::Gui { station } => {
+            ui::run_native(StationInfo::probe(), station_config(station.as_deref())?)
+        }
         Command::Info { json } => {
             let info = StationInfo::probe();
             if json {
@@ -118,7 +124,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Bench { json, runs, station } => {
+        Command::Bench {
+            json,
+            runs,
+            station,
+        } => {
             let report = crate::eval::bench::run(station_config(station.as_deref())?, runs.max(50))
                 .map_err(anyhow::Error::msg)?;
             if json {
@@ -126,7 +136,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 println!("{}", report.machine);
                 for (k, v) in &report.details {
-                    println!("{k:24} median {:8.2} ms  p90 {:8.2} ms  ({} runs)", v.median_ms, v.p90_ms, v.runs);
+                    println!(
+                        "{k:24} median {:8.2} ms  p90 {:8.2} ms  ({} runs)",
+                        v.median_ms, v.p90_ms, v.runs
+                    );
                 }
             }
             Ok(())
@@ -149,8 +162,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             station,
         } => {
             let mut config = station_config(station.as_deref())?;
-            config.sim.condition = Condition::parse(&condition)
-                .with_context(|| format!("--condition: expected lab, flashlight, arc or fume, found {condition:?}"))?;
+            config.sim.condition = Condition::parse(&condition).with_context(|| {
+                format!("--condition: expected lab, flashlight, arc or fume, found {condition:?}")
+            })?;
             config.sim.realtime = false;
             let mut world = crate::sim::SimWorld::new(&config).map_err(anyhow::Error::msg)?;
             if !(0.0..=3600.0).contains(&time) {

@@ -4,6 +4,7 @@
 
 pub mod cli;
 pub mod devices;
+pub mod engine;
 pub mod eval;
 pub mod geometry;
 pub mod layout;

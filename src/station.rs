@@ -249,7 +249,12 @@ pub enum Condition {
 }
 
 impl Condition {
-    pub const ALL: [Condition; 4] = [Condition::Lab, Condition::Flashlight, Condition::Arc, Condition::Fume];
+    pub const ALL: [Condition; 4] = [
+        Condition::Lab,
+        Condition::Flashlight,
+        Condition::Arc,
+        Condition::Fume,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -300,7 +305,10 @@ impl StationConfig {
     /// The built-in default simulated station (same as `calib/sim-station.toml`).
     pub fn default_sim() -> Result<Self, ConfigError> {
         // The shipped file is embedded so the default works from any folder.
-        Self::parse(include_str!("../calib/sim-station.toml"), Path::new(DEFAULT_STATION))
+        Self::parse(
+            include_str!("../calib/sim-station.toml"),
+            Path::new(DEFAULT_STATION),
+        )
     }
 
     /// Reads and checks a station file.
@@ -336,46 +344,82 @@ impl StationConfig {
         }
         let c = &self.camera;
         if c.width < 64 || c.height < 64 || c.width > 8192 || c.height > 8192 {
-            return Err(invalid("camera.width", format!("image size {}×{} is not 64–8192 px", c.width, c.height)));
+            return Err(invalid(
+                "camera.width",
+                format!("image size {}×{} is not 64–8192 px", c.width, c.height),
+            ));
         }
         if !(c.fps > 0.0 && c.fps <= 1000.0) {
-            return Err(invalid("camera.fps", format!("expected 0–1000, found {}", c.fps)));
+            return Err(invalid(
+                "camera.fps",
+                format!("expected 0–1000, found {}", c.fps),
+            ));
         }
         if let Err(e) = c.model().validate() {
             return Err(invalid("camera.fx", e.to_string()));
         }
         if !(c.exposure_ms > 0.0 && c.exposure_ms < 1000.0 / c.fps) {
-            return Err(invalid("camera.exposure_ms", format!("expected 0 < exposure < frame period, found {}", c.exposure_ms)));
+            return Err(invalid(
+                "camera.exposure_ms",
+                format!(
+                    "expected 0 < exposure < frame period, found {}",
+                    c.exposure_ms
+                ),
+            ));
         }
         let g = &self.galvo;
         if !(g.max_mechanical_deg > 0.0 && g.max_mechanical_deg < 40.0) {
-            return Err(invalid("galvo.max_mechanical_deg", format!("expected 0–40, found {}", g.max_mechanical_deg)));
+            return Err(invalid(
+                "galvo.max_mechanical_deg",
+                format!("expected 0–40, found {}", g.max_mechanical_deg),
+            ));
         }
         if !(g.tau_us > 0.0 && g.zeta > 0.0) {
-            return Err(invalid("galvo.tau_us", "time constant and damping must be positive".into()));
+            return Err(invalid(
+                "galvo.tau_us",
+                "time constant and damping must be positive".into(),
+            ));
         }
         if !(g.mirror_separation_mm >= 0.0 && g.mirror_separation_mm < 100.0) {
-            return Err(invalid("galvo.mirror_separation_mm", format!("expected 0–100, found {}", g.mirror_separation_mm)));
+            return Err(invalid(
+                "galvo.mirror_separation_mm",
+                format!("expected 0–100, found {}", g.mirror_separation_mm),
+            ));
         }
         let r = &self.rangefinder;
         if !(r.k > 0.5 && r.k < 2.0 && r.b_mm.is_finite()) {
-            return Err(invalid("rangefinder.k", format!("expected 0.5 < k < 2, found {}", r.k)));
+            return Err(invalid(
+                "rangefinder.k",
+                format!("expected 0.5 < k < 2, found {}", r.k),
+            ));
         }
         if !(r.measure_ms > 0.0 && r.measure_ms < 1000.0) {
-            return Err(invalid("rangefinder.measure_ms", format!("expected 0–1000, found {}", r.measure_ms)));
+            return Err(invalid(
+                "rangefinder.measure_ms",
+                format!("expected 0–1000, found {}", r.measure_ms),
+            ));
         }
         let p = &self.plate;
         if !(p.distance_mm >= 300.0 && p.distance_mm <= 5000.0) {
-            return Err(invalid("plate.distance_mm", format!("expected 300–5000, found {}", p.distance_mm)));
+            return Err(invalid(
+                "plate.distance_mm",
+                format!("expected 300–5000, found {}", p.distance_mm),
+            ));
         }
-        if !(p.radius_mm > 10.0) {
-            return Err(invalid("plate.radius_mm", format!("expected > 10, found {}", p.radius_mm)));
+        if p.radius_mm.is_nan() || p.radius_mm <= 10.0 {
+            return Err(invalid(
+                "plate.radius_mm",
+                format!("expected > 10, found {}", p.radius_mm),
+            ));
         }
         if p.layout.build().holes.is_empty() {
             return Err(invalid("plate.layout", "the layout has no holes".into()));
         }
         if !(self.sim.truth_scale >= 0.0 && self.sim.truth_scale <= 10.0) {
-            return Err(invalid("sim.truth_scale", format!("expected 0–10, found {}", self.sim.truth_scale)));
+            return Err(invalid(
+                "sim.truth_scale",
+                format!("expected 0–10, found {}", self.sim.truth_scale),
+            ));
         }
         Ok(())
     }
@@ -404,7 +448,11 @@ pub struct OpenedStation {
 
 /// Builds the station's devices.
 pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
-    match (config.devices.camera, config.devices.galvo, config.devices.rangefinder) {
+    match (
+        config.devices.camera,
+        config.devices.galvo,
+        config.devices.rangefinder,
+    ) {
         (DeviceKind::Sim, DeviceKind::Sim, DeviceKind::Sim) => {
             let rig = sim::SimRig::new(&config)?;
             let truth = rig.ground_truth();
@@ -441,14 +489,26 @@ mod tests {
         let good = include_str!("../calib/sim-station.toml");
         let p = Path::new("calib/broken.toml");
         let e = StationConfig::parse(&good.replace("fps = 30.0", "fps = -3.0"), p).unwrap_err();
-        assert_eq!(e.to_string(), "calib/broken.toml: field `camera.fps`: expected 0–1000, found -3");
-        let e = StationConfig::parse(&good.replace("schema_version = 1", "schema_version = 7"), p).unwrap_err();
-        assert!(e.to_string().contains("`schema_version`: expected 1, found 7"), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "calib/broken.toml: field `camera.fps`: expected 0–1000, found -3"
+        );
+        let e = StationConfig::parse(&good.replace("schema_version = 1", "schema_version = 7"), p)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`schema_version`: expected 1, found 7"),
+            "{e}"
+        );
         let e = StationConfig::parse(&good.replace("fx = ", "fxx = "), p).unwrap_err();
         assert!(e.to_string().starts_with("calib/broken.toml: "), "{e}");
         assert!(e.to_string().contains("fxx"), "{e}");
         let e = StationConfig::load(Path::new("/nonexistent/station.toml")).unwrap_err();
-        assert!(e.to_string().contains("cannot read /nonexistent/station.toml"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("cannot read /nonexistent/station.toml"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -30,3 +30,64 @@ fn without_a_station_the_window_says_so() {
     harness.run();
     harness.get_by_label("Station: none configured");
 }
+
+fn sim_engine() -> ylgs::engine::EngineHandle {
+    let mut c = ylgs::station::StationConfig::default_sim().unwrap();
+    c.sim.realtime = false;
+    let opened = ylgs::station::open(c).unwrap();
+    ylgs::engine::start(opened.station, Box::new(|| {})).unwrap()
+}
+
+fn wait_for_snapshot(e: &ylgs::engine::EngineHandle) {
+    for _ in 0..500 {
+        if e.latest().is_some() {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("no snapshot from the engine");
+}
+
+#[test]
+fn live_station_shows_its_devices() {
+    let engine = sim_engine();
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    let mut harness = Harness::builder()
+        .with_size(egui::vec2(1400.0, 860.0))
+        .build_ui(|ui| app.show(ui));
+    harness.run();
+    harness.get_by_label("simulated station");
+    harness.get_by_label("Galvo");
+    harness.get_by_label("Range");
+}
+
+#[test]
+fn clicking_the_live_view_steers_the_galvo() {
+    let engine = sim_engine();
+    wait_for_snapshot(&engine);
+    let before = engine.latest().unwrap().galvo.unwrap().commanded;
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    {
+        let mut harness = Harness::builder()
+            .with_size(egui::vec2(1400.0, 860.0))
+            .build_ui(|ui| app.show(ui));
+        harness.run();
+        // The picture centre lies left of the galvo (mounted 85 mm to the right).
+        harness.get_by_role(egui::accesskit::Role::Image).click();
+        harness.run();
+    }
+    let engine = app.into_engine().unwrap();
+    for _ in 0..200 {
+        let now = engine.latest().unwrap().galvo.unwrap().commanded;
+        if now != before {
+            assert!(
+                now.x < before.x,
+                "aimed left of centre: {now:?} vs {before:?}"
+            );
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("the galvo command never changed");
+}

@@ -47,7 +47,11 @@ pub fn time_stage(warmup: usize, runs: usize, mut f: impl FnMut()) -> StageTimin
 
 fn machine() -> String {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{} {}, {cores} threads", std::env::consts::OS, std::env::consts::ARCH)
+    format!(
+        "{} {}, {cores} threads",
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    )
 }
 
 /// Runs every stage on the simulated station.
@@ -76,7 +80,10 @@ pub fn run(mut config: StationConfig, runs: usize) -> Result<BenchReport, String
         details.insert(name, timing);
     }
     Ok(BenchReport {
-        stages: details.iter().map(|(k, v)| (k.clone(), v.median_ms)).collect(),
+        stages: details
+            .iter()
+            .map(|(k, v)| (k.clone(), v.median_ms))
+            .collect(),
         details,
         machine: machine(),
     })

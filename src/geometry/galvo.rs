@@ -267,10 +267,19 @@ mod tests {
     #[test]
     fn model_codes_aim_through_a_camera_point_despite_skew_and_mount() {
         let model = GalvoModel {
-            cam_from_galvo: Isometry3::new(Vector3::new(80.0, 40.0, 10.0), Vector3::new(0.01, -0.02, 0.005)),
-            geometry: GalvoGeometry { mirror_separation_mm: 11.0, axis_skew_rad: 0.004 },
+            cam_from_galvo: Isometry3::new(
+                Vector3::new(80.0, 40.0, 10.0),
+                Vector3::new(0.01, -0.02, 0.005),
+            ),
+            geometry: GalvoGeometry {
+                mirror_separation_mm: 11.0,
+                axis_skew_rad: 0.004,
+            },
             x_map: GalvoCodeMap::symmetric(0.22),
-            y_map: GalvoCodeMap { zero_code: 32800.0, rad_per_code: 0.22 / 32768.0 * 1.01 },
+            y_map: GalvoCodeMap {
+                zero_code: 32800.0,
+                rad_per_code: 0.22 / 32768.0 * 1.01,
+            },
         };
         let target = Point3::new(-150.0, 90.0, 1200.0);
         let codes = model.codes_for_target_in_cam(&target).unwrap();

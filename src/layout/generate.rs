@@ -42,13 +42,21 @@ pub fn triangular_pitch(radius_mm: f64, pitch_mm: f64, diameter_mm: f64) -> Layo
 }
 
 fn grid(radius_mm: f64, pitch_mm: f64, diameter_mm: f64, triangular: bool) -> Layout {
-    let row_pitch = if triangular { pitch_mm * 3f64.sqrt() / 2.0 } else { pitch_mm };
+    let row_pitch = if triangular {
+        pitch_mm * 3f64.sqrt() / 2.0
+    } else {
+        pitch_mm
+    };
     let limit = radius_mm - diameter_mm / 2.0;
     let rows = (limit / row_pitch).floor() as i64;
     let cols = (limit / pitch_mm).ceil() as i64 + 1;
     let mut holes = Vec::new();
     for r in -rows..=rows {
-        let shift = if triangular && r.rem_euclid(2) == 1 { pitch_mm / 2.0 } else { 0.0 };
+        let shift = if triangular && r.rem_euclid(2) == 1 {
+            pitch_mm / 2.0
+        } else {
+            0.0
+        };
         for c in -cols..=cols {
             let (x, y) = (c as f64 * pitch_mm + shift, r as f64 * row_pitch);
             if x.hypot(y) <= limit {
@@ -79,7 +87,10 @@ mod tests {
 
     #[test]
     fn pitch_grids_keep_their_pitch_and_circle() {
-        for l in [square_pitch(200.0, 25.0, 19.0), triangular_pitch(200.0, 25.0, 19.0)] {
+        for l in [
+            square_pitch(200.0, 25.0, 19.0),
+            triangular_pitch(200.0, 25.0, 19.0),
+        ] {
             assert!(l.holes.len() > 150, "{}", l.holes.len());
             for h in &l.holes {
                 assert!(h.x_mm.hypot(h.y_mm) <= 200.0 - 9.5 + 1e-9);

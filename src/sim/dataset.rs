@@ -62,7 +62,11 @@ pub fn label_line(center: Point2<f64>, side_px: f64, crop: u32) -> String {
     )
 }
 
-fn random_world(base: &StationConfig, rng: &mut Pcg64, seed: u64) -> Result<SimWorld, DatasetError> {
+fn random_world(
+    base: &StationConfig,
+    rng: &mut Pcg64,
+    seed: u64,
+) -> Result<SimWorld, DatasetError> {
     let mut c = base.clone();
     c.sim.seed = seed;
     c.sim.realtime = false;
@@ -74,17 +78,29 @@ fn random_world(base: &StationConfig, rng: &mut Pcg64, seed: u64) -> Result<SimW
 }
 
 /// Renders `n` images into `out`.
-pub fn write(out: &Path, n: usize, seed: u64, size: u32, val_fraction: f64) -> Result<DatasetSummary, DatasetError> {
+pub fn write(
+    out: &Path,
+    n: usize,
+    seed: u64,
+    size: u32,
+    val_fraction: f64,
+) -> Result<DatasetSummary, DatasetError> {
     let base = StationConfig::default_sim().map_err(|e| DatasetError::Sim(e.to_string()))?;
     if n == 0 {
-        return Err(DatasetError::Argument("--n: expected at least 1 image".into()));
+        return Err(DatasetError::Argument(
+            "--n: expected at least 1 image".into(),
+        ));
     }
     let max = base.camera.width.min(base.camera.height);
     if !(32..=max).contains(&size) {
-        return Err(DatasetError::Argument(format!("--size: expected 32–{max} px, found {size}")));
+        return Err(DatasetError::Argument(format!(
+            "--size: expected 32–{max} px, found {size}"
+        )));
     }
     if !(0.0..1.0).contains(&val_fraction) {
-        return Err(DatasetError::Argument(format!("--val-fraction: expected 0 ≤ f < 1, found {val_fraction}")));
+        return Err(DatasetError::Argument(format!(
+            "--val-fraction: expected 0 ≤ f < 1, found {val_fraction}"
+        )));
     }
     for split in ["train", "val"] {
         for kind in ["images", "labels"] {
@@ -98,7 +114,11 @@ pub fn write(out: &Path, n: usize, seed: u64, size: u32, val_fraction: f64) -> R
     let mut with_spot = 0;
     for i in 0..n {
         if i % IMAGES_PER_WORLD == 0 {
-            world = Some(random_world(&base, &mut rng, seed.wrapping_mul(1_000_003).wrapping_add(i as u64))?);
+            world = Some(random_world(
+                &base,
+                &mut rng,
+                seed.wrapping_mul(1_000_003).wrapping_add(i as u64),
+            )?);
         }
         let Some(w) = world.as_mut() else {
             return Err(DatasetError::Sim("no world".into()));
@@ -133,33 +153,56 @@ pub fn write(out: &Path, n: usize, seed: u64, size: u32, val_fraction: f64) -> R
 }
 
 /// One random sample: a crop of a rendered frame and its label (if a spot shows).
-fn render_sample(w: &mut SimWorld, rng: &mut Pcg64, size: u32) -> (crate::devices::Image, Option<String>) {
+fn render_sample(
+    w: &mut SimWorld,
+    rng: &mut Pcg64,
+    size: u32,
+) -> (crate::devices::Image, Option<String>) {
     w.condition = Condition::ALL[rng.random_range(0..4)];
     w.arc_forced = (rng.random::<f64>() < 0.25).then_some(true);
     w.exposure = std::time::Duration::from_secs_f64(rng.random_range(0.0015..0.007));
-    w.gain_db = if rng.random::<f64>() < 0.3 { rng.random_range(0.0..9.0) } else { 0.0 };
+    w.gain_db = if rng.random::<f64>() < 0.3 {
+        rng.random_range(0.0..9.0)
+    } else {
+        0.0
+    };
     let t = w.clock() + std::time::Duration::from_secs_f64(rng.random_range(0.1..3.0));
     w.advance_to(t);
     // Torch at a random hole with a random attitude, sometimes absent.
     w.torch_hidden = rng.random::<f64>() < 0.1;
     let holes = &w.plate.layout.holes;
     let h = &holes[rng.random_range(0..holes.len())];
-    let tip = w
-        .plate
-        .cam_from_plate
-        .transform_point(&Point3::new(h.x_mm, h.y_mm, rng.random_range(2.0..40.0)));
-    let rpy = [rng.random_range(-0.2..0.2), rng.random_range(-0.25..0.25), rng.random_range(-0.3..0.3)];
-    w.static_torch = Some(super::trajectory::pose_for_tip(&w.torch, &w.plate, &tip, rpy));
+    let tip = w.plate.cam_from_plate.transform_point(&Point3::new(
+        h.x_mm,
+        h.y_mm,
+        rng.random_range(2.0..40.0),
+    ));
+    let rpy = [
+        rng.random_range(-0.2..0.2),
+        rng.random_range(-0.25..0.25),
+        rng.random_range(-0.3..0.3),
+    ];
+    w.static_torch = Some(super::trajectory::pose_for_tip(
+        &w.torch, &w.plate, &tip, rpy,
+    ));
     // Beam target: torch face, plate, or nothing.
     let r: f64 = rng.random();
     w.laser_on = r > 0.12;
     let target = if r < 0.55 && !w.torch_hidden {
-        let p = Point3::new(rng.random_range(-60.0..60.0), rng.random_range(-36.0..36.0), 0.0);
+        let p = Point3::new(
+            rng.random_range(-60.0..60.0),
+            rng.random_range(-36.0..36.0),
+            0.0,
+        );
         w.torch_point_in_cam(&p)
     } else {
         let a = rng.random_range(0.0..std::f64::consts::TAU);
         let rad = w.plate.radius_mm * rng.random::<f64>().sqrt() * 1.1;
-        Some(w.plate.cam_from_plate.transform_point(&Point3::new(rad * a.cos(), rad * a.sin(), 0.0)))
+        Some(w.plate.cam_from_plate.transform_point(&Point3::new(
+            rad * a.cos(),
+            rad * a.sin(),
+            0.0,
+        )))
     };
     if let Some(codes) = target.and_then(|p| w.truth.galvo.codes_for_target_in_cam(&p).ok()) {
         w.command_galvo(codes);
@@ -178,21 +221,32 @@ fn render_sample(w: &mut SimWorld, rng: &mut Pcg64, size: u32) -> (crate::device
             let hi_x = (l.center.x - margin).min(f64::from(iw - size));
             let lo_y = (l.center.y + margin - f64::from(size)).max(0.0);
             let hi_y = (l.center.y - margin).min(f64::from(ih - size));
-            let pick = |lo: f64, hi: f64, rng: &mut Pcg64| if hi > lo { rng.random_range(lo..hi) } else { lo.max(0.0) };
+            let pick = |lo: f64, hi: f64, rng: &mut Pcg64| {
+                if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo.max(0.0)
+                }
+            };
             (pick(lo_x, hi_x, rng) as u32, pick(lo_y, hi_y, rng) as u32)
         }
-        _ => (rng.random_range(0..=iw - size), rng.random_range(0..=ih - size)),
+        _ => (
+            rng.random_range(0..=iw - size),
+            rng.random_range(0..=ih - size),
+        ),
     };
     let mut crop = crate::devices::Image::new(size, size);
     for y in 0..size {
         let src = ((y0 + y) * iw + x0) as usize * 3;
         let dst = (y * size) as usize * 3;
-        crop.data[dst..dst + size as usize * 3].copy_from_slice(&img.data[src..src + size as usize * 3]);
+        crop.data[dst..dst + size as usize * 3]
+            .copy_from_slice(&img.data[src..src + size as usize * 3]);
     }
     let label = look.and_then(|l| {
         let c = Point2::new(l.center.x - f64::from(x0), l.center.y - f64::from(y0));
         let s = f64::from(size);
-        (c.x >= 0.0 && c.y >= 0.0 && c.x < s && c.y < s).then(|| label_line(c, (5.0 * l.halo_sigma_px).max(6.0), size))
+        (c.x >= 0.0 && c.y >= 0.0 && c.x < s && c.y < s)
+            .then(|| label_line(c, (5.0 * l.halo_sigma_px).max(6.0), size))
     });
     (crop, label)
 }

@@ -5,7 +5,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use super::world::SimWorld;
-use crate::devices::{Camera, DeviceError, Frame, Galvo, GalvoLimits, GalvoState, RangeReading, Rangefinder};
+use crate::devices::{
+    Camera, DeviceError, Frame, Galvo, GalvoLimits, GalvoState, RangeReading, Rangefinder,
+};
 use crate::geometry::GalvoCodes;
 
 pub(crate) type Shared = Arc<Mutex<SimWorld>>;
@@ -71,7 +73,10 @@ impl Camera for SimCamera {
             return Err(DeviceError::OutOfRange {
                 device: "sim camera".into(),
                 what: "exposure",
-                detail: format!("{exposure:?} is not between 0 and the frame period {:?}", w.frame_period()),
+                detail: format!(
+                    "{exposure:?} is not between 0 and the frame period {:?}",
+                    w.frame_period()
+                ),
             });
         }
         w.exposure = exposure;

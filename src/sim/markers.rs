@@ -21,7 +21,9 @@ impl MarkerBits {
 
 /// The bits of marker `id` of OpenCV's DICT_6X6_250.
 pub fn dict_6x6_250(id: i32) -> opencv::Result<MarkerBits> {
-    let dict = opencv::aruco::get_predefined_dictionary(opencv::aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_250)?;
+    let dict = opencv::aruco::get_predefined_dictionary(
+        opencv::aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_250,
+    )?;
     let side = 8;
     let mut img = Mat::default();
     opencv::aruco::draw_marker(&dict, id, side, &mut img, 1)?;

@@ -2,7 +2,6 @@
 //! physics and hidden ground truth, behind the same device traits as real
 //! hardware. Deterministic from a seed.
 
-
 mod devices;
 pub mod hash;
 pub mod markers;

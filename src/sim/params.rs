@@ -50,7 +50,11 @@ impl TrueParameters {
 
         let nominal = config.galvo.model();
         let dt = Vector3::new(u(2.0), u(2.0), u(2.0));
-        let dr = UnitQuaternion::from_euler_angles(u(0.4f64.to_radians()), u(0.4f64.to_radians()), u(0.4f64.to_radians()));
+        let dr = UnitQuaternion::from_euler_angles(
+            u(0.4f64.to_radians()),
+            u(0.4f64.to_radians()),
+            u(0.4f64.to_radians()),
+        );
         let cam_from_galvo = Isometry3::from_parts(
             Translation3::from(nominal.cam_from_galvo.translation.vector + dt),
             dr * nominal.cam_from_galvo.rotation,
@@ -65,7 +69,8 @@ impl TrueParameters {
         let x_map = map(nominal.x_map);
         let y_map = map(nominal.y_map);
 
-        let range_k = config.rangefinder.k * (1.0 + 0.004 * s * if u(1.0) >= 0.0 { 1.0 } else { -1.0 });
+        let range_k =
+            config.rangefinder.k * (1.0 + 0.004 * s * if u(1.0) >= 0.0 { 1.0 } else { -1.0 });
         let range_b_mm = config.rangefinder.b_mm + u(8.0);
 
         let tip = config.nozzle_offset();
@@ -74,8 +79,11 @@ impl TrueParameters {
         let plate = config.plate.cam_from_plate();
         let cam_from_plate = Isometry3::from_parts(
             Translation3::from(plate.translation.vector + Vector3::new(u(5.0), u(5.0), u(5.0))),
-            UnitQuaternion::from_euler_angles(u(0.5f64.to_radians()), u(0.5f64.to_radians()), u(0.5f64.to_radians()))
-                * plate.rotation,
+            UnitQuaternion::from_euler_angles(
+                u(0.5f64.to_radians()),
+                u(0.5f64.to_radians()),
+                u(0.5f64.to_radians()),
+            ) * plate.rotation,
         );
 
         Self {

@@ -56,7 +56,11 @@ impl SpotLook {
             Blob {
                 center: self.center,
                 sigma_px: self.halo_sigma_px,
-                peak_rgb: [self.core_peak * 0.3, self.core_peak * 0.03, self.core_peak * 0.025],
+                peak_rgb: [
+                    self.core_peak * 0.3,
+                    self.core_peak * 0.03,
+                    self.core_peak * 0.025,
+                ],
             },
         ]
     }
@@ -121,7 +125,11 @@ fn shade(hit: &Hit, dir: &Vector3<f64>, texture_seed: u64) -> [f32; 3] {
     }
     let light = AMBIENT + DIRECT * cos;
     let spec = if hit.material.metallic() {
-        let strength = if hit.material == Material::Nozzle { 1.6 } else { 0.25 };
+        let strength = if hit.material == Material::Nozzle {
+            1.6
+        } else {
+            0.25
+        };
         strength * cos.powi(60)
     } else {
         0.0
@@ -226,7 +234,11 @@ impl Renderer {
     }
 
     /// Pixel bounding box (x0, y0, x1, y1), exclusive ends, of the torch.
-    fn torch_bbox(&self, torch: &TorchModel, pose: &nalgebra::Isometry3<f64>) -> Option<(usize, usize, usize, usize)> {
+    fn torch_bbox(
+        &self,
+        torch: &TorchModel,
+        pose: &nalgebra::Isometry3<f64>,
+    ) -> Option<(usize, usize, usize, usize)> {
         let h = torch.body_half_mm;
         let mut pts = Vec::with_capacity(24);
         for sx in [-1.0, 1.0] {
@@ -274,7 +286,8 @@ impl Renderer {
         let local_origin = pose.inverse_transform_point(&Point3::origin());
         let to_cam = *pose.rotation.to_rotation_matrix().matrix();
         let to_torch = to_cam.transpose();
-        let cast = |d: &Vector3<f64>| scene.intersect_torch_prepared(&local_origin, &to_torch, &to_cam, d);
+        let cast =
+            |d: &Vector3<f64>| scene.intersect_torch_prepared(&local_origin, &to_torch, &to_cam, d);
         // Pass 1: one ray per pixel centre.
         let this = &*self;
         let centre: Vec<(u8, [f32; 3])> = (y0..y1)
@@ -299,14 +312,17 @@ impl Renderer {
                     .map(|x| {
                         let i = x - x0;
                         let id = centre[j * bw + i].0;
-                        let differs = [(0i64, -1i64), (0, 1), (-1, 0), (1, 0)].iter().any(|&(dx, dy)| {
-                            let (ni, nj) = (i as i64 + dx, j as i64 + dy);
-                            ni >= 0
-                                && nj >= 0
-                                && (ni as usize) < bw
-                                && (nj as usize) < (y1 - y0)
-                                && centre[nj as usize * bw + ni as usize].0 != id
-                        });
+                        let differs =
+                            [(0i64, -1i64), (0, 1), (-1, 0), (1, 0)]
+                                .iter()
+                                .any(|&(dx, dy)| {
+                                    let (ni, nj) = (i as i64 + dx, j as i64 + dy);
+                                    ni >= 0
+                                        && nj >= 0
+                                        && (ni as usize) < bw
+                                        && (nj as usize) < (y1 - y0)
+                                        && centre[nj as usize * bw + ni as usize].0 != id
+                                });
                         if !differs {
                             return (id != NONE_ID).then_some(centre[j * bw + i].1);
                         }
@@ -354,7 +370,9 @@ impl Renderer {
         self.dirty.push((x0, y0, x1, y1));
         // Separable: exp(−(dx² + dy²)/2σ²) = gx·gy.
         let inv = 1.0 / (2.0 * b.sigma_px * b.sigma_px);
-        let gx: Vec<f32> = (x0..x1).map(|x| (-(x as f64 - cx).powi(2) * inv).exp() as f32).collect();
+        let gx: Vec<f32> = (x0..x1)
+            .map(|x| (-(x as f64 - cx).powi(2) * inv).exp() as f32)
+            .collect();
         for y in y0..y1 {
             let gy = (-(y as f64 - cy).powi(2) * inv).exp() as f32;
             let row = &mut self.scratch[y * self.width + x0..y * self.width + x1];
@@ -368,7 +386,13 @@ impl Renderer {
     }
 
     /// Renders one frame into `out` (resized if needed).
-    pub fn render(&mut self, scene: &SceneView, inputs: &FrameInputs, texture_seed: u64, out: &mut Image) {
+    pub fn render(
+        &mut self,
+        scene: &SceneView,
+        inputs: &FrameInputs,
+        texture_seed: u64,
+        out: &mut Image,
+    ) {
         // Restore only what the last frame changed.
         for (x0, y0, x1, y1) in std::mem::take(&mut self.dirty) {
             for y in y0..y1 {

@@ -135,7 +135,10 @@ impl TorchModel {
 
     /// The sticker centres in the torch frame (on the face, z = 0).
     pub fn sticker_points(&self) -> Vec<Point3<f64>> {
-        self.stickers.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect()
+        self.stickers
+            .iter()
+            .map(|p| Point3::new(p.x, p.y, 0.0))
+            .collect()
     }
 
     /// Material of the face at face coordinates (x, y).
@@ -169,7 +172,11 @@ impl TorchModel {
     }
 
     /// Nearest intersection with a ray given in the torch frame (unit direction).
-    pub fn intersect_local(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, Material)> {
+    pub fn intersect_local(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+    ) -> Option<(f64, Vector3<f64>, Material)> {
         let mut best: Option<(f64, Vector3<f64>, Material)> = None;
         if let Some((t, n)) = self.intersect_box(o, d) {
             let p = o + d * t;

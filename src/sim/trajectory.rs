@@ -30,7 +30,11 @@ pub struct TorchState {
 
 /// The rotation that takes the torch's nozzle axis onto `nozzle_dir` and its
 /// face normal as close as possible to `face_dir` (camera frame).
-pub fn torch_attitude(torch: &TorchModel, nozzle_dir: &Vector3<f64>, face_dir: &Vector3<f64>) -> UnitQuaternion<f64> {
+pub fn torch_attitude(
+    torch: &TorchModel,
+    nozzle_dir: &Vector3<f64>,
+    face_dir: &Vector3<f64>,
+) -> UnitQuaternion<f64> {
     let frame = |a: Vector3<f64>, b: Vector3<f64>| {
         let a = a.normalize();
         let b = (b - a * a.dot(&b)).normalize();
@@ -78,7 +82,8 @@ impl Trajectory {
 
     fn wobble(&self, t: f64, k: f64) -> f64 {
         let phase = (self.seed % 997) as f64 * 0.37 + k;
-        (t * (0.23 + 0.05 * k) + phase).sin() * 0.6 + (t * (0.61 + 0.03 * k) + 2.0 * phase).sin() * 0.4
+        (t * (0.23 + 0.05 * k) + phase).sin() * 0.6
+            + (t * (0.61 + 0.03 * k) + 2.0 * phase).sin() * 0.4
     }
 
     /// The state at time `time`; the true tool offset is in `torch.tip`.
@@ -101,7 +106,11 @@ impl Trajectory {
         // Position over the plate (W) with lift during the move.
         let (x, y, lift) = if within < MOVE_S {
             let s = smoothstep5(within / MOVE_S);
-            (px + (hx - px) * s, py + (hy - py) * s, 35.0 * (std::f64::consts::PI * s).sin() + STANDOFF_MM)
+            (
+                px + (hx - px) * s,
+                py + (hy - py) * s,
+                35.0 * (std::f64::consts::PI * s).sin() + STANDOFF_MM,
+            )
         } else if within < MOVE_S + SETTLE_S {
             let s = smoothstep5((within - MOVE_S) / SETTLE_S);
             (hx, hy, STANDOFF_MM + 6.0 * (1.0 - s))
@@ -110,7 +119,11 @@ impl Trajectory {
         };
         let arc_on = (MOVE_S + SETTLE_S..MOVE_S + SETTLE_S + WELD_S).contains(&within);
         // Hand tremor: sub-millimetre, a few hertz.
-        let tremor = Vector3::new((t * 37.0).sin() * 0.25, (t * 29.0 + 1.0).sin() * 0.25, (t * 23.0).sin() * 0.15);
+        let tremor = Vector3::new(
+            (t * 37.0).sin() * 0.25,
+            (t * 29.0 + 1.0).sin() * 0.25,
+            (t * 23.0).sin() * 0.15,
+        );
         let tip_in_plate = Point3::new(x, y, lift) + tremor;
         let tip_in_cam = plate.cam_from_plate.transform_point(&tip_in_plate);
         let rpy = [

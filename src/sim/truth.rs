@@ -48,9 +48,7 @@ impl GroundTruth {
             .torch
             .sticker_points()
             .iter()
-            .map(|p| {
-                pose.and_then(|pose| w.truth.camera.project(&pose.transform_point(p)).ok())
-            })
+            .map(|p| pose.and_then(|pose| w.truth.camera.project(&pose.transform_point(p)).ok()))
             .collect();
         Some(TruthSnapshot {
             time: w.clock(),
@@ -103,9 +101,15 @@ impl SimControl {
     }
 
     /// The pose that puts the true tip at a point with extra attitude.
-    pub fn pose_for_tip(&self, tip_in_cam: &Point3<f64>, extra_rpy: [f64; 3]) -> Option<Isometry3<f64>> {
+    pub fn pose_for_tip(
+        &self,
+        tip_in_cam: &Point3<f64>,
+        extra_rpy: [f64; 3],
+    ) -> Option<Isometry3<f64>> {
         let w = self.world.lock().ok()?;
-        Some(super::trajectory::pose_for_tip(&w.torch, &w.plate, tip_in_cam, extra_rpy))
+        Some(super::trajectory::pose_for_tip(
+            &w.torch, &w.plate, tip_in_cam, extra_rpy,
+        ))
     }
 
     /// The torch model (fiducial layout) the simulator uses.

@@ -85,9 +85,11 @@ impl SimWorld {
             .map(|_| {
                 let a = rng.random_range(0.0..std::f64::consts::TAU);
                 let r = plate.radius_mm * rng.random_range(0.1f64..0.95).sqrt();
-                let p = plate
-                    .cam_from_plate
-                    .transform_point(&Point3::new(r * a.cos(), r * a.sin(), 0.0));
+                let p = plate.cam_from_plate.transform_point(&Point3::new(
+                    r * a.cos(),
+                    r * a.sin(),
+                    0.0,
+                ));
                 (p, rng.random_range(0.0..std::f64::consts::TAU))
             })
             .collect();
@@ -115,7 +117,7 @@ impl SimWorld {
                 },
             ],
             galvo_disc,
-            range_rng: Pcg64::seed_from_u64(seed ^ 0x7261_6e67_65),
+            range_rng: Pcg64::seed_from_u64(seed ^ 0x0072_616e_6765),
             static_torch: None,
             torch_hidden: false,
             arc_forced: None,
@@ -198,7 +200,9 @@ impl SimWorld {
                 arc_on: false,
                 hole_index: 0,
             },
-            None => self.trajectory.state_at(self.clock, &self.torch, &self.plate),
+            None => self
+                .trajectory
+                .state_at(self.clock, &self.torch, &self.plate),
         };
         if self.condition == Condition::Arc {
             s.arc_on = true;
@@ -219,11 +223,17 @@ impl SimWorld {
 
     /// Where the beam is and what it hits, now.
     pub fn beam_truth(&self) -> Option<BeamTruth> {
-        let beam = self.truth.galvo.beam_in_cam_for_angles(self.mirror_angles()).ok()?;
+        let beam = self
+            .truth
+            .galvo
+            .beam_in_cam_for_angles(self.mirror_angles())
+            .ok()?;
         let pose = self.torch_state().map(|s| s.cam_from_torch);
         let view = self.scene_view(pose);
         let hit = view.intersect(&beam.origin, &beam.direction);
-        let optical_path_mm = hit.filter(|h| h.material != super::scene::Material::Hole).map(|h| beam.internal_path_mm + h.t);
+        let optical_path_mm = hit
+            .filter(|h| h.material != super::scene::Material::Hole)
+            .map(|h| beam.internal_path_mm + h.t);
         let spot_pixel = hit
             .filter(|h| h.material != super::scene::Material::Hole && self.laser_on)
             .filter(|h| view.visible_from_camera(&h.point))
@@ -265,7 +275,11 @@ impl SimWorld {
         let cam = &self.truth.camera;
         let view = self.scene_view(torch.map(|s| s.cam_from_torch));
         // Specular glints on the plate: tiny, white, flickering.
-        let count = if self.condition == Condition::Lab { 6 } else { 12 };
+        let count = if self.condition == Condition::Lab {
+            6
+        } else {
+            12
+        };
         for (p, phase) in self.glints.iter().take(count) {
             let s = (t * 2.3 + phase).sin().max(0.0).powi(6) as f32;
             if s > 0.02
@@ -281,7 +295,10 @@ impl SimWorld {
         }
         let (w, h) = (f64::from(cam.width), f64::from(cam.height));
         if self.condition == Condition::Flashlight {
-            let c = Point2::new(w / 2.0 + 0.3 * w * (0.31 * t).cos(), h / 2.0 + 0.3 * h * (0.43 * t).sin());
+            let c = Point2::new(
+                w / 2.0 + 0.3 * w * (0.31 * t).cos(),
+                h / 2.0 + 0.3 * h * (0.43 * t).sin(),
+            );
             inputs.blobs.push(Blob {
                 center: c,
                 sigma_px: 40.0,
@@ -371,7 +388,8 @@ impl SimWorld {
             torch: &self.torch,
             cam_from_torch: pose,
         };
-        self.renderer.render(&view, &inputs, self.config.sim.seed, &mut image);
+        self.renderer
+            .render(&view, &inputs, self.config.sim.seed, &mut image);
         Frame {
             seq: self.frame_seq,
             timestamp: self.clock,
@@ -398,7 +416,9 @@ impl SimWorld {
             return none(RangeStatus::NoTarget);
         };
         let cos = hit.normal.dot(&beam.beam_in_cam.direction).abs();
-        let strength = (40_000.0 * hit.material.laser_reflectance() * cos * (1000.0 / path).powi(2)).min(65_535.0);
+        let strength =
+            (40_000.0 * hit.material.laser_reflectance() * cos * (1000.0 / path).powi(2))
+                .min(65_535.0);
         let noise = self.noise;
         let rng = &mut self.range_rng;
         if noise && rng.random::<f64>() < 0.01 {
@@ -447,11 +467,16 @@ impl SimWorld {
 
     /// True position of a torch-frame point in the camera frame.
     pub fn torch_point_in_cam(&self, p: &Point3<f64>) -> Option<Point3<f64>> {
-        self.torch_state().map(|s| s.cam_from_torch.transform_point(p))
+        self.torch_state()
+            .map(|s| s.cam_from_torch.transform_point(p))
     }
 
     /// A unit direction of the true camera ray through a pixel.
     pub fn true_ray(&self, px: &Point2<f64>) -> Option<Vector3<f64>> {
-        self.truth.camera.pixel_to_ray(px).ok().map(|r| r.into_inner())
+        self.truth
+            .camera
+            .pixel_to_ray(px)
+            .ok()
+            .map(|r| r.into_inner())
     }
 }

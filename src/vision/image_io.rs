@@ -27,7 +27,11 @@ pub fn to_mat(image: &Image) -> opencv::Result<Mat> {
 /// Copies an 8-bit, 3-channel OpenCV matrix into our image type.
 pub fn from_mat(mat: &Mat) -> opencv::Result<Image> {
     let size = mat.size()?;
-    let continuous = if mat.is_continuous() { mat.try_clone()? } else { mat.clone() };
+    let continuous = if mat.is_continuous() {
+        mat.try_clone()?
+    } else {
+        mat.clone()
+    };
     Ok(Image {
         width: size.width as u32,
         height: size.height as u32,
@@ -42,10 +46,14 @@ pub fn write_image(path: &Path, image: &Image) -> Result<(), ImageIoError> {
         reason,
     };
     let mat = to_mat(image).map_err(|e| fail(e.to_string()))?;
-    let name = path.to_str().ok_or_else(|| fail("the path is not UTF-8".into()))?;
+    let name = path
+        .to_str()
+        .ok_or_else(|| fail("the path is not UTF-8".into()))?;
     match opencv::imgcodecs::imwrite(name, &mat, &Vector::new()) {
         Ok(true) => Ok(()),
-        Ok(false) => Err(fail("OpenCV could not encode it (unknown extension or unwritable folder)".into())),
+        Ok(false) => Err(fail(
+            "OpenCV could not encode it (unknown extension or unwritable folder)".into(),
+        )),
         Err(e) => Err(fail(e.to_string())),
     }
 }
@@ -59,8 +67,11 @@ pub fn read_image(path: &Path) -> Result<Image, ImageIoError> {
     if !path.is_file() {
         return Err(fail("no such file".into()));
     }
-    let name = path.to_str().ok_or_else(|| fail("the path is not UTF-8".into()))?;
-    let mat = opencv::imgcodecs::imread(name, opencv::imgcodecs::IMREAD_COLOR).map_err(|e| fail(e.to_string()))?;
+    let name = path
+        .to_str()
+        .ok_or_else(|| fail("the path is not UTF-8".into()))?;
+    let mat = opencv::imgcodecs::imread(name, opencv::imgcodecs::IMREAD_COLOR)
+        .map_err(|e| fail(e.to_string()))?;
     if mat.empty() {
         return Err(fail("not an image OpenCV can decode".into()));
     }

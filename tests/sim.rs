@@ -1,0 +1,235 @@
+//! The simulated station against independent geometry: where the spot is
+//! rendered, what the rangefinder returns, how the galvo moves, determinism
+//! and the effect of each condition.
+
+use std::time::Duration;
+
+use nalgebra::{Point2, Point3, Vector3};
+use ylgs::devices::{Image, RangeStatus};
+use ylgs::geometry::dynamics::SecondOrder;
+use ylgs::geometry::{GalvoCodes, Plane};
+use ylgs::sim::SimWorld;
+use ylgs::station::{Condition, StationConfig};
+
+fn config(noise: bool) -> StationConfig {
+    let mut c = StationConfig::default_sim().unwrap();
+    c.sim.realtime = false;
+    c.sim.noise = noise;
+    c
+}
+
+fn aim_at(world: &mut SimWorld, target_in_cam: &Point3<f64>) {
+    let codes = world
+        .truth
+        .galvo
+        .codes_for_target_in_cam(target_in_cam)
+        .unwrap();
+    world.command_galvo(codes);
+    let t = world.clock() + Duration::from_millis(5);
+    world.advance_to(t);
+}
+
+fn plate_point(world: &SimWorld, x: f64, y: f64) -> Point3<f64> {
+    world
+        .plate
+        .cam_from_plate
+        .transform_point(&Point3::new(x, y, 0.0))
+}
+
+/// Centroid of the red-channel difference of two frames in a window.
+fn red_centroid(on: &Image, off: &Image, around: Point2<f64>, half: i64) -> Point2<f64> {
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for y in (around.y.round() as i64 - half)..=(around.y.round() as i64 + half) {
+        for x in (around.x.round() as i64 - half)..=(around.x.round() as i64 + half) {
+            // Undo the sensor's tone curve: light adds linearly.
+            let lin = |v: u8| (f64::from(v) / 255.0).powf(2.2);
+            let a = lin(on.pixel(x as u32, y as u32).unwrap()[2]);
+            let b = lin(off.pixel(x as u32, y as u32).unwrap()[2]);
+            let w = (a - b).max(0.0);
+            sw += w;
+            sx += w * x as f64;
+            sy += w * y as f64;
+        }
+    }
+    assert!(sw > 1.0, "no spot rendered near {around:?}");
+    Point2::new(sx / sw, sy / sw)
+}
+
+#[test]
+fn rendered_spot_lies_on_the_projected_true_hit_point() {
+    let mut w = SimWorld::new(&config(false)).unwrap();
+    w.torch_hidden = true;
+    for (x, y) in [(0.0, 0.0), (150.0, -60.0), (-170.0, 90.0), (60.0, 200.0)] {
+        // Between holes: aim at plate metal.
+        let target = plate_point(&w, x + 22.0, y + 1.0);
+        aim_at(&mut w, &target);
+        let truth = w.beam_truth().unwrap();
+        let px = truth.spot_pixel.expect("spot visible");
+        w.laser_on = true;
+        let on = w.render_next_frame();
+        w.laser_on = false;
+        let off = w.render_next_frame();
+        w.laser_on = true;
+        let c = red_centroid(&on.image, &off.image, px, 12);
+        assert!((c - px).norm() < 0.2, "spot at {c:?}, geometry says {px:?}");
+        // And the geometry's own hit agrees with the true camera projection.
+        let hit = truth.hit.unwrap().point;
+        let proj = w.truth.camera.project(&hit).unwrap();
+        assert!((proj - px).norm() < 1e-9);
+    }
+}
+
+#[test]
+fn noise_free_rangefinder_returns_the_exact_beam_length() {
+    let mut w = SimWorld::new(&config(false)).unwrap();
+    w.torch_hidden = true;
+    let tp = w.truth.clone();
+    let plane = Plane::new(
+        Point3::from(tp.cam_from_plate.translation.vector),
+        tp.cam_from_plate.rotation * Vector3::z(),
+        Vector3::x(),
+    )
+    .unwrap();
+    for (x, y) in [(22.0, 1.0), (172.0, -59.0), (-148.0, 91.0)] {
+        let target = plate_point(&w, x, y);
+        aim_at(&mut w, &target);
+        let reading = w.measure_range();
+        assert_eq!(
+            reading.status,
+            RangeStatus::Ok,
+            "{:?} {:?}",
+            w.beam_truth(),
+            w.galvo_state()
+        );
+        // Independent geometry: the beam of the true galvo model for the
+        // settled codes, intersected with the true plate plane.
+        let st = w.galvo_state();
+        let codes = GalvoCodes {
+            x: st.position_codes[0].round() as u16,
+            y: st.position_codes[1].round() as u16,
+        };
+        let beam = tp.galvo.beam_in_cam(codes).unwrap();
+        let hit = plane.intersect_ray(&beam.origin, &beam.direction).unwrap();
+        let length = beam.internal_path_mm + (hit - beam.origin).norm();
+        let corrected = tp.range_k * reading.distance_mm.unwrap() + tp.range_b_mm;
+        assert!((corrected - length).abs() < 0.02, "{corrected} vs {length}");
+    }
+}
+
+#[test]
+fn galvo_follows_the_analytic_second_order_step_response() {
+    let c = config(false);
+    let mut w = SimWorld::new(&c).unwrap();
+    let sys = SecondOrder {
+        gain: 1.0,
+        ..c.galvo.dynamics()
+    };
+    let start = w.clock();
+    w.command_galvo(GalvoCodes {
+        x: 32768 + 2000,
+        y: 32768 - 1000,
+    });
+    for k in 1..=30 {
+        let dt = Duration::from_micros(20 * k);
+        w.advance_to(start + dt);
+        let s = w.galvo_state();
+        let ts = dt.as_secs_f64();
+        let want_x = 32768.0 + 2000.0 * sys.step_response(ts);
+        let want_y = 32768.0 - 1000.0 * sys.step_response(ts);
+        assert!(
+            (s.position_codes[0] - want_x).abs() < 0.05,
+            "t={ts}: {} vs {want_x}",
+            s.position_codes[0]
+        );
+        assert!((s.position_codes[1] - want_y).abs() < 0.05);
+    }
+    w.advance_to(start + Duration::from_millis(5));
+    assert!(w.galvo_state().settled);
+}
+
+#[test]
+fn the_same_seed_gives_identical_frames() {
+    let c = config(true);
+    let mut a = SimWorld::new(&c).unwrap();
+    let mut b = SimWorld::new(&c).unwrap();
+    let fa = a.render_next_frame();
+    let fb = b.render_next_frame();
+    assert_eq!(fa.image.data, fb.image.data);
+    assert_eq!(a.measure_range(), b.measure_range());
+    let mut other = c.clone();
+    other.sim.seed = 2;
+    let fo = SimWorld::new(&other).unwrap().render_next_frame();
+    assert_ne!(fa.image.data, fo.image.data);
+    // Consecutive frames differ by sensor noise alone when nothing moves.
+    a.static_torch = None;
+    let f2 = a.render_next_frame();
+    assert_ne!(fa.image.data, f2.image.data);
+}
+
+fn luminance_stats(img: &Image) -> (f64, f64) {
+    let n = img.data.len() as f64;
+    let mean = img.mean_luminance();
+    let var = img
+        .data
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    (mean, var.sqrt())
+}
+
+#[test]
+fn conditions_change_the_image_as_intended() {
+    let c = config(true);
+    let mut w = SimWorld::new(&c).unwrap();
+    let tip = plate_point(&w, 45.0, 0.0) + Vector3::new(0.0, 0.0, -3.0);
+    let pose = ylgs::sim::trajectory::pose_for_tip(&w.torch, &w.plate, &tip, [0.0; 3]);
+    w.static_torch = Some(pose);
+    let frame = |w: &mut SimWorld, cond: Condition| {
+        w.condition = cond;
+        luminance_stats(&w.render_next_frame().image)
+    };
+    let lab = frame(&mut w, Condition::Lab);
+    let arc = frame(&mut w, Condition::Arc);
+    let fume = frame(&mut w, Condition::Fume);
+    let flash = frame(&mut w, Condition::Flashlight);
+    assert!(arc.0 > lab.0 * 1.15, "arc mean {} vs lab {}", arc.0, lab.0);
+    assert!(
+        fume.1 < lab.1 * 0.8,
+        "fume contrast {} vs lab {}",
+        fume.1,
+        lab.1
+    );
+    assert!(
+        flash.0 > lab.0 * 1.03,
+        "flashlight mean {} vs lab {}",
+        flash.0,
+        lab.0
+    );
+}
+
+#[test]
+fn trajectory_welds_holes_in_sequence_with_the_arc() {
+    let mut w = SimWorld::new(&config(false)).unwrap();
+    let mut welded = Vec::new();
+    let mut t = Duration::ZERO;
+    while t < Duration::from_secs(20) {
+        t += Duration::from_millis(100);
+        w.advance_to(t);
+        let s = w.torch_state().unwrap();
+        if s.arc_on && welded.last() != Some(&s.hole_index) {
+            welded.push(s.hole_index);
+        }
+    }
+    // Welds start 2.1 s into each 4.4 s cycle: five start within 20 s.
+    assert_eq!(welded, vec![0, 1, 2, 3, 4]);
+    // While welding the tip is at its hole, a few mm above the plate.
+    w.advance_to(Duration::from_secs_f64(4.3 + 3.0));
+    let s = w.torch_state().unwrap();
+    assert!(s.arc_on);
+    let tip = w.tip_in_cam().unwrap();
+    let in_plate = w.plate.cam_from_plate.inverse_transform_point(&tip);
+    let hole = &w.plate.layout.holes[s.hole_index];
+    assert!((in_plate.x - hole.x_mm).hypot(in_plate.y - hole.y_mm) < 1.0);
+    assert!((in_plate.z - 3.0).abs() < 1.0);
+}
