@@ -61,6 +61,11 @@ pub enum Command {
         #[arg(long, default_value_t = 0.2)]
         val_fraction: f64,
     },
+    /// Run a detector on an image file.
+    Detect {
+        #[command(subcommand)]
+        what: DetectCommand,
+    },
     /// Save one frame of the simulated station as an image.
     Snapshot {
         #[arg(long)]
@@ -73,6 +78,43 @@ pub enum Command {
         condition: String,
         #[arg(long)]
         station: Option<PathBuf>,
+    },
+}
+
+/// The detectors `ylgs detect` runs.
+#[derive(Debug, Subcommand)]
+pub enum DetectCommand {
+    /// Laser spots: `{"detections":[{"x","y","w","h","score"}],"elapsed_ms"}`.
+    Spot {
+        #[arg(long)]
+        image: PathBuf,
+        /// yolo or classic (default: yolo when a model and ONNX Runtime are present).
+        #[arg(long)]
+        detector: Option<String>,
+        /// ONNX model for the YOLO detector.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// ArUco markers: `{"markers":[{"id","center","corners"}]}`.
+    Aruco {
+        #[arg(long)]
+        image: PathBuf,
+        #[arg(long, default_value = "DICT_6X6_250")]
+        dict: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Colour markers: `{"markers":[{"x","y","area"}]}`.
+    Color {
+        #[arg(long)]
+        image: PathBuf,
+        /// H1,S1,V1,H2,S2,V2 on OpenCV's scale (default: the paper's blue).
+        #[arg(long)]
+        hsv: Option<String>,
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -155,6 +197,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&summary)?);
             Ok(())
         }
+        Command::Detect { what } => detect(what),
         Command::Snapshot {
             out,
             time,
@@ -175,6 +218,83 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             crate::vision::image_io::write_image(&out, &frame.image)?;
             println!("wrote {}", out.display());
             Ok(())
+        }
+    }
+}
+
+fn print_json_or(json: bool, value: &serde_json::Value, text: impl FnOnce()) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(value)?);
+    } else {
+        text();
+    }
+    Ok(())
+}
+
+fn detect(what: DetectCommand) -> anyhow::Result<()> {
+    use crate::vision::{aruco, classic, color, image_io, yolo};
+    match what {
+        DetectCommand::Spot {
+            image,
+            detector,
+            model,
+            json,
+        } => {
+            let img = image_io::read_image(&image)?;
+            let model_path =
+                model.unwrap_or_else(|| PathBuf::from(crate::vision::DEFAULT_SPOT_MODEL));
+            let use_yolo = match detector.as_deref() {
+                Some("yolo") => true,
+                Some("classic") => false,
+                None => model_path.is_file() && crate::vision::runtime::locate().is_ok(),
+                Some(other) => {
+                    anyhow::bail!("--detector: expected yolo or classic, found {other:?}")
+                }
+            };
+            let start = std::time::Instant::now();
+            let dets = if use_yolo {
+                let mut d = yolo::YoloDetector::load(&model_path, yolo::YoloParams::default())?;
+                let t = std::time::Instant::now();
+                let dets = d.detect_full(&img)?;
+                (dets, t)
+            } else {
+                (classic::ClassicDetector::default().detect(&img), start)
+            };
+            let elapsed_ms = dets.1.elapsed().as_secs_f64() * 1000.0;
+            let v = serde_json::json!({"detections": dets.0, "elapsed_ms": elapsed_ms});
+            print_json_or(json, &v, || {
+                for d in &dets.0 {
+                    println!("spot at ({:.2}, {:.2}) score {:.3}", d.x, d.y, d.score);
+                }
+                println!("{} detections in {elapsed_ms:.2} ms", dets.0.len());
+            })
+        }
+        DetectCommand::Aruco { image, dict, json } => {
+            let img = image_io::read_image(&image)?;
+            let markers = aruco::ArucoDetector::new(&dict)?.detect(&img)?;
+            let v = serde_json::json!({"markers": markers});
+            print_json_or(json, &v, || {
+                for m in &markers {
+                    println!(
+                        "marker {} at ({:.2}, {:.2})",
+                        m.id, m.center[0], m.center[1]
+                    );
+                }
+            })
+        }
+        DetectCommand::Color { image, hsv, json } => {
+            let img = image_io::read_image(&image)?;
+            let mut params = color::ColorParams::default();
+            if let Some(h) = hsv {
+                params.range = color::HsvRange::parse(&h).map_err(anyhow::Error::msg)?;
+            }
+            let markers = color::detect(&img, &params)?;
+            let v = serde_json::json!({"markers": markers});
+            print_json_or(json, &v, || {
+                for m in &markers {
+                    println!("marker at ({:.2}, {:.2}) area {}", m.x, m.y, m.area);
+                }
+            })
         }
     }
 }

@@ -1,0 +1,290 @@
+//! The YOLO laser-spot detector on ONNX Runtime: any Ultralytics
+//! YOLOv8/YOLO11 detection export (input `[1,3,H,W]` RGB in 0–1, output
+//! `[1, 4+nc, N]`, no NMS in the graph). Two modes: acquisition over the
+//! whole frame (tiles at native resolution, or one letterboxed pass when the
+//! model input is larger than the frame) and tracking on a square ROI.
+//! Boxes are decoded, filtered by confidence and class, suppressed (NMS) and
+//! their centres refined to subpixel precision.
+
+use std::path::Path;
+
+use ort::session::Session;
+use ort::value::{TensorRef, ValueType};
+
+use super::spot::{Roi, SpotDetection, nms, refine_centroid};
+use crate::devices::Image;
+
+/// Why the YOLO detector cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum YoloError {
+    #[error("YOLO unavailable: {0}")]
+    Unavailable(String),
+    #[error("model {path}: {what} has shape {actual:?}, expected {expected}")]
+    Shape {
+        path: String,
+        what: &'static str,
+        expected: &'static str,
+        actual: Vec<i64>,
+    },
+    #[error("YOLO inference failed: {0}")]
+    Inference(String),
+}
+
+/// Detector settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct YoloParams {
+    pub confidence: f32,
+    pub iou: f64,
+    /// Keep only this class (the laser is class 0); `None` keeps all.
+    pub class: Option<usize>,
+    pub threads: usize,
+}
+
+impl Default for YoloParams {
+    fn default() -> Self {
+        Self {
+            confidence: 0.25,
+            iou: 0.45,
+            class: Some(0),
+            threads: 2,
+        }
+    }
+}
+
+/// A loaded model and its input geometry.
+pub struct YoloDetector {
+    session: Session,
+    input_name: String,
+    /// Model input height and width, px.
+    pub input_hw: (usize, usize),
+    pub classes: usize,
+    pub params: YoloParams,
+    buf: Vec<f32>,
+}
+
+fn tensor_shape(t: &ValueType) -> Option<Vec<i64>> {
+    match t {
+        ValueType::Tensor { shape, .. } => Some(shape.iter().copied().collect()),
+        _ => None,
+    }
+}
+
+/// How a crop of the image maps onto the model input.
+#[derive(Debug, Clone, Copy)]
+struct Letterbox {
+    x0: f64,
+    y0: f64,
+    w: usize,
+    h: usize,
+    scale: f64,
+    pad_x: f64,
+    pad_y: f64,
+}
+
+impl YoloDetector {
+    /// Loads a model; checks the ONNX Runtime library and the model's shapes.
+    pub fn load(model: &Path, params: YoloParams) -> Result<Self, YoloError> {
+        let env =
+            super::runtime::environment().map_err(|e| YoloError::Unavailable(e.to_string()))?;
+        if !model.is_file() {
+            return Err(YoloError::Unavailable(format!(
+                "model {} does not exist",
+                model.display()
+            )));
+        }
+        let session = Session::builder(env)
+            .and_then(|b| b.with_intra_threads(params.threads).map_err(Into::into))
+            .and_then(|mut b| b.commit_from_file(model))
+            .map_err(|e| YoloError::Unavailable(format!("cannot load {}: {e}", model.display())))?;
+        let path = model.display().to_string();
+        let input = session
+            .inputs()
+            .first()
+            .ok_or_else(|| YoloError::Unavailable(format!("model {path} has no input")))?;
+        let ishape = tensor_shape(input.dtype()).unwrap_or_default();
+        let input_name = input.name().to_owned();
+        if ishape.len() != 4 || ishape[1] != 3 || !(ishape[0] == 1 || ishape[0] == -1) {
+            return Err(YoloError::Shape {
+                path,
+                what: "input",
+                expected: "[1, 3, H, W]",
+                actual: ishape,
+            });
+        }
+        // Dynamic spatial size: run at 320 (the tracking ROI).
+        let dim = |d: i64| if d > 0 { d as usize } else { 320 };
+        let input_hw = (dim(ishape[2]), dim(ishape[3]));
+        let output = session
+            .outputs()
+            .first()
+            .ok_or_else(|| YoloError::Unavailable(format!("model {path} has no output")))?;
+        let oshape = tensor_shape(output.dtype()).unwrap_or_default();
+        if oshape.len() != 3 || oshape[1] < 5 || (oshape[2] > 0 && oshape[2] < oshape[1]) {
+            return Err(YoloError::Shape {
+                path,
+                what: "output",
+                expected: "[1, 4+nc, N] (Ultralytics detection export without NMS)",
+                actual: oshape,
+            });
+        }
+        let classes = (oshape[1] - 4) as usize;
+        Ok(Self {
+            session,
+            input_name,
+            input_hw,
+            classes,
+            params,
+            buf: Vec::new(),
+        })
+    }
+
+    /// Tracking mode: detections inside a square ROI.
+    pub fn detect_roi(&mut self, img: &Image, roi: Roi) -> Result<Vec<SpotDetection>, YoloError> {
+        let lb = self.letterbox(
+            f64::from(roi.x0),
+            f64::from(roi.y0),
+            roi.size as usize,
+            roi.size as usize,
+        );
+        let mut dets = self.run_crop(img, lb)?;
+        dets = nms(dets, self.params.iou);
+        Ok(self.refine(img, dets))
+    }
+
+    /// Acquisition mode: the whole frame.
+    pub fn detect_full(&mut self, img: &Image) -> Result<Vec<SpotDetection>, YoloError> {
+        let (mh, mw) = self.input_hw;
+        let (w, h) = (img.width as usize, img.height as usize);
+        let mut dets = Vec::new();
+        if mw >= w && mh >= h {
+            let lb = self.letterbox(0.0, 0.0, w, h);
+            dets = self.run_crop(img, lb)?;
+        } else {
+            let overlap = 32;
+            let starts = |extent: usize, tile: usize| -> Vec<usize> {
+                if extent <= tile {
+                    return vec![0];
+                }
+                let step = tile - overlap;
+                let mut v: Vec<usize> = (0..)
+                    .map(|i| i * step)
+                    .take_while(|s| s + tile < extent)
+                    .collect();
+                v.push(extent - tile);
+                v
+            };
+            let (tw, th) = (mw.min(w), mh.min(h));
+            for y0 in starts(h, th) {
+                for x0 in starts(w, tw) {
+                    let lb = self.letterbox(x0 as f64, y0 as f64, tw, th);
+                    dets.extend(self.run_crop(img, lb)?);
+                }
+            }
+        }
+        dets = nms(dets, self.params.iou);
+        Ok(self.refine(img, dets))
+    }
+
+    fn letterbox(&self, x0: f64, y0: f64, w: usize, h: usize) -> Letterbox {
+        let (mh, mw) = self.input_hw;
+        let scale = (mw as f64 / w as f64).min(mh as f64 / h as f64);
+        Letterbox {
+            x0,
+            y0,
+            w,
+            h,
+            scale,
+            pad_x: (mw as f64 - w as f64 * scale) / 2.0,
+            pad_y: (mh as f64 - h as f64 * scale) / 2.0,
+        }
+    }
+
+    fn run_crop(&mut self, img: &Image, lb: Letterbox) -> Result<Vec<SpotDetection>, YoloError> {
+        let (mh, mw) = self.input_hw;
+        let plane = mh * mw;
+        self.buf.clear();
+        self.buf.resize(3 * plane, 114.0 / 255.0);
+        let stride = img.width as usize;
+        let inv = 1.0 / lb.scale;
+        for my in 0..mh {
+            let sy = (my as f64 + 0.5 - lb.pad_y) * inv - 0.5;
+            if sy < -0.5 || sy >= lb.h as f64 - 0.5 {
+                continue;
+            }
+            let iy = (lb.y0 + sy.round().clamp(0.0, lb.h as f64 - 1.0)) as usize;
+            for mx in 0..mw {
+                let sx = (mx as f64 + 0.5 - lb.pad_x) * inv - 0.5;
+                if sx < -0.5 || sx >= lb.w as f64 - 0.5 {
+                    continue;
+                }
+                let ix = (lb.x0 + sx.round().clamp(0.0, lb.w as f64 - 1.0)) as usize;
+                if ix >= img.width as usize || iy >= img.height as usize {
+                    continue;
+                }
+                let i = (iy * stride + ix) * 3;
+                let o = my * mw + mx;
+                self.buf[o] = f32::from(img.data[i + 2]) / 255.0;
+                self.buf[plane + o] = f32::from(img.data[i + 1]) / 255.0;
+                self.buf[2 * plane + o] = f32::from(img.data[i]) / 255.0;
+            }
+        }
+        let tensor = TensorRef::from_array_view(([1usize, 3, mh, mw], &self.buf[..]))
+            .map_err(|e| YoloError::Inference(e.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input_name.as_str() => tensor])
+            .map_err(|e| YoloError::Inference(e.to_string()))?;
+        let (shape, data) = outputs[0]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| YoloError::Inference(e.to_string()))?;
+        let dims: Vec<i64> = shape.iter().copied().collect();
+        if dims.len() != 3 || dims[1] as usize != 4 + self.classes {
+            return Err(YoloError::Inference(format!(
+                "output has shape {dims:?}, expected [1, {}, N]",
+                4 + self.classes
+            )));
+        }
+        let n = dims[2] as usize;
+        let at = |row: usize, i: usize| data[row * n + i];
+        let mut dets = Vec::new();
+        for i in 0..n {
+            let (mut best, mut best_c) = (f32::MIN, 0);
+            for c in 0..self.classes {
+                let s = at(4 + c, i);
+                if s > best {
+                    best = s;
+                    best_c = c;
+                }
+            }
+            if best < self.params.confidence || self.params.class.is_some_and(|c| c != best_c) {
+                continue;
+            }
+            let to_img_x = |v: f32| (f64::from(v) - lb.pad_x) / lb.scale + lb.x0;
+            let to_img_y = |v: f32| (f64::from(v) - lb.pad_y) / lb.scale + lb.y0;
+            dets.push(SpotDetection {
+                x: to_img_x(at(0, i)),
+                y: to_img_y(at(1, i)),
+                w: f64::from(at(2, i)) / lb.scale,
+                h: f64::from(at(3, i)) / lb.scale,
+                score: f64::from(best),
+            });
+        }
+        Ok(dets)
+    }
+
+    fn refine(&self, img: &Image, dets: Vec<SpotDetection>) -> Vec<SpotDetection> {
+        dets.into_iter()
+            .map(|d| {
+                let radius = (d.w.max(d.h) / 2.0).clamp(3.0, 12.0);
+                match refine_centroid(img, d.center(), radius) {
+                    Some(c) if (c - d.center()).norm() <= radius => SpotDetection {
+                        x: c.x,
+                        y: c.y,
+                        ..d
+                    },
+                    _ => d,
+                }
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,230 @@
+//! Detectors on real photographs (Debian's opencv-doc): ArUco on OpenCV's
+//! own marker photo; laser spots and colour stickers composited onto real
+//! cluttered scenes with glare, glints, haze and JPEG noise.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Point2;
+use ylgs::vision::classic::ClassicDetector;
+use ylgs::vision::composite::{self, BACKGROUNDS, CompositeSpec, OPENCV_DOC_DATA};
+use ylgs::vision::spot::Roi;
+use ylgs::vision::{aruco, color, image_io, yolo};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(OPENCV_DOC_DATA).join(name)
+}
+
+fn model(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/models")
+        .join(name)
+}
+
+/// Spot composites: every background, with and without glare, haze.
+fn spot_composites(n_per_background: u64) -> Vec<(ylgs::devices::Image, Point2<f64>)> {
+    let mut out = Vec::new();
+    for (b, name) in BACKGROUNDS.iter().enumerate() {
+        let bg = composite::load_background(&data(name), 1280, 720).unwrap();
+        for k in 0..n_per_background {
+            let spec = CompositeSpec {
+                with_spot: true,
+                stickers: 0,
+                glare: k % 2 == 0,
+                glints: 3 + (k as usize % 4) * 3,
+                haze: k % 3 == 1,
+            };
+            let (img, truth) = composite::compose(&bg, spec, 1000 * b as u64 + k).unwrap();
+            out.push((img, truth.spot.unwrap()));
+        }
+    }
+    out
+}
+
+fn summarize(errors: &mut [f64]) -> (f64, f64) {
+    errors.sort_by(f64::total_cmp);
+    let within = errors.iter().filter(|e| **e <= 3.0).count() as f64 / errors.len() as f64;
+    (within, errors[errors.len() / 2])
+}
+
+#[test]
+fn classic_detector_finds_spots_on_real_photo_composites() {
+    let det = ClassicDetector::default();
+    let mut errors = Vec::new();
+    for (img, truth) in spot_composites(8) {
+        let e = det
+            .detect(&img)
+            .first()
+            .map_or(f64::INFINITY, |d| (d.center() - truth).norm());
+        errors.push(e);
+    }
+    let n = errors.len();
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    eprintln!("classic errors p95 {:.3}", sorted[n * 95 / 100]);
+    let (within, median) = summarize(&mut errors);
+    eprintln!("classic full frame: n={n} within 3 px {within:.3}, median {median:.3} px");
+    assert!(within >= 0.95, "only {within:.3} within 3 px");
+    assert!(median <= 0.5, "median {median:.3} px");
+}
+
+#[test]
+fn classic_detector_in_roi_mode_matches_full_frame() {
+    let det = ClassicDetector::default();
+    let mut errors = Vec::new();
+    for (i, (img, truth)) in spot_composites(3).into_iter().enumerate() {
+        // A tracking ROI around a prediction that is off by up to 40 px.
+        let pred = truth
+            + nalgebra::Vector2::new((i % 7) as f64 * 10.0 - 30.0, (i % 5) as f64 * 10.0 - 20.0);
+        let roi = Roi::centered(pred, 160, img.width, img.height);
+        let e = det
+            .detect_roi(&img, roi)
+            .first()
+            .map_or(f64::INFINITY, |d| (d.center() - truth).norm());
+        errors.push(e);
+    }
+    let (within, median) = summarize(&mut errors);
+    assert!(
+        within >= 0.95 && median <= 0.5,
+        "ROI: {within:.3} within 3 px, median {median:.3}"
+    );
+}
+
+#[test]
+fn glare_and_glints_alone_give_no_spot() {
+    let det = ClassicDetector::default();
+    let mut false_pos = 0;
+    let mut total = 0;
+    for (b, name) in BACKGROUNDS.iter().enumerate() {
+        let bg = composite::load_background(&data(name), 1280, 720).unwrap();
+        for k in 0..3u64 {
+            let spec = CompositeSpec {
+                with_spot: false,
+                stickers: 0,
+                glare: true,
+                glints: 10,
+                haze: k == 1,
+            };
+            let (img, _) = composite::compose(&bg, spec, 77 + 1000 * b as u64 + k).unwrap();
+            false_pos += det.detect(&img).iter().filter(|d| d.score > 0.5).count();
+            total += 1;
+        }
+    }
+    assert!(
+        false_pos * 10 <= total,
+        "{false_pos} confident false spots in {total} images"
+    );
+}
+
+#[test]
+fn aruco_finds_exactly_the_six_markers_in_opencvs_photo() {
+    let img = image_io::read_image(Path::new(
+        "/usr/share/doc/opencv-doc/opencv4/html/singlemarkersoriginal.jpg",
+    ))
+    .unwrap();
+    let markers = aruco::ArucoDetector::new("DICT_6X6_250")
+        .unwrap()
+        .detect(&img)
+        .unwrap();
+    let ids: Vec<i32> = markers.iter().map(|m| m.id).collect();
+    assert_eq!(ids, vec![23, 40, 62, 98, 124, 203]);
+    assert!(matches!(
+        aruco::ArucoDetector::new("DICT_9X9"),
+        Err(aruco::ArucoError::UnknownDictionary(_))
+    ));
+}
+
+#[test]
+fn colour_markers_are_found_within_a_pixel_on_real_photo_composites() {
+    let params = color::ColorParams::default();
+    let mut worst: f64 = 0.0;
+    let mut found = 0;
+    let mut total = 0;
+    for (b, name) in BACKGROUNDS.iter().enumerate() {
+        let bg = composite::load_background(&data(name), 1280, 720).unwrap();
+        let spec = CompositeSpec {
+            with_spot: false,
+            stickers: 4,
+            glare: false,
+            glints: 0,
+            haze: false,
+        };
+        let (img, truth) = composite::compose(&bg, spec, 500 + b as u64).unwrap();
+        let markers = color::detect(&img, &params).unwrap();
+        for t in &truth.stickers {
+            total += 1;
+            let best = markers
+                .iter()
+                .map(|m| (Point2::new(m.x, m.y) - t).norm())
+                .fold(f64::INFINITY, f64::min);
+            if best < 3.0 {
+                found += 1;
+                worst = worst.max(best);
+            }
+        }
+    }
+    // Stickers painted over a blue region of the photo merge with it and are
+    // gated out by area: scheme I's known weakness (paper §3.4), not a miss of
+    // the centroid. Most must still be found, all of those within 1 px.
+    assert!(
+        found * 100 >= total * 90,
+        "found {found} of {total} stickers"
+    );
+    assert!(worst <= 1.0, "worst centroid error {worst:.3} px");
+}
+
+#[test]
+fn yolo_fixture_model_runs_through_onnx_runtime() {
+    let mut det =
+        yolo::YoloDetector::load(&model("fixture-spot-320.onnx"), yolo::YoloParams::default())
+            .unwrap();
+    assert_eq!(det.input_hw, (320, 320));
+    assert_eq!(det.classes, 1);
+    let mut hits = 0;
+    let comps = spot_composites(2);
+    for (img, truth) in &comps {
+        let roi = Roi::centered(
+            *truth + nalgebra::Vector2::new(17.0, -23.0),
+            320,
+            img.width,
+            img.height,
+        );
+        if let Some(d) = det.detect_roi(img, roi).unwrap().first()
+            && (d.center() - truth).norm() < 3.0
+        {
+            hits += 1;
+        }
+    }
+    // An untrained fixture: the path is real, the accuracy is not the point.
+    assert!(hits * 2 >= comps.len(), "{hits} of {}", comps.len());
+    let (img, truth) = &comps[0];
+    let full = det.detect_full(img).unwrap();
+    assert!(
+        full.iter().any(|d| (d.center() - truth).norm() < 3.0),
+        "{full:?}"
+    );
+}
+
+#[test]
+fn a_model_of_the_wrong_shape_is_refused_with_both_shapes() {
+    let err = match yolo::YoloDetector::load(
+        &model("fixture-wrong-shape.onnx"),
+        yolo::YoloParams::default(),
+    ) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a [1, N, 5] output must be refused"),
+    };
+    assert!(
+        err.contains("[1, 6400, 5]") && err.contains("expected [1, 4+nc, N]"),
+        "{err}"
+    );
+    let err =
+        match yolo::YoloDetector::load(Path::new("/nonexistent.onnx"), yolo::YoloParams::default())
+        {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!(),
+        };
+    assert!(
+        err.starts_with("YOLO unavailable: model /nonexistent.onnx does not exist"),
+        "{err}"
+    );
+}
