@@ -5,7 +5,7 @@ CARGO ?= cargo
 ORT_DYLIB_PATH := $(CURDIR)/.cache/onnxruntime/libonnxruntime.so.1.31.1
 export ORT_DYLIB_PATH
 
-.PHONY: all setup setup-test build run test fmt lint screenshot clean
+.PHONY: all setup setup-test build run test screenshot bench clean
 
 all: build
 
@@ -31,3 +31,11 @@ screenshot: build setup-test
 
 clean:
 	$(CARGO) clean
+
+# The Python onnxruntime peer for `make bench` (not needed to run or test).
+.cache/venv/bin/python: setup
+	python3 -m venv .cache/venv
+	.cache/venv/bin/pip install -q numpy onnx .cache/wheels/onnxruntime-1.31.1-*.whl
+
+bench: build .cache/venv/bin/python
+	./target/release/ylgs bench --peer .cache/venv/bin/python

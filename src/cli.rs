@@ -45,6 +45,9 @@ pub enum Command {
         runs: usize,
         #[arg(long)]
         station: Option<PathBuf>,
+        /// Python with onnxruntime for the peer benchmark (e.g. .cache/venv/bin/python).
+        #[arg(long)]
+        peer: Option<PathBuf>,
     },
     /// Write a YOLO-format laser-spot dataset rendered by the simulator.
     Dataset {
@@ -170,8 +173,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             runs,
             station,
+            peer,
         } => {
-            let report = crate::eval::bench::run(station_config(station.as_deref())?, runs.max(50))
+            let config = station_config(station.as_deref())?;
+            let report = crate::eval::bench::run(config, runs.max(50), peer.as_deref())
                 .map_err(anyhow::Error::msg)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
@@ -179,9 +184,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", report.machine);
                 for (k, v) in &report.details {
                     println!(
-                        "{k:24} median {:8.2} ms  p90 {:8.2} ms  ({} runs)",
+                        "{k:24} median {:8.3} ms  p90 {:8.3} ms  ({} runs)",
                         v.median_ms, v.p90_ms, v.runs
                     );
+                }
+                if let Some(r) = report.stages.get("yolo_roi_rust_over_python") {
+                    println!("YOLO ROI, Rust / Python onnxruntime: {r:.3}");
+                }
+                for n in &report.notes {
+                    println!("note: {n}");
                 }
             }
             Ok(())

@@ -228,3 +228,62 @@ fn a_model_of_the_wrong_shape_is_refused_with_both_shapes() {
         "{err}"
     );
 }
+
+#[test]
+fn classic_detector_finds_the_simulated_spot_in_every_condition() {
+    use ylgs::sim::SimWorld;
+    use ylgs::station::{Condition, StationConfig};
+    let mut c = StationConfig::default_sim().unwrap();
+    c.sim.realtime = false;
+    let mut w = SimWorld::new(&c).unwrap();
+    let det = ClassicDetector::default();
+    for cond in Condition::ALL {
+        w.condition = cond;
+        let mut errors = Vec::new();
+        for k in 0..12 {
+            w.advance_to(std::time::Duration::from_secs_f64(0.3 + 0.37 * k as f64));
+            // Alternate between fiducial-face points and plate metal.
+            let target = if k % 2 == 0 {
+                w.torch_point_in_cam(&nalgebra::Point3::new(-52.0 + 9.0 * k as f64, 28.0, 0.0))
+                    .unwrap()
+            } else {
+                w.plate
+                    .cam_from_plate
+                    .transform_point(&nalgebra::Point3::new(22.0 * k as f64 - 120.0, 23.0, 0.0))
+            };
+            let codes = w.truth.galvo.codes_for_target_in_cam(&target).unwrap();
+            w.command_galvo(codes);
+            w.advance_to(w.clock() + std::time::Duration::from_millis(3));
+            // The truth at the frame's own time (the torch keeps moving).
+            let frame = w.render_next_frame();
+            let Some(truth) = w.beam_truth().and_then(|b| b.spot_pixel) else {
+                continue;
+            };
+            let roi = Roi::centered(truth, 160, frame.image.width, frame.image.height);
+            let e = det
+                .detect_roi(&frame.image, roi)
+                .first()
+                .map_or(f64::INFINITY, |d| (d.center() - truth).norm());
+            errors.push(e);
+        }
+        let n = errors.len();
+        let (within, median) = summarize(&mut errors);
+        eprintln!(
+            "sim {}: n={n} within 3 px {within:.3} median {median:.3}",
+            cond.name()
+        );
+        assert!(n >= 8);
+        // Under a burning arc the bloom around the tip swamps some spots on
+        // the fiducial face: the engine measures before the glare (§3.6).
+        let (min_within, max_median) = if cond == Condition::Arc {
+            (0.75, 1.0)
+        } else {
+            (0.9, 0.5)
+        };
+        assert!(
+            within >= min_within && median <= max_median,
+            "{}: {within:.3} within 3 px, median {median:.3}",
+            cond.name()
+        );
+    }
+}

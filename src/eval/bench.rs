@@ -2,11 +2,20 @@
 //! warm-up, reported as `{"stages": {"sim_frame_ms": …}}`.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
+use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use crate::devices::Image;
+use crate::sim::SimWorld;
 use crate::station::{self, StationConfig};
+use crate::vision::aruco::ArucoDetector;
+use crate::vision::classic::ClassicDetector;
+use crate::vision::color::{self, ColorParams};
+use crate::vision::spot::Roi;
+use crate::vision::yolo::{YoloDetector, YoloParams};
 
 /// One stage's timing.
 #[derive(Debug, Clone, Serialize)]
@@ -23,7 +32,11 @@ pub struct BenchReport {
     pub stages: BTreeMap<String, f64>,
     pub details: BTreeMap<String, StageTiming>,
     pub machine: String,
+    pub notes: Vec<String>,
 }
+
+/// The fixture model the YOLO stages fall back to while no trained model ships.
+pub const FIXTURE_MODEL: &str = "assets/models/fixture-spot-320.onnx";
 
 /// Times `f` `runs` times after `warmup` calls.
 pub fn time_stage(warmup: usize, runs: usize, mut f: impl FnMut()) -> StageTiming {
@@ -54,10 +67,17 @@ fn machine() -> String {
     )
 }
 
-/// Runs every stage on the simulated station.
-pub fn run(mut config: StationConfig, runs: usize) -> Result<BenchReport, String> {
+/// Runs every stage on the simulated station (and, with `peer`, the Python
+/// onnxruntime peer on the same model and ROI).
+pub fn run(
+    mut config: StationConfig,
+    runs: usize,
+    peer: Option<&Path>,
+) -> Result<BenchReport, String> {
     config.sim.realtime = false;
     let mut details = BTreeMap::new();
+    let mut notes = Vec::new();
+    vision_stages(&config, runs, peer, &mut details, &mut notes)?;
     for condition in crate::station::Condition::ALL {
         let mut c = config.clone();
         c.sim.condition = condition;
@@ -79,12 +99,165 @@ pub fn run(mut config: StationConfig, runs: usize) -> Result<BenchReport, String
         };
         details.insert(name, timing);
     }
+    let mut stages: BTreeMap<String, f64> = details
+        .iter()
+        .map(|(k, v)| (k.clone(), v.median_ms))
+        .collect();
+    if let (Some(rust), Some(py)) = (
+        details.get("spot_yolo_roi_ms"),
+        details.get("peer_python_ort_roi_ms"),
+    ) {
+        stages.insert(
+            "yolo_roi_rust_over_python".into(),
+            rust.median_ms / py.median_ms,
+        );
+    }
     Ok(BenchReport {
-        stages: details
-            .iter()
-            .map(|(k, v)| (k.clone(), v.median_ms))
-            .collect(),
+        stages,
         details,
         machine: machine(),
+        notes,
+    })
+}
+
+/// A 1280×720 simulated frame with the torch in view and the spot on the
+/// torch face, plus the true spot pixel.
+fn vision_frame(config: &StationConfig) -> Result<(Image, Point2<f64>), String> {
+    let mut world = SimWorld::new(config)?;
+    world.advance_to(Duration::from_secs_f64(0.9));
+    let face = Point3::new(30.0, -10.0, 0.0);
+    let target = world
+        .torch_point_in_cam(&face)
+        .ok_or("no torch in the scene")?;
+    let codes = world
+        .truth
+        .galvo
+        .codes_for_target_in_cam(&target)
+        .map_err(|e| e.to_string())?;
+    world.command_galvo(codes);
+    world.advance_to(world.clock() + Duration::from_millis(3));
+    let truth = world
+        .beam_truth()
+        .and_then(|b| b.spot_pixel)
+        .ok_or("the spot is not visible")?;
+    let frame = world.render_next_frame();
+    Ok(((*frame.image).clone(), truth))
+}
+
+fn vision_stages(
+    config: &StationConfig,
+    runs: usize,
+    peer: Option<&Path>,
+    details: &mut BTreeMap<String, StageTiming>,
+    notes: &mut Vec<String>,
+) -> Result<(), String> {
+    let (img, spot) = vision_frame(config)?;
+    let classic = ClassicDetector::default();
+    let roi = Roi::centered(
+        spot + nalgebra::Vector2::new(11.0, -7.0),
+        160,
+        img.width,
+        img.height,
+    );
+    details.insert(
+        "spot_classic_ms".into(),
+        time_stage(10, runs, || {
+            std::hint::black_box(classic.detect_roi(&img, roi));
+        }),
+    );
+    details.insert(
+        "spot_classic_full_ms".into(),
+        time_stage(3, runs, || {
+            std::hint::black_box(classic.detect(&img));
+        }),
+    );
+    let params = ColorParams::default();
+    details.insert(
+        "color_ms".into(),
+        time_stage(3, runs, || {
+            std::hint::black_box(color::detect(&img, &params).ok());
+        }),
+    );
+    match ArucoDetector::new("DICT_6X6_250") {
+        Ok(det) => {
+            details.insert(
+                "aruco_ms".into(),
+                time_stage(3, runs, || {
+                    std::hint::black_box(det.detect(&img).ok());
+                }),
+            );
+        }
+        Err(e) => notes.push(format!("aruco: {e}")),
+    }
+    let model = if Path::new(crate::vision::DEFAULT_SPOT_MODEL).is_file() {
+        Path::new(crate::vision::DEFAULT_SPOT_MODEL)
+    } else {
+        Path::new(FIXTURE_MODEL)
+    };
+    match YoloDetector::load(model, YoloParams::default()) {
+        Ok(mut det) => {
+            notes.push(format!("YOLO stages use {}", model.display()));
+            let roi = Roi::centered(
+                spot + nalgebra::Vector2::new(11.0, -7.0),
+                det.input_hw.0 as u32,
+                img.width,
+                img.height,
+            );
+            details.insert(
+                "spot_yolo_roi_ms".into(),
+                time_stage(10, runs, || {
+                    std::hint::black_box(det.detect_roi(&img, roi).ok());
+                }),
+            );
+            details.insert(
+                "spot_yolo_full_ms".into(),
+                time_stage(3, runs.min(60), || {
+                    std::hint::black_box(det.detect_full(&img).ok());
+                }),
+            );
+            if let Some(python) = peer {
+                match python_peer(python, model, &img, roi, runs) {
+                    Ok(t) => {
+                        details.insert("peer_python_ort_roi_ms".into(), t);
+                    }
+                    Err(e) => notes.push(format!("python peer: {e}")),
+                }
+            }
+        }
+        Err(e) => notes.push(e.to_string()),
+    }
+    Ok(())
+}
+
+/// Runs `scripts/ort_peer.py` on the same frame, ROI and model.
+fn python_peer(
+    python: &Path,
+    model: &Path,
+    img: &Image,
+    roi: Roi,
+    runs: usize,
+) -> Result<StageTiming, String> {
+    let frame = std::env::temp_dir().join(format!("ylgs-peer-{}.raw", std::process::id()));
+    std::fs::write(&frame, &img.data).map_err(|e| format!("{}: {e}", frame.display()))?;
+    let out = std::process::Command::new(python)
+        .arg("scripts/ort_peer.py")
+        .arg(model)
+        .arg(&frame)
+        .args([img.width, img.height, roi.x0, roi.y0, roi.size].map(|v| v.to_string()))
+        .arg(runs.to_string())
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
+    let _ = std::fs::remove_file(&frame);
+    if !out.status.success() {
+        return Err(String::from_utf8_lossy(&out.stderr).trim().to_owned());
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| e.to_string())?;
+    let median_ms = v["median_ms"]
+        .as_f64()
+        .ok_or("no median_ms in the peer's output")?;
+    Ok(StageTiming {
+        median_ms,
+        p90_ms: f64::NAN,
+        runs,
     })
 }

@@ -58,9 +58,11 @@ pub fn linear(v: u8) -> f64 {
 
 static LINEAR: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
 
-/// Intensity-weighted centroid of the spot near `approx`: weights are the
-/// linear red light above the window's border level, in a window of
-/// `radius` px; re-centred three times. `None` if nothing stands out.
+/// Intensity-weighted centroid of the spot near `approx`. Weights are the
+/// linear red excess, red light minus the brighter of green and blue (white
+/// texture and glare weigh nothing; the red halo, symmetric about the
+/// clipped core, carries the centre), above the window's border level, in a
+/// window of `radius` px; re-centred three times. `None` if nothing stands out.
 pub fn refine_centroid(img: &Image, approx: Point2<f64>, radius: f64) -> Option<Point2<f64>> {
     let (w, h) = (f64::from(img.width), f64::from(img.height));
     let mut c = approx;

@@ -62,6 +62,12 @@ pub struct YoloDetector {
     buf: Vec<f32>,
 }
 
+/// 8-bit value → 0–1 float.
+fn unit_lut() -> &'static [f32; 256] {
+    static LUT: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    LUT.get_or_init(|| std::array::from_fn(|i| i as f32 / 255.0))
+}
+
 fn tensor_shape(t: &ValueType) -> Option<Vec<i64>> {
     match t {
         ValueType::Tensor { shape, .. } => Some(shape.iter().copied().collect()),
@@ -206,26 +212,33 @@ impl YoloDetector {
         self.buf.resize(3 * plane, 114.0 / 255.0);
         let stride = img.width as usize;
         let inv = 1.0 / lb.scale;
-        for my in 0..mh {
-            let sy = (my as f64 + 0.5 - lb.pad_y) * inv - 0.5;
-            if sy < -0.5 || sy >= lb.h as f64 - 0.5 {
-                continue;
+        // Nearest source column for each model column (None: padding).
+        let src = |m: usize, pad: f64, extent: usize, origin: f64, limit: usize| -> Option<usize> {
+            let s = (m as f64 + 0.5 - pad) * inv - 0.5;
+            if s < -0.5 || s >= extent as f64 - 0.5 {
+                return None;
             }
-            let iy = (lb.y0 + sy.round().clamp(0.0, lb.h as f64 - 1.0)) as usize;
-            for mx in 0..mw {
-                let sx = (mx as f64 + 0.5 - lb.pad_x) * inv - 0.5;
-                if sx < -0.5 || sx >= lb.w as f64 - 0.5 {
-                    continue;
+            let v = (origin + s.round().clamp(0.0, extent as f64 - 1.0)) as usize;
+            (v < limit).then_some(v)
+        };
+        let cols: Vec<Option<usize>> = (0..mw)
+            .map(|mx| src(mx, lb.pad_x, lb.w, lb.x0, img.width as usize))
+            .collect();
+        let to_f = unit_lut();
+        for my in 0..mh {
+            let Some(iy) = src(my, lb.pad_y, lb.h, lb.y0, img.height as usize) else {
+                continue;
+            };
+            let row = &img.data[iy * stride * 3..(iy + 1) * stride * 3];
+            let (r_out, rest) = self.buf[my * mw..].split_at_mut(plane);
+            let (g_out, b_out) = rest.split_at_mut(plane);
+            for (mx, c) in cols.iter().enumerate() {
+                if let Some(ix) = *c {
+                    let i = ix * 3;
+                    r_out[mx] = to_f[row[i + 2] as usize];
+                    g_out[mx] = to_f[row[i + 1] as usize];
+                    b_out[mx] = to_f[row[i] as usize];
                 }
-                let ix = (lb.x0 + sx.round().clamp(0.0, lb.w as f64 - 1.0)) as usize;
-                if ix >= img.width as usize || iy >= img.height as usize {
-                    continue;
-                }
-                let i = (iy * stride + ix) * 3;
-                let o = my * mw + mx;
-                self.buf[o] = f32::from(img.data[i + 2]) / 255.0;
-                self.buf[plane + o] = f32::from(img.data[i + 1]) / 255.0;
-                self.buf[2 * plane + o] = f32::from(img.data[i]) / 255.0;
             }
         }
         let tensor = TensorRef::from_array_view(([1usize, 3, mh, mw], &self.buf[..]))
@@ -272,9 +285,15 @@ impl YoloDetector {
         Ok(dets)
     }
 
+    /// Refines the centres of the best few detections (the engine uses the
+    /// top one); the rest keep their box centres.
     fn refine(&self, img: &Image, dets: Vec<SpotDetection>) -> Vec<SpotDetection> {
         dets.into_iter()
-            .map(|d| {
+            .enumerate()
+            .map(|(i, d)| {
+                if i >= 8 {
+                    return d;
+                }
                 let radius = (d.w.max(d.h) / 2.0).clamp(3.0, 12.0);
                 match refine_centroid(img, d.center(), radius) {
                     Some(c) if (c - d.center()).norm() <= radius => SpotDetection {

@@ -1,0 +1,54 @@
+#!/usr/bin/env python3
+"""Peer benchmark: the same ONNX spot model run by onnxruntime from Python
+(the stack the paper's authors used), doing the same per-frame work as the
+Rust tracking detector: crop the ROI from a BGR frame, convert to RGB
+float CHW in 0-1, run, decode boxes above the confidence threshold.
+
+usage: ort_peer.py MODEL FRAME.raw WIDTH HEIGHT X0 Y0 SIZE RUNS
+Prints {"median_ms": ..., "runs": N, "onnxruntime": version}.
+"""
+import json
+import sys
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+
+def main():
+    model, frame, w, h, x0, y0, size, runs = sys.argv[1:9]
+    w, h, x0, y0, size, runs = map(int, (w, h, x0, y0, size, runs))
+    img = np.fromfile(frame, dtype=np.uint8).reshape(h, w, 3)
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 2
+    so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
+    name = sess.get_inputs()[0].name
+    _, _, mh, mw = sess.get_inputs()[0].shape
+
+    def once():
+        crop = img[y0 : y0 + size, x0 : x0 + size, ::-1]
+        if size != mh:
+            idx = (np.arange(mh) * size / mh).astype(np.int64)
+            crop = crop[idx][:, idx]
+        x = np.ascontiguousarray(crop.transpose(2, 0, 1), dtype=np.float32)[None] / 255.0
+        out = sess.run(None, {name: x})[0][0]
+        scores = out[4:].max(axis=0)
+        keep = scores >= 0.25
+        boxes = out[:4, keep].T
+        order = np.argsort(-scores[keep])
+        return boxes[order]
+
+    for _ in range(10):
+        once()
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        once()
+        times.append((time.perf_counter() - t) * 1000.0)
+    times.sort()
+    print(json.dumps({"median_ms": times[len(times) // 2], "runs": runs, "onnxruntime": ort.__version__}))
+
+
+if __name__ == "__main__":
+    main()
