@@ -11,4 +11,5 @@ pub mod layout;
 pub mod sim;
 pub mod station;
 pub mod ui;
+pub mod util;
 pub mod vision;

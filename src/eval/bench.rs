@@ -78,6 +78,7 @@ pub fn run(
     let mut details = BTreeMap::new();
     let mut notes = Vec::new();
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
+    layout_stages(runs, &mut details)?;
     for condition in crate::station::Condition::ALL {
         let mut c = config.clone();
         c.sim.condition = condition;
@@ -260,4 +261,52 @@ fn python_peer(
         p90_ms: f64::NAN,
         runs,
     })
+}
+
+/// Import + index of a 100 000-hole layout file, and one hole match.
+fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Result<(), String> {
+    use crate::layout::{csv_io, generate, index};
+    let layout = generate::triangular_pitch(4200.0, 25.0, 19.0);
+    let path = std::env::temp_dir().join(format!("ylgs-bench-100k-{}.csv", std::process::id()));
+    csv_io::write_layout(&path, &layout).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut err = None;
+    details.insert(
+        "layout_import_100k_ms".into(),
+        time_stage(1, (runs / 10).max(5), || match csv_io::read_layout(&path) {
+            Ok((l, _)) => {
+                std::hint::black_box(index::HoleIndex::new(&l));
+            }
+            Err(e) => err = Some(e.to_string()),
+        }),
+    );
+    let _ = std::fs::remove_file(&path);
+    if let Some(e) = err {
+        return Err(e);
+    }
+    let idx = index::HoleIndex::new(&layout);
+    let params = index::MatchParams::default();
+    let mut k = 0usize;
+    // 1000 matches per timed run; reported per match in µs (as ms × 1000).
+    let t = time_stage(3, runs, || {
+        for _ in 0..1000 {
+            k = (k + 7919) % layout.holes.len();
+            let h = &layout.holes[k];
+            std::hint::black_box(index::match_hole(
+                &layout,
+                &idx,
+                h.x_mm + 1.3,
+                h.y_mm - 0.7,
+                params,
+            ));
+        }
+    });
+    details.insert(
+        "layout_match_us".into(),
+        StageTiming {
+            median_ms: t.median_ms,
+            p90_ms: t.p90_ms,
+            runs: t.runs,
+        },
+    );
+    Ok(())
 }

@@ -10,6 +10,8 @@ fn hole(index: usize, x_mm: f64, y_mm: f64, diameter_mm: f64) -> Hole {
         y_mm,
         diameter_mm,
         sequence: index,
+        row: None,
+        col: None,
     }
 }
 

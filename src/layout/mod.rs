@@ -1,6 +1,12 @@
-//! Tube-sheet hole layouts: the hole type and layout generators.
+//! Tube-sheet hole layouts: holes, CSV import and export, generators, the
+//! spatial index and hole matching, plate registration, and the crash-safe
+//! weld journal with its report.
 
+pub mod csv_io;
 pub mod generate;
+pub mod index;
+pub mod journal;
+pub mod registration;
 
 use serde::{Deserialize, Serialize};
 
@@ -10,9 +16,14 @@ pub struct Hole {
     pub id: String,
     pub x_mm: f64,
     pub y_mm: f64,
+    /// Hole diameter, mm (0 when the layout gives none).
     pub diameter_mm: f64,
     /// Position in the prescribed welding sequence (0-based).
     pub sequence: usize,
+    #[serde(default)]
+    pub row: Option<i64>,
+    #[serde(default)]
+    pub col: Option<i64>,
 }
 
 /// A tube-sheet layout: its holes in welding-sequence order.
