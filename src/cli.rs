@@ -64,6 +64,11 @@ pub enum Command {
         #[arg(long, default_value_t = 0.2)]
         val_fraction: f64,
     },
+    /// Calibrate the camera or the rangefinder.
+    Calibrate {
+        #[command(subcommand)]
+        what: CalibrateCommand,
+    },
     /// Tube-sheet layouts: check, generate, weld report.
     Layout {
         #[command(subcommand)]
@@ -86,6 +91,37 @@ pub enum Command {
         condition: String,
         #[arg(long)]
         station: Option<PathBuf>,
+    },
+}
+
+/// `ylgs calibrate …`.
+#[derive(Debug, Subcommand)]
+pub enum CalibrateCommand {
+    /// Camera intrinsics from chessboard images: `{"fx","fy","cx","cy","dist","rms_px","views_used"}`.
+    Camera {
+        /// A folder of images or a glob pattern.
+        #[arg(long)]
+        images: String,
+        /// Inner corners, COLSxROWS.
+        #[arg(long, default_value = "9x6")]
+        board: String,
+        #[arg(long, default_value_t = 25.0)]
+        square_mm: f64,
+        /// Write OpenCV FileStorage YAML here (previous file kept as .bak).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rangefinder `Z = k·Z_meas + b`: from a CSV of `reference_mm,reading_mm`
+    /// pairs, or measured on the simulated station against its reference.
+    Range {
+        #[arg(long)]
+        pairs: Option<PathBuf>,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -275,6 +311,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Detect { what } => detect(what),
         Command::Layout { what } => layout(what),
+        Command::Calibrate { what } => calibrate(what),
         Command::Snapshot {
             out,
             time,
@@ -483,4 +520,97 @@ fn layout(what: LayoutCommand) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
+    use crate::calibration::{camera, files, range};
+    match what {
+        CalibrateCommand::Camera {
+            images,
+            board,
+            square_mm,
+            out,
+            json,
+        } => {
+            let board = camera::Board::parse(&board, square_mm).map_err(anyhow::Error::msg)?;
+            let list = camera::list_images(&images)?;
+            let cal = camera::calibrate(&list, &board)?;
+            if let Some(p) = &out {
+                files::write_camera_yaml(p, &cal)?;
+            }
+            let c = &cal.camera;
+            let v = serde_json::json!({
+                "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "dist": c.dist,
+                "rms_px": cal.rms_px, "views_used": cal.views_used.len(),
+                "views": cal.views_used, "per_view_rms_px": cal.per_view_rms_px,
+                "rejected_views": cal.rejected_views, "no_board": cal.no_board,
+                "coverage": cal.coverage, "image_width": c.width, "image_height": c.height,
+            });
+            print_json_or(json, &v, || {
+                println!(
+                    "fx {:.3}  fy {:.3}  cx {:.3}  cy {:.3}",
+                    c.fx, c.fy, c.cx, c.cy
+                );
+                println!("dist {:?}", c.dist);
+                println!(
+                    "RMS {:.4} px over {} views, coverage {:.0} %",
+                    cal.rms_px,
+                    cal.views_used.len(),
+                    100.0 * cal.coverage
+                );
+                for r in &cal.rejected_views {
+                    println!("rejected (outlier view): {r}");
+                }
+                for r in &cal.no_board {
+                    println!("no board found: {r}");
+                }
+                if let Some(p) = &out {
+                    println!("wrote {}", p.display());
+                }
+            })
+        }
+        CalibrateCommand::Range { pairs, out, json } => {
+            let data = match pairs {
+                Some(p) => read_pairs(&p)?,
+                None => crate::calibration::range::sim_pairs(&StationConfig::default_sim()?)
+                    .map_err(anyhow::Error::msg)?,
+            };
+            let cal = range::fit(&data)?;
+            if let Some(p) = &out {
+                files::write_toml(p, &cal)?;
+            }
+            let v = serde_json::to_value(cal)?;
+            print_json_or(json, &v, || {
+                println!(
+                    "k {:.6}  b {:.3} mm  RMS {:.3} mm  worst {:.3} mm  ({} pairs, {} rejected)",
+                    cal.k, cal.b_mm, cal.rms_mm, cal.worst_mm, cal.pairs_used, cal.pairs_rejected
+                );
+            })
+        }
+    }
+}
+
+/// Reads `reference_mm,reading_mm` lines (a header and `#` comments allowed).
+fn read_pairs(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.is_empty() || t.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = t.split([',', ';', '\t']).map(str::trim).collect();
+        let nums: Option<Vec<f64>> = f.iter().map(|v| v.parse().ok()).collect();
+        match nums {
+            Some(n) if n.len() == 2 => out.push((n[0], n[1])),
+            _ if out.is_empty() && i == 0 => continue, // header
+            _ => anyhow::bail!(
+                "{}: line {}: expected two numbers reference_mm,reading_mm, found {t:?}",
+                path.display(),
+                i + 1
+            ),
+        }
+    }
+    Ok(out)
 }

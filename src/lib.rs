@@ -2,6 +2,7 @@
 //! laser rangefinder and a laser-spot detector, and names the tube-sheet hole
 //! just welded. See `docs/ARCHITECTURE.md` for the modules and data flow.
 
+pub mod calibration;
 pub mod cli;
 pub mod devices;
 pub mod engine;

@@ -1,0 +1,286 @@
+//! Calibration files: camera intrinsics as OpenCV FileStorage YAML (written
+//! and read by OpenCV itself; ROS `camera_info` YAML is read too), the other
+//! calibrations as TOML with a `schema_version`. Writes are atomic (a temp
+//! file renamed into place) and keep the previous file as `.bak`; a corrupt
+//! file gets an error naming the file and field and never replaces a good one.
+
+use std::path::{Path, PathBuf};
+
+use opencv::core::{FileNode, FileStorage, Mat};
+use opencv::prelude::*;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use super::camera::CameraCalibration;
+use crate::geometry::CameraModel;
+
+/// A calibration file could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibFileError {
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+    #[error("{path}: field `{field}`: {message}")]
+    Field {
+        path: String,
+        field: &'static str,
+        message: String,
+    },
+    #[error("cannot write {path}: {message}")]
+    Write { path: String, message: String },
+}
+
+/// Current schema of the TOML calibration files.
+pub const SCHEMA_VERSION: u32 = 1;
+
+fn temp_sibling(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(|| "calib".into(), |n| n.to_string_lossy().into_owned());
+    // Keep the extension: OpenCV picks the format from it.
+    path.with_file_name(format!(".tmp-{}-{name}", std::process::id()))
+}
+
+/// Moves a finished temp file into place, keeping the previous file as `.bak`.
+fn commit(tmp: &Path, path: &Path) -> Result<(), CalibFileError> {
+    let fail = |e: std::io::Error| CalibFileError::Write {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    if path.is_file() {
+        let bak = PathBuf::from(format!("{}.bak", path.display()));
+        std::fs::copy(path, &bak).map_err(fail)?;
+    }
+    std::fs::File::open(tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(fail)?;
+    std::fs::rename(tmp, path).map_err(fail)
+}
+
+/// Writes camera intrinsics in OpenCV's FileStorage YAML.
+pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), CalibFileError> {
+    let fail = |e: opencv::Error| CalibFileError::Write {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let tmp = temp_sibling(path);
+    let c = &cal.camera;
+    {
+        let mut fs = FileStorage::new(&tmp, opencv::core::FileStorage_Mode::WRITE as i32, "")
+            .map_err(fail)?;
+        fs.write_i32("image_width", c.width as i32).map_err(fail)?;
+        fs.write_i32("image_height", c.height as i32)
+            .map_err(fail)?;
+        let k = Mat::from_slice_2d(&[[c.fx, 0.0, c.cx], [0.0, c.fy, c.cy], [0.0, 0.0, 1.0]])
+            .map_err(fail)?;
+        fs.write_mat("camera_matrix", &k).map_err(fail)?;
+        let d = Mat::from_slice_2d(&c.dist.map(|v| [v])).map_err(fail)?;
+        fs.write_mat("distortion_coefficients", &d).map_err(fail)?;
+        fs.write_f64("avg_reprojection_error", cal.rms_px)
+            .map_err(fail)?;
+        let per: Vec<[f64; 1]> = cal.per_view_rms_px.iter().map(|v| [*v]).collect();
+        if !per.is_empty() {
+            let m = Mat::from_slice_2d(&per).map_err(fail)?;
+            fs.write_mat("per_view_reprojection_errors", &m)
+                .map_err(fail)?;
+        }
+        fs.write_i32("nframes", cal.views_used.len() as i32)
+            .map_err(fail)?;
+        fs.release().map_err(fail)?;
+    }
+    commit(&tmp, path)
+}
+
+/// Camera intrinsics read from a file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFile {
+    pub camera: CameraModel,
+    pub avg_reprojection_error: Option<f64>,
+}
+
+fn node_numbers(
+    node: &FileNode,
+    path: &str,
+    field: &'static str,
+) -> Result<Vec<f64>, CalibFileError> {
+    let bad = |message: String| CalibFileError::Field {
+        path: path.to_owned(),
+        field,
+        message,
+    };
+    let err = |e: opencv::Error| bad(e.to_string());
+    if node.is_none().map_err(err)? {
+        return Err(bad("missing".into()));
+    }
+    // An OpenCV matrix (!!opencv-matrix) …
+    if let Ok(m) = node.mat()
+        && !m.empty()
+    {
+        let mut m64 = Mat::default();
+        m.convert_to_def(&mut m64, opencv::core::CV_64F)
+            .map_err(err)?;
+        let cont = m64.try_clone().map_err(err)?;
+        return Ok(cont.data_typed::<f64>().map_err(err)?.to_vec());
+    }
+    // … or a ROS-style map with a `data` list.
+    let data = if node.is_map().map_err(err)? {
+        node.get("data").map_err(err)?
+    } else {
+        node.clone()
+    };
+    if !data.is_seq().map_err(err)? {
+        return Err(bad("expected a matrix or a list of numbers".into()));
+    }
+    (0..data.size().map_err(err)?)
+        .map(|i| data.at(i as i32).and_then(|n| n.real()).map_err(err))
+        .collect()
+}
+
+/// Reads intrinsics from OpenCV FileStorage YAML or ROS `camera_info` YAML.
+pub fn read_camera_yaml(path: &Path) -> Result<CameraFile, CalibFileError> {
+    let p = path.display().to_string();
+    if !path.is_file() {
+        return Err(CalibFileError::Invalid {
+            path: p,
+            message: "no such file".into(),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: format!("cannot read: {e}"),
+    })?;
+    // ROS camera_info files are plain YAML without OpenCV's `%YAML:1.0`
+    // directive, which OpenCV's reader needs: add it, in memory.
+    let trimmed = text.trim_start();
+    let content =
+        if trimmed.starts_with("%YAML") || trimmed.starts_with('<') || trimmed.starts_with('{') {
+            text.clone()
+        } else {
+            format!("%YAML:1.0\n---\n{text}")
+        };
+    let flags =
+        opencv::core::FileStorage_Mode::READ as i32 | opencv::core::FileStorage_Mode::MEMORY as i32;
+    let fs = FileStorage::new(&content, flags, "").map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: format!(
+            "not a YAML/XML file OpenCV can read ({})",
+            e.message.lines().next().unwrap_or("")
+        ),
+    })?;
+    let node = |name: &str| fs.get_node(name);
+    let int = |field: &'static str| -> Result<u32, CalibFileError> {
+        let n = node(field).map_err(|e| CalibFileError::Field {
+            path: p.clone(),
+            field,
+            message: e.to_string(),
+        })?;
+        let v = n.to_i32().unwrap_or(0);
+        if n.is_none().unwrap_or(true) || v <= 0 {
+            return Err(CalibFileError::Field {
+                path: p.clone(),
+                field,
+                message: "missing or not a positive whole number".into(),
+            });
+        }
+        Ok(v as u32)
+    };
+    let width = int("image_width")?;
+    let height = int("image_height")?;
+    let k_node = node("camera_matrix").map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
+    let k = node_numbers(&k_node, &p, "camera_matrix")?;
+    if k.len() != 9 {
+        return Err(CalibFileError::Field {
+            path: p,
+            field: "camera_matrix",
+            message: format!("expected 9 numbers (3×3), found {}", k.len()),
+        });
+    }
+    let d_node = node("distortion_coefficients").map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
+    let d = node_numbers(&d_node, &p, "distortion_coefficients")?;
+    if !(4..=8).contains(&d.len()) {
+        return Err(CalibFileError::Field {
+            path: p,
+            field: "distortion_coefficients",
+            message: format!(
+                "expected 4 to 8 numbers (k1 k2 p1 p2 [k3 …]), found {}",
+                d.len()
+            ),
+        });
+    }
+    let camera = CameraModel {
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        dist: [d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)],
+        width,
+        height,
+    };
+    camera.validate().map_err(|e| CalibFileError::Field {
+        path: p.clone(),
+        field: "camera_matrix",
+        message: e.to_string(),
+    })?;
+    let avg = node("avg_reprojection_error")
+        .ok()
+        .filter(|n| !n.is_none().unwrap_or(true))
+        .and_then(|n| n.real().ok());
+    Ok(CameraFile {
+        camera,
+        avg_reprojection_error: avg,
+    })
+}
+
+/// Writes a TOML calibration file atomically (with `.bak`).
+pub fn write_toml<T: Serialize>(path: &Path, value: &T) -> Result<(), CalibFileError> {
+    let fail = |message: String| CalibFileError::Write {
+        path: path.display().to_string(),
+        message,
+    };
+    let text = toml::to_string_pretty(value).map_err(|e| fail(e.to_string()))?;
+    let tmp = temp_sibling(path);
+    std::fs::write(&tmp, text).map_err(|e| fail(e.to_string()))?;
+    commit(&tmp, path)
+}
+
+/// Reads a TOML calibration file, checking `schema_version`.
+pub fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T, CalibFileError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: format!("cannot read: {e}"),
+    })?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| CalibFileError::Invalid {
+        path: p.clone(),
+        message: e.to_string().trim().replace('\n', " "),
+    })?;
+    match table
+        .get("schema_version")
+        .and_then(toml::Value::as_integer)
+    {
+        Some(v) if v == i64::from(SCHEMA_VERSION) => {}
+        Some(v) => {
+            return Err(CalibFileError::Field {
+                path: p,
+                field: "schema_version",
+                message: format!("expected {SCHEMA_VERSION}, found {v}"),
+            });
+        }
+        None => {
+            return Err(CalibFileError::Field {
+                path: p,
+                field: "schema_version",
+                message: "missing".into(),
+            });
+        }
+    }
+    toml::from_str(&text).map_err(|e| CalibFileError::Invalid {
+        path: p,
+        message: e.to_string().trim().replace('\n', " "),
+    })
+}

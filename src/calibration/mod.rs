@@ -1,0 +1,8 @@
+//! Calibration procedures and files: camera intrinsics (Zhang, OpenCV),
+//! the rangefinder's linear correction (robust), the torch tool (the paper's
+//! three-fiducial method and pivot calibration), and the files they write.
+
+pub mod camera;
+pub mod files;
+pub mod range;
+pub mod tool;
