@@ -166,23 +166,20 @@ pub enum GenerateKind {
         diameter: f64,
     },
     /// Square pitch inside a circle.
-    Square {
-        #[arg(long)]
-        radius: f64,
-        #[arg(long)]
-        pitch: f64,
-        #[arg(long, default_value_t = 19.0)]
-        diameter: f64,
-    },
+    Square(GridArgs),
     /// Triangular (60°) pitch inside a circle.
-    Triangular {
-        #[arg(long)]
-        radius: f64,
-        #[arg(long)]
-        pitch: f64,
-        #[arg(long, default_value_t = 19.0)]
-        diameter: f64,
-    },
+    Triangular(GridArgs),
+}
+
+/// A pitch grid inside a bounding circle.
+#[derive(Debug, clap::Args)]
+pub struct GridArgs {
+    #[arg(long)]
+    radius: f64,
+    #[arg(long)]
+    pitch: f64,
+    #[arg(long, default_value_t = 19.0)]
+    diameter: f64,
 }
 
 /// The detectors `ylgs detect` runs.
@@ -453,8 +450,8 @@ fn layout(what: LayoutCommand) -> anyhow::Result<()> {
                     ))
                 }
             };
-            let l = match kind {
-                GenerateKind::Rings {
+            let l = match &kind {
+                &GenerateKind::Rings {
                     rings,
                     pitch,
                     diameter,
@@ -463,38 +460,25 @@ fn layout(what: LayoutCommand) -> anyhow::Result<()> {
                     positive("diameter", diameter)?;
                     generate::circular_rings(rings, pitch, diameter)
                 }
-                GenerateKind::Square {
-                    radius,
-                    pitch,
-                    diameter,
-                } => {
-                    positive("radius", radius)?;
-                    positive("pitch", pitch)?;
-                    generate::square_pitch(radius, pitch, diameter)
-                }
-                GenerateKind::Triangular {
-                    radius,
-                    pitch,
-                    diameter,
-                } => {
-                    positive("radius", radius)?;
-                    positive("pitch", pitch)?;
-                    generate::triangular_pitch(radius, pitch, diameter)
+                GenerateKind::Square(g) | GenerateKind::Triangular(g) => {
+                    positive("radius", g.radius)?;
+                    positive("pitch", g.pitch)?;
+                    positive("diameter", g.diameter)?;
+                    if matches!(kind, GenerateKind::Square(_)) {
+                        generate::square_pitch(g.radius, g.pitch, g.diameter)
+                    } else {
+                        generate::triangular_pitch(g.radius, g.pitch, g.diameter)
+                    }
                 }
             };
+            let bytes = csv_io::layout_csv(&l)?;
             match out {
                 Some(p) => {
-                    csv_io::write_layout(&p, &l)
+                    crate::util::write_atomic(&p, &bytes)
                         .with_context(|| format!("cannot write {}", p.display()))?;
                     eprintln!("wrote {} holes to {}", l.holes.len(), p.display());
                 }
-                None => {
-                    let tmp = std::env::temp_dir()
-                        .join(format!("ylgs-layout-{}.csv", std::process::id()));
-                    csv_io::write_layout(&tmp, &l)?;
-                    print!("{}", std::fs::read_to_string(&tmp)?);
-                    let _ = std::fs::remove_file(&tmp);
-                }
+                None => print!("{}", String::from_utf8_lossy(&bytes)),
             }
             Ok(())
         }

@@ -425,9 +425,10 @@ pub fn check(path: &Path) -> LayoutCheck {
     }
 }
 
-/// Writes a layout as CSV (`id,x_mm,y_mm,diameter_mm,sequence`), atomically.
-pub fn write_layout(path: &Path, layout: &Layout) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_writer(Vec::new());
+/// A layout as CSV text (`id,x_mm,y_mm,diameter_mm,sequence`, its name as a
+/// `#` comment first).
+pub fn layout_csv(layout: &Layout) -> std::io::Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(format!("# {}\n", layout.name).into_bytes());
     let io = |e: csv::Error| std::io::Error::other(e.to_string());
     w.write_record(["id", "x_mm", "y_mm", "diameter_mm", "sequence"])
         .map_err(io)?;
@@ -441,12 +442,13 @@ pub fn write_layout(path: &Path, layout: &Layout) -> std::io::Result<()> {
         ])
         .map_err(io)?;
     }
-    let data = w
-        .into_inner()
-        .map_err(|e| std::io::Error::other(e.to_string()))?;
-    let mut text = format!("# {}\n", layout.name).into_bytes();
-    text.extend_from_slice(&data);
-    crate::util::write_atomic(path, &text)
+    w.into_inner()
+        .map_err(|e| std::io::Error::other(e.to_string()))
+}
+
+/// Writes a layout as CSV, atomically.
+pub fn write_layout(path: &Path, layout: &Layout) -> std::io::Result<()> {
+    crate::util::write_atomic(path, &layout_csv(layout)?)
 }
 
 #[cfg(test)]
