@@ -100,8 +100,14 @@ pub enum CalibrateCommand {
     /// Camera intrinsics from chessboard images: `{"fx","fy","cx","cy","dist","rms_px","views_used"}`.
     Camera {
         /// A folder of images or a glob pattern.
-        #[arg(long)]
-        images: String,
+        #[arg(long, required_unless_present = "sim")]
+        images: Option<String>,
+        /// Calibrate on the simulated station: it renders chessboard views.
+        #[arg(long, conflicts_with = "images")]
+        sim: bool,
+        /// Views to render with --sim.
+        #[arg(long, default_value_t = 14)]
+        views: usize,
         /// Inner corners, COLSxROWS.
         #[arg(long, default_value = "9x6")]
         board: String,
@@ -511,14 +517,24 @@ fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
     match what {
         CalibrateCommand::Camera {
             images,
+            sim,
+            views,
             board,
             square_mm,
             out,
             json,
         } => {
             let board = camera::Board::parse(&board, square_mm).map_err(anyhow::Error::msg)?;
-            let list = camera::list_images(&images)?;
-            let cal = camera::calibrate(&list, &board)?;
+            let cal = match (images, sim) {
+                (Some(spec), false) => camera::calibrate(&camera::list_images(&spec)?, &board)?,
+                _ => {
+                    if !(3..=100).contains(&views) {
+                        anyhow::bail!("--views: expected 3–100, found {views}");
+                    }
+                    let grays = camera::sim_views(&StationConfig::default_sim()?, views, &board)?;
+                    camera::calibrate_grays(grays, &board)?
+                }
+            };
             if let Some(p) = &out {
                 files::write_camera_yaml(p, &cal)?;
             }

@@ -216,6 +216,18 @@ pub struct PlateConfig {
     /// Radius of the plate disc, mm.
     pub radius_mm: f64,
     pub layout: LayoutConfig,
+    /// Show a chessboard target instead of the tube sheet (camera calibration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<ChessboardConfig>,
+}
+
+/// A chessboard calibration target: inner corners and square size.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChessboardConfig {
+    pub cols: i32,
+    pub rows: i32,
+    pub square_mm: f64,
 }
 
 impl PlateConfig {

@@ -168,3 +168,54 @@ fn calibrate_range_cli_on_the_simulated_station() {
         "{e}"
     );
 }
+
+#[test]
+fn camera_calibration_on_the_simulated_station_recovers_the_hidden_lens() {
+    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let truth = ylgs::sim::params::TrueParameters::from_config(&config).camera;
+    let nominal = config.camera.model();
+    let board = camera::Board::parse("9x6", 40.0).unwrap();
+    let views = camera::sim_views(&config, 14, &board).unwrap();
+    let cal = camera::calibrate_grays(views, &board).unwrap();
+    let c = cal.camera;
+    eprintln!(
+        "sim camera: fx {} (true {}, nominal {}), cx {} (true {}), rms {}",
+        c.fx, truth.fx, nominal.fx, c.cx, truth.cx, cal.rms_px
+    );
+    assert!(
+        cal.views_used.len() >= 10,
+        "{} views used, no board in {:?}",
+        cal.views_used.len(),
+        cal.no_board
+    );
+    assert!(
+        (c.fx / truth.fx - 1.0).abs() < 0.002 && (c.fy / truth.fy - 1.0).abs() < 0.002,
+        "{c:?} vs {truth:?}"
+    );
+    assert!(
+        (c.cx - truth.cx).abs() < 2.0 && (c.cy - truth.cy).abs() < 2.0,
+        "{c:?} vs {truth:?}"
+    );
+    assert!(cal.rms_px < 0.5, "RMS {}", cal.rms_px);
+    // The calibrated lens maps like the true one over the central 60 % of
+    // the image, where the boards were seen (in the far corners k2 and k3
+    // trade off against each other).
+    for (u, v) in [
+        (300.0, 180.0),
+        (980.0, 540.0),
+        (640.0, 360.0),
+        (300.0, 540.0),
+        (980.0, 180.0),
+    ] {
+        let px = nalgebra::Point2::new(u, v);
+        let b = truth.pixel_to_ray(&px).unwrap();
+        let back = c
+            .project(&nalgebra::Point3::from(b.into_inner() * 1000.0))
+            .unwrap();
+        // The principal point is Zhang's least-determined parameter: allow 1 px.
+        assert!(
+            (back - px).norm() < 1.0,
+            "the true ray at ({u},{v}) projects to {back:?} with the calibration"
+        );
+    }
+}

@@ -241,11 +241,62 @@ fn fit(views: &[&View], board: &Board, size: Size) -> Result<Fit, CameraCalError
 
 /// Calibrates from image files.
 pub fn calibrate(images: &[PathBuf], board: &Board) -> Result<CameraCalibration, CameraCalError> {
+    let grays = images
+        .iter()
+        .map(|p| Ok((p.clone(), to_gray(p)?)))
+        .collect::<Result<Vec<_>, CameraCalError>>()?;
+    calibrate_grays(grays, board)
+}
+
+/// Grey chessboard views of the simulated station: the board (9×6 inner
+/// corners of `square_mm`) at `n` poses 700–1300 mm away, tilted up to 35°,
+/// rendered by the simulator through its true (hidden) lens.
+pub fn sim_views(
+    base: &crate::station::StationConfig,
+    n: usize,
+    board: &Board,
+) -> Result<Vec<(PathBuf, Mat)>, CameraCalError> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(base.sim.seed ^ 0x0063_6865_7373);
+    let mut out = Vec::new();
+    for i in 0..n {
+        let mut c = base.clone();
+        c.sim.realtime = false;
+        c.plate.board = Some(crate::station::ChessboardConfig {
+            cols: board.cols,
+            rows: board.rows,
+            square_mm: board.square_mm,
+        });
+        c.plate.distance_mm = rng.random_range(700.0..1300.0);
+        c.plate.tilt_deg = [rng.random_range(-35.0..35.0), rng.random_range(-35.0..35.0)];
+        let reach = 0.3 * c.plate.distance_mm;
+        c.plate.offset_mm = [
+            rng.random_range(-reach..reach),
+            rng.random_range(-0.6 * reach..0.6 * reach),
+        ];
+        let mut w = crate::sim::SimWorld::new(&c).map_err(CameraCalError::Input)?;
+        w.torch_hidden = true;
+        w.laser_on = false;
+        let frame = w.render_next_frame();
+        let bgr = image_io::to_mat(&frame.image)?;
+        let mut gray = Mat::default();
+        opencv::imgproc::cvt_color_def(&bgr, &mut gray, opencv::imgproc::COLOR_BGR2GRAY)?;
+        out.push((PathBuf::from(format!("sim-view-{i:02}")), gray));
+    }
+    Ok(out)
+}
+
+/// Calibrates from named grey images.
+pub fn calibrate_grays(
+    images: Vec<(PathBuf, Mat)>,
+    board: &Board,
+) -> Result<CameraCalibration, CameraCalError> {
+    let total = images.len();
     let mut views = Vec::new();
     let mut no_board = Vec::new();
     let mut size: Option<Size> = None;
-    for p in images {
-        let gray = to_gray(p)?;
+    for (p, gray) in images {
+        let p = &p;
         let s = gray.size()?;
         if let Some(first) = size
             && first != s
@@ -272,7 +323,7 @@ pub fn calibrate(images: &[PathBuf], board: &Board) -> Result<CameraCalibration,
     if views.len() < 3 {
         return Err(CameraCalError::TooFewViews {
             found: views.len(),
-            total: images.len(),
+            total,
             cols: board.cols,
             rows: board.rows,
         });

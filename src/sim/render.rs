@@ -137,6 +137,21 @@ fn shade(hit: &Hit, dir: &Vector3<f64>, texture_seed: u64) -> [f32; 3] {
     albedo.map(|a| a * light + spec)
 }
 
+/// The unit ray at a sub-pixel position, bilinear in a per-pixel ray table.
+fn bilinear_ray(rays: &[[f32; 3]], width: usize, height: usize, x: f64, y: f64) -> Vector3<f64> {
+    let x = x.clamp(0.0, (width - 1) as f64);
+    let y = y.clamp(0.0, (height - 1) as f64);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    let r = |xx: usize, yy: usize| rays[yy * width + xx];
+    let (a, b, c, d) = (r(x0, y0), r(x1, y0), r(x0, y1), r(x1, y1));
+    let v: [f32; 3] = [0, 1, 2].map(|k| {
+        (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
+    });
+    Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])).normalize()
+}
+
 /// Background beyond the plate: a dim, cluttered shop.
 fn clutter(dir: &Vector3<f64>, seed: u64) -> [f32; 3] {
     let (x, y) = (dir.x / dir.z.max(1e-3), dir.y / dir.z.max(1e-3));
@@ -173,14 +188,49 @@ impl Renderer {
             })
             .collect();
         let origin = Point3::origin();
-        let background: Vec<[f32; 3]> = rays
+        let sample = |d: &Vector3<f64>| -> (u8, [f32; 3]) {
+            match plate.intersect(&origin, d) {
+                Some(hit) => (hit.material as u8, shade(&hit, d, texture_seed)),
+                None => (NONE_ID, clutter(d, texture_seed)),
+            }
+        };
+        let centre: Vec<(u8, [f32; 3])> = rays
             .par_iter()
             .map(|r| {
-                let d = Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
-                match plate.intersect(&origin, &d) {
-                    Some(hit) => shade(&hit, &d, texture_seed),
-                    None => clutter(&d, texture_seed),
+                sample(&Vector3::new(
+                    f64::from(r[0]),
+                    f64::from(r[1]),
+                    f64::from(r[2]),
+                ))
+            })
+            .collect();
+        // Anti-alias material edges (holes, board squares, the plate rim): 3×3
+        // supersampling where a neighbour's material differs.
+        let ray_at = |x: f64, y: f64| bilinear_ray(&rays, width, height, x, y);
+        let background: Vec<[f32; 3]> = (0..width * height)
+            .into_par_iter()
+            .map(|i| {
+                let (x, y) = (i % width, i / width);
+                let id = centre[i].0;
+                let differs = (x > 0 && centre[i - 1].0 != id)
+                    || (x + 1 < width && centre[i + 1].0 != id)
+                    || (y > 0 && centre[i - width].0 != id)
+                    || (y + 1 < height && centre[i + width].0 != id);
+                if !differs {
+                    return centre[i].1;
                 }
+                let mut acc = [0.0f32; 3];
+                for sy in 0..3 {
+                    for sx in 0..3 {
+                        let fx = x as f64 + (f64::from(sx) + 0.5) / 3.0 - 0.5;
+                        let fy = y as f64 + (f64::from(sy) + 0.5) / 3.0 - 0.5;
+                        let c = sample(&ray_at(fx, fy)).1;
+                        for k in 0..3 {
+                            acc[k] += c[k] / 9.0;
+                        }
+                    }
+                }
+                acc
             })
             .collect();
         let tone = (0..4096)
@@ -220,17 +270,7 @@ impl Renderer {
 
     /// The unit ray at a sub-pixel position (bilinear in the ray table).
     fn ray_at(&self, x: f64, y: f64) -> Vector3<f64> {
-        let x = x.clamp(0.0, (self.width - 1) as f64);
-        let y = y.clamp(0.0, (self.height - 1) as f64);
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let r = |xx: usize, yy: usize| self.rays[yy * self.width + xx];
-        let (a, b, c, d) = (r(x0, y0), r(x1, y0), r(x0, y1), r(x1, y1));
-        let v: [f32; 3] = [0, 1, 2].map(|k| {
-            (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
-        });
-        Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])).normalize()
+        bilinear_ray(&self.rays, self.width, self.height, x, y)
     }
 
     /// Pixel bounding box (x0, y0, x1, y1), exclusive ends, of the torch.

@@ -281,11 +281,35 @@ pub struct Plate {
     pub layout: Layout,
     /// Width of the bright chamfer around each hole, mm.
     pub rim_mm: f64,
+    /// A chessboard calibration target instead of the tube sheet.
+    pub board: Option<crate::station::ChessboardConfig>,
 }
 
 impl Plate {
+    /// Material of the chessboard target: squares centred on W's origin, a
+    /// one-square white margin, nothing beyond.
+    fn board_material(b: &crate::station::ChessboardConfig, q: &Point2<f64>) -> Option<Material> {
+        let s = b.square_mm;
+        let (nx, ny) = (f64::from(b.cols + 1), f64::from(b.rows + 1));
+        let (u, v) = (q.x / s + nx / 2.0, q.y / s + ny / 2.0);
+        if u < -1.0 || v < -1.0 || u >= nx + 1.0 || v >= ny + 1.0 {
+            return None;
+        }
+        if u < 0.0 || v < 0.0 || u >= nx || v >= ny {
+            return Some(Material::Label);
+        }
+        Some(if (u.floor() as i64 + v.floor() as i64) % 2 == 0 {
+            Material::TagBlack
+        } else {
+            Material::Label
+        })
+    }
+
     /// Material at plate coordinates, or `None` off the disc.
     pub fn material_at(&self, q: &Point2<f64>) -> Option<Material> {
+        if let Some(b) = &self.board {
+            return Self::board_material(b, q);
+        }
         if q.x.hypot(q.y) > self.radius_mm {
             return None;
         }

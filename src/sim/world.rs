@@ -72,6 +72,7 @@ impl SimWorld {
             radius_mm: config.plate.radius_mm,
             layout: config.plate.layout.build(),
             rim_mm: 1.2,
+            board: config.plate.board,
         };
         let tags = [
             dict_6x6_250(23).map_err(|e| format!("ArUco dictionary: {e}"))?,
