@@ -287,3 +287,40 @@ fn classic_detector_finds_the_simulated_spot_in_every_condition() {
         );
     }
 }
+
+#[test]
+fn aruco_finds_both_torch_tags_on_a_rendered_frame_and_estimates_their_pose() {
+    use ylgs::sim::SimWorld;
+    use ylgs::station::StationConfig;
+    let mut c = StationConfig::default_sim().unwrap();
+    c.sim.realtime = false;
+    let mut w = SimWorld::new(&c).unwrap();
+    w.laser_on = false;
+    w.advance_to(std::time::Duration::from_secs_f64(0.8));
+    let frame = w.render_next_frame();
+    let cam_from_torch = w.torch_state().unwrap().cam_from_torch;
+    let markers = aruco::ArucoDetector::new("DICT_6X6_250")
+        .unwrap()
+        .detect(&frame.image)
+        .unwrap();
+    let ids: Vec<i32> = markers.iter().map(|m| m.id).collect();
+    // Found at all means the rendered tags are not mirrored.
+    assert_eq!(ids, vec![23, 40], "both torch tags are found");
+    for (m, tag) in markers.iter().zip(&w.torch.tags) {
+        let corners = m.corners.map(|p| nalgebra::Point2::new(p[0], p[1]));
+        let pose = aruco::marker_pose(&corners, tag.side_mm, &w.truth.camera).unwrap();
+        let truth =
+            cam_from_torch.transform_point(&nalgebra::Point3::new(tag.center.x, tag.center.y, 0.0));
+        // Known weakness, recorded in docs/RESULTS.md: on rendered frames the
+        // detector's corners come back on whole pixels, so one 34 mm tag at
+        // ~1.1 m is off by ~2 % in depth. The pose must still be the tag's.
+        let err = (nalgebra::Point3::from(pose.translation.vector) - truth).norm();
+        assert!(err < 40.0, "tag {} centre off by {err:.2} mm", m.id);
+        let n = pose.rotation * nalgebra::Vector3::z();
+        assert!(
+            n.dot(&(-truth.coords.normalize())) > 0.7,
+            "tag {} normal {n:?}",
+            m.id
+        );
+    }
+}

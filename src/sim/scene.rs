@@ -153,7 +153,9 @@ impl TorchModel {
         }
         for tag in &self.tags {
             let h = tag.side_mm / 2.0;
-            let (u, v) = (x - tag.center.x + h, y - tag.center.y + h);
+            // Seen from the front (z towards the viewer), torch +y is up: rows
+            // run from the top (largest y) down, so the tag is not mirrored.
+            let (u, v) = (x - tag.center.x + h, tag.center.y + h - y);
             if (0.0..tag.side_mm).contains(&u) && (0.0..tag.side_mm).contains(&v) {
                 let n = tag.bits.side();
                 let cell = tag.side_mm / n as f64;
