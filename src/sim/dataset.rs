@@ -209,7 +209,7 @@ fn render_sample(
     }
     w.advance_to(w.clock() + std::time::Duration::from_millis(3));
     let beam = w.beam_truth();
-    let look = beam.as_ref().and_then(|b| w.spot_look_pub(b));
+    let look = beam.as_ref().and_then(|b| w.spot_look(b));
     let frame = w.render_next_frame();
     let img = &frame.image;
     let (iw, ih) = (img.width, img.height);

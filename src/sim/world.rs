@@ -249,11 +249,7 @@ impl SimWorld {
     }
 
     /// How the camera sees the spot of a beam.
-    pub fn spot_look_pub(&self, beam: &BeamTruth) -> Option<SpotLook> {
-        self.spot_look(beam)
-    }
-
-    fn spot_look(&self, beam: &BeamTruth) -> Option<SpotLook> {
+    pub fn spot_look(&self, beam: &BeamTruth) -> Option<SpotLook> {
         let (hit, center) = (beam.hit?, beam.spot_pixel?);
         let d = hit.t;
         let cos = hit.normal.dot(&beam.beam_in_cam.direction).abs().max(0.05);
