@@ -3,7 +3,6 @@
 //! and written through OpenCV's FileStorage, and the calibrate CLI.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use ylgs::calibration::{camera, files};
 
@@ -13,10 +12,10 @@ fn left_images() -> Vec<PathBuf> {
     camera::list_images(&format!("{DATA}/left[0-9][0-9].jpg")).unwrap()
 }
 
+mod common;
+
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ylgs-calib-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    common::tmp("calib-test", name)
 }
 
 #[test]
@@ -98,26 +97,21 @@ fn ros_camera_info_is_read_and_corrupt_files_name_the_field() {
 #[test]
 fn calibrate_camera_cli_prints_the_json_contract() {
     let out_file = tmp("cli-camera.yml");
-    let out = Command::new(env!("CARGO_BIN_EXE_ylgs"))
-        .args([
-            "calibrate",
-            "camera",
-            "--images",
-            &format!("{DATA}/left0[1-8].jpg"),
-            "--board",
-            "9x6",
-            "--square-mm",
-            "25",
-            "--json",
-            "--out",
-        ])
-        .arg(&out_file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_ok(
+        common::ylgs()
+            .args([
+                "calibrate",
+                "camera",
+                "--images",
+                &format!("{DATA}/left0[1-8].jpg"),
+                "--board",
+                "9x6",
+                "--square-mm",
+                "25",
+                "--json",
+                "--out",
+            ])
+            .arg(&out_file),
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in ["fx", "fy", "cx", "cy", "rms_px"] {
@@ -126,7 +120,7 @@ fn calibrate_camera_cli_prints_the_json_contract() {
     assert_eq!(v["dist"].as_array().unwrap().len(), 5);
     assert!(v["views_used"].as_u64().unwrap() >= 6);
     assert!(out_file.is_file());
-    let out = Command::new(env!("CARGO_BIN_EXE_ylgs"))
+    let out = common::ylgs()
         .args(["calibrate", "camera", "--images", "/no/such/*.jpg"])
         .output()
         .unwrap();
@@ -134,7 +128,7 @@ fn calibrate_camera_cli_prints_the_json_contract() {
         String::from_utf8_lossy(&out.stderr).trim(),
         "ylgs: --images: no image files match \"/no/such/*.jpg\""
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_ylgs"))
+    let out = common::ylgs()
         .args(["calibrate", "camera", "--images", DATA, "--board", "9by6"])
         .output()
         .unwrap();
@@ -144,15 +138,10 @@ fn calibrate_camera_cli_prints_the_json_contract() {
 #[test]
 fn calibrate_range_cli_on_the_simulated_station() {
     let out_file = tmp("range.toml");
-    let out = Command::new(env!("CARGO_BIN_EXE_ylgs"))
-        .args(["calibrate", "range", "--json", "--out"])
-        .arg(&out_file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_ok(
+        common::ylgs()
+            .args(["calibrate", "range", "--json", "--out"])
+            .arg(&out_file),
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((v["k"].as_f64().unwrap() - 1.0).abs() < 0.01);

@@ -7,14 +7,11 @@ use std::process::{Command, Stdio};
 
 use ylgs::layout::journal::{Journal, WeldRecord};
 
-fn ylgs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ylgs"))
-}
+mod common;
+use common::{run_ok, ylgs};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ylgs-layout-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    common::tmp("layout-test", name)
 }
 
 fn check(text: &[u8]) -> (bool, serde_json::Value) {
@@ -91,15 +88,10 @@ fn shipped_layouts_import() {
 #[test]
 fn generate_then_report_round_trip() {
     let csv = tmp("gen.csv");
-    let out = ylgs()
-        .args(["layout", "generate", "rings", "--rings", "2", "--out"])
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    run_ok(
+        ylgs()
+            .args(["layout", "generate", "rings", "--rings", "2", "--out"])
+            .arg(&csv),
     );
     let (l, _) = ylgs::layout::csv_io::read_layout(&csv).unwrap();
     assert_eq!(l.holes.len(), 1 + 6 + 13);
@@ -108,17 +100,12 @@ fn generate_then_report_round_trip() {
     let (mut j, _) = Journal::open(&jp).unwrap();
     j.append(record("2", 0)).unwrap();
     drop(j);
-    let out = ylgs()
-        .args(["layout", "report", "--layout"])
-        .arg(&csv)
-        .arg("--journal")
-        .arg(&jp)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        ylgs()
+            .args(["layout", "report", "--layout"])
+            .arg(&csv)
+            .arg("--journal")
+            .arg(&jp),
     );
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.lines().count(), 21);

@@ -1,16 +1,14 @@
 //! The simulated station through the device traits, and the dataset and
 //! bench commands as a user runs them.
 
-use std::process::Command;
 use std::time::Duration;
 
 use ylgs::devices::RangeStatus;
 use ylgs::geometry::GalvoCodes;
 use ylgs::station::{self, StationConfig};
 
-fn ylgs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ylgs"))
-}
+mod common;
+use common::{run_ok, ylgs};
 
 #[test]
 fn devices_work_through_their_traits() {
@@ -70,23 +68,15 @@ fn devices_work_through_their_traits() {
 fn dataset_command_writes_a_valid_yolo_dataset() {
     let dir = std::env::temp_dir().join(format!("ylgs-ds-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = ylgs()
-        .args([
-            "dataset",
-            "--out",
-            dir.to_str().unwrap(),
-            "--n",
-            "24",
-            "--seed",
-            "5",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(ylgs().args([
+        "dataset",
+        "--out",
+        dir.to_str().unwrap(),
+        "--n",
+        "24",
+        "--seed",
+        "5",
+    ]));
     let yaml = std::fs::read_to_string(dir.join("data.yaml")).unwrap();
     assert!(yaml.contains("names:\n  0: laser"), "{yaml}");
     let (mut images, mut lines, mut empty) = (0, 0, 0);
@@ -141,15 +131,7 @@ fn dataset_command_rejects_bad_arguments_in_one_sentence() {
 
 #[test]
 fn bench_reports_the_sim_frame_stage() {
-    let out = ylgs()
-        .args(["bench", "--json", "--runs", "50"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(ylgs().args(["bench", "--json", "--runs", "50"]));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ms = v["stages"]["sim_frame_ms"].as_f64().unwrap();
     assert!(ms > 0.0 && ms.is_finite());

@@ -1,0 +1,35 @@
+//! Helpers shared by the integration tests: run the `ylgs` binary, check it
+//! succeeded, and make per-process temporary paths.
+
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The `ylgs` binary under test.
+pub fn ylgs() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ylgs"))
+}
+
+/// Runs a command and asserts it exited 0, showing its stderr if not.
+pub fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs a command that must succeed and parses its stdout as JSON.
+pub fn run_json(cmd: &mut Command) -> serde_json::Value {
+    serde_json::from_slice(&run_ok(cmd).stdout).unwrap()
+}
+
+/// A path in a temporary folder private to this test process and `tag`.
+pub fn tmp(tag: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ylgs-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
