@@ -81,7 +81,6 @@ pub struct Haze {
 pub struct FrameInputs {
     pub seq: u64,
     pub seed: u64,
-    pub cam_from_torch: Option<nalgebra::Isometry3<f64>>,
     pub spot: Option<SpotLook>,
     /// Other additive light: glints, blooms, flare ghosts.
     pub blobs: Vec<Blob>,

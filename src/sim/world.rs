@@ -367,7 +367,6 @@ impl SimWorld {
         let mut inputs = FrameInputs {
             seq: self.frame_seq,
             seed: self.config.sim.seed,
-            cam_from_torch: torch.map(|s| s.cam_from_torch),
             scene_light: 1.0,
             exposure_gain: (self.exposure.as_secs_f64() * 1000.0 / REFERENCE_EXPOSURE_MS) as f32,
             gain: 10f32.powf(self.gain_db as f32 / 20.0),
@@ -379,11 +378,10 @@ impl SimWorld {
         }
         self.condition_inputs(torch.as_ref(), &mut inputs);
         let mut image = Image::new(self.truth.camera.width, self.truth.camera.height);
-        let pose = inputs.cam_from_torch;
         let view = SceneView {
             plate: &self.plate,
             torch: &self.torch,
-            cam_from_torch: pose,
+            cam_from_torch: torch.map(|s| s.cam_from_torch),
         };
         self.renderer
             .render(&view, &inputs, self.config.sim.seed, &mut image);

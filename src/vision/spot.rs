@@ -44,11 +44,6 @@ impl Roi {
             size,
         }
     }
-
-    /// The whole image as a region (not square: used for full-frame scans).
-    pub fn bounds(&self) -> (u32, u32, u32, u32) {
-        (self.x0, self.y0, self.x0 + self.size, self.y0 + self.size)
-    }
 }
 
 /// Linear light of an 8-bit value (undoes a gamma-2.2 tone curve).
