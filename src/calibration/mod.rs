@@ -4,5 +4,7 @@
 
 pub mod camera;
 pub mod files;
+pub mod galvo;
+pub mod measure;
 pub mod range;
 pub mod tool;

@@ -150,6 +150,28 @@ impl GalvoModel {
         self.geometry.angles_for_target(&target_in_galvo)
     }
 
+    /// The same beams with the Y axis's zero code moved to `zero_code`.
+    ///
+    /// An offset of the Y zero code and a turn of the head about its x axis
+    /// produce identical beams (the Y mirror's deflection is a rotation about
+    /// that axis), so no measurement can tell them apart: calibration fixes
+    /// the Y zero code (the gauge) and this re-expresses any model in it.
+    pub fn with_y_zero_code(&self, zero_code: f64) -> GalvoModel {
+        // θy_self = θy_new + (z_new − z_self)·g; the optical Y angle grows by
+        // twice that, and a beam with ay + φ is the beam with ay turned by −φ
+        // about the head's x axis.
+        let phi = 2.0 * (zero_code - self.y_map.zero_code) * self.y_map.rad_per_code;
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -phi);
+        GalvoModel {
+            cam_from_galvo: self.cam_from_galvo * Isometry3::from_parts(Default::default(), turn),
+            y_map: GalvoCodeMap {
+                zero_code,
+                ..self.y_map
+            },
+            ..*self
+        }
+    }
+
     /// The nearest codes that aim the beam through a camera-frame point.
     pub fn codes_for_target_in_cam(&self, target_in_cam: &Point3<f64>) -> Result<GalvoCodes> {
         let a = self.angles_for_target_in_cam(target_in_cam)?;
@@ -287,6 +309,51 @@ mod tests {
         let miss = (target - ray.origin).cross(&ray.direction).norm();
         // One code step is ~13 µrad optical: ≤ 0.03 mm of miss at 1.2 m.
         assert!(miss < 0.03, "miss {miss} mm");
+    }
+
+    #[test]
+    fn moving_the_y_zero_code_keeps_every_beam() {
+        let model = GalvoModel {
+            cam_from_galvo: Isometry3::new(
+                Vector3::new(80.0, 40.0, 10.0),
+                Vector3::new(0.01, -0.02, 0.005),
+            ),
+            geometry: GalvoGeometry {
+                mirror_separation_mm: 11.0,
+                axis_skew_rad: 0.004,
+            },
+            x_map: GalvoCodeMap::symmetric(0.22),
+            y_map: GalvoCodeMap {
+                zero_code: 32810.0,
+                rad_per_code: 0.22 / 32768.0 * 1.01,
+            },
+        };
+        let moved = model.with_y_zero_code(32768.0);
+        assert_eq!(moved.y_map.zero_code, 32768.0);
+        for codes in [(0u16, 0u16), (32768, 32768), (60000, 9000), (12000, 50000)] {
+            let codes = GalvoCodes {
+                x: codes.0,
+                y: codes.1,
+            };
+            let (a, b) = (
+                model.beam_in_cam(codes).unwrap(),
+                moved.beam_in_cam(codes).unwrap(),
+            );
+            assert_relative_eq!(a.origin, b.origin, epsilon = 1e-9);
+            assert_relative_eq!(
+                a.direction.into_inner(),
+                b.direction.into_inner(),
+                epsilon = 1e-12
+            );
+        }
+        // A real change, not the identity.
+        assert!(
+            moved
+                .cam_from_galvo
+                .rotation
+                .angle_to(&model.cam_from_galvo.rotation)
+                > 1e-4
+        );
     }
 
     proptest! {

@@ -80,6 +80,15 @@ impl SimControl {
         self.with(|w| w.static_torch = pose);
     }
 
+    /// Moves the plate to another nominal distance along the optical axis.
+    pub fn place_plate(&self, distance_mm: f64) -> Result<(), String> {
+        let mut w = self
+            .world
+            .lock()
+            .map_err(|_| "the simulated world is poisoned".to_owned())?;
+        w.place_plate(distance_mm)
+    }
+
     pub fn set_torch_hidden(&self, hidden: bool) {
         self.with(|w| w.torch_hidden = hidden);
     }

@@ -63,6 +63,22 @@ pub struct SimWorld {
     glints: Vec<(Point3<f64>, f64)>,
 }
 
+/// Specular glints scattered over the plate, camera frame, with a phase.
+fn glints(plate: &Plate, seed: u64) -> Vec<(Point3<f64>, f64)> {
+    let mut rng = Pcg64::seed_from_u64(seed ^ 0x676c_696e_7473);
+    (0..12)
+        .map(|_| {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let r = plate.radius_mm * rng.random_range(0.1f64..0.95).sqrt();
+            let p =
+                plate
+                    .cam_from_plate
+                    .transform_point(&Point3::new(r * a.cos(), r * a.sin(), 0.0));
+            (p, rng.random_range(0.0..std::f64::consts::TAU))
+        })
+        .collect()
+}
+
 impl SimWorld {
     /// Builds the world of a station configuration.
     pub fn new(config: &StationConfig) -> Result<Self, String> {
@@ -81,19 +97,7 @@ impl SimWorld {
         let torch = TorchModel::standard(tags, truth.tip_in_torch);
         let seed = config.sim.seed;
         let renderer = Renderer::new(truth.camera, &plate, seed);
-        let mut rng = Pcg64::seed_from_u64(seed ^ 0x676c_696e_7473);
-        let glints = (0..12)
-            .map(|_| {
-                let a = rng.random_range(0.0..std::f64::consts::TAU);
-                let r = plate.radius_mm * rng.random_range(0.1f64..0.95).sqrt();
-                let p = plate.cam_from_plate.transform_point(&Point3::new(
-                    r * a.cos(),
-                    r * a.sin(),
-                    0.0,
-                ));
-                (p, rng.random_range(0.0..std::f64::consts::TAU))
-            })
-            .collect();
+        let glints = glints(&plate, seed);
         let galvo_disc = truth.galvo_dynamics.discretize(GALVO_STEP).ok();
         Ok(Self {
             config: config.clone(),
@@ -127,6 +131,24 @@ impl SimWorld {
             glints,
             truth,
         })
+    }
+
+    /// Moves the plate along the optical axis to a new nominal distance
+    /// (the technician carrying the tube sheet or target to another place);
+    /// its true pose keeps the same hidden departure from nominal.
+    pub fn place_plate(&mut self, distance_mm: f64) -> Result<(), String> {
+        if !(100.0..=10_000.0).contains(&distance_mm) {
+            return Err(format!(
+                "plate distance: expected 100–10 000 mm, found {distance_mm}"
+            ));
+        }
+        self.config.plate.distance_mm = distance_mm;
+        let pose = TrueParameters::from_config(&self.config).cam_from_plate;
+        self.truth.cam_from_plate = pose;
+        self.plate.cam_from_plate = pose;
+        self.renderer = Renderer::new(self.truth.camera, &self.plate, self.config.sim.seed);
+        self.glints = glints(&self.plate, self.config.sim.seed);
+        Ok(())
     }
 
     pub fn clock(&self) -> Duration {
