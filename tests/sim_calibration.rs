@@ -4,7 +4,10 @@
 
 use nalgebra::UnitQuaternion;
 use ylgs::calibration::galvo::{self, RasterPlan};
-use ylgs::calibration::{camera, range};
+use ylgs::calibration::measure::Ranger;
+use ylgs::calibration::plate::{self, PlateInputs, PlatePlan};
+use ylgs::calibration::{camera, range, tool};
+use ylgs::geometry::TorchFrame;
 use ylgs::geometry::{GalvoCodes, GalvoModel};
 use ylgs::station::{self, StationConfig};
 
@@ -34,15 +37,16 @@ fn worst_beam_gap_mm(a: &GalvoModel, b: &GalvoModel, codes: &[GalvoCodes]) -> f6
 }
 
 #[test]
-fn galvo_calibration_recovers_the_hidden_head() {
+fn full_calibration_recovers_the_hidden_truth() {
     let config = sim_config();
     let opened = station::open(config.clone()).unwrap();
-    let truth = opened.truth.unwrap().parameters().unwrap();
+    let gt = opened.truth.unwrap();
+    let truth = gt.parameters().unwrap();
     let control = opened.control.unwrap();
     let mut st = opened.station;
     control.set_torch_hidden(true);
-    let board = camera::Board::parse("9x6", 25.0).unwrap();
-    let cam = camera::calibrate_grays(camera::sim_views(&config, 14, &board).unwrap(), &board)
+    let board = camera::Board::parse("13x7", 40.0).unwrap();
+    let cam = camera::calibrate_grays(camera::sim_views(&config, 24, &board).unwrap(), &board)
         .unwrap()
         .camera;
     {
@@ -110,4 +114,108 @@ fn galvo_calibration_recovers_the_hidden_head() {
         gap < 1.5 && gap < 0.15 * start_gap,
         "beams {gap} mm apart (nominal {start_gap} mm)"
     );
+
+    // Plate registration, back at the working distance.
+    control.place_plate(config.plate.distance_mm).unwrap();
+    let layout = config.plate.layout.build();
+    let pf = plate::run(
+        &mut st,
+        &PlateInputs {
+            camera: &cam,
+            range: &range_cal,
+            galvo: &fit.model,
+            layout: &layout,
+            nominal: config.plate.cam_from_plate(),
+        },
+        &PlatePlan::default(),
+        &mut |_, _, _| {},
+    )
+    .unwrap();
+    let true_plate = truth.cam_from_plate;
+    let dt = (pf.cam_from_plate.translation.vector - true_plate.translation.vector).norm();
+    let dr = rot_deg(&pf.cam_from_plate.rotation, &true_plate.rotation);
+    eprintln!(
+        "plate: {} holes detected, {} matched, {} points ranged; rms {:.3} px, plane {:.3} mm; \
+         pose error {dt:.3} mm {dr:.4}°",
+        pf.holes_detected,
+        pf.pairs.len(),
+        pf.points.len(),
+        pf.rms_px,
+        pf.plane_rms_mm
+    );
+    assert!(
+        pf.pairs.len() >= 20,
+        "only {} holes matched",
+        pf.pairs.len()
+    );
+    assert!(dt < 0.5, "plate translation off by {dt} mm");
+    assert!(dr < 0.05, "plate rotation off by {dr}°");
+
+    // Tool: the nozzle rested in the mouth of the hole nearest the plate
+    // centre, the torch turned about it (pivot), then the paper's method
+    // with D = that hole's centre from the plate registration.
+    let hole = layout
+        .holes
+        .iter()
+        .min_by(|a, b| a.x_mm.hypot(a.y_mm).total_cmp(&b.x_mm.hypot(b.y_mm)))
+        .unwrap()
+        .clone();
+    let spot = nalgebra::Point2::new(hole.x_mm, hole.y_mm);
+    let ranger = Ranger {
+        camera: &cam,
+        range: &range_cal,
+        galvo: &fit.model,
+        shots: 15,
+    };
+    let attitudes = tool::pivot_attitudes(16);
+    let poses = tool::measure_poses(
+        &mut st,
+        &ranger,
+        config.plate.distance_mm,
+        attitudes.len(),
+        &mut |i| control.hold_tip_on_plate(&spot, attitudes[i]),
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let (pivot_cal, pivot_fit) = tool::pivot(&poses, "test".into()).unwrap();
+    // Truth in the same fiducial frame: the true stickers at the first pose,
+    // matched to the measured ones.
+    control.hold_tip_on_plate(&spot, attitudes[0]).unwrap();
+    let snap = gt.snapshot().unwrap();
+    let pose0 = snap.cam_from_torch.unwrap();
+    let model = control.torch_model().unwrap();
+    let true_stickers: Vec<nalgebra::Point3<f64>> = poses[0]
+        .iter()
+        .map(|m| {
+            model
+                .sticker_points()
+                .into_iter()
+                .min_by(|a, b| {
+                    (pose0.transform_point(a) - m)
+                        .norm()
+                        .total_cmp(&(pose0.transform_point(b) - m).norm())
+                })
+                .unwrap()
+        })
+        .collect();
+    let true_frame =
+        TorchFrame::from_fiducials(&true_stickers[0], &true_stickers[1], &true_stickers[2])
+            .unwrap();
+    let true_g = true_frame.nozzle_offset(&truth.tip_in_torch);
+    let pivot_err = (pivot_cal.tip_in_torch() - true_g).norm();
+    let d = pf
+        .cam_from_plate
+        .transform_point(&nalgebra::Point3::new(hole.x_mm, hole.y_mm, 0.0));
+    let paper_cal = tool::paper_method(&poses, &d, "test".into()).unwrap();
+    let paper_err = (paper_cal.tip_in_torch() - true_g).norm();
+    eprintln!(
+        "tool: {} poses, layout rms {:.3} mm, pivot rms {:.3} mm, pivot tip error {pivot_err:.3} mm \
+         (pivot point {:.1?} vs D {d:.1?}), paper-method tip error {paper_err:.3} mm",
+        poses.len(),
+        pivot_cal.layout_rms_mm,
+        pivot_fit.rms_mm,
+        pivot_fit.pivot_in_world,
+    );
+    assert!(poses.len() >= 10, "only {} poses measured", poses.len());
+    assert!(pivot_err < 0.5, "pivot tip off by {pivot_err} mm");
 }

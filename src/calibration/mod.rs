@@ -6,5 +6,6 @@ pub mod camera;
 pub mod files;
 pub mod galvo;
 pub mod measure;
+pub mod plate;
 pub mod range;
 pub mod tool;

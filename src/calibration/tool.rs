@@ -1,55 +1,319 @@
 //! Torch tool (nozzle) calibration: the paper's method (three fiducials and
 //! a measured tip D give `G = (u, v, w)`) and pivot calibration (the torch
-//! turned about its fixed tip), with the file they are saved in.
+//! turned about its fixed tip), both on fiducials the station measures
+//! itself — the four stickers found by colour and ranged by the laser —
+//! with the file they are saved in.
+//!
+//! Torch frame: `TorchFrame::from_fiducials(F0, F1, F2)` of the stickers
+//! ordered by their angle about their centroid in the image, starting at the
+//! top left and turning clockwise on screen (image y points down). The
+//! order holds while the torch is turned less than 45° about the view axis.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point2, Point3};
 use serde::{Deserialize, Serialize};
 
+use crate::devices::DeviceError;
 use crate::geometry::GeometryError;
-use crate::geometry::torch::{PivotFit, TorchFrame, pivot_calibration};
+use crate::geometry::torch::{PivotFit, TorchFrame, fit_rigid, pivot_calibration};
+use crate::station::Station;
+use crate::vision::color::{self, ColorParams};
+
+use super::measure::{Ranger, frame_after};
 
 /// The tool calibration file (`calib/tool.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ToolCalibration {
     pub schema_version: u32,
-    /// Tip in the torch frame, mm.
-    pub tip_in_torch_mm: [f64; 3],
+    pub created: String,
     /// "paper" or "pivot".
     pub method: String,
-    /// RMS of the fit (pivot) or 0 for the direct method, mm.
+    /// Tip G in the torch frame, mm.
+    pub tip_in_torch_mm: [f64; 3],
+    /// The fiducials (sticker centres) in the torch frame, in frame order, mm.
+    pub fiducials_in_torch_mm: Vec<[f64; 3]>,
+    /// RMS of the pivot fit (0 for the paper's one-pose method), mm.
     pub rms_mm: f64,
-    pub samples: usize,
+    /// RMS of the fiducials about their rigid layout over the poses, mm.
+    pub layout_rms_mm: f64,
+    pub poses: usize,
 }
 
-/// The paper's method: fiducials A, B, C and a measured tip D (one pose).
-pub fn paper_method(
-    a: &Point3<f64>,
-    b: &Point3<f64>,
-    c: &Point3<f64>,
-    tip: &Point3<f64>,
-) -> Result<ToolCalibration, GeometryError> {
-    let g = TorchFrame::from_fiducials(a, b, c)?.nozzle_offset(tip);
-    Ok(ToolCalibration {
-        schema_version: super::files::SCHEMA_VERSION,
-        tip_in_torch_mm: [g.x, g.y, g.z],
-        method: "paper".into(),
-        rms_mm: 0.0,
-        samples: 1,
+impl ToolCalibration {
+    pub fn tip_in_torch(&self) -> Point3<f64> {
+        Point3::from(self.tip_in_torch_mm)
+    }
+
+    pub fn fiducials_in_torch(&self) -> Vec<Point3<f64>> {
+        self.fiducials_in_torch_mm
+            .iter()
+            .map(|p| Point3::from(*p))
+            .collect()
+    }
+
+    /// Checks the values a loaded file carries.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !self.tip_in_torch_mm.iter().all(|v| v.is_finite()) {
+            return Err(("tip_in_torch_mm", "expected finite numbers".into()));
+        }
+        if self.fiducials_in_torch_mm.len() < 3
+            || !self
+                .fiducials_in_torch_mm
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite())
+        {
+            return Err((
+                "fiducials_in_torch_mm",
+                "expected three or more finite points".into(),
+            ));
+        }
+        if !matches!(self.method.as_str(), "paper" | "pivot") {
+            return Err((
+                "method",
+                format!("expected \"paper\" or \"pivot\", found {:?}", self.method),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a tool calibration failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ToolCalError {
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    #[error("tool calibration: {0}")]
+    Geometry(#[from] GeometryError),
+    #[error("tool calibration: {0}")]
+    Failed(String),
+}
+
+/// Orders sticker pixels by angle about their centroid, from the top left.
+pub fn order_fiducials(pixels: &[Point2<f64>]) -> Vec<usize> {
+    let n = pixels.len().max(1) as f64;
+    let c = pixels
+        .iter()
+        .fold(Point2::origin(), |acc, p| acc + p.coords / n);
+    let start = -0.75 * std::f64::consts::PI; // top left (image y down)
+    let key = |p: &Point2<f64>| {
+        let a = (p.y - c.y).atan2(p.x - c.x) - start;
+        a.rem_euclid(std::f64::consts::TAU)
+    };
+    let mut idx: Vec<usize> = (0..pixels.len()).collect();
+    idx.sort_by(|&a, &b| key(&pixels[a]).total_cmp(&key(&pixels[b])));
+    idx
+}
+
+/// Finds the four stickers in a fresh frame and ranges each: their 3D
+/// centres in the camera frame, in frame order, or `None` when fewer than
+/// four are seen or one cannot be ranged.
+pub fn measure_fiducials(
+    station: &mut Station,
+    ranger: &Ranger<'_>,
+    depth_guess_mm: f64,
+) -> Result<Option<Vec<Point3<f64>>>, ToolCalError> {
+    let t = station
+        .rangefinder
+        .single_shot(std::time::Duration::from_millis(500))?
+        .timestamp;
+    let frame = frame_after(station, t)?;
+    let mut markers = color::detect(&frame.image, &ColorParams::default())
+        .map_err(|e| ToolCalError::Failed(format!("colour detection: {e}")))?;
+    if markers.len() < 4 {
+        return Ok(None);
+    }
+    markers.truncate(4); // largest first
+    let pixels: Vec<Point2<f64>> = markers.iter().map(|m| Point2::new(m.x, m.y)).collect();
+    let mut out = Vec::with_capacity(4);
+    for i in order_fiducials(&pixels) {
+        match ranger.point_at_pixel(station, &pixels[i], depth_guess_mm)? {
+            Some(p) => out.push(p),
+            None => return Ok(None),
+        }
+    }
+    Ok(Some(out))
+}
+
+/// Reorders `points` (in image angular order, so a cyclic shift away from
+/// the reference order) to correspond to `reference`: the shift whose rigid
+/// fit is tight and turns least. Turning matters because a symmetric
+/// layout (a rectangle of stickers) fits equally well turned by 180°.
+pub fn align_order(
+    reference: &[Point3<f64>],
+    points: &[Point3<f64>],
+) -> Result<Vec<Point3<f64>>, ToolCalError> {
+    let mut best: Option<(f64, Vec<Point3<f64>>)> = None;
+    for shift in 0..points.len() {
+        let mut cand = points.to_vec();
+        cand.rotate_left(shift);
+        let fit = fit_rigid(reference, &cand)?;
+        let score = fit.rms_mm + 50.0 * fit.measured_from_model.rotation.angle();
+        if best.as_ref().is_none_or(|b| score < b.0) {
+            best = Some((score, cand));
+        }
+    }
+    best.map(|b| b.1)
+        .ok_or_else(|| ToolCalError::Failed("no fiducials to order".into()))
+}
+
+/// A rigid layout fitted to fiducials measured at several poses: the layout
+/// in the torch frame and each pose (`cam_from_torch`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayoutFit {
+    pub fiducials_in_torch: Vec<Point3<f64>>,
+    pub cam_from_torch: Vec<Isometry3<f64>>,
+    pub rms_mm: f64,
+}
+
+/// Fits one rigid fiducial layout to every pose (alternating: poses by
+/// Kabsch, layout by averaging), expressed in the torch frame of its first
+/// three fiducials.
+pub fn fit_layout(poses: &[Vec<Point3<f64>>]) -> Result<LayoutFit, ToolCalError> {
+    let first = poses
+        .first()
+        .ok_or_else(|| ToolCalError::Failed("no poses measured".into()))?;
+    if first.len() < 3 || poses.iter().any(|p| p.len() != first.len()) {
+        return Err(ToolCalError::Failed(
+            "every pose needs the same three or more fiducials".into(),
+        ));
+    }
+    let poses: Vec<Vec<Point3<f64>>> = poses
+        .iter()
+        .map(|p| align_order(first, p))
+        .collect::<Result<_, _>>()?;
+    let poses = &poses[..];
+    let frame = TorchFrame::from_fiducials(&first[0], &first[1], &first[2])?;
+    let mut layout: Vec<Point3<f64>> = first
+        .iter()
+        .map(|p| frame.world_from_torch.inverse_transform_point(p))
+        .collect();
+    for _ in 0..5 {
+        let cams: Vec<Isometry3<f64>> = poses
+            .iter()
+            .map(|p| fit_rigid(&layout, p).map(|f| f.measured_from_model))
+            .collect::<Result<Vec<_>, _>>()?;
+        let n = poses.len() as f64;
+        let mean: Vec<Point3<f64>> = (0..layout.len())
+            .map(|i| {
+                poses
+                    .iter()
+                    .zip(&cams)
+                    .fold(Point3::origin(), |acc, (p, c)| {
+                        acc + c.inverse_transform_point(&p[i]).coords / n
+                    })
+            })
+            .collect();
+        let f = TorchFrame::from_fiducials(&mean[0], &mean[1], &mean[2])?;
+        layout = mean
+            .iter()
+            .map(|p| f.world_from_torch.inverse_transform_point(p))
+            .collect();
+    }
+    let cams: Vec<Isometry3<f64>> = poses
+        .iter()
+        .map(|p| fit_rigid(&layout, p).map(|f| f.measured_from_model))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut sq = 0.0f64;
+    let mut count = 0.0;
+    for (p, c) in poses.iter().zip(&cams) {
+        for (m, q) in layout.iter().zip(p) {
+            sq += (c.transform_point(m) - q).norm_squared();
+            count += 1.0;
+        }
+    }
+    Ok(LayoutFit {
+        fiducials_in_torch: layout,
+        cam_from_torch: cams,
+        rms_mm: (sq / count).sqrt(),
     })
 }
 
-/// Pivot calibration from torch poses turned about the fixed tip.
-pub fn pivot(poses: &[Isometry3<f64>]) -> Result<(ToolCalibration, PivotFit), GeometryError> {
-    let fit = pivot_calibration(poses)?;
-    let t = fit.tip_in_torch;
+fn file(
+    method: &str,
+    created: String,
+    tip: &Point3<f64>,
+    layout: &LayoutFit,
+    rms_mm: f64,
+) -> ToolCalibration {
+    ToolCalibration {
+        schema_version: super::files::SCHEMA_VERSION,
+        created,
+        method: method.into(),
+        tip_in_torch_mm: [tip.x, tip.y, tip.z],
+        fiducials_in_torch_mm: layout
+            .fiducials_in_torch
+            .iter()
+            .map(|p| [p.x, p.y, p.z])
+            .collect(),
+        rms_mm,
+        layout_rms_mm: layout.rms_mm,
+        poses: layout.cam_from_torch.len(),
+    }
+}
+
+/// Pivot calibration from fiducials measured at poses turned about the tip.
+pub fn pivot(
+    poses: &[Vec<Point3<f64>>],
+    created: String,
+) -> Result<(ToolCalibration, PivotFit), ToolCalError> {
+    let layout = fit_layout(poses)?;
+    let fit = pivot_calibration(&layout.cam_from_torch)?;
     Ok((
-        ToolCalibration {
-            schema_version: super::files::SCHEMA_VERSION,
-            tip_in_torch_mm: [t.x, t.y, t.z],
-            method: "pivot".into(),
-            rms_mm: fit.rms_mm,
-            samples: poses.len(),
-        },
+        file("pivot", created, &fit.tip_in_torch, &layout, fit.rms_mm),
         fit,
     ))
+}
+
+/// The paper's method: fiducials at one or more poses and the tip D
+/// measured (camera frame) at the first.
+pub fn paper_method(
+    poses: &[Vec<Point3<f64>>],
+    tip_in_cam: &Point3<f64>,
+    created: String,
+) -> Result<ToolCalibration, ToolCalError> {
+    let layout = fit_layout(poses)?;
+    let g = layout.cam_from_torch[0].inverse_transform_point(tip_in_cam);
+    Ok(file("paper", created, &g, &layout, 0.0))
+}
+
+/// Measures fiducials at `poses` torch placements: `place(i)` puts the torch
+/// in pose `i` (the simulator moves it; a technician is asked to).
+pub fn measure_poses(
+    station: &mut Station,
+    ranger: &Ranger<'_>,
+    depth_guess_mm: f64,
+    poses: usize,
+    place: &mut dyn FnMut(usize) -> Result<(), String>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<Vec<Point3<f64>>>, ToolCalError> {
+    let mut out = Vec::new();
+    for i in 0..poses {
+        place(i).map_err(ToolCalError::Failed)?;
+        if let Some(f) = measure_fiducials(station, ranger, depth_guess_mm)? {
+            out.push(f);
+        }
+        progress(i + 1, poses);
+    }
+    if out.len() < 3 {
+        return Err(ToolCalError::Failed(format!(
+            "all four fiducials were measured at only {} of {poses} poses; 3 or more are needed",
+            out.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// Pivot attitudes for the simulator (roll, pitch, yaw, rad): a cone of
+/// tilts about the fixed tip with turns about the torch axis.
+pub fn pivot_attitudes(n: usize) -> Vec<[f64; 3]> {
+    (0..n)
+        .map(|i| {
+            if i == 0 {
+                return [0.0, 0.0, 0.0];
+            }
+            let a = std::f64::consts::TAU * (i as f64) / (n - 1).max(1) as f64;
+            [0.5 * a.cos(), 0.5 * a.sin(), 0.35 * (2.0 * a).sin()]
+        })
+        .collect()
 }

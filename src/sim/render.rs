@@ -172,6 +172,11 @@ fn clutter(dir: &Vector3<f64>, seed: u64) -> [f32; 3] {
     [0, 1, 2].map(|c| base * detail * tint[c] * n)
 }
 
+/// Samples per side over a background pixel on a material edge: fine
+/// enough that edge positions (chessboard corners, hole rims) are not
+/// quantized at the 0.1 px level calibration cares about.
+const EDGE_SUPERSAMPLING: usize = 8;
+
 impl Renderer {
     /// Prepares the lens rays and the static background.
     pub fn new(camera: CameraModel, plate: &Plate, texture_seed: u64) -> Self {
@@ -203,7 +208,7 @@ impl Renderer {
                 ))
             })
             .collect();
-        // Anti-alias material edges (holes, board squares, the plate rim): 3×3
+        // Anti-alias material edges (holes, board squares, the plate rim):
         // supersampling where a neighbour's material differs.
         let ray_at = |x: f64, y: f64| bilinear_ray(&rays, width, height, x, y);
         let background: Vec<[f32; 3]> = (0..width * height)
@@ -219,13 +224,15 @@ impl Renderer {
                     return centre[i].1;
                 }
                 let mut acc = [0.0f32; 3];
-                for sy in 0..3 {
-                    for sx in 0..3 {
-                        let fx = x as f64 + (f64::from(sx) + 0.5) / 3.0 - 0.5;
-                        let fy = y as f64 + (f64::from(sy) + 0.5) / 3.0 - 0.5;
+                let n = EDGE_SUPERSAMPLING;
+                let weight = 1.0 / (n * n) as f32;
+                for sy in 0..n {
+                    for sx in 0..n {
+                        let fx = x as f64 + (sx as f64 + 0.5) / n as f64 - 0.5;
+                        let fy = y as f64 + (sy as f64 + 0.5) / n as f64 - 0.5;
                         let c = sample(&ray_at(fx, fy)).1;
                         for k in 0..3 {
-                            acc[k] += c[k] / 9.0;
+                            acc[k] += c[k] * weight;
                         }
                     }
                 }

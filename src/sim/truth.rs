@@ -121,6 +121,29 @@ impl SimControl {
         ))
     }
 
+    /// Holds the torch with its tip on a point of the plate (plate frame,
+    /// mm), turned by `extra_rpy` — the technician resting the nozzle in a
+    /// hole's mouth for tool calibration.
+    pub fn hold_tip_on_plate(
+        &self,
+        point_in_plate: &Point2<f64>,
+        extra_rpy: [f64; 3],
+    ) -> Result<(), String> {
+        let mut w = self
+            .world
+            .lock()
+            .map_err(|_| "the simulated world is poisoned".to_owned())?;
+        let tip = w.plate.cam_from_plate.transform_point(&Point3::new(
+            point_in_plate.x,
+            point_in_plate.y,
+            0.0,
+        ));
+        let pose = super::trajectory::pose_for_tip(&w.torch, &w.plate, &tip, extra_rpy);
+        w.static_torch = Some(pose);
+        w.torch_hidden = false;
+        Ok(())
+    }
+
     /// The torch model (fiducial layout) the simulator uses.
     pub fn torch_model(&self) -> Option<super::scene::TorchModel> {
         self.world.lock().ok().map(|w| w.torch.clone())

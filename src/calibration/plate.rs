@@ -1,0 +1,428 @@
+//! Plate registration: the plate plane from laser-ranged points (plane fit),
+//! hole centres detected in the image and laid onto that plane, the layout
+//! registered to them (RANSAC + Kuhn–Munkres, `layout::registration`), then
+//! `cam_from_plate` refined by Levenberg–Marquardt on the holes'
+//! reprojection error and the ranged points' distance to the plate.
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::storage::Owned;
+use nalgebra::{
+    DMatrix, DVector, Dyn, Isometry2, Isometry3, Point2, Point3, Translation3, UnitQuaternion,
+    Vector3,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::devices::DeviceError;
+use crate::geometry::plane::Plane;
+use crate::geometry::{CameraModel, GalvoModel};
+use crate::layout::Layout;
+use crate::layout::index::HoleIndex;
+use crate::layout::registration::{RegistrationParams, register};
+use crate::station::Station;
+use crate::vision::holes::{self, HoleParams};
+
+use super::measure::{Ranger, frame_after};
+use super::range::RangeCalibration;
+
+/// Why plate registration failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PlateCalError {
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    #[error("plate registration: {0}")]
+    Failed(String),
+}
+
+/// The plate calibration file (`calib/plate.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlateCalibration {
+    pub schema_version: u32,
+    pub created: String,
+    /// Plate (layout) origin in the camera frame, mm.
+    pub translation_mm: [f64; 3],
+    /// Rotation of the plate frame (z towards the camera), roll-pitch-yaw, degrees.
+    pub rotation_deg: [f64; 3],
+    /// Hole reprojection RMS, px, and ranged points' distance RMS, mm.
+    pub rms_px: f64,
+    pub plane_rms_mm: f64,
+    pub holes_matched: usize,
+    pub points_ranged: usize,
+}
+
+impl PlateCalibration {
+    pub fn cam_from_plate(&self) -> Isometry3<f64> {
+        let [r, p, y] = self.rotation_deg.map(f64::to_radians);
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation_mm)),
+            UnitQuaternion::from_euler_angles(r, p, y),
+        )
+    }
+
+    /// Checks the values a loaded file carries.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !self.translation_mm.iter().all(|v| v.is_finite()) {
+            return Err(("translation_mm", "expected finite numbers".into()));
+        }
+        if !self.rotation_deg.iter().all(|v| v.is_finite()) {
+            return Err(("rotation_deg", "expected finite numbers".into()));
+        }
+        if self.translation_mm[2] <= 0.0 {
+            return Err((
+                "translation_mm",
+                "the plate must lie in front of the camera (z > 0)".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A registration and its quality.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlateFit {
+    pub cam_from_plate: Isometry3<f64>,
+    pub rms_px: f64,
+    pub worst_px: f64,
+    pub plane_rms_mm: f64,
+    /// (detected hole, layout index) pairs used.
+    pub pairs: Vec<(usize, usize)>,
+    pub holes_detected: usize,
+    pub points: Vec<Point3<f64>>,
+}
+
+impl PlateFit {
+    pub fn to_file(&self, created: String) -> PlateCalibration {
+        let t = self.cam_from_plate.translation.vector;
+        let (r, p, y) = self.cam_from_plate.rotation.euler_angles();
+        PlateCalibration {
+            schema_version: super::files::SCHEMA_VERSION,
+            created,
+            translation_mm: [t.x, t.y, t.z],
+            rotation_deg: [r, p, y].map(f64::to_degrees),
+            rms_px: self.rms_px,
+            plane_rms_mm: self.plane_rms_mm,
+            holes_matched: self.pairs.len(),
+            points_ranged: self.points.len(),
+        }
+    }
+}
+
+/// The measurement plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlatePlan {
+    /// Grid of ranged points around the image centre (cols, rows).
+    pub grid: (usize, usize),
+    /// Half extent of that grid, px.
+    pub half_extent_px: f64,
+    /// Readings per point.
+    pub shots: usize,
+    /// Registration tolerance, mm.
+    pub tolerance_mm: f64,
+}
+
+impl Default for PlatePlan {
+    fn default() -> Self {
+        Self {
+            grid: (5, 4),
+            half_extent_px: 240.0,
+            shots: 7,
+            tolerance_mm: 4.0,
+        }
+    }
+}
+
+/// The calibrations plate registration uses.
+#[derive(Debug, Clone, Copy)]
+pub struct PlateInputs<'a> {
+    pub camera: &'a CameraModel,
+    pub range: &'a RangeCalibration,
+    pub galvo: &'a GalvoModel,
+    pub layout: &'a Layout,
+    /// The expected pose (the station file's), to pick among symmetric fits.
+    pub nominal: Isometry3<f64>,
+}
+
+/// Runs the procedure on a station whose view of the plate is clear.
+pub fn run(
+    station: &mut Station,
+    inputs: &PlateInputs<'_>,
+    plan: &PlatePlan,
+    progress: &mut dyn FnMut(&str, usize, usize),
+) -> Result<PlateFit, PlateCalError> {
+    let fail = |m: String| PlateCalError::Failed(m);
+    let cam = inputs.camera;
+    // 1. Ranged points → plane.
+    let ranger = Ranger {
+        camera: cam,
+        range: inputs.range,
+        galvo: inputs.galvo,
+        shots: plan.shots,
+    };
+    let (cols, rows) = plan.grid;
+    let centre = Point2::new(f64::from(cam.width) / 2.0, f64::from(cam.height) / 2.0);
+    let mut points = Vec::new();
+    let total = cols * rows;
+    let mut last_t = std::time::Duration::ZERO;
+    for j in 0..rows {
+        for i in 0..cols {
+            let f = |k: usize, n: usize| {
+                if n < 2 {
+                    0.0
+                } else {
+                    2.0 * k as f64 / (n - 1) as f64 - 1.0
+                }
+            };
+            let px = Point2::new(
+                centre.x + f(i, cols) * plan.half_extent_px,
+                centre.y + f(j, rows) * plan.half_extent_px * 0.75,
+            );
+            let depth = inputs.nominal.translation.vector.z;
+            if let Some(p) = ranger.point_at_pixel(station, &px, depth)? {
+                points.push(p);
+            }
+            progress("ranging the plate", j * cols + i + 1, total);
+        }
+    }
+    if let Ok(s) = station
+        .rangefinder
+        .single_shot(std::time::Duration::from_millis(500))
+    {
+        last_t = s.timestamp;
+    }
+    let plane = robust_plane(&points).ok_or_else(|| {
+        fail(format!(
+            "{} of {} ranged points came back; at least 3 on a plane are needed",
+            points.len(),
+            total
+        ))
+    })?;
+    let points: Vec<Point3<f64>> = points
+        .into_iter()
+        .filter(|p| plane.signed_distance(p).abs() <= 3.0)
+        .collect();
+    // 2. Holes in a fresh frame, laid on the plane.
+    let frame = frame_after(station, last_t)?;
+    let blobs = holes::detect(&frame.image, &HoleParams::default())
+        .map_err(|e| fail(format!("hole detection: {e}")))?;
+    progress("finding holes", 1, 1);
+    let origin = Point3::origin();
+    let mut diameters: Vec<f64> = inputs
+        .layout
+        .holes
+        .iter()
+        .map(|h| h.diameter_mm)
+        .filter(|d| *d > 0.0)
+        .collect();
+    diameters.sort_by(f64::total_cmp);
+    let diameter_mm = diameters.get(diameters.len() / 2).copied();
+    let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+    let on_plane: Vec<(usize, Point2<f64>)> = blobs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, b)| {
+            // Whole holes only: not cut by the image border.
+            let c = b.center();
+            let margin = b.major_px / 2.0 + 2.0;
+            if c.x < margin || c.y < margin || c.x > w - margin || c.y > h - margin {
+                return None;
+            }
+            let ray = cam.pixel_to_ray(&c).ok()?;
+            let p = plane.intersect_ray(&origin, &ray).ok()?;
+            // The size a hole of the layout's diameter has at that depth.
+            if let Some(d) = diameter_mm {
+                let expected = d * cam.fx / p.coords.norm();
+                if (b.major_px / expected - 1.0).abs() > 0.3 {
+                    return None;
+                }
+            }
+            Some((k, plane.to_plane_2d(&p)))
+        })
+        .collect();
+    if on_plane.len() > inputs.layout.holes.len() {
+        return Err(fail(format!(
+            "{} hole-like blobs found on the plate but the layout has only {} holes: \
+             is this the right layout?",
+            on_plane.len(),
+            inputs.layout.holes.len()
+        )));
+    }
+    let measured: Vec<Point2<f64>> = on_plane.iter().map(|m| m.1).collect();
+    // Prior: the nominal plate pose in the fitted plane's 2D frame.
+    let plane_from_cam = plane.world_from_plane().inverse();
+    let prior3 = plane_from_cam * inputs.nominal;
+    let prior = Isometry2::new(
+        prior3.translation.vector.xy(),
+        (prior3.rotation * Vector3::x())
+            .y
+            .atan2((prior3.rotation * Vector3::x()).x),
+    );
+    let index = HoleIndex::new(inputs.layout);
+    let reg = register(
+        inputs.layout,
+        &index,
+        &measured,
+        RegistrationParams {
+            tolerance_mm: plan.tolerance_mm,
+            prior: Some(prior),
+            ..RegistrationParams::default()
+        },
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    progress("registering the layout", 1, 1);
+    // 3. Initial pose: the 2D registration placed on the plane.
+    let m = reg.measured_from_layout;
+    let in_plane = Isometry3::from_parts(
+        Translation3::new(m.translation.x, m.translation.y, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), m.rotation.angle()),
+    );
+    let start = plane.world_from_plane() * in_plane;
+    let pairs: Vec<(usize, usize)> = reg
+        .pairs
+        .iter()
+        .map(|&(mi, hi)| (on_plane[mi].0, hi))
+        .collect();
+    let obs: Vec<(Point2<f64>, Point3<f64>)> = pairs
+        .iter()
+        .map(|&(bi, hi)| {
+            let h = &inputs.layout.holes[hi];
+            (blobs[bi].center(), Point3::new(h.x_mm, h.y_mm, 0.0))
+        })
+        .collect();
+    let pose = refine(cam, start, &obs, &points)?;
+    let px_err: Vec<f64> = obs
+        .iter()
+        .filter_map(|(seen, p)| {
+            cam.project(&pose.transform_point(p))
+                .ok()
+                .map(|q| (q - seen).norm())
+        })
+        .collect();
+    let n = px_err.len().max(1) as f64;
+    let dist: Vec<f64> = points
+        .iter()
+        .map(|p| pose.inverse_transform_point(p).z)
+        .collect();
+    Ok(PlateFit {
+        cam_from_plate: pose,
+        rms_px: (px_err.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+        worst_px: px_err.iter().copied().fold(0.0, f64::max),
+        plane_rms_mm: (dist.iter().map(|e| e * e).sum::<f64>() / dist.len().max(1) as f64).sqrt(),
+        pairs,
+        holes_detected: blobs.len(),
+        points,
+    })
+}
+
+/// A plane through the points, refitted without those more than 3 mm off;
+/// its normal faces the camera (the plate frame's z).
+fn robust_plane(points: &[Point3<f64>]) -> Option<Plane> {
+    let mut fit = Plane::fit(points, Vector3::x()).ok()?.plane;
+    let close: Vec<Point3<f64>> = points
+        .iter()
+        .copied()
+        .filter(|p| fit.signed_distance(p).abs() <= 3.0)
+        .collect();
+    if close.len() >= 3 && close.len() < points.len() {
+        fit = Plane::fit(&close, Vector3::x()).ok()?.plane;
+    }
+    if fit.normal.dot(&fit.origin.coords) > 0.0 {
+        fit = Plane::new(fit.origin, -fit.normal.into_inner(), Vector3::x()).ok()?;
+    }
+    Some(fit)
+}
+
+/// Reprojection (px) and range-to-plane (mm, weighted to match) residuals.
+struct Problem<'a> {
+    camera: &'a CameraModel,
+    start: Isometry3<f64>,
+    holes: &'a [(Point2<f64>, Point3<f64>)],
+    points: &'a [Point3<f64>],
+    params: DVector<f64>,
+}
+
+/// px of hole error worth one mm of ranged-point distance.
+const PX_PER_MM: f64 = 0.3;
+
+fn pose_from(start: &Isometry3<f64>, p: &[f64]) -> Isometry3<f64> {
+    let turn = UnitQuaternion::from_scaled_axis(Vector3::new(p[0], p[1], p[2]));
+    Isometry3::from_parts(
+        Translation3::from(start.translation.vector + Vector3::new(p[3], p[4], p[5])),
+        start.rotation * turn,
+    )
+}
+
+impl Problem<'_> {
+    fn residuals_at(&self, p: &[f64]) -> Option<DVector<f64>> {
+        let pose = pose_from(&self.start, p);
+        let n = 2 * self.holes.len() + self.points.len();
+        let mut r = DVector::zeros(n);
+        for (i, (seen, w)) in self.holes.iter().enumerate() {
+            let q = self.camera.project(&pose.transform_point(w)).ok()?;
+            r[2 * i] = q.x - seen.x;
+            r[2 * i + 1] = q.y - seen.y;
+        }
+        let base = 2 * self.holes.len();
+        for (i, pt) in self.points.iter().enumerate() {
+            r[base + i] = PX_PER_MM * pose.inverse_transform_point(pt).z;
+        }
+        Some(r)
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.params.copy_from(x);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.params.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        self.residuals_at(self.params.as_slice())
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let rows = 2 * self.holes.len() + self.points.len();
+        let mut j = DMatrix::zeros(rows, 6);
+        let mut p = self.params.clone();
+        for k in 0..6 {
+            let h = if k < 3 { 1e-6 } else { 1e-3 };
+            let x = p[k];
+            p[k] = x + h;
+            let plus = self.residuals_at(p.as_slice())?;
+            p[k] = x - h;
+            let minus = self.residuals_at(p.as_slice())?;
+            p[k] = x;
+            j.set_column(k, &((plus - minus) / (2.0 * h)));
+        }
+        Some(j)
+    }
+}
+
+fn refine(
+    camera: &CameraModel,
+    start: Isometry3<f64>,
+    holes: &[(Point2<f64>, Point3<f64>)],
+    points: &[Point3<f64>],
+) -> Result<Isometry3<f64>, PlateCalError> {
+    let problem = Problem {
+        camera,
+        start,
+        holes,
+        points,
+        params: DVector::zeros(6),
+    };
+    let (solved, report) = LevenbergMarquardt::new().minimize(problem);
+    if !report.termination.was_successful() {
+        return Err(PlateCalError::Failed(format!(
+            "pose refinement stopped: {:?}",
+            report.termination
+        )));
+    }
+    Ok(pose_from(&start, solved.params.as_slice()))
+}
