@@ -173,6 +173,7 @@ fn full_calibration_recovers_the_hidden_truth() {
         &ranger,
         config.plate.distance_mm,
         attitudes.len(),
+        4,
         &mut |i| control.hold_tip_on_plate(&spot, attitudes[i]),
         &mut |_, _| {},
     )
@@ -218,4 +219,5 @@ fn full_calibration_recovers_the_hidden_truth() {
     );
     assert!(poses.len() >= 10, "only {} poses measured", poses.len());
     assert!(pivot_err < 0.5, "pivot tip off by {pivot_err} mm");
+    assert!(paper_err < 0.5, "paper-method tip off by {paper_err} mm");
 }

@@ -10,6 +10,7 @@ fn info() -> StationInfo {
         opencv: "OpenCV 4.6.0".into(),
         onnx_runtime: "ONNX Runtime unavailable: test".into(),
         station: None,
+        calibration: Vec::new(),
     }
 }
 

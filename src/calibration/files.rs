@@ -85,9 +85,30 @@ pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), Cal
         }
         fs.write_i32("nframes", cal.views_used.len() as i32)
             .map_err(fail)?;
+        fs.write_str("calibration_time", &now_rfc3339())
+            .map_err(fail)?;
         fs.release().map_err(fail)?;
     }
+    // What OpenCV wrote must read back before it replaces anything.
+    if let Err(e) = read_camera_yaml(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(CalibFileError::Write {
+            path: path.display().to_string(),
+            message: format!("the new file did not read back ({e}); the old one is kept"),
+        });
+    }
     commit(&tmp, path)
+}
+
+/// The current time as RFC 3339 (UTC, whole seconds): the `created` stamp.
+pub fn now_rfc3339() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+/// Age of an RFC 3339 stamp, or `None` when it does not parse.
+pub fn age_of(stamp: &str) -> Option<std::time::Duration> {
+    let t = humantime::parse_rfc3339_weak(stamp.trim()).ok()?;
+    std::time::SystemTime::now().duration_since(t).ok()
 }
 
 /// Camera intrinsics read from a file.
@@ -95,6 +116,8 @@ pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), Cal
 pub struct CameraFile {
     pub camera: CameraModel,
     pub avg_reprojection_error: Option<f64>,
+    /// When it was made, if the file says (OpenCV's tools write this too).
+    pub calibration_time: Option<String>,
 }
 
 fn node_numbers(
@@ -230,14 +253,23 @@ pub fn read_camera_yaml(path: &Path) -> Result<CameraFile, CalibFileError> {
         .ok()
         .filter(|n| !n.is_none().unwrap_or(true))
         .and_then(|n| n.real().ok());
+    let calibration_time = node("calibration_time")
+        .ok()
+        .filter(|n| n.is_string().unwrap_or(false))
+        .and_then(|n| n.to_string().ok());
     Ok(CameraFile {
         camera,
         avg_reprojection_error: avg,
+        calibration_time,
     })
 }
 
-/// Writes a TOML calibration file atomically (with `.bak`).
-pub fn write_toml<T: Serialize>(path: &Path, value: &T) -> Result<(), CalibFileError> {
+/// Writes a TOML calibration file atomically (with `.bak`); the new file
+/// must read back as a `T` before it replaces the old one.
+pub fn write_toml<T: Serialize + DeserializeOwned>(
+    path: &Path,
+    value: &T,
+) -> Result<(), CalibFileError> {
     let fail = |message: String| CalibFileError::Write {
         path: path.display().to_string(),
         message,
@@ -245,6 +277,12 @@ pub fn write_toml<T: Serialize>(path: &Path, value: &T) -> Result<(), CalibFileE
     let text = toml::to_string_pretty(value).map_err(|e| fail(e.to_string()))?;
     let tmp = temp_sibling(path);
     std::fs::write(&tmp, text).map_err(|e| fail(e.to_string()))?;
+    if let Err(e) = read_toml::<T>(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(fail(format!(
+            "the new file did not read back ({e}); the old one is kept"
+        )));
+    }
     commit(&tmp, path)
 }
 

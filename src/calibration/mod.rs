@@ -8,4 +8,5 @@ pub mod galvo;
 pub mod measure;
 pub mod plate;
 pub mod range;
+pub mod set;
 pub mod tool;

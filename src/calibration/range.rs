@@ -7,9 +7,12 @@ use serde::{Deserialize, Serialize};
 use crate::devices::RANGE_WINDOW_MM;
 
 /// The fitted correction and its quality.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RangeCalibration {
     pub schema_version: u32,
+    /// When it was made, RFC 3339 (UTC).
+    #[serde(default)]
+    pub created: String,
     pub k: f64,
     pub b_mm: f64,
     pub rms_mm: f64,
@@ -19,6 +22,17 @@ pub struct RangeCalibration {
 }
 
 impl RangeCalibration {
+    /// Checks the values a loaded file carries.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(self.k.is_finite() && (0.5..=2.0).contains(&self.k)) {
+            return Err(("k", format!("expected 0.5–2, found {}", self.k)));
+        }
+        if !(self.b_mm.is_finite() && self.b_mm.abs() <= 500.0) {
+            return Err(("b_mm", format!("expected −500–500 mm, found {}", self.b_mm)));
+        }
+        Ok(())
+    }
+
     /// The corrected distance of a raw reading.
     pub fn correct(&self, reading_mm: f64) -> f64 {
         self.k * reading_mm + self.b_mm
@@ -78,6 +92,7 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     let res: Vec<f64> = usable.iter().map(|(r, m)| r - (k * m + b)).collect();
     Ok(RangeCalibration {
         schema_version: super::files::SCHEMA_VERSION,
+        created: super::files::now_rfc3339(),
         k,
         b_mm: b,
         rms_mm: (res.iter().map(|e| e * e).sum::<f64>() / res.len() as f64).sqrt(),
@@ -88,12 +103,14 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
 }
 
 /// Reference/reading pairs measured on the simulated station: the plate is
-/// set at 900–1500 mm, the beam aimed at bare plate, and each reading paired
-/// with the reference distance (the simulator's true optical path, standing
-/// in for the tape or tracker a technician would use).
+/// set at 900–1500 mm, the beam aimed (with the nominal galvo model) between
+/// the holes of the first ring, and each reading paired with the reference
+/// distance (the simulator's true optical path, standing in for the tape or
+/// tracker a technician would use). Aims that land in a hole give no pair.
 pub fn sim_pairs(base: &crate::station::StationConfig) -> Result<Vec<(f64, f64)>, String> {
     use nalgebra::Point3;
     let mut out = Vec::new();
+    let nominal = base.galvo.model();
     for (step, distance) in (900..=1500).step_by(100).enumerate() {
         let mut c = base.clone();
         c.sim.realtime = false;
@@ -103,14 +120,12 @@ pub fn sim_pairs(base: &crate::station::StationConfig) -> Result<Vec<(f64, f64)>
         for k in 0..12 {
             // Between holes of the first ring (pitch 45 mm): bare metal.
             let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * step as f64;
-            let target = w.plate.cam_from_plate.transform_point(&Point3::new(
+            let target = c.plate.cam_from_plate().transform_point(&Point3::new(
                 22.0 * a.cos(),
                 22.0 * a.sin(),
                 0.0,
             ));
-            let codes = w
-                .truth
-                .galvo
+            let codes = nominal
                 .codes_for_target_in_cam(&target)
                 .map_err(|e| e.to_string())?;
             w.command_galvo(codes);

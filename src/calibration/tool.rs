@@ -265,25 +265,40 @@ pub fn pivot(
     ))
 }
 
-/// The paper's method: fiducials at one or more poses and the tip D
-/// measured (camera frame) at the first.
+/// The paper's method: the tip rests at a known point D (camera frame) —
+/// here a hole's centre from the plate calibration — while the fiducials
+/// are measured; `G = (AD·e1, AD·e2, AD·e3)`, averaged over the poses (one
+/// pose is the paper's procedure; more average the fiducial noise), with
+/// the RMS scatter of the per-pose G.
 pub fn paper_method(
     poses: &[Vec<Point3<f64>>],
     tip_in_cam: &Point3<f64>,
     created: String,
 ) -> Result<ToolCalibration, ToolCalError> {
     let layout = fit_layout(poses)?;
-    let g = layout.cam_from_torch[0].inverse_transform_point(tip_in_cam);
-    Ok(file("paper", created, &g, &layout, 0.0))
+    let each: Vec<Point3<f64>> = layout
+        .cam_from_torch
+        .iter()
+        .map(|c| c.inverse_transform_point(tip_in_cam))
+        .collect();
+    let n = each.len() as f64;
+    let g = each
+        .iter()
+        .fold(Point3::origin(), |acc, p| acc + p.coords / n);
+    let rms = (each.iter().map(|p| (p - g).norm_squared()).sum::<f64>() / n).sqrt();
+    Ok(file("paper", created, &g, &layout, rms))
 }
 
 /// Measures fiducials at `poses` torch placements: `place(i)` puts the torch
-/// in pose `i` (the simulator moves it; a technician is asked to).
+/// in pose `i` (the simulator moves it; a technician is asked to). At least
+/// `needed` poses must see and range all four fiducials.
+#[allow(clippy::too_many_arguments)]
 pub fn measure_poses(
     station: &mut Station,
     ranger: &Ranger<'_>,
     depth_guess_mm: f64,
     poses: usize,
+    needed: usize,
     place: &mut dyn FnMut(usize) -> Result<(), String>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Vec<Vec<Point3<f64>>>, ToolCalError> {
@@ -295,9 +310,9 @@ pub fn measure_poses(
         }
         progress(i + 1, poses);
     }
-    if out.len() < 3 {
+    if out.len() < needed.max(1) {
         return Err(ToolCalError::Failed(format!(
-            "all four fiducials were measured at only {} of {poses} poses; 3 or more are needed",
+            "all four fiducials were measured at only {} of {poses} poses; {needed} or more are needed",
             out.len()
         )));
     }

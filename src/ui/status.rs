@@ -13,6 +13,8 @@ pub struct StationInfo {
     pub onnx_runtime: String,
     /// The station the window drives; `None` until a station is configured.
     pub station: Option<String>,
+    /// The calibrations in force (file or nominal, age, quality).
+    pub calibration: Vec<crate::calibration::set::Provenance>,
 }
 
 impl StationInfo {
@@ -27,12 +29,13 @@ impl StationInfo {
             opencv,
             onnx_runtime: crate::vision::runtime::status_line(),
             station: None,
+            calibration: Vec::new(),
         }
     }
 
     /// Human-readable lines.
     pub fn lines(&self) -> Vec<String> {
-        vec![
+        let mut lines = vec![
             format!("YLGS {}", self.version),
             self.opencv.clone(),
             self.onnx_runtime.clone(),
@@ -40,6 +43,11 @@ impl StationInfo {
                 Some(s) => format!("Station: {s}"),
                 None => "Station: none configured".to_owned(),
             },
-        ]
+        ];
+        if !self.calibration.is_empty() {
+            lines.push("Calibration in force:".to_owned());
+            lines.extend(self.calibration.iter().map(|p| format!("  {}", p.line())));
+        }
+        lines
     }
 }

@@ -13,6 +13,9 @@ use crate::station::{Condition, StationConfig};
 
 use crate::ui::{self, StationInfo};
 
+mod calibrate;
+use calibrate::CalibrateCommand;
+
 /// YLGS — torch-tip localization station.
 #[derive(Debug, Parser)]
 #[command(name = "ylgs", version, about)]
@@ -35,6 +38,11 @@ pub enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        #[arg(long)]
+        station: Option<PathBuf>,
+        /// Folder of the calibrations in force.
+        #[arg(long, default_value = "calib")]
+        calib_dir: PathBuf,
     },
     /// Per-stage timings (medians) on the simulated station.
     Bench {
@@ -64,7 +72,7 @@ pub enum Command {
         #[arg(long, default_value_t = 0.2)]
         val_fraction: f64,
     },
-    /// Calibrate the camera or the rangefinder.
+    /// Calibrate the camera, rangefinder, galvo, torch tool or plate.
     Calibrate {
         #[command(subcommand)]
         what: CalibrateCommand,
@@ -91,43 +99,6 @@ pub enum Command {
         condition: String,
         #[arg(long)]
         station: Option<PathBuf>,
-    },
-}
-
-/// `ylgs calibrate …`.
-#[derive(Debug, Subcommand)]
-pub enum CalibrateCommand {
-    /// Camera intrinsics from chessboard images: `{"fx","fy","cx","cy","dist","rms_px","views_used"}`.
-    Camera {
-        /// A folder of images or a glob pattern.
-        #[arg(long, required_unless_present = "sim")]
-        images: Option<String>,
-        /// Calibrate on the simulated station: it renders chessboard views.
-        #[arg(long, conflicts_with = "images")]
-        sim: bool,
-        /// Views to render with --sim.
-        #[arg(long, default_value_t = 14)]
-        views: usize,
-        /// Inner corners, COLSxROWS.
-        #[arg(long, default_value = "9x6")]
-        board: String,
-        #[arg(long, default_value_t = 25.0)]
-        square_mm: f64,
-        /// Write OpenCV FileStorage YAML here (previous file kept as .bak).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
-    /// Rangefinder `Z = k·Z_meas + b`: from a CSV of `reference_mm,reading_mm`
-    /// pairs, or measured on the simulated station against its reference.
-    Range {
-        #[arg(long)]
-        pairs: Option<PathBuf>,
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
     },
 }
 
@@ -260,10 +231,23 @@ fn init_tracing() {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command.unwrap_or(Command::Gui { station: None }) {
         Command::Gui { station } => {
-            ui::run_native(StationInfo::probe(), station_config(station.as_deref())?)
+            let config = station_config(station.as_deref())?;
+            let mut info = StationInfo::probe();
+            info.calibration =
+                crate::calibration::set::CalibrationSet::load(Path::new("calib"), &config)
+                    .provenance;
+            ui::run_native(info, config)
         }
-        Command::Info { json } => {
-            let info = StationInfo::probe();
+        Command::Info {
+            json,
+            station,
+            calib_dir,
+        } => {
+            let config = station_config(station.as_deref())?;
+            let mut info = StationInfo::probe();
+            info.station = Some(config.name.clone());
+            let set = crate::calibration::set::CalibrationSet::load(&calib_dir, &config);
+            info.calibration = set.provenance;
             if json {
                 println!("{}", serde_json::to_string_pretty(&info)?);
             } else {
@@ -314,7 +298,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Detect { what } => detect(what),
         Command::Layout { what } => layout(what),
-        Command::Calibrate { what } => calibrate(what),
+        Command::Calibrate { what } => calibrate::calibrate(what),
         Command::Snapshot {
             out,
             time,
@@ -510,107 +494,4 @@ fn layout(what: LayoutCommand) -> anyhow::Result<()> {
             Ok(())
         }
     }
-}
-
-fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
-    use crate::calibration::{camera, files, range};
-    match what {
-        CalibrateCommand::Camera {
-            images,
-            sim,
-            views,
-            board,
-            square_mm,
-            out,
-            json,
-        } => {
-            let board = camera::Board::parse(&board, square_mm).map_err(anyhow::Error::msg)?;
-            let cal = match (images, sim) {
-                (Some(spec), false) => camera::calibrate(&camera::list_images(&spec)?, &board)?,
-                _ => {
-                    if !(3..=100).contains(&views) {
-                        anyhow::bail!("--views: expected 3–100, found {views}");
-                    }
-                    let grays = camera::sim_views(&StationConfig::default_sim()?, views, &board)?;
-                    camera::calibrate_grays(grays, &board)?
-                }
-            };
-            if let Some(p) = &out {
-                files::write_camera_yaml(p, &cal)?;
-            }
-            let c = &cal.camera;
-            let v = serde_json::json!({
-                "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "dist": c.dist,
-                "rms_px": cal.rms_px, "views_used": cal.views_used.len(),
-                "views": cal.views_used, "per_view_rms_px": cal.per_view_rms_px,
-                "rejected_views": cal.rejected_views, "no_board": cal.no_board,
-                "coverage": cal.coverage, "image_width": c.width, "image_height": c.height,
-            });
-            print_json_or(json, &v, || {
-                println!(
-                    "fx {:.3}  fy {:.3}  cx {:.3}  cy {:.3}",
-                    c.fx, c.fy, c.cx, c.cy
-                );
-                println!("dist {:?}", c.dist);
-                println!(
-                    "RMS {:.4} px over {} views, coverage {:.0} %",
-                    cal.rms_px,
-                    cal.views_used.len(),
-                    100.0 * cal.coverage
-                );
-                for r in &cal.rejected_views {
-                    println!("rejected (outlier view): {r}");
-                }
-                for r in &cal.no_board {
-                    println!("no board found: {r}");
-                }
-                if let Some(p) = &out {
-                    println!("wrote {}", p.display());
-                }
-            })
-        }
-        CalibrateCommand::Range { pairs, out, json } => {
-            let data = match pairs {
-                Some(p) => read_pairs(&p)?,
-                None => crate::calibration::range::sim_pairs(&StationConfig::default_sim()?)
-                    .map_err(anyhow::Error::msg)?,
-            };
-            let cal = range::fit(&data)?;
-            if let Some(p) = &out {
-                files::write_toml(p, &cal)?;
-            }
-            let v = serde_json::to_value(cal)?;
-            print_json_or(json, &v, || {
-                println!(
-                    "k {:.6}  b {:.3} mm  RMS {:.3} mm  worst {:.3} mm  ({} pairs, {} rejected)",
-                    cal.k, cal.b_mm, cal.rms_mm, cal.worst_mm, cal.pairs_used, cal.pairs_rejected
-                );
-            })
-        }
-    }
-}
-
-/// Reads `reference_mm,reading_mm` lines (a header and `#` comments allowed).
-fn read_pairs(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        if t.is_empty() || t.starts_with('#') {
-            continue;
-        }
-        let f: Vec<&str> = t.split([',', ';', '\t']).map(str::trim).collect();
-        let nums: Option<Vec<f64>> = f.iter().map(|v| v.parse().ok()).collect();
-        match nums {
-            Some(n) if n.len() == 2 => out.push((n[0], n[1])),
-            _ if out.is_empty() && i == 0 => continue, // header
-            _ => anyhow::bail!(
-                "{}: line {}: expected two numbers reference_mm,reading_mm, found {t:?}",
-                path.display(),
-                i + 1
-            ),
-        }
-    }
-    Ok(out)
 }

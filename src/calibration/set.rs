@@ -1,0 +1,296 @@
+//! The calibrations in force: each one loaded from the calibration folder
+//! (`calib/` by default), falling back to its `.bak` when the file is
+//! corrupt and to the station file's nominal values when there is none,
+//! with where it came from, its age and its quality.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3};
+use serde::Serialize;
+
+use super::files::{self, CalibFileError};
+use super::galvo::GalvoCalibration;
+use super::plate::PlateCalibration;
+use super::range::RangeCalibration;
+use super::tool::ToolCalibration;
+use crate::geometry::{CameraModel, GalvoModel};
+use crate::station::StationConfig;
+
+pub const CAMERA_FILE: &str = "camera.yaml";
+pub const RANGE_FILE: &str = "range.toml";
+pub const GALVO_FILE: &str = "galvo.toml";
+pub const TOOL_FILE: &str = "tool.toml";
+pub const PLATE_FILE: &str = "plate.toml";
+
+/// Where one calibration in force came from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Provenance {
+    /// camera, range, galvo, tool or plate.
+    pub name: &'static str,
+    /// The file it was read from, or `None` for the station file's nominal values.
+    pub file: Option<PathBuf>,
+    pub created: Option<String>,
+    pub age_s: Option<u64>,
+    /// Its quality in words ("RMS 0.13 px over 24 views").
+    pub quality: String,
+    /// Why the calibration file itself was not used (corrupt, wrong schema).
+    pub problem: Option<String>,
+}
+
+impl Provenance {
+    /// One line for a status bar or `ylgs info`.
+    pub fn line(&self) -> String {
+        let source = match &self.file {
+            Some(p) => p.display().to_string(),
+            None => "nominal (station file, not calibrated)".into(),
+        };
+        let age = self
+            .age_s
+            .map(|s| format!(", {} old", human_age(s)))
+            .unwrap_or_default();
+        let problem = self
+            .problem
+            .as_ref()
+            .map(|p| format!(" — {p}"))
+            .unwrap_or_default();
+        let quality = if self.quality.is_empty() {
+            String::new()
+        } else {
+            format!(", {}", self.quality)
+        };
+        format!("{:<6} {source}{age}{quality}{problem}", self.name)
+    }
+}
+
+fn human_age(s: u64) -> String {
+    match s {
+        0..120 => format!("{s} s"),
+        120..7200 => format!("{} min", s / 60),
+        7200..172_800 => format!("{} h", s / 3600),
+        _ => format!("{} days", s / 86_400),
+    }
+}
+
+/// Every calibration the engine uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationSet {
+    pub camera: CameraModel,
+    pub range: RangeCalibration,
+    pub galvo: GalvoModel,
+    pub tip_in_torch: Point3<f64>,
+    /// The fiducial layout in the torch frame, once the tool is calibrated.
+    pub fiducials_in_torch: Option<Vec<Point3<f64>>>,
+    pub cam_from_plate: Isometry3<f64>,
+    pub provenance: Vec<Provenance>,
+}
+
+/// A file read, the `.bak` used in its place, or neither.
+struct Loaded<T> {
+    value: Option<(T, PathBuf)>,
+    problem: Option<String>,
+}
+
+fn load_one<T>(path: &Path, read: impl Fn(&Path) -> Result<T, CalibFileError>) -> Loaded<T> {
+    if !path.exists() {
+        return Loaded {
+            value: None,
+            problem: None,
+        };
+    }
+    match read(path) {
+        Ok(v) => Loaded {
+            value: Some((v, path.to_owned())),
+            problem: None,
+        },
+        Err(e) => {
+            let bak = PathBuf::from(format!("{}.bak", path.display()));
+            match bak.exists().then(|| read(&bak)) {
+                Some(Ok(v)) => Loaded {
+                    value: Some((v, bak)),
+                    problem: Some(format!("{e}; using the previous calibration")),
+                },
+                _ => Loaded {
+                    value: None,
+                    problem: Some(format!("{e}; using nominal values")),
+                },
+            }
+        }
+    }
+}
+
+/// Reads a TOML calibration and checks its values, naming the field.
+fn read_checked<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    check: impl Fn(&T) -> Result<(), (&'static str, String)>,
+) -> Result<T, CalibFileError> {
+    let v: T = files::read_toml(path)?;
+    check(&v).map_err(|(field, message)| CalibFileError::Field {
+        path: path.display().to_string(),
+        field,
+        message,
+    })?;
+    Ok(v)
+}
+
+fn age(created: Option<&str>, file: Option<&Path>) -> Option<u64> {
+    created
+        .and_then(files::age_of)
+        .or_else(|| {
+            let m = std::fs::metadata(file?).ok()?.modified().ok()?;
+            std::time::SystemTime::now().duration_since(m).ok()
+        })
+        .map(|d| d.as_secs())
+}
+
+impl CalibrationSet {
+    /// The station file's nominal values, nothing calibrated.
+    pub fn nominal(config: &StationConfig) -> Self {
+        let range = RangeCalibration {
+            schema_version: files::SCHEMA_VERSION,
+            created: String::new(),
+            k: config.rangefinder.k,
+            b_mm: config.rangefinder.b_mm,
+            rms_mm: 0.0,
+            worst_mm: 0.0,
+            pairs_used: 0,
+            pairs_rejected: 0,
+        };
+        let provenance = ["camera", "range", "galvo", "tool", "plate"]
+            .into_iter()
+            .map(|name| Provenance {
+                name,
+                file: None,
+                created: None,
+                age_s: None,
+                quality: String::new(),
+                problem: None,
+            })
+            .collect();
+        Self {
+            camera: config.camera.model(),
+            range,
+            galvo: config.galvo.model(),
+            tip_in_torch: config.nozzle_offset(),
+            fiducials_in_torch: None,
+            cam_from_plate: config.plate.cam_from_plate(),
+            provenance,
+        }
+    }
+
+    /// Loads what `dir` holds over the nominal values. Never fails: a
+    /// missing file leaves the nominal value, a corrupt one its `.bak` (or
+    /// the nominal value), and the reason is kept in `provenance`.
+    pub fn load(dir: &Path, config: &StationConfig) -> Self {
+        let mut set = Self::nominal(config);
+        let mut prov = Vec::new();
+        let mut record =
+            |name, file: Option<PathBuf>, created: Option<String>, quality, problem| {
+                let age_s = age(created.as_deref(), file.as_deref());
+                prov.push(Provenance {
+                    name,
+                    file,
+                    created,
+                    age_s,
+                    quality,
+                    problem,
+                });
+            };
+
+        let cam = load_one(&dir.join(CAMERA_FILE), |p| {
+            let f = files::read_camera_yaml(p)?;
+            if (f.camera.width, f.camera.height) != (config.camera.width, config.camera.height) {
+                return Err(CalibFileError::Field {
+                    path: p.display().to_string(),
+                    field: "image_width",
+                    message: format!(
+                        "calibrated at {}×{} but the station's camera is {}×{}",
+                        f.camera.width, f.camera.height, config.camera.width, config.camera.height
+                    ),
+                });
+            }
+            Ok(f)
+        });
+        let (file, created, quality) = match cam.value {
+            Some((f, path)) => {
+                set.camera = f.camera;
+                let q = f
+                    .avg_reprojection_error
+                    .map(|e| format!("RMS {e:.3} px"))
+                    .unwrap_or_default();
+                (Some(path), f.calibration_time, q)
+            }
+            None => (None, None, String::new()),
+        };
+        record("camera", file, created, quality, cam.problem);
+
+        let range = load_one(&dir.join(RANGE_FILE), |p| {
+            read_checked(p, RangeCalibration::validate)
+        });
+        let (file, created, quality) = match range.value {
+            Some((r, path)) => {
+                set.range = r.clone();
+                let q = format!("RMS {:.2} mm over {} pairs", r.rms_mm, r.pairs_used);
+                (Some(path), Some(r.created), q)
+            }
+            None => (None, None, String::new()),
+        };
+        record("range", file, created, quality, range.problem);
+
+        let galvo = load_one(&dir.join(GALVO_FILE), |p| {
+            read_checked(p, GalvoCalibration::validate)
+        });
+        let (file, created, quality) = match galvo.value {
+            Some((g, path)) => {
+                set.galvo = g.model();
+                let q = format!(
+                    "RMS {:.3} px / {:.3} mm over {} points",
+                    g.rms_px, g.rms_mm, g.samples
+                );
+                (Some(path), Some(g.created), q)
+            }
+            None => (None, None, String::new()),
+        };
+        record("galvo", file, created, quality, galvo.problem);
+
+        let tool = load_one(&dir.join(TOOL_FILE), |p| {
+            read_checked(p, ToolCalibration::validate)
+        });
+        let (file, created, quality) = match tool.value {
+            Some((t, path)) => {
+                set.tip_in_torch = t.tip_in_torch();
+                set.fiducials_in_torch = Some(t.fiducials_in_torch());
+                let q = format!(
+                    "{} method, {} poses, RMS {:.2} mm",
+                    t.method, t.poses, t.rms_mm
+                );
+                (Some(path), Some(t.created), q)
+            }
+            None => (None, None, String::new()),
+        };
+        record("tool", file, created, quality, tool.problem);
+
+        let plate = load_one(&dir.join(PLATE_FILE), |p| {
+            read_checked(p, PlateCalibration::validate)
+        });
+        let (file, created, quality) = match plate.value {
+            Some((c, path)) => {
+                set.cam_from_plate = c.cam_from_plate();
+                let q = format!(
+                    "{} holes, RMS {:.3} px, plane {:.2} mm",
+                    c.holes_matched, c.rms_px, c.plane_rms_mm
+                );
+                (Some(path), Some(c.created), q)
+            }
+            None => (None, None, String::new()),
+        };
+        record("plate", file, created, quality, plate.problem);
+
+        set.provenance = prov;
+        set
+    }
+
+    /// One line per calibration.
+    pub fn lines(&self) -> Vec<String> {
+        self.provenance.iter().map(Provenance::line).collect()
+    }
+}

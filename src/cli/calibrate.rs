@@ -1,0 +1,640 @@
+//! `ylgs calibrate camera|range|galvo|tool|plate`: each procedure on the
+//! configured station (the simulator by default), with progress on stderr,
+//! a pass/fail check against its threshold, and the result saved into the
+//! calibration folder (atomically, previous file kept as `.bak`).
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use nalgebra::Point2;
+
+use crate::calibration::files::{self, now_rfc3339};
+use crate::calibration::galvo::{self, GalvoCalibration, RasterPlan};
+use crate::calibration::measure::Ranger;
+use crate::calibration::plate::{self, PlateInputs, PlatePlan};
+use crate::calibration::set::{self, CalibrationSet};
+use crate::calibration::{camera, range, tool};
+use crate::station::{self, OpenedStation, StationConfig};
+
+/// Where the station and its calibrations are.
+#[derive(Debug, Args)]
+pub struct StationArgs {
+    /// Station file (default: the built-in simulated station).
+    #[arg(long)]
+    station: Option<PathBuf>,
+    /// Folder of the calibrations in force; results are saved here.
+    #[arg(long, default_value = "calib")]
+    calib_dir: PathBuf,
+}
+
+/// What to do with the result.
+#[derive(Debug, Args)]
+pub struct SaveArgs {
+    /// Save into the calibration folder.
+    #[arg(long)]
+    save: bool,
+    /// Save to this file instead (implies --save).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Save even when the result fails its quality threshold.
+    #[arg(long)]
+    force: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+impl SaveArgs {
+    fn target(&self, st: &StationArgs, name: &str) -> Option<PathBuf> {
+        self.out
+            .clone()
+            .or_else(|| self.save.then(|| st.calib_dir.join(name)))
+    }
+}
+
+/// `ylgs calibrate …`.
+#[derive(Debug, Subcommand)]
+pub enum CalibrateCommand {
+    /// Camera intrinsics from chessboard images: `{"fx","fy","cx","cy","dist","rms_px","views_used"}`.
+    Camera {
+        /// A folder of images or a glob pattern.
+        #[arg(long, required_unless_present = "sim")]
+        images: Option<String>,
+        /// Calibrate on the simulated station: it renders chessboard views.
+        #[arg(long, conflicts_with = "images")]
+        sim: bool,
+        /// Views to render with --sim.
+        #[arg(long, default_value_t = 14)]
+        views: usize,
+        /// Inner corners, COLSxROWS.
+        #[arg(long, default_value = "9x6")]
+        board: String,
+        #[arg(long, default_value_t = 25.0)]
+        square_mm: f64,
+        #[command(flatten)]
+        station: StationArgs,
+        #[command(flatten)]
+        save: SaveArgs,
+    },
+    /// Rangefinder `Z = k·Z_meas + b`: from a CSV of `reference_mm,reading_mm`
+    /// pairs, or measured on the simulated station against its reference.
+    Range {
+        #[arg(long)]
+        pairs: Option<PathBuf>,
+        #[command(flatten)]
+        station: StationArgs,
+        #[command(flatten)]
+        save: SaveArgs,
+    },
+    /// Galvo beam model: raster with the plate at two or more distances, fit.
+    Galvo {
+        /// Plate distances, mm, comma-separated.
+        #[arg(long, default_value = "900,1200,1500")]
+        distances: String,
+        /// Raster points, COLSxROWS.
+        #[arg(long, default_value = "11x9")]
+        grid: String,
+        /// Half widths of the raster in optical angle, degrees (x,y).
+        #[arg(long, default_value = "9,8")]
+        half_angle_deg: String,
+        /// Range readings per raster point (median).
+        #[arg(long, default_value_t = 5)]
+        shots: usize,
+        #[command(flatten)]
+        station: StationArgs,
+        #[command(flatten)]
+        save: SaveArgs,
+    },
+    /// Plate pose: ranged plane + detected holes registered to the layout.
+    Plate {
+        #[command(flatten)]
+        station: StationArgs,
+        #[command(flatten)]
+        save: SaveArgs,
+    },
+    /// Torch tool: the nozzle tip in the torch frame (pivot or the paper's method).
+    Tool {
+        /// pivot (the torch turned about its resting tip: solves for the tip)
+        /// or paper (tip D known: the hole's centre from the plate calibration).
+        #[arg(long, default_value = "pivot")]
+        method: String,
+        /// Torch poses to measure.
+        #[arg(long)]
+        poses: Option<usize>,
+        /// Hole the nozzle rests in (default: the one nearest the layout centre).
+        #[arg(long)]
+        hole: Option<String>,
+        /// Range readings per fiducial (median).
+        #[arg(long, default_value_t = 15)]
+        shots: usize,
+        #[command(flatten)]
+        station: StationArgs,
+        #[command(flatten)]
+        save: SaveArgs,
+    },
+}
+
+fn config_of(st: &StationArgs) -> anyhow::Result<StationConfig> {
+    super::station_config(st.station.as_deref())
+}
+
+/// Opens the station for a calibration: a simulated one runs as fast as it
+/// can (nothing waits on its clock) with the torch out of view.
+fn open_station(config: &StationConfig) -> anyhow::Result<OpenedStation> {
+    let mut c = config.clone();
+    c.sim.realtime = false;
+    let opened = station::open(c).map_err(anyhow::Error::msg)?;
+    if let Some(ctl) = &opened.control {
+        ctl.set_torch_hidden(true);
+    }
+    Ok(opened)
+}
+
+/// Asks the technician to do something and waits for Enter.
+fn prompt(what: &str) -> Result<(), String> {
+    eprintln!("{what}, then press Enter (Ctrl-C to cancel).");
+    let mut line = String::new();
+    std::io::stdin()
+        .lock()
+        .read_line(&mut line)
+        .map_err(|e| format!("cannot read the answer: {e}"))?;
+    Ok(())
+}
+
+/// Progress on stderr, about every tenth of the way.
+fn progress_printer(label: String) -> impl FnMut(usize, usize) {
+    move |done, total| {
+        let step = (total / 10).max(1);
+        if done == total || done % step == 0 {
+            eprintln!("{label}: {done}/{total}");
+        }
+    }
+}
+
+/// Saves when asked, unless the result failed its threshold (and not forced).
+fn save_checked(
+    save: &SaveArgs,
+    target: Option<PathBuf>,
+    pass: bool,
+    threshold: &str,
+    write: impl FnOnce(&Path) -> Result<(), files::CalibFileError>,
+) -> anyhow::Result<Option<PathBuf>> {
+    let Some(path) = target else {
+        return Ok(None);
+    };
+    if !pass && !save.force {
+        anyhow::bail!(
+            "the result fails its threshold ({threshold}); {} was not changed (use --force to save anyway)",
+            path.display()
+        );
+    }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    write(&path)?;
+    Ok(Some(path))
+}
+
+fn print_result(
+    json: bool,
+    mut v: serde_json::Value,
+    pass: bool,
+    saved: &Option<PathBuf>,
+    text: impl FnOnce(),
+) -> anyhow::Result<()> {
+    v["pass"] = serde_json::Value::Bool(pass);
+    v["saved"] = saved
+        .as_ref()
+        .map_or(serde_json::Value::Null, |p| p.display().to_string().into());
+    super::print_json_or(json, &v, || {
+        text();
+        println!("{}", if pass { "PASS" } else { "FAIL" });
+        if let Some(p) = saved {
+            println!("wrote {}", p.display());
+        }
+    })
+}
+
+fn parse_list(s: &str, what: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(|v| {
+            v.trim().parse::<f64>().map_err(|_| {
+                anyhow::anyhow!("{what}: expected numbers separated by commas, found {s:?}")
+            })
+        })
+        .collect()
+}
+
+fn parse_grid(s: &str) -> anyhow::Result<(usize, usize)> {
+    let bad = || anyhow::anyhow!("--grid: expected COLSxROWS such as 11x9, found {s:?}");
+    let (a, b) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    ))
+}
+
+pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
+    match what {
+        CalibrateCommand::Camera {
+            images,
+            sim,
+            views,
+            board,
+            square_mm,
+            station,
+            save,
+        } => calibrate_camera(images, sim, views, &board, square_mm, &station, &save),
+        CalibrateCommand::Range {
+            pairs,
+            station,
+            save,
+        } => calibrate_range(pairs, &station, &save),
+        CalibrateCommand::Galvo {
+            distances,
+            grid,
+            half_angle_deg,
+            shots,
+            station,
+            save,
+        } => {
+            let distances = parse_list(&distances, "--distances")?;
+            let (cols, rows) = parse_grid(&grid)?;
+            let half = parse_list(&half_angle_deg, "--half-angle-deg")?;
+            let [hx, hy] = half[..] else {
+                anyhow::bail!(
+                    "--half-angle-deg: expected two numbers x,y, found {half_angle_deg:?}"
+                );
+            };
+            let plan = RasterPlan {
+                cols,
+                rows,
+                half_angle_deg: [hx, hy],
+                shots,
+                ..RasterPlan::default()
+            };
+            calibrate_galvo(&distances, &plan, &station, &save)
+        }
+        CalibrateCommand::Plate { station, save } => calibrate_plate(&station, &save),
+        CalibrateCommand::Tool {
+            method,
+            poses,
+            hole,
+            shots,
+            station,
+            save,
+        } => calibrate_tool(&method, poses, hole.as_deref(), shots, &station, &save),
+    }
+}
+
+fn calibrate_camera(
+    images: Option<String>,
+    sim: bool,
+    views: usize,
+    board: &str,
+    square_mm: f64,
+    st: &StationArgs,
+    save: &SaveArgs,
+) -> anyhow::Result<()> {
+    let board = camera::Board::parse(board, square_mm).map_err(anyhow::Error::msg)?;
+    let cal = match (images, sim) {
+        (Some(spec), false) => camera::calibrate(&camera::list_images(&spec)?, &board)?,
+        _ => {
+            if !(3..=100).contains(&views) {
+                anyhow::bail!("--views: expected 3–100, found {views}");
+            }
+            let grays = camera::sim_views(&config_of(st)?, views, &board)?;
+            camera::calibrate_grays(grays, &board)?
+        }
+    };
+    let pass = cal.rms_px <= 0.5;
+    let saved = save_checked(
+        save,
+        save.target(st, set::CAMERA_FILE),
+        pass,
+        "RMS ≤ 0.5 px",
+        |p| files::write_camera_yaml(p, &cal),
+    )?;
+    let c = &cal.camera;
+    let v = serde_json::json!({
+        "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "dist": c.dist,
+        "rms_px": cal.rms_px, "views_used": cal.views_used.len(),
+        "views": cal.views_used, "per_view_rms_px": cal.per_view_rms_px,
+        "rejected_views": cal.rejected_views, "no_board": cal.no_board,
+        "coverage": cal.coverage, "image_width": c.width, "image_height": c.height,
+    });
+    print_result(save.json, v, pass, &saved, || {
+        println!(
+            "fx {:.3}  fy {:.3}  cx {:.3}  cy {:.3}",
+            c.fx, c.fy, c.cx, c.cy
+        );
+        println!("dist {:?}", c.dist);
+        println!(
+            "RMS {:.4} px over {} views, coverage {:.0} %",
+            cal.rms_px,
+            cal.views_used.len(),
+            100.0 * cal.coverage
+        );
+        for r in &cal.rejected_views {
+            println!("rejected (outlier view): {r}");
+        }
+        for r in &cal.no_board {
+            println!("no board found: {r}");
+        }
+    })
+}
+
+fn calibrate_range(
+    pairs: Option<PathBuf>,
+    st: &StationArgs,
+    save: &SaveArgs,
+) -> anyhow::Result<()> {
+    let data = match pairs {
+        Some(p) => read_pairs(&p)?,
+        None => range::sim_pairs(&config_of(st)?).map_err(anyhow::Error::msg)?,
+    };
+    let cal = range::fit(&data)?;
+    let pass = cal.rms_mm <= 5.0;
+    let saved = save_checked(
+        save,
+        save.target(st, set::RANGE_FILE),
+        pass,
+        "RMS ≤ 5 mm",
+        |p| files::write_toml(p, &cal),
+    )?;
+    print_result(save.json, serde_json::to_value(&cal)?, pass, &saved, || {
+        println!(
+            "k {:.6}  b {:.3} mm  RMS {:.3} mm  worst {:.3} mm  ({} pairs, {} rejected)",
+            cal.k, cal.b_mm, cal.rms_mm, cal.worst_mm, cal.pairs_used, cal.pairs_rejected
+        );
+    })
+}
+
+fn calibrate_galvo(
+    distances: &[f64],
+    plan: &RasterPlan,
+    st: &StationArgs,
+    save: &SaveArgs,
+) -> anyhow::Result<()> {
+    let config = config_of(st)?;
+    let set = CalibrationSet::load(&st.calib_dir, &config);
+    warn_nominal(&set, &["camera", "range"]);
+    let mut opened = open_station(&config)?;
+    let control = opened.control.clone();
+    let mut place = |d: f64| match &control {
+        Some(c) => c.place_plate(d),
+        None => prompt(&format!(
+            "Set the plate square to the camera at about {d:.0} mm"
+        )),
+    };
+    let mut last = (f64::NAN, 0);
+    let mut progress = |d: f64, i: usize, n: usize| {
+        let step = (n / 5).max(1);
+        if d != last.0 || i == n || i >= last.1 + step {
+            eprintln!("galvo: plate at {d:.0} mm: {i}/{n}");
+            last = (d, i);
+        }
+    };
+    let run = galvo::run(
+        &mut opened.station,
+        &set.camera,
+        &set.range,
+        &set.galvo,
+        distances,
+        plan,
+        &mut place,
+        &mut progress,
+    )?;
+    let cal = GalvoCalibration::from_fit(&run.fit, now_rfc3339());
+    let pass = run.fit.rms_px <= 0.5;
+    let saved = save_checked(
+        save,
+        save.target(st, set::GALVO_FILE),
+        pass,
+        "RMS ≤ 0.5 px",
+        |p| files::write_toml(p, &cal),
+    )?;
+    let mut v = serde_json::to_value(&cal)?;
+    v["rejected"] = run.fit.samples_rejected.into();
+    v["missed"] = run.missed.into();
+    print_result(save.json, v, pass, &saved, || {
+        println!(
+            "{} raster points used ({} rejected as outliers, {} without spot or range)",
+            run.fit.samples_used, run.fit.samples_rejected, run.missed
+        );
+        println!(
+            "residual RMS {:.3} px ({:.3} mm), worst {:.3} px",
+            run.fit.rms_px, run.fit.rms_mm, run.fit.worst_px
+        );
+        println!(
+            "head at {:.2?} mm, rotation {:.4?}°, mirrors {:.3} mm apart, skew {:.5} rad",
+            cal.translation_mm, cal.rotation_deg, cal.mirror_separation_mm, cal.axis_skew_rad
+        );
+    })
+}
+
+fn warn_nominal(set: &CalibrationSet, needed: &[&str]) {
+    for p in &set.provenance {
+        if needed.contains(&p.name) {
+            if p.file.is_none() {
+                eprintln!(
+                    "warning: no {} calibration in force; using the station file's nominal values",
+                    p.name
+                );
+            }
+            if let Some(problem) = &p.problem {
+                eprintln!("warning: {problem}");
+            }
+        }
+    }
+}
+
+fn calibrate_plate(st: &StationArgs, save: &SaveArgs) -> anyhow::Result<()> {
+    let config = config_of(st)?;
+    let set = CalibrationSet::load(&st.calib_dir, &config);
+    warn_nominal(&set, &["camera", "range", "galvo"]);
+    let mut opened = open_station(&config)?;
+    if opened.control.is_none() {
+        prompt("Clear the view of the plate (no torch in front of it)")
+            .map_err(anyhow::Error::msg)?;
+    }
+    let layout = config.plate.layout.build();
+    let mut printer = progress_printer("plate".into());
+    let fit = plate::run(
+        &mut opened.station,
+        &PlateInputs {
+            camera: &set.camera,
+            range: &set.range,
+            galvo: &set.galvo,
+            layout: &layout,
+            nominal: config.plate.cam_from_plate(),
+        },
+        &PlatePlan::default(),
+        &mut |stage, i, n| {
+            if n > 1 {
+                printer(i, n);
+            } else {
+                eprintln!("plate: {stage}");
+            }
+        },
+    )?;
+    let cal = fit.to_file(now_rfc3339());
+    let pass = fit.rms_px <= 0.5 && fit.plane_rms_mm <= 2.0 && fit.pairs.len() >= 6;
+    let saved = save_checked(
+        save,
+        save.target(st, set::PLATE_FILE),
+        pass,
+        "hole RMS ≤ 0.5 px, plane RMS ≤ 2 mm, 6 or more holes",
+        |p| files::write_toml(p, &cal),
+    )?;
+    let mut v = serde_json::to_value(&cal)?;
+    v["holes_detected"] = fit.holes_detected.into();
+    v["worst_px"] = fit.worst_px.into();
+    print_result(save.json, v, pass, &saved, || {
+        println!(
+            "{} holes detected, {} matched to the layout ({} holes); {} ranged points",
+            fit.holes_detected,
+            fit.pairs.len(),
+            layout.holes.len(),
+            fit.points.len()
+        );
+        println!(
+            "hole RMS {:.3} px (worst {:.3}), plane RMS {:.3} mm",
+            fit.rms_px, fit.worst_px, fit.plane_rms_mm
+        );
+        println!(
+            "plate at {:.2?} mm, rotation {:.4?}°",
+            cal.translation_mm, cal.rotation_deg
+        );
+    })
+}
+
+fn calibrate_tool(
+    method: &str,
+    poses: Option<usize>,
+    hole: Option<&str>,
+    shots: usize,
+    st: &StationArgs,
+    save: &SaveArgs,
+) -> anyhow::Result<()> {
+    let pivot = match method {
+        "pivot" => true,
+        "paper" => false,
+        _ => anyhow::bail!("--method: expected pivot or paper, found {method:?}"),
+    };
+    let poses = poses.unwrap_or(if pivot { 16 } else { 8 });
+    if pivot && poses < 4 {
+        anyhow::bail!("--poses: pivot calibration needs 4 or more, found {poses}");
+    }
+    let config = config_of(st)?;
+    let set = CalibrationSet::load(&st.calib_dir, &config);
+    warn_nominal(&set, &["camera", "range", "galvo", "plate"]);
+    let layout = config.plate.layout.build();
+    let rest = match hole {
+        Some(id) => layout
+            .holes
+            .iter()
+            .find(|h| h.id == id)
+            .with_context(|| format!("--hole: no hole {id:?} in the station's layout"))?,
+        None => layout
+            .holes
+            .iter()
+            .min_by(|a, b| a.x_mm.hypot(a.y_mm).total_cmp(&b.x_mm.hypot(b.y_mm)))
+            .context("the station's layout has no holes")?,
+    }
+    .clone();
+    let mut opened = open_station(&config)?;
+    let control = opened.control.clone();
+    let attitudes = tool::pivot_attitudes(poses);
+    let spot = Point2::new(rest.x_mm, rest.y_mm);
+    let mut place = |i: usize| match &control {
+        Some(c) => c.hold_tip_on_plate(&spot, attitudes[i]),
+        None if pivot => prompt(&format!(
+            "Pose {}/{poses}: rest the nozzle in hole {} and tilt the torch a different way",
+            i + 1,
+            rest.id
+        )),
+        None => prompt(&format!(
+            "Pose {}/{poses}: rest the nozzle in hole {}",
+            i + 1,
+            rest.id
+        )),
+    };
+    let ranger = Ranger {
+        camera: &set.camera,
+        range: &set.range,
+        galvo: &set.galvo,
+        shots,
+    };
+    let depth = set.cam_from_plate.translation.vector.z;
+    let measured = tool::measure_poses(
+        &mut opened.station,
+        &ranger,
+        depth,
+        poses,
+        if pivot { 4 } else { 1 },
+        &mut place,
+        &mut progress_printer("tool".into()),
+    )?;
+    let (cal, pivot_point) = if pivot {
+        let (cal, fit) = tool::pivot(&measured, now_rfc3339())?;
+        (cal, Some(fit.pivot_in_world))
+    } else {
+        let d = set
+            .cam_from_plate
+            .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
+        (tool::paper_method(&measured, &d, now_rfc3339())?, None)
+    };
+    let pass = cal.layout_rms_mm <= 1.0 && cal.rms_mm <= 2.0;
+    let saved = save_checked(
+        save,
+        save.target(st, set::TOOL_FILE),
+        pass,
+        "fiducial layout RMS ≤ 1 mm, pivot RMS ≤ 2 mm",
+        |p| files::write_toml(p, &cal),
+    )?;
+    let mut v = serde_json::to_value(&cal)?;
+    v["hole"] = rest.id.clone().into();
+    v["pivot_in_cam_mm"] = pivot_point.map_or(serde_json::Value::Null, |p| {
+        serde_json::json!([p.x, p.y, p.z])
+    });
+    print_result(save.json, v, pass, &saved, || {
+        println!(
+            "{} method, {} poses measured, nozzle resting in hole {}",
+            cal.method, cal.poses, rest.id
+        );
+        println!(
+            "tip in the torch frame {:.2?} mm; fiducial layout RMS {:.3} mm; fit RMS {:.3} mm",
+            cal.tip_in_torch_mm, cal.layout_rms_mm, cal.rms_mm
+        );
+        if let Some(p) = pivot_point {
+            println!("pivot point {:.2?} mm (camera frame)", [p.x, p.y, p.z]);
+        }
+    })
+}
+
+/// Reads `reference_mm,reading_mm` lines (a header and `#` comments allowed).
+fn read_pairs(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if t.is_empty() || t.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = t.split([',', ';', '\t']).map(str::trim).collect();
+        let nums: Option<Vec<f64>> = f.iter().map(|v| v.parse().ok()).collect();
+        match nums {
+            Some(n) if n.len() == 2 => out.push((n[0], n[1])),
+            _ if out.is_empty() && i == 0 => continue, // header
+            _ => anyhow::bail!(
+                "{}: line {}: expected two numbers reference_mm,reading_mm, found {t:?}",
+                path.display(),
+                i + 1
+            ),
+        }
+    }
+    Ok(out)
+}
