@@ -11,9 +11,17 @@ use ylgs::geometry::TorchFrame;
 use ylgs::geometry::{GalvoCodes, GalvoModel};
 use ylgs::station::{self, StationConfig};
 
+/// The default simulated station; `YLGS_TEST_SEED` picks another hidden
+/// truth (for sweeping seeds by hand; CI runs seed 1).
 fn sim_config() -> StationConfig {
     let mut c = StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
+    if let Some(seed) = std::env::var("YLGS_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+    {
+        c.sim.seed = seed;
+    }
     c
 }
 
@@ -165,9 +173,9 @@ fn full_calibration_recovers_the_hidden_truth() {
         camera: &cam,
         range: &range_cal,
         galvo: &fit.model,
-        shots: 15,
+        shots: 30,
     };
-    let attitudes = tool::pivot_attitudes(16);
+    let attitudes = tool::pivot_attitudes(24);
     let poses = tool::measure_poses(
         &mut st,
         &ranger,
@@ -220,4 +228,104 @@ fn full_calibration_recovers_the_hidden_truth() {
     assert!(poses.len() >= 10, "only {} poses measured", poses.len());
     assert!(pivot_err < 0.5, "pivot tip off by {pivot_err} mm");
     assert!(paper_err < 0.5, "paper-method tip off by {paper_err} mm");
+}
+
+mod common;
+
+/// The technician's chain through the command line, into one calibration
+/// folder, then what `ylgs info` says is in force; a corrupt file falls back
+/// to its `.bak` and says why.
+#[test]
+fn every_calibration_runs_from_the_cli_and_is_in_force() {
+    let dir = common::tmp("calib-chain", "calib");
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let steps: [&[&str]; 5] = [
+        &[
+            "camera",
+            "--sim",
+            "--views",
+            "24",
+            "--board",
+            "13x7",
+            "--square-mm",
+            "40",
+        ],
+        &["range"],
+        &["galvo"],
+        &["plate"],
+        &["tool"],
+    ];
+    for step in steps {
+        let v = common::run_json(common::ylgs().arg("calibrate").args(step).args([
+            "--calib-dir",
+            d,
+            "--save",
+            "--json",
+        ]));
+        assert_eq!(v["pass"], true, "{step:?}: {v}");
+        assert!(v["saved"].as_str().is_some(), "{step:?}: {v}");
+    }
+    for f in [
+        "camera.yaml",
+        "range.toml",
+        "galvo.toml",
+        "plate.toml",
+        "tool.toml",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let info = common::run_json(common::ylgs().args(["info", "--json", "--calib-dir", d]));
+    let cal = info["calibration"].as_array().unwrap();
+    assert_eq!(cal.len(), 5);
+    for c in cal {
+        assert!(c["file"].as_str().is_some(), "{c}");
+        assert!(c["age_s"].as_u64().unwrap() < 600, "{c}");
+        assert!(c["problem"].is_null(), "{c}");
+    }
+    // Save the galvo again (the first becomes .bak), then corrupt the new one.
+    common::run_ok(common::ylgs().args([
+        "calibrate",
+        "galvo",
+        "--grid",
+        "5x4",
+        "--calib-dir",
+        d,
+        "--save",
+    ]));
+    assert!(dir.join("galvo.toml.bak").is_file());
+    std::fs::write(
+        dir.join("galvo.toml"),
+        "schema_version = 1\nrms_px = \"x\"\n",
+    )
+    .unwrap();
+    let info = common::run_json(common::ylgs().args(["info", "--json", "--calib-dir", d]));
+    let galvo = &info["calibration"][2];
+    assert_eq!(galvo["name"], "galvo");
+    assert!(
+        galvo["file"].as_str().unwrap().ends_with("galvo.toml.bak"),
+        "{galvo}"
+    );
+    let problem = galvo["problem"].as_str().unwrap();
+    assert!(
+        problem.contains("galvo.toml") && problem.contains("previous"),
+        "{problem}"
+    );
+    // A failing result is not saved over a good one.
+    let before = std::fs::read(dir.join("range.toml")).unwrap();
+    let bad_pairs = common::tmp("calib-chain", "pairs.csv");
+    std::fs::write(
+        &bad_pairs,
+        "reference_mm,reading_mm\n1000,1000\n1500,1480\n2000,2100\n2500,2400\n",
+    )
+    .unwrap();
+    let out = common::ylgs()
+        .args(["calibrate", "range", "--calib-dir", d, "--save", "--pairs"])
+        .arg(&bad_pairs)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("fails its threshold"), "{err}");
+    assert_eq!(std::fs::read(dir.join("range.toml")).unwrap(), before);
 }

@@ -126,7 +126,7 @@ pub enum CalibrateCommand {
         #[arg(long)]
         hole: Option<String>,
         /// Range readings per fiducial (median).
-        #[arg(long, default_value_t = 15)]
+        #[arg(long, default_value_t = 30)]
         shots: usize,
         #[command(flatten)]
         station: StationArgs,
@@ -523,7 +523,7 @@ fn calibrate_tool(
         "paper" => false,
         _ => anyhow::bail!("--method: expected pivot or paper, found {method:?}"),
     };
-    let poses = poses.unwrap_or(if pivot { 16 } else { 8 });
+    let poses = poses.unwrap_or(if pivot { 24 } else { 8 });
     if pivot && poses < 4 {
         anyhow::bail!("--poses: pivot calibration needs 4 or more, found {poses}");
     }
