@@ -156,8 +156,51 @@ pub struct RangefinderConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TorchConfig {
-    /// Nozzle tip in the torch frame, mm.
+    /// Nozzle tip in the torch's face frame, mm (nominal, before tool calibration).
     pub nozzle_offset_mm: [f64; 3],
+    /// The fiducial face as drawn — x along the face, y down it, z out of
+    /// it, origin at its centre: the blue sticker centres, mm.
+    #[serde(default = "default_stickers")]
+    pub stickers_mm: Vec<[f64; 2]>,
+    /// The ArUco tags on the face.
+    #[serde(default = "default_tags")]
+    pub tags: Vec<TagConfig>,
+    #[serde(default = "default_dictionary")]
+    pub aruco_dictionary: String,
+}
+
+/// One ArUco tag on the torch face.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TagConfig {
+    pub id: i32,
+    /// Centre on the face, mm.
+    pub center_mm: [f64; 2],
+    /// Outer side (black border included), mm.
+    pub side_mm: f64,
+}
+
+fn default_stickers() -> Vec<[f64; 2]> {
+    vec![[-52.0, -28.0], [52.0, -28.0], [52.0, 28.0], [-52.0, 28.0]]
+}
+
+fn default_tags() -> Vec<TagConfig> {
+    vec![
+        TagConfig {
+            id: 23,
+            center_mm: [-21.0, 0.0],
+            side_mm: 34.0,
+        },
+        TagConfig {
+            id: 40,
+            center_mm: [21.0, 0.0],
+            side_mm: 34.0,
+        },
+    ]
+}
+
+fn default_dictionary() -> String {
+    "DICT_6X6_250".into()
 }
 
 /// The layout on the plate.

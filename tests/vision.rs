@@ -307,15 +307,28 @@ fn aruco_finds_both_torch_tags_on_a_rendered_frame_and_estimates_their_pose() {
     // Found at all means the rendered tags are not mirrored.
     assert_eq!(ids, vec![23, 40], "both torch tags are found");
     for (m, tag) in markers.iter().zip(&w.torch.tags) {
+        // Corners against the true projection of the tag's corners (ArUco's
+        // order as an upright torch shows them; face y runs down).
+        let h = tag.side_mm / 2.0;
+        for (k, (dx, dy)) in [(-h, h), (h, h), (h, -h), (-h, -h)].iter().enumerate() {
+            let p = cam_from_torch.transform_point(&nalgebra::Point3::new(
+                tag.center.x + dx,
+                tag.center.y + dy,
+                0.0,
+            ));
+            let px = w.truth.camera.project(&p).unwrap();
+            let e = (nalgebra::Point2::new(m.corners[k][0], m.corners[k][1]) - px).norm();
+            assert!(e < 0.5, "tag {} corner {k} off by {e:.2} px", m.id);
+        }
         let corners = m.corners.map(|p| nalgebra::Point2::new(p[0], p[1]));
         let pose = aruco::marker_pose(&corners, tag.side_mm, &w.truth.camera).unwrap();
         let truth =
             cam_from_torch.transform_point(&nalgebra::Point3::new(tag.center.x, tag.center.y, 0.0));
-        // Known weakness, recorded in docs/RESULTS.md: on rendered frames the
-        // detector's corners come back on whole pixels, so one 34 mm tag at
-        // ~1.1 m is off by ~2 % in depth. The pose must still be the tag's.
+        // One 34 mm tag alone: depth is its weak direction (1 px of corner
+        // error is ~1 % of depth); the edge-line corners keep it to a few mm.
         let err = (nalgebra::Point3::from(pose.translation.vector) - truth).norm();
-        assert!(err < 40.0, "tag {} centre off by {err:.2} mm", m.id);
+        eprintln!("tag {} centre off by {err:.2} mm", m.id);
+        assert!(err < 10.0, "tag {} centre off by {err:.2} mm", m.id);
         let n = pose.rotation * nalgebra::Vector3::z();
         assert!(
             n.dot(&(-truth.coords.normalize())) > 0.7,

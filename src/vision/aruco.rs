@@ -110,6 +110,17 @@ impl ArucoDetector {
                 }
             })
             .collect();
+        // Corners from lines through the tag's edges (see `edges`).
+        for m in &mut out {
+            let c = m.corners.map(|p| Point2::new(p[0], p[1]));
+            if let Some(r) = super::edges::refine_square_corners(img, &c) {
+                m.corners = r.map(|p| [p.x, p.y]);
+                m.center = [
+                    r.iter().map(|p| p.x).sum::<f64>() / 4.0,
+                    r.iter().map(|p| p.y).sum::<f64>() / 4.0,
+                ];
+            }
+        }
         out.sort_by_key(|m| m.id);
         Ok(out)
     }

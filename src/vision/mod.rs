@@ -5,6 +5,7 @@ pub mod aruco;
 pub mod classic;
 pub mod color;
 pub mod composite;
+pub mod edges;
 pub mod holes;
 pub mod image_io;
 pub mod runtime;

@@ -1,0 +1,86 @@
+//! The torch as the engine knows it, in the torch frame F of the tool
+//! calibration (the sticker frame of `calibration::tool`): the fiducials,
+//! the tip, and the ArUco tags' corners carried over from the face drawing
+//! in the station file. Uncalibrated, F is the face frame itself.
+
+use nalgebra::{Isometry3, Point2, Point3};
+
+use crate::calibration::set::CalibrationSet;
+use crate::calibration::tool::order_fiducials;
+use crate::geometry::torch::fit_rigid;
+use crate::station::TorchConfig;
+
+/// One tag: id and its corners in F, in the order ArUco reports them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TagGeometry {
+    pub id: i32,
+    pub corners: [Point3<f64>; 4],
+}
+
+/// Fiducials, tip and tags in the torch frame F.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TorchGeometry {
+    /// Sticker centres in F, in the image-angle order (`order_fiducials`).
+    pub fiducials: Vec<Point3<f64>>,
+    pub tip: Point3<f64>,
+    pub tags: Vec<TagGeometry>,
+    pub dictionary: String,
+    /// Whether fiducials and tip come from a tool calibration.
+    pub calibrated: bool,
+}
+
+/// The face drawing's stickers in the order an upright torch shows them
+/// (face x runs right-to-left on screen, y downwards).
+fn drawn_in_view_order(config: &TorchConfig) -> Vec<Point3<f64>> {
+    let seen: Vec<Point2<f64>> = config
+        .stickers_mm
+        .iter()
+        .map(|p| Point2::new(-p[0], p[1]))
+        .collect();
+    order_fiducials(&seen)
+        .into_iter()
+        .map(|i| Point3::new(config.stickers_mm[i][0], config.stickers_mm[i][1], 0.0))
+        .collect()
+}
+
+impl TorchGeometry {
+    /// From the calibrations in force and the face drawing.
+    pub fn new(config: &TorchConfig, cal: &CalibrationSet) -> Result<Self, String> {
+        let drawn = drawn_in_view_order(config);
+        let (f_from_face, fiducials, calibrated) = match &cal.fiducials_in_torch {
+            Some(f) if f.len() == drawn.len() => {
+                let fit = fit_rigid(&drawn, f).map_err(|e| {
+                    format!("the tool calibration's fiducials do not fit the torch drawing: {e}")
+                })?;
+                if fit.rms_mm > 3.0 {
+                    return Err(format!(
+                        "the tool calibration's fiducials are {:.1} mm RMS from the torch drawing \
+                         in the station file: is this the right torch?",
+                        fit.rms_mm
+                    ));
+                }
+                (fit.measured_from_model, f.clone(), true)
+            }
+            _ => (Isometry3::identity(), drawn, false),
+        };
+        let tags = config
+            .tags
+            .iter()
+            .map(|t| {
+                let h = t.side_mm / 2.0;
+                let [cx, cy] = t.center_mm;
+                // ArUco's corner order as the face shows it (upright torch).
+                let c = [(-h, h), (h, h), (h, -h), (-h, -h)]
+                    .map(|(dx, dy)| f_from_face.transform_point(&Point3::new(cx + dx, cy + dy, 0.0)));
+                TagGeometry { id: t.id, corners: c }
+            })
+            .collect();
+        Ok(Self {
+            fiducials,
+            tip: cal.tip_in_torch,
+            tags,
+            dictionary: config.aruco_dictionary.clone(),
+            calibrated,
+        })
+    }
+}
