@@ -233,3 +233,22 @@ fn trajectory_welds_holes_in_sequence_with_the_arc() {
     assert!((in_plate.x - hole.x_mm).hypot(in_plate.y - hole.y_mm) < 1.0);
     assert!((in_plate.z - 3.0).abs() < 1.0);
 }
+
+/// A clock resting a rounding error below a frame time once froze the
+/// simulated camera (every frame rendered at the same instant).
+#[test]
+fn the_camera_clock_always_moves_on() {
+    let mut c = ylgs::station::StationConfig::default_sim().unwrap();
+    c.sim.realtime = false;
+    let mut w = ylgs::sim::SimWorld::new(&c).unwrap();
+    for k in 1..200u32 {
+        w.advance_to(std::time::Duration::from_secs_f64(f64::from(k) / 30.0));
+        let before = w.clock();
+        let next = w.next_frame_time();
+        assert!(
+            next > before,
+            "frame {k}: next {next:?} not after {before:?}"
+        );
+        assert!(next - before <= std::time::Duration::from_secs_f64(1.0 / 30.0 + 1e-6));
+    }
+}

@@ -88,6 +88,30 @@ pub enum Command {
         what: DetectCommand,
     },
     /// Save one frame of the simulated station as an image.
+    /// The paper's evaluation (Tables 3–5) on the simulated station.
+    Eval {
+        /// Repetitions per distance group and position.
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Conditions, comma-separated: lab, flashlight, arc, fume.
+        #[arg(long, default_value = "lab")]
+        conditions: String,
+        /// Distance groups, m, comma-separated.
+        #[arg(long, default_value = "0.9,1.0,1.1,1.2,1.3,1.4,1.5")]
+        distances: String,
+        #[arg(long)]
+        json: bool,
+        /// Write every trial (truth and estimate per scheme) as CSV here.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        #[arg(long)]
+        station: Option<PathBuf>,
+        /// Folder of the calibrations in force.
+        #[arg(long, default_value = "calib")]
+        calib_dir: PathBuf,
+    },
     Snapshot {
         #[arg(long)]
         out: PathBuf,
@@ -299,6 +323,25 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Detect { what } => detect(what),
         Command::Layout { what } => layout(what),
         Command::Calibrate { what } => calibrate::calibrate(what),
+        Command::Eval {
+            reps,
+            seed,
+            conditions,
+            distances,
+            json,
+            csv,
+            station,
+            calib_dir,
+        } => eval(
+            reps,
+            seed,
+            &conditions,
+            &distances,
+            json,
+            csv,
+            station,
+            &calib_dir,
+        ),
         Command::Snapshot {
             out,
             time,
@@ -321,6 +364,79 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval(
+    reps: usize,
+    seed: u64,
+    conditions: &str,
+    distances: &str,
+    json: bool,
+    csv: Option<PathBuf>,
+    station: Option<PathBuf>,
+    calib_dir: &Path,
+) -> anyhow::Result<()> {
+    use crate::eval::tables;
+    if !(1..=100).contains(&reps) {
+        anyhow::bail!("--reps: expected 1–100, found {reps}");
+    }
+    let conditions = conditions
+        .split(',')
+        .map(|c| {
+            Condition::parse(c.trim()).with_context(|| {
+                format!("--conditions: expected lab, flashlight, arc or fume, found {c:?}")
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let distances_m = distances
+        .split(',')
+        .map(|d| {
+            d.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| (0.3..=5.0).contains(v))
+                .with_context(|| format!("--distances: expected metres 0.3–5, found {d:?}"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let config = station_config(station.as_deref())?;
+    let cal = crate::calibration::set::CalibrationSet::load(calib_dir, &config);
+    for p in &cal.provenance {
+        if p.file.is_none() {
+            eprintln!(
+                "warning: no {} calibration in {}; using nominal values (run `ylgs calibrate … --save`)",
+                p.name,
+                calib_dir.display()
+            );
+        }
+    }
+    let params = tables::EvalParams {
+        reps,
+        seed,
+        conditions,
+        distances_m,
+        ..tables::EvalParams::default()
+    };
+    let started = std::time::Instant::now();
+    let report = tables::run(&config, &cal, &params, &mut |i, n| {
+        if i == n || i % 7 == 0 {
+            eprintln!("eval: {i}/{n}");
+        }
+    })
+    .map_err(anyhow::Error::msg)?;
+    if let Some(p) = &csv {
+        crate::util::write_atomic(p, &tables::csv(&report)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let v = serde_json::to_value(&report)?;
+    print_json_or(json, &v, || {
+        print!("{}", tables::markdown(&report));
+        println!(
+            "{} trials in {:.0} s",
+            report.trials.len() / 5,
+            started.elapsed().as_secs_f64()
+        );
+    })
 }
 
 fn print_json_or(json: bool, value: &serde_json::Value, text: impl FnOnce()) -> anyhow::Result<()> {

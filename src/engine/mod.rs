@@ -3,6 +3,12 @@
 //! latest [`Snapshot`] lock-free for the UI. It never waits on the UI; it
 //! wakes it through a repaint callback.
 
+pub mod arc;
+pub mod filter;
+pub mod pipeline;
+pub mod torch;
+pub mod ylgs;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;

@@ -20,7 +20,8 @@ pub struct TagGeometry {
 /// Fiducials, tip and tags in the torch frame F.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TorchGeometry {
-    /// Sticker centres in F, in the image-angle order (`order_fiducials`).
+    /// Sticker centres in F, in the tool calibration's order: the face
+    /// drawing fitted onto the calibrated layout.
     pub fiducials: Vec<Point3<f64>>,
     pub tip: Point3<f64>,
     pub tags: Vec<TagGeometry>,
@@ -59,7 +60,13 @@ impl TorchGeometry {
                         fit.rms_mm
                     ));
                 }
-                (fit.measured_from_model, f.clone(), true)
+                // The drawing carried into F: exactly planar (as the face
+                // is), within the calibration's noise of the measured layout.
+                let planar = drawn
+                    .iter()
+                    .map(|p| fit.measured_from_model.transform_point(p))
+                    .collect();
+                (fit.measured_from_model, planar, true)
             }
             _ => (Isometry3::identity(), drawn, false),
         };
@@ -70,9 +77,13 @@ impl TorchGeometry {
                 let h = t.side_mm / 2.0;
                 let [cx, cy] = t.center_mm;
                 // ArUco's corner order as the face shows it (upright torch).
-                let c = [(-h, h), (h, h), (h, -h), (-h, -h)]
-                    .map(|(dx, dy)| f_from_face.transform_point(&Point3::new(cx + dx, cy + dy, 0.0)));
-                TagGeometry { id: t.id, corners: c }
+                let c = [(-h, h), (h, h), (h, -h), (-h, -h)].map(|(dx, dy)| {
+                    f_from_face.transform_point(&Point3::new(cx + dx, cy + dy, 0.0))
+                });
+                TagGeometry {
+                    id: t.id,
+                    corners: c,
+                }
             })
             .collect();
         Ok(Self {

@@ -162,8 +162,14 @@ impl SimWorld {
     /// Time of the next frame after the current clock.
     pub fn next_frame_time(&self) -> Duration {
         let period = self.frame_period().as_secs_f64();
-        let next = ((self.clock.as_secs_f64() / period).floor() + 1.0) * period;
-        Duration::from_secs_f64(next)
+        // The index of the frame at or before the clock, robust to the clock
+        // sitting a rounding error below a frame time (which once froze it).
+        let index = (self.clock.as_secs_f64() / period + 1e-6).floor();
+        let mut next = Duration::from_secs_f64((index + 1.0) * period);
+        while next <= self.clock {
+            next += Duration::from_nanos(1);
+        }
+        next
     }
 
     /// Advances the clock, integrating the galvo.

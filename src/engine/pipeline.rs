@@ -1,0 +1,404 @@
+//! One frame through every scheme: colour stickers → PnP (I), ArUco tags →
+//! PnP (II), the YLGS closed loop on the fiducials with exact and paper
+//! fusion (III), and the ArUco pose with its depth corrected by the ranges
+//! (fused); each scheme's tip filtered; the arc trigger; stage timings.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Matrix3, Point2, Point3};
+use opencv::core::{Point2d, Point3d, Vector};
+use serde::Serialize;
+
+use super::arc::{ArcEdge, ArcParams, ArcTrigger};
+use super::filter::TipFilter;
+use super::torch::TorchGeometry;
+use super::ylgs::{FiducialFix, LoopParams, LoopState, YlgsLoop};
+use crate::calibration::set::CalibrationSet;
+use crate::calibration::tool::order_fiducials;
+use crate::devices::{DeviceError, Frame};
+use crate::geometry::torch::fit_rigid;
+use crate::station::{Station, StationConfig};
+use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
+use crate::vision::color::{self, ColorParams};
+
+/// The localization schemes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scheme {
+    Color,
+    Aruco,
+    Ylgs,
+    YlgsPaperFormula,
+    Fused,
+}
+
+impl Scheme {
+    pub const ALL: [Scheme; 5] = [
+        Scheme::Color,
+        Scheme::Aruco,
+        Scheme::Ylgs,
+        Scheme::YlgsPaperFormula,
+        Scheme::Fused,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheme::Color => "color",
+            Scheme::Aruco => "aruco",
+            Scheme::Ylgs => "ylgs",
+            Scheme::YlgsPaperFormula => "ylgs_paper_formula",
+            Scheme::Fused => "fused",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.name() == s)
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Whether the scheme needs the galvo loop.
+    pub fn uses_laser(self) -> bool {
+        matches!(
+            self,
+            Scheme::Ylgs | Scheme::YlgsPaperFormula | Scheme::Fused
+        )
+    }
+}
+
+/// One scheme's tip estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub scheme: Scheme,
+    pub tip_in_cam: Point3<f64>,
+    pub covariance: Matrix3<f64>,
+    pub at: std::time::Duration,
+}
+
+/// What one frame produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOutput {
+    /// Sticker pixels in frame order, when all were seen.
+    pub stickers: Option<Vec<Point2<f64>>>,
+    pub tags: Vec<ArucoMarker>,
+    pub loop_state: LoopState,
+    /// Fixes of a YLGS cycle finished on this frame.
+    pub fixes: Option<Vec<FiducialFix>>,
+    /// Each scheme's filtered estimate after this frame.
+    pub filtered: Vec<Estimate>,
+    pub arc: ArcEdge,
+    pub arc_on: bool,
+    /// Stage timings, ms.
+    pub timings: Vec<(&'static str, f64)>,
+}
+
+/// The per-frame processing and its state.
+pub struct Pipeline {
+    pub cal: CalibrationSet,
+    pub geom: TorchGeometry,
+    color: ColorParams,
+    aruco: ArucoDetector,
+    ylgs: YlgsLoop,
+    filters: Vec<TipFilter>,
+    arc: ArcTrigger,
+    /// Run the galvo loop (a laser scheme is selected, or evaluation).
+    pub run_loop: bool,
+    /// The stickers of the last frame, in the torch frame's order.
+    last_stickers: Option<Vec<Point2<f64>>>,
+}
+
+/// Nominal measurement σ of the camera-only schemes, mm (filter weights).
+const SIGMA_COLOR_MM: f64 = 6.0;
+const SIGMA_ARUCO_MM: f64 = 4.0;
+
+fn pnp(
+    cal: &CalibrationSet,
+    object: &[Point3<f64>],
+    image: &[Point2<f64>],
+    method: i32,
+) -> Option<Isometry3<f64>> {
+    let o: Vector<Point3d> = object.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+    let i: Vector<Point2d> = image.iter().map(|p| Point2d::new(p.x, p.y)).collect();
+    let pose = solve_pnp(&o, &i, &cal.camera, method).ok()?;
+    // In front of the camera and the face turned towards it.
+    (pose.translation.vector.z > 0.0).then_some(pose)
+}
+
+impl Pipeline {
+    pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, String> {
+        let geom = TorchGeometry::new(&config.torch, &cal)?;
+        let aruco = ArucoDetector::new(&geom.dictionary).map_err(|e| e.to_string())?;
+        Ok(Self {
+            cal,
+            geom,
+            color: ColorParams::default(),
+            aruco,
+            ylgs: YlgsLoop::new(LoopParams::default()),
+            filters: Scheme::ALL.iter().map(|_| TipFilter::new(400.0)).collect(),
+            arc: ArcTrigger::new(ArcParams::default()),
+            run_loop: true,
+            last_stickers: None,
+        })
+    }
+
+    /// Forgets the tracked state (a new static pose, a scheme change).
+    pub fn reset(&mut self) {
+        self.ylgs.reset();
+        self.arc = ArcTrigger::new(self.arc.params);
+        self.last_stickers = None;
+        for f in &mut self.filters {
+            f.reset();
+        }
+    }
+
+    /// The filtered estimate of a scheme.
+    pub fn estimate(&self, scheme: Scheme) -> Option<Estimate> {
+        let f = &self.filters[scheme.index()];
+        f.estimate().map(|(tip, cov)| Estimate {
+            scheme,
+            tip_in_cam: tip,
+            covariance: cov,
+            at: std::time::Duration::ZERO,
+        })
+    }
+
+    /// Puts the blue blobs in the torch frame's fiducial order and solves
+    /// the pose. All four seen: each cyclic order (the blobs sorted by
+    /// angle) is tried; a wrong start misfits the rectangle, and of the two
+    /// that fit (a rectangle is symmetric) the one with the nozzle below the
+    /// face wins — the torch is held nozzle-down. One hidden (the laser spot
+    /// sits on it): the other three are matched to the last frame's and the
+    /// hidden one keeps its last position.
+    fn match_stickers(&self, seen: &[Point2<f64>]) -> Option<(Vec<Point2<f64>>, Isometry3<f64>)> {
+        let n = self.geom.fiducials.len();
+        let solve = |px: &[Point2<f64>]| -> Option<(f64, Isometry3<f64>)> {
+            let pose = pnp(
+                &self.cal,
+                &self.geom.fiducials,
+                px,
+                opencv::calib3d::SOLVEPNP_IPPE,
+            )?;
+            let mut sq = 0.0;
+            for (f, p) in self.geom.fiducials.iter().zip(px) {
+                sq += (self.cal.camera.project(&pose.transform_point(f)).ok()? - p).norm_squared();
+            }
+            Some(((sq / n as f64).sqrt(), pose))
+        };
+        if seen.len() >= n {
+            let px: Vec<Point2<f64>> = seen[..n].to_vec();
+            let order = order_fiducials(&px);
+            // (reprojection RMS, how far below the face the tip is, order, pose)
+            type Fit = (f64, f64, Vec<Point2<f64>>, Isometry3<f64>);
+            let mut fits: Vec<Fit> = Vec::new();
+            for shift in 0..n {
+                let cand: Vec<Point2<f64>> = (0..n).map(|k| px[order[(k + shift) % n]]).collect();
+                if let Some((rms, pose)) = solve(&cand)
+                    && rms < 2.0
+                {
+                    let tip_v = self
+                        .cal
+                        .camera
+                        .project(&pose.transform_point(&self.geom.tip))
+                        .map_or(f64::NEG_INFINITY, |p| p.y);
+                    let face_v = cand.iter().map(|p| p.y).sum::<f64>() / n as f64;
+                    fits.push((rms, tip_v - face_v, cand, pose));
+                }
+            }
+            return fits
+                .into_iter()
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|f| (f.2, f.3));
+        }
+        let last = self.last_stickers.as_ref()?;
+        if seen.len() + 1 != n {
+            return None;
+        }
+        let mut px = last.clone();
+        let mut used = vec![false; n];
+        for s in seen {
+            let (k, d) = last
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !used[*k])
+                .map(|(k, l)| (k, (l - s).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))?;
+            if d > 15.0 {
+                return None;
+            }
+            used[k] = true;
+            px[k] = *s;
+        }
+        let (rms, pose) = solve(&px)?;
+        (rms < 2.0).then_some((px, pose))
+    }
+
+    fn feed(&mut self, scheme: Scheme, frame: &Frame, tip: Point3<f64>, cov: Matrix3<f64>) {
+        if crate::devices::RANGE_WINDOW_MM.contains(&tip.z) {
+            self.filters[scheme.index()].update(frame.timestamp, &tip, &cov);
+        }
+    }
+
+    /// Processes one frame.
+    pub fn process(
+        &mut self,
+        station: &mut Station,
+        frame: &Frame,
+    ) -> Result<FrameOutput, DeviceError> {
+        let mut timings = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
+            let now = Instant::now();
+            timings.push((name, (now - clock).as_secs_f64() * 1000.0));
+            clock = now;
+        };
+        let arc = self.arc.feed(frame.timestamp, frame.image.mean_luminance());
+        let arc_on = self.arc.is_on();
+        lap("arc", &mut timings);
+
+        // I: colour stickers.
+        let seen: Vec<Point2<f64>> = color::detect(&frame.image, &self.color)
+            .map(|m| m.iter().map(|c| Point2::new(c.x, c.y)).collect())
+            .unwrap_or_default();
+        let (stickers, color_pose) = match self.match_stickers(&seen) {
+            Some((px, pose)) => (Some(px), Some(pose)),
+            None => (None, None),
+        };
+        self.last_stickers.clone_from(&stickers);
+        if let Some(pose) = color_pose {
+            let tip = pose.transform_point(&self.geom.tip);
+            self.feed(
+                Scheme::Color,
+                frame,
+                tip,
+                Matrix3::identity() * SIGMA_COLOR_MM.powi(2),
+            );
+        }
+        lap("color", &mut timings);
+
+        // II: ArUco tags.
+        let tags = self.aruco.detect(&frame.image).unwrap_or_default();
+        let (mut obj, mut img) = (Vec::new(), Vec::new());
+        for m in &tags {
+            if let Some(g) = self.geom.tags.iter().find(|g| g.id == m.id) {
+                obj.extend_from_slice(&g.corners);
+                img.extend(m.corners.iter().map(|c| Point2::new(c[0], c[1])));
+            }
+        }
+        let aruco_pose = if obj.len() >= 4 {
+            pnp(&self.cal, &obj, &img, opencv::calib3d::SOLVEPNP_IPPE)
+        } else {
+            None
+        };
+        if let Some(pose) = aruco_pose {
+            let tip = pose.transform_point(&self.geom.tip);
+            self.feed(
+                Scheme::Aruco,
+                frame,
+                tip,
+                Matrix3::identity() * SIGMA_ARUCO_MM.powi(2),
+            );
+        }
+        lap("aruco", &mut timings);
+
+        // III: the closed loop on the fiducials.
+        let mut fixes = None;
+        if self.run_loop {
+            let prior = aruco_pose.or(color_pose);
+            let targets: Option<Vec<Point2<f64>>> = stickers.clone().or_else(|| {
+                let pose = prior?;
+                self.geom
+                    .fiducials
+                    .iter()
+                    .map(|f| self.cal.camera.project(&pose.transform_point(f)).ok())
+                    .collect()
+            });
+            if let (Some(targets), Some(pose)) = (targets, prior) {
+                let hints: Vec<f64> = self
+                    .geom
+                    .fiducials
+                    .iter()
+                    .map(|f| pose.transform_point(f).z)
+                    .collect();
+                fixes = self
+                    .ylgs
+                    .step(station, frame, &targets, &hints, &self.cal)?;
+            } else {
+                self.ylgs.reset();
+            }
+        }
+        if let Some(fx) = &fixes {
+            self.fold_cycle(frame, fx, aruco_pose);
+        }
+        lap("ylgs", &mut timings);
+
+        let filtered = Scheme::ALL
+            .iter()
+            .filter_map(|s| {
+                self.estimate(*s).map(|mut e| {
+                    e.at = frame.timestamp;
+                    e
+                })
+            })
+            .collect();
+        Ok(FrameOutput {
+            stickers,
+            tags,
+            loop_state: self.ylgs.state(),
+            fixes,
+            filtered,
+            arc,
+            arc_on,
+            timings,
+        })
+    }
+
+    /// A finished cycle: the rigid fit of the fiducials (exact and paper
+    /// fusion), and the ArUco pose rescaled to the ranged depths.
+    fn fold_cycle(&mut self, frame: &Frame, fixes: &[FiducialFix], aruco: Option<Isometry3<f64>>) {
+        let model: Vec<Point3<f64>> = fixes.iter().map(|f| self.geom.fiducials[f.index]).collect();
+        for (scheme, pick) in [
+            (
+                Scheme::Ylgs,
+                (|f: &FiducialFix| f.exact) as fn(&FiducialFix) -> crate::geometry::Fused,
+            ),
+            (Scheme::YlgsPaperFormula, |f: &FiducialFix| f.paper),
+        ] {
+            let measured: Vec<Point3<f64>> = fixes.iter().map(|f| pick(f).point_in_cam).collect();
+            let Ok(fit) = fit_rigid(&model, &measured) else {
+                continue;
+            };
+            // A fiducial that ranged another surface breaks the rigid shape.
+            if fit.rms_mm > 3.0 {
+                continue;
+            }
+            let tip = fit.measured_from_model.transform_point(&self.geom.tip);
+            let n = fixes.len() as f64;
+            let mean_cov = fixes
+                .iter()
+                .fold(Matrix3::zeros(), |a, f| a + pick(f).covariance / n);
+            // The tip lever (~130 mm over a ~100 mm base) roughly doubles it.
+            let cov = mean_cov * 4.0 + Matrix3::identity() * fit.rms_mm.powi(2);
+            self.feed(scheme, frame, tip, cov);
+        }
+        if let Some(pose) = aruco {
+            let ratios: Vec<f64> = fixes
+                .iter()
+                .map(|f| {
+                    let predicted = pose.transform_point(&self.geom.fiducials[f.index]);
+                    f.exact.point_in_cam.coords.norm() / predicted.coords.norm()
+                })
+                .collect();
+            let s = ratios.iter().sum::<f64>() / ratios.len() as f64;
+            if (0.8..1.25).contains(&s) {
+                let scaled = Isometry3::from_parts(
+                    nalgebra::Translation3::from(pose.translation.vector * s),
+                    pose.rotation,
+                );
+                let tip = scaled.transform_point(&self.geom.tip);
+                self.feed(Scheme::Fused, frame, tip, Matrix3::identity() * 4.0);
+            }
+        }
+    }
+}

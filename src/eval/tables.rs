@@ -1,0 +1,339 @@
+//! `ylgs eval`: the paper's evaluation (§4.4, Tables 3–5) on the simulated
+//! station. For each condition, distance group (0.9–1.5 m), position (left,
+//! centre, right) and repetition, the torch is held still with its nozzle
+//! resting on the tube sheet for one second of frames; every scheme runs on
+//! the same rendered frames and its filtered estimate at the end is compared
+//! with the truth. The engine never sees the truth; only this module does.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use nalgebra::{Point2, Point3};
+use rand::{RngExt, SeedableRng};
+use serde::Serialize;
+
+use crate::calibration::set::CalibrationSet;
+use crate::engine::pipeline::{Pipeline, Scheme};
+use crate::geometry::metrics::ErrorStats;
+use crate::station::{self, Condition, StationConfig};
+
+/// What to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalParams {
+    pub reps: usize,
+    pub seed: u64,
+    pub conditions: Vec<Condition>,
+    pub distances_m: Vec<f64>,
+    /// Frames the torch is held still for.
+    pub hold_frames: usize,
+}
+
+impl Default for EvalParams {
+    fn default() -> Self {
+        Self {
+            reps: 3,
+            seed: 1,
+            conditions: vec![Condition::Lab],
+            distances_m: vec![0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5],
+            hold_frames: 30,
+        }
+    }
+}
+
+/// One trial's outcome for one scheme.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Trial {
+    pub scheme: &'static str,
+    pub condition: &'static str,
+    pub distance_m: f64,
+    pub position: &'static str,
+    pub rep: usize,
+    pub truth_mm: [f64; 3],
+    /// `None` when the scheme produced no estimate.
+    pub estimate_mm: Option<[f64; 3]>,
+}
+
+/// One distance group of one scheme.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Group {
+    pub distance_m: f64,
+    pub rmse_mm: f64,
+    pub mae_mm: f64,
+    pub max_mm: f64,
+    pub mean_euclidean_mm: f64,
+    pub n: usize,
+    /// Trials without an estimate.
+    pub failures: usize,
+}
+
+/// One scheme's table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SchemeTable {
+    pub groups: Vec<Group>,
+    pub avg_rmse_mm: f64,
+    pub avg_mae_mm: f64,
+    pub avg_euclidean_mm: f64,
+}
+
+/// The whole evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    pub schemes: BTreeMap<&'static str, SchemeTable>,
+    #[serde(skip)]
+    pub trials: Vec<Trial>,
+    pub reps: usize,
+    pub seed: u64,
+    pub conditions: Vec<&'static str>,
+    pub hold_frames: usize,
+}
+
+const POSITIONS: [(&str, f64); 3] = [("left", -110.0), ("centre", 0.0), ("right", 110.0)];
+
+/// Runs the evaluation on the station `config` with the calibrations `cal`.
+pub fn run(
+    config: &StationConfig,
+    cal: &CalibrationSet,
+    params: &EvalParams,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<EvalReport, String> {
+    let mut c = config.clone();
+    c.sim.realtime = false;
+    c.sim.seed = params.seed;
+    let opened = station::open(c.clone())?;
+    let (Some(truth), Some(control)) = (opened.truth, opened.control) else {
+        return Err("evaluation needs the simulated station (it compares with its truth)".into());
+    };
+    let mut st = opened.station;
+    let mut pipeline = Pipeline::new(&c, cal.clone())?;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ 0x6576_616c);
+    let total = params.conditions.len() * params.distances_m.len() * POSITIONS.len() * params.reps;
+    let mut done = 0;
+    let mut trials = Vec::new();
+    for &cond in &params.conditions {
+        control.set_condition(cond);
+        for &d in &params.distances_m {
+            control.place_plate(d * 1000.0)?;
+            for (pos, x) in POSITIONS {
+                for rep in 0..params.reps {
+                    let rpy = [
+                        rng.random_range(-0.12..0.12),
+                        rng.random_range(-0.12..0.12),
+                        rng.random_range(-0.15..0.15),
+                    ];
+                    let y = rng.random_range(-15.0..15.0);
+                    control.hold_tip_on_plate(&Point2::new(x, y), rpy)?;
+                    pipeline.reset();
+                    for _ in 0..params.hold_frames {
+                        let frame = st
+                            .camera
+                            .next_frame(Duration::from_secs(2))
+                            .map_err(|e| e.to_string())?;
+                        pipeline
+                            .process(&mut st, &frame)
+                            .map_err(|e| e.to_string())?;
+                    }
+                    let tip = truth
+                        .snapshot()
+                        .and_then(|s| s.tip_in_cam)
+                        .ok_or("the simulator lost the torch")?;
+                    for scheme in Scheme::ALL {
+                        trials.push(Trial {
+                            scheme: scheme.name(),
+                            condition: cond.name(),
+                            distance_m: d,
+                            position: pos,
+                            rep,
+                            truth_mm: [tip.x, tip.y, tip.z],
+                            estimate_mm: pipeline
+                                .estimate(scheme)
+                                .map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
+                        });
+                    }
+                    done += 1;
+                    progress(done, total);
+                }
+            }
+        }
+    }
+    Ok(EvalReport {
+        schemes: tables(&trials),
+        trials,
+        reps: params.reps,
+        seed: params.seed,
+        conditions: params.conditions.iter().map(|c| c.name()).collect(),
+        hold_frames: params.hold_frames,
+    })
+}
+
+/// Per scheme, per distance group: the paper's statistics.
+pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
+    let mut out = BTreeMap::new();
+    for scheme in Scheme::ALL {
+        type PairsAndFailures = (Vec<(Point3<f64>, Point3<f64>)>, usize);
+        let mut by_d: BTreeMap<i64, PairsAndFailures> = BTreeMap::new();
+        for t in trials.iter().filter(|t| t.scheme == scheme.name()) {
+            let e = by_d
+                .entry((t.distance_m * 1000.0).round() as i64)
+                .or_default();
+            match t.estimate_mm {
+                Some(est) => e.0.push((Point3::from(est), Point3::from(t.truth_mm))),
+                None => e.1 += 1,
+            }
+        }
+        let groups: Vec<Group> = by_d
+            .iter()
+            .map(|(d, (pairs, failures))| {
+                let s = ErrorStats::from_pairs(pairs);
+                Group {
+                    distance_m: *d as f64 / 1000.0,
+                    rmse_mm: s.map_or(f64::NAN, |s| s.rmse_mm),
+                    mae_mm: s.map_or(f64::NAN, |s| s.mae_mm),
+                    max_mm: s.map_or(f64::NAN, |s| s.max_mm),
+                    mean_euclidean_mm: s.map_or(f64::NAN, |s| s.mean_euclidean_mm),
+                    n: pairs.len(),
+                    failures: *failures,
+                }
+            })
+            .collect();
+        let k = groups.len().max(1) as f64;
+        let avg = |f: fn(&Group) -> f64| groups.iter().map(f).sum::<f64>() / k;
+        out.insert(
+            scheme.name(),
+            SchemeTable {
+                avg_rmse_mm: avg(|g| g.rmse_mm),
+                avg_mae_mm: avg(|g| g.mae_mm),
+                avg_euclidean_mm: avg(|g| g.mean_euclidean_mm),
+                groups,
+            },
+        );
+    }
+    out
+}
+
+/// A paper table: scheme, per-group (RMSE, MAE, max), the "Average" row.
+pub type PaperTable = (&'static str, [[f64; 3]; 7], [f64; 3]);
+
+/// The paper's Tables 3–5 (RMSE, MAE, maximum per distance group 0.9–1.5 m,
+/// and its "Average" row), mm, as printed.
+pub const PAPER: [PaperTable; 3] = [
+    (
+        "color",
+        [
+            [6.27, 6.87, 9.34],
+            [5.54, 5.16, 8.95],
+            [7.07, 6.60, 10.16],
+            [8.51, 7.79, 12.86],
+            [8.45, 7.93, 11.58],
+            [10.78, 10.51, 15.12],
+            [13.54, 12.97, 17.20],
+        ],
+        [8.59, 8.26, 12.17],
+    ),
+    (
+        "aruco",
+        [
+            [4.66, 4.22, 7.19],
+            [4.92, 4.51, 8.45],
+            [5.40, 5.07, 7.38],
+            [5.96, 5.56, 9.53],
+            [6.32, 6.05, 9.25],
+            [7.75, 7.32, 10.87],
+            [8.64, 8.24, 11.12],
+        ],
+        [6.24, 5.85, 9.11],
+    ),
+    (
+        "ylgs",
+        [
+            [3.19, 2.92, 5.64],
+            [3.76, 3.45, 5.18],
+            [4.01, 3.87, 4.51],
+            [4.63, 4.24, 6.73],
+            [5.13, 4.79, 5.49],
+            [5.82, 5.31, 7.38],
+            [6.79, 6.46, 7.02],
+        ],
+        [4.76, 4.43, 5.99],
+    ),
+];
+
+/// Markdown tables, one per scheme, ours beside the paper's where it has one.
+pub fn markdown(report: &EvalReport) -> String {
+    let mut s = String::new();
+    for (name, table) in &report.schemes {
+        let paper = PAPER.iter().find(|p| p.0 == *name);
+        s += &format!(
+            "### {name}\n\n| distance (m) | RMSE (mm) | MAE (mm) | max (mm) | mean 3D (mm) | n | failures |"
+        );
+        if paper.is_some() {
+            s += " paper RMSE | paper MAE |";
+        }
+        s += "\n| --- | --- | --- | --- | --- | --- | --- |";
+        if paper.is_some() {
+            s += " --- | --- |";
+        }
+        s += "\n";
+        for g in &table.groups {
+            s += &format!(
+                "| {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} |",
+                g.distance_m, g.rmse_mm, g.mae_mm, g.max_mm, g.mean_euclidean_mm, g.n, g.failures
+            );
+            if let Some(p) = paper {
+                let k = ((g.distance_m - 0.9) * 10.0).round();
+                match (k >= 0.0).then(|| p.1.get(k as usize)).flatten() {
+                    Some([r, m, _]) => s += &format!(" {r:.2} | {m:.2} |"),
+                    None => s += " | |",
+                }
+            }
+            s += "\n";
+        }
+        s += &format!(
+            "| **average** | **{:.2}** | **{:.2}** | | {:.2} | | |",
+            table.avg_rmse_mm, table.avg_mae_mm, table.avg_euclidean_mm
+        );
+        if let Some(p) = paper {
+            s += &format!(" {:.2} | {:.2} |", p.2[0], p.2[1]);
+        }
+        s += "\n\n";
+    }
+    s
+}
+
+/// The trials as CSV.
+pub fn csv(report: &EvalReport) -> Result<Vec<u8>, csv::Error> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "scheme",
+        "condition",
+        "distance_m",
+        "position",
+        "rep",
+        "truth_x",
+        "truth_y",
+        "truth_z",
+        "est_x",
+        "est_y",
+        "est_z",
+    ])?;
+    for t in &report.trials {
+        let e = t.estimate_mm.map(|e| e.map(|v| format!("{v:.3}")));
+        let (ex, ey, ez) = match &e {
+            Some([x, y, z]) => (x.clone(), y.clone(), z.clone()),
+            None => (String::new(), String::new(), String::new()),
+        };
+        w.write_record([
+            t.scheme.to_owned(),
+            t.condition.to_owned(),
+            format!("{:.1}", t.distance_m),
+            t.position.to_owned(),
+            t.rep.to_string(),
+            format!("{:.3}", t.truth_mm[0]),
+            format!("{:.3}", t.truth_mm[1]),
+            format!("{:.3}", t.truth_mm[2]),
+            ex,
+            ey,
+            ez,
+        ])?;
+    }
+    w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+}
