@@ -1,7 +1,9 @@
-//! The background station loop: owns the devices, pulls camera frames,
-//! reads the rangefinder, steers the galvo on command, and publishes the
-//! latest [`Snapshot`] lock-free for the UI. It never waits on the UI; it
-//! wakes it through a repaint callback.
+//! The localization engine: a named thread that owns the station's devices,
+//! runs every camera frame through the pipeline (schemes I–III and fused),
+//! attributes welds to holes at arc start, publishes the latest
+//! [`Snapshot`] lock-free for the UI, sends [`Event`]s on a channel and takes
+//! typed [`Command`]s. It never waits on the UI; it wakes it through a
+//! repaint callback.
 
 pub mod arc;
 pub mod filter;
@@ -9,6 +11,7 @@ pub mod pipeline;
 pub mod torch;
 pub mod ylgs;
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -16,11 +19,21 @@ use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwapOption;
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
-use nalgebra::Point2;
+use nalgebra::{Point2, Point3};
+use serde::Serialize;
 
+use crate::calibration::set::CalibrationSet;
 use crate::devices::{Frame, GalvoState, RangeReading};
-use crate::geometry::{CameraModel, GalvoCodes, GalvoModel};
+use crate::geometry::GalvoCodes;
+use crate::layout::Layout;
+use crate::layout::index::{HoleIndex, MatchParams, match_hole};
+use crate::layout::journal::{Journal, WeldRecord};
 use crate::station::Station;
+use crate::vision::aruco::ArucoMarker;
+
+use arc::ArcEdge;
+use pipeline::{Estimate, Pipeline, Scheme};
+use ylgs::LoopState;
 
 /// What the engine publishes after each frame.
 #[derive(Debug, Clone)]
@@ -30,30 +43,85 @@ pub struct Snapshot {
     pub galvo: Option<GalvoState>,
     /// Frames per second over the last second.
     pub fps: f64,
-    /// Time spent on this frame's stages, ms.
+    /// Time the engine spent on this frame, ms.
     pub frame_ms: f64,
+    /// Per-stage times of this frame, ms.
+    pub timings: Vec<(&'static str, f64)>,
     /// Device problems, one line each.
     pub health: Vec<String>,
     pub station_name: String,
+    pub scheme: Scheme,
+    /// The active scheme's filtered tip, camera frame.
+    pub tip: Option<Estimate>,
+    pub stickers: Option<Vec<Point2<f64>>>,
+    pub tags: Vec<ArucoMarker>,
+    pub loop_state: LoopState,
+    pub arc_on: bool,
+    /// The hole under the tip now, by id.
+    pub candidate_hole: Option<String>,
+    pub last_welded: Option<String>,
+    pub welded: usize,
+    pub total_holes: usize,
+}
+
+/// What happened, in order.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    ArcStart {
+        at_s: f64,
+    },
+    ArcStop {
+        at_s: f64,
+    },
+    WeldRecorded {
+        at_s: f64,
+        hole: String,
+        tip_mm: [f64; 3],
+        sigma_mm: f64,
+        scheme: &'static str,
+        distance_mm: f64,
+    },
+    /// An arc struck but no hole could be named.
+    WeldUnattributed {
+        at_s: f64,
+        reason: String,
+    },
+    DeviceLost {
+        device: String,
+        message: String,
+    },
+    DeviceBack {
+        device: String,
+    },
 }
 
 /// Commands the UI sends.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
-    /// Steer the beam through this pixel at the given depth using the
-    /// nominal (configured) calibration.
+    /// Steer the beam through this pixel at the given depth (pauses the loop).
     AimAtPixel {
         pixel: Point2<f64>,
         depth_mm: f64,
     },
     AimCodes(GalvoCodes),
+    SelectScheme(Scheme),
     Stop,
+}
+
+/// What the engine works with besides the devices.
+pub struct EngineSetup {
+    pub pipeline: Pipeline,
+    pub scheme: Scheme,
+    pub layout: Option<Layout>,
+    pub journal: Option<Journal>,
 }
 
 /// Handle to a running engine.
 pub struct EngineHandle {
     snapshot: Arc<ArcSwapOption<Snapshot>>,
     commands: Sender<Command>,
+    events: Receiver<Event>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -68,6 +136,11 @@ impl EngineHandle {
     pub fn send(&self, c: Command) {
         let _ = self.commands.send(c);
     }
+
+    /// The event stream.
+    pub fn events(&self) -> &Receiver<Event> {
+        &self.events
+    }
 }
 
 impl Drop for EngineHandle {
@@ -80,96 +153,364 @@ impl Drop for EngineHandle {
     }
 }
 
-/// Starts the engine thread on a station. `repaint` is called after each
-/// published snapshot.
+/// Starts the engine on a station with the calibrations in force (the
+/// station file's nominal values where none) and the default scheme.
 pub fn start(station: Station, repaint: Box<dyn Fn() + Send>) -> std::io::Result<EngineHandle> {
+    let cal = CalibrationSet::load(std::path::Path::new("calib"), &station.config);
+    let layout = Some(station.config.plate.layout.build());
+    let pipeline = Pipeline::new(&station.config, cal).map_err(std::io::Error::other)?;
+    start_with(
+        station,
+        EngineSetup {
+            pipeline,
+            scheme: Scheme::Ylgs,
+            layout,
+            journal: None,
+        },
+        repaint,
+    )
+}
+
+/// Starts the engine thread. `repaint` is called after each snapshot.
+pub fn start_with(
+    station: Station,
+    setup: EngineSetup,
+    repaint: Box<dyn Fn() + Send>,
+) -> std::io::Result<EngineHandle> {
     let snapshot = Arc::new(ArcSwapOption::empty());
     let (tx, rx) = crossbeam_channel::unbounded();
+    let (etx, erx) = crossbeam_channel::unbounded();
     let stop = Arc::new(AtomicBool::new(false));
     let (s2, stop2) = (snapshot.clone(), stop.clone());
     let thread = std::thread::Builder::new()
         .name("ylgs-engine".into())
-        .spawn(move || run(station, &s2, &rx, &stop2, &*repaint))?;
+        .spawn(move || {
+            let mut engine = Engine::new(station, setup, etx);
+            engine.run(&s2, &rx, &stop2, &*repaint);
+        })?;
     Ok(EngineHandle {
         snapshot,
         commands: tx,
+        events: erx,
         stop,
         thread: Some(thread),
     })
 }
 
-fn run(
-    mut station: Station,
-    out: &ArcSwapOption<Snapshot>,
-    commands: &Receiver<Command>,
-    stop: &AtomicBool,
-    repaint: &dyn Fn(),
-) {
-    let camera_model: CameraModel = station.config.camera.model();
-    let galvo_model: GalvoModel = station.config.galvo.model();
-    let mut times: std::collections::VecDeque<Instant> = std::collections::VecDeque::new();
-    while !stop.load(Ordering::Relaxed) {
-        let mut health = Vec::new();
+/// The engine's state on its thread.
+struct Engine {
+    station: Station,
+    pipeline: Pipeline,
+    scheme: Scheme,
+    layout: Option<(Layout, HoleIndex)>,
+    journal: Option<Journal>,
+    events: Sender<Event>,
+    /// Recent estimates of the active scheme, for weld attribution.
+    history: VecDeque<Estimate>,
+    last_welded: Option<String>,
+    welded: usize,
+    lost: std::collections::BTreeSet<String>,
+}
+
+impl Engine {
+    fn new(station: Station, setup: EngineSetup, events: Sender<Event>) -> Self {
+        let mut pipeline = setup.pipeline;
+        pipeline.run_loop = setup.scheme.uses_laser();
+        let welded = setup.journal.as_ref().map_or(0, |j| j.records().len());
+        let last_welded = setup
+            .journal
+            .as_ref()
+            .and_then(|j| j.records().last().map(|r| r.hole_id.clone()));
+        Self {
+            station,
+            pipeline,
+            scheme: setup.scheme,
+            layout: setup.layout.map(|l| {
+                let i = HoleIndex::new(&l);
+                (l, i)
+            }),
+            journal: setup.journal,
+            events,
+            history: VecDeque::new(),
+            last_welded,
+            welded,
+            lost: Default::default(),
+        }
+    }
+
+    fn emit(&self, e: Event) {
+        let _ = self.events.send(e);
+    }
+
+    fn device_problem(&mut self, device: &str, message: String, health: &mut Vec<String>) {
+        health.push(format!("{device}: {message}"));
+        if self.lost.insert(device.to_owned()) {
+            self.emit(Event::DeviceLost {
+                device: device.to_owned(),
+                message,
+            });
+        }
+    }
+
+    fn device_ok(&mut self, device: &str) {
+        if self.lost.remove(device) {
+            self.emit(Event::DeviceBack {
+                device: device.to_owned(),
+            });
+        }
+    }
+
+    /// The hole under a tip (plate calibration, layout), with its distance.
+    fn hole_at(&self, tip: &Point3<f64>) -> Result<(String, f64), String> {
+        let (layout, index) = self.layout.as_ref().ok_or("no layout loaded")?;
+        let p = self
+            .pipeline
+            .cal
+            .cam_from_plate
+            .inverse_transform_point(tip);
+        let m = match_hole(layout, index, p.x, p.y, MatchParams::default());
+        match m.hole() {
+            Some(i) => Ok((layout.holes[i].id.clone(), m.distance_mm)),
+            None => Err(format!(
+                "tip {:.1} mm from the nearest hole ({:?})",
+                m.distance_mm, m.outcome
+            )),
+        }
+    }
+
+    fn on_arc_start(&mut self, at: Duration) {
+        self.emit(Event::ArcStart {
+            at_s: at.as_secs_f64(),
+        });
+        // The last good estimate before the glare.
+        let before = at.saturating_sub(Duration::from_millis(30));
+        // Older than this, the estimate may be of the previous hole.
+        let oldest = at.saturating_sub(Duration::from_millis(900));
+        let Some(est) = self
+            .history
+            .iter()
+            .rev()
+            .find(|e| e.at <= before)
+            .filter(|e| e.at >= oldest)
+            .copied()
+        else {
+            self.emit(Event::WeldUnattributed {
+                at_s: at.as_secs_f64(),
+                reason: "no fresh tip estimate before the arc".into(),
+            });
+            return;
+        };
+        match self.hole_at(&est.tip_in_cam) {
+            Ok((hole, distance_mm)) => {
+                let sigma = est.covariance.trace().max(0.0).sqrt();
+                if let Some(j) = self.journal.as_mut() {
+                    let record = WeldRecord {
+                        hole_id: hole.clone(),
+                        time_unix_s: std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map_or(0.0, |d| d.as_secs_f64()),
+                        tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
+                        sigma_mm: sigma,
+                        scheme: est.scheme.name().into(),
+                        note: None,
+                    };
+                    if let Err(e) = j.append(record) {
+                        tracing::error!("{e}");
+                        self.emit(Event::WeldUnattributed {
+                            at_s: at.as_secs_f64(),
+                            reason: e.to_string(),
+                        });
+                        return;
+                    }
+                }
+                self.welded += 1;
+                self.last_welded = Some(hole.clone());
+                self.emit(Event::WeldRecorded {
+                    at_s: at.as_secs_f64(),
+                    hole,
+                    tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
+                    sigma_mm: sigma,
+                    scheme: est.scheme.name(),
+                    distance_mm,
+                });
+            }
+            Err(reason) => self.emit(Event::WeldUnattributed {
+                at_s: at.as_secs_f64(),
+                reason,
+            }),
+        }
+    }
+
+    fn handle_commands(&mut self, commands: &Receiver<Command>, health: &mut Vec<String>) -> bool {
         loop {
             match commands.try_recv() {
-                Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return,
+                Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
+                Ok(Command::SelectScheme(s)) => {
+                    self.scheme = s;
+                    self.pipeline.run_loop = s.uses_laser();
+                    self.pipeline.reset();
+                    self.history.clear();
+                }
                 Ok(Command::AimCodes(c)) => {
-                    if let Err(e) = station.galvo.command(c) {
+                    self.pipeline.run_loop = false;
+                    if let Err(e) = self.station.galvo.command(c) {
                         health.push(e.to_string());
                     }
                 }
                 Ok(Command::AimAtPixel { pixel, depth_mm }) => {
-                    let codes = camera_model
+                    self.pipeline.run_loop = false;
+                    let cal = &self.pipeline.cal;
+                    let codes = cal
+                        .camera
                         .pixel_to_ray(&pixel)
-                        .map(|r| nalgebra::Point3::from(r.into_inner() * (depth_mm / r.z)))
-                        .and_then(|p| galvo_model.codes_for_target_in_cam(&p));
+                        .map(|r| Point3::from(r.into_inner() * (depth_mm / r.z)))
+                        .and_then(|p| cal.galvo.codes_for_target_in_cam(&p));
                     match codes {
                         Ok(c) => {
-                            if let Err(e) = station.galvo.command(c) {
+                            if let Err(e) = self.station.galvo.command(c) {
                                 health.push(e.to_string());
                             }
                         }
                         Err(e) => health.push(format!("cannot aim there: {e}")),
                     }
                 }
-                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Empty) => return true,
             }
         }
-        let frame = match station.camera.next_frame(Duration::from_millis(500)) {
-            Ok(f) => f,
-            Err(e) => {
-                tracing::warn!("{e}");
-                continue;
+    }
+
+    fn run(
+        &mut self,
+        out: &ArcSwapOption<Snapshot>,
+        commands: &Receiver<Command>,
+        stop: &AtomicBool,
+        repaint: &dyn Fn(),
+    ) {
+        let mut times: VecDeque<Instant> = VecDeque::new();
+        let camera_name = self.station.camera.name().to_owned();
+        let galvo_name = self.station.galvo.name().to_owned();
+        let range_name = self.station.rangefinder.name().to_owned();
+        while !stop.load(Ordering::Relaxed) {
+            let mut health = Vec::new();
+            if !self.handle_commands(commands, &mut health) {
+                return;
             }
-        };
-        let t0 = Instant::now();
-        let range = station
-            .rangefinder
-            .single_shot(Duration::from_millis(50))
-            .map_err(|e| health.push(e.to_string()))
-            .ok();
-        let galvo = station
-            .galvo
-            .state()
-            .map_err(|e| health.push(e.to_string()))
-            .ok();
-        let now = Instant::now();
-        times.push_back(now);
-        while times
-            .front()
-            .is_some_and(|t| now - *t > Duration::from_secs(1))
-        {
-            times.pop_front();
+            let frame = match self.station.camera.next_frame(Duration::from_millis(500)) {
+                Ok(f) => {
+                    self.device_ok(&camera_name);
+                    f
+                }
+                Err(e) => {
+                    let mut h = Vec::new();
+                    self.device_problem(&camera_name, e.to_string(), &mut h);
+                    std::thread::sleep(Duration::from_millis(50));
+                    continue;
+                }
+            };
+            let t0 = Instant::now();
+            let output = match self.pipeline.process(&mut self.station, &frame) {
+                Ok(o) => Some(o),
+                Err(e) => {
+                    let device = match &e {
+                        crate::devices::DeviceError::Failed { device, .. }
+                        | crate::devices::DeviceError::Timeout { device, .. } => device.clone(),
+                        _ => galvo_name.clone(),
+                    };
+                    self.device_problem(&device, e.to_string(), &mut health);
+                    None
+                }
+            };
+            let range = match self
+                .station
+                .rangefinder
+                .single_shot(Duration::from_millis(50))
+            {
+                Ok(r) => {
+                    self.device_ok(&range_name);
+                    Some(r)
+                }
+                Err(e) => {
+                    self.device_problem(&range_name, e.to_string(), &mut health);
+                    None
+                }
+            };
+            let galvo = match self.station.galvo.state() {
+                Ok(g) => {
+                    self.device_ok(&galvo_name);
+                    Some(g)
+                }
+                Err(e) => {
+                    self.device_problem(&galvo_name, e.to_string(), &mut health);
+                    None
+                }
+            };
+            let mut tip = None;
+            let (mut stickers, mut tags, mut loop_state, mut arc_on, mut timings) =
+                (None, Vec::new(), None, false, Vec::new());
+            if let Some(o) = output {
+                tip = o.filtered.iter().find(|e| e.scheme == self.scheme).copied();
+                // For attribution: the active scheme's estimate when it was
+                // updated on this frame, else the best camera-only one of
+                // this frame (a hole is 19 mm across; ArUco's few mm do).
+                let fresh = |s: Scheme| o.updated.contains(&s);
+                let best = [self.scheme, Scheme::Fused, Scheme::Aruco, Scheme::Color]
+                    .into_iter()
+                    .find(|s| fresh(*s))
+                    .and_then(|s| o.filtered.iter().find(|e| e.scheme == s).copied());
+                if let Some(t) = best {
+                    self.history.push_back(t);
+                    while self.history.len() > 300 {
+                        self.history.pop_front();
+                    }
+                }
+                match o.arc {
+                    ArcEdge::Started(at) => self.on_arc_start(at),
+                    ArcEdge::Stopped(at) => self.emit(Event::ArcStop {
+                        at_s: at.as_secs_f64(),
+                    }),
+                    ArcEdge::None => {}
+                }
+                stickers = o.stickers;
+                tags = o.tags;
+                loop_state = Some(o.loop_state);
+                arc_on = o.arc_on;
+                timings = o.timings;
+            }
+            let candidate_hole = tip.and_then(|t| self.hole_at(&t.tip_in_cam).ok().map(|h| h.0));
+            let now = Instant::now();
+            times.push_back(now);
+            while times
+                .front()
+                .is_some_and(|t| now - *t > Duration::from_secs(1))
+            {
+                times.pop_front();
+            }
+            out.store(Some(Arc::new(Snapshot {
+                frame,
+                range,
+                galvo,
+                fps: times.len() as f64,
+                frame_ms: t0.elapsed().as_secs_f64() * 1000.0,
+                timings,
+                health,
+                station_name: self.station.config.name.clone(),
+                scheme: self.scheme,
+                tip,
+                stickers,
+                tags,
+                loop_state: loop_state.unwrap_or(ylgs::LoopState {
+                    target: None,
+                    spot: None,
+                    codes: None,
+                    locked: false,
+                }),
+                arc_on,
+                candidate_hole,
+                last_welded: self.last_welded.clone(),
+                welded: self.welded,
+                total_holes: self.layout.as_ref().map_or(0, |l| l.0.holes.len()),
+            })));
+            repaint();
         }
-        out.store(Some(Arc::new(Snapshot {
-            frame,
-            range,
-            galvo,
-            fps: times.len() as f64,
-            frame_ms: t0.elapsed().as_secs_f64() * 1000.0,
-            health,
-            station_name: station.config.name.clone(),
-        })));
-        repaint();
     }
 }

@@ -88,6 +88,8 @@ pub struct FrameOutput {
     pub fixes: Option<Vec<FiducialFix>>,
     /// Each scheme's filtered estimate after this frame.
     pub filtered: Vec<Estimate>,
+    /// Schemes whose filter took a measurement on this frame.
+    pub updated: Vec<Scheme>,
     pub arc: ArcEdge,
     pub arc_on: bool,
     /// Stage timings, ms.
@@ -107,6 +109,10 @@ pub struct Pipeline {
     pub run_loop: bool,
     /// The stickers of the last frame, in the torch frame's order.
     last_stickers: Option<Vec<Point2<f64>>>,
+    /// The loop's targets on the last frame.
+    last_targets: Option<Vec<Point2<f64>>>,
+    /// Schemes updated on the frame in progress.
+    updated: Vec<Scheme>,
 }
 
 /// Nominal measurement σ of the camera-only schemes, mm (filter weights).
@@ -140,6 +146,8 @@ impl Pipeline {
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
             last_stickers: None,
+            last_targets: None,
+            updated: Vec::new(),
         })
     }
 
@@ -148,6 +156,7 @@ impl Pipeline {
         self.ylgs.reset();
         self.arc = ArcTrigger::new(self.arc.params);
         self.last_stickers = None;
+        self.last_targets = None;
         for f in &mut self.filters {
             f.reset();
         }
@@ -235,8 +244,10 @@ impl Pipeline {
     }
 
     fn feed(&mut self, scheme: Scheme, frame: &Frame, tip: Point3<f64>, cov: Matrix3<f64>) {
-        if crate::devices::RANGE_WINDOW_MM.contains(&tip.z) {
-            self.filters[scheme.index()].update(frame.timestamp, &tip, &cov);
+        if crate::devices::RANGE_WINDOW_MM.contains(&tip.z)
+            && self.filters[scheme.index()].update(frame.timestamp, &tip, &cov)
+        {
+            self.updated.push(scheme);
         }
     }
 
@@ -246,6 +257,7 @@ impl Pipeline {
         station: &mut Station,
         frame: &Frame,
     ) -> Result<FrameOutput, DeviceError> {
+        self.updated.clear();
         let mut timings = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
@@ -258,9 +270,22 @@ impl Pipeline {
         lap("arc", &mut timings);
 
         // I: colour stickers.
-        let seen: Vec<Point2<f64>> = color::detect(&frame.image, &self.color)
+        let mut seen: Vec<Point2<f64>> = color::detect(&frame.image, &self.color)
             .map(|m| m.iter().map(|c| Point2::new(c.x, c.y)).collect())
             .unwrap_or_default();
+        // The sticker under the laser spot: its centroid is pulled by the
+        // spot, so it keeps the pixel it had before the spot arrived.
+        if let Some((_, clean)) = self.ylgs.lasered()
+            && let Some(k) = (0..seen.len())
+                .filter(|&k| (seen[k] - clean).norm() < 20.0)
+                .min_by(|&a, &b| {
+                    (seen[a] - clean)
+                        .norm()
+                        .total_cmp(&(seen[b] - clean).norm())
+                })
+        {
+            seen[k] = clean;
+        }
         let (stickers, color_pose) = match self.match_stickers(&seen) {
             Some((px, pose)) => (Some(px), Some(pose)),
             None => (None, None),
@@ -314,6 +339,14 @@ impl Pipeline {
                     .map(|f| self.cal.camera.project(&pose.transform_point(f)).ok())
                     .collect()
             });
+            // The torch moved since the last frame: the cycle restarts.
+            if let (Some(now), Some(before)) = (&targets, &self.last_targets)
+                && now.len() == before.len()
+                && now.iter().zip(before).any(|(a, b)| (a - b).norm() > 3.0)
+            {
+                self.ylgs.restart_cycle();
+            }
+            self.last_targets.clone_from(&targets);
             if let (Some(targets), Some(pose)) = (targets, prior) {
                 let hints: Vec<f64> = self
                     .geom
@@ -348,6 +381,7 @@ impl Pipeline {
             loop_state: self.ylgs.state(),
             fixes,
             filtered,
+            updated: std::mem::take(&mut self.updated),
             arc,
             arc_on,
             timings,

@@ -38,6 +38,12 @@ pub struct LoopParams {
     /// A fix whose depth departs from the predicted one by more than this
     /// fraction is refused (the beam found another surface).
     pub plausible_fraction: f64,
+    /// Fixes older than this are dropped from the cycle.
+    pub max_fix_age: Duration,
+}
+
+fn p_max_age(p: &LoopParams) -> Duration {
+    p.max_fix_age
 }
 
 impl Default for LoopParams {
@@ -45,13 +51,14 @@ impl Default for LoopParams {
         Self {
             settle_px: 0.5,
             settle_frames: 2,
-            kp: 0.9,
-            ki: 0.2,
+            kp: 0.7,
+            ki: 0.1,
             roi_px: 96,
             shots: 5,
-            max_frames: 8,
+            max_frames: 12,
             latency_frames: 0,
             plausible_fraction: 0.15,
+            max_fix_age: Duration::from_millis(400),
         }
     }
 }
@@ -93,6 +100,10 @@ pub struct YlgsLoop {
     depth: Vec<Option<f64>>,
     fixes: Vec<Option<FiducialFix>>,
     state: LoopState,
+    /// The current fiducial's pixel taken before the spot reached it: the
+    /// spot on a sticker moves the sticker's centroid, and a target that
+    /// follows the spot would chase it.
+    frozen: Option<(usize, Point2<f64>)>,
 }
 
 fn codes_at(
@@ -125,7 +136,13 @@ impl YlgsLoop {
                 codes: None,
                 locked: false,
             },
+            frozen: None,
         }
+    }
+
+    /// The fiducial the spot is on (or heading to) and its clean pixel.
+    pub fn lasered(&self) -> Option<(usize, Point2<f64>)> {
+        self.frozen
     }
 
     pub fn state(&self) -> LoopState {
@@ -136,6 +153,7 @@ impl YlgsLoop {
     pub fn reset(&mut self) {
         self.target = 0;
         self.codes = None;
+        self.frozen = None;
         self.fixes.clear();
         self.depth.clear();
         self.state = LoopState {
@@ -162,6 +180,7 @@ impl YlgsLoop {
     fn next_target(&mut self, n: usize) {
         self.target = (self.target + 1) % n;
         self.codes = None;
+        self.frozen = None;
         self.good = 0;
         self.frames = 0;
         self.integral = [0.0; 2];
@@ -188,8 +207,20 @@ impl YlgsLoop {
             self.depth = vec![None; n];
             self.target %= n;
         }
+        // Fixes older than the loop's memory belong to another pose.
+        for f in &mut self.fixes {
+            if f.is_some_and(|f| frame.timestamp.saturating_sub(f.at) > p_max_age(&self.params)) {
+                *f = None;
+            }
+        }
         let i = self.target;
-        let t = targets[i];
+        let t = match self.frozen {
+            Some((k, px)) if k == i && (px - targets[i]).norm() < 20.0 => px,
+            _ => {
+                self.frozen = Some((i, targets[i]));
+                targets[i]
+            }
+        };
         let depth = self.depth[i].unwrap_or(depth_hint[i]);
         self.state.target = Some(t);
         let p = self.params;
@@ -226,6 +257,7 @@ impl YlgsLoop {
         let err = s - t;
         if err.norm() < p.settle_px {
             self.good += 1;
+            self.integral = [0.0; 2];
         } else {
             self.good = 0;
             let (Some(ct), Some(cs)) = (
@@ -308,11 +340,26 @@ impl YlgsLoop {
             self.depth[i] = Some(z);
         }
         self.next_target(n);
+        // The next fiducial's open-loop move now, not a frame later.
+        let j = self.target;
+        let next_depth = self.depth[j].unwrap_or(depth_hint[j]);
+        if let Some(c) = codes_at(&cal.galvo, cal, &targets[j], next_depth) {
+            self.command(station, c, frame.seq)?;
+            self.frozen = Some((j, targets[j]));
+        }
         if self.fixes.iter().all(Option::is_some) {
             let done: Vec<FiducialFix> = self.fixes.iter().flatten().copied().collect();
             self.fixes = vec![None; n];
             return Ok(Some(done));
         }
         Ok(None)
+    }
+
+    /// Drops the fixes of the cycle in progress (the torch moved: they no
+    /// longer belong to one pose); the loop keeps its place and depths.
+    pub fn restart_cycle(&mut self) {
+        for f in &mut self.fixes {
+            *f = None;
+        }
     }
 }

@@ -79,6 +79,7 @@ pub fn run(
     let mut notes = Vec::new();
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
     layout_stages(runs, &mut details)?;
+    engine_stage(&config, runs, &mut details)?;
     for condition in crate::station::Condition::ALL {
         let mut c = config.clone();
         c.sim.condition = condition;
@@ -119,6 +120,48 @@ pub fn run(
         machine: machine(),
         notes,
     })
+}
+
+/// `engine_frame_ms`: one frame through the whole pipeline (colour, ArUco,
+/// the YLGS loop's spot detection, galvo command, ranging and fusion, the
+/// filters), the torch held still; the simulator's rendering is not timed.
+fn engine_stage(
+    config: &StationConfig,
+    runs: usize,
+    details: &mut BTreeMap<String, StageTiming>,
+) -> Result<(), String> {
+    let opened = station::open(config.clone())?;
+    let control = opened
+        .control
+        .ok_or("the engine bench needs the simulated station")?;
+    let mut st = opened.station;
+    control.hold_tip_on_plate(&Point2::new(0.0, 0.0), [0.05, -0.05, 0.1])?;
+    let cal = crate::calibration::set::CalibrationSet::load(Path::new("calib"), config);
+    let mut pipeline = crate::engine::pipeline::Pipeline::new(config, cal)?;
+    let mut ms = Vec::new();
+    for i in 0..runs.max(1) + 5 {
+        let frame = st
+            .camera
+            .next_frame(Duration::from_secs(5))
+            .map_err(|e| e.to_string())?;
+        let t = Instant::now();
+        pipeline
+            .process(&mut st, &frame)
+            .map_err(|e| e.to_string())?;
+        if i >= 5 {
+            ms.push(t.elapsed().as_secs_f64() * 1000.0);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    details.insert(
+        "engine_frame_ms".into(),
+        StageTiming {
+            median_ms: ms[ms.len() / 2],
+            p90_ms: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
+            runs: ms.len(),
+        },
+    );
+    Ok(())
 }
 
 /// A 1280×720 simulated frame with the torch in view and the spot on the
