@@ -329,3 +329,108 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
     assert!(err.contains("fails its threshold"), "{err}");
     assert_eq!(std::fs::read(dir.join("range.toml")).unwrap(), before);
 }
+
+/// The engine on the calibrated simulated station: `ylgs eval` (a reduced
+/// grid) and a headless welding run. One test, so the calibration chain
+/// runs once.
+#[test]
+fn calibrated_engine_evaluates_and_names_the_welded_holes() {
+    let dir = common::tmp("engine", "calib");
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    for step in [
+        &[
+            "camera",
+            "--sim",
+            "--views",
+            "24",
+            "--board",
+            "13x7",
+            "--square-mm",
+            "40",
+        ][..],
+        &["range"],
+        &["galvo"],
+        &["plate"],
+        &["tool"],
+    ] {
+        common::run_ok(common::ylgs().arg("calibrate").args(step).args([
+            "--calib-dir",
+            d,
+            "--save",
+        ]));
+    }
+    let v = common::run_json(common::ylgs().args([
+        "eval",
+        "--reps",
+        "1",
+        "--distances",
+        "0.9,1.2,1.5",
+        "--json",
+        "--calib-dir",
+        d,
+    ]));
+    let avg = |s: &str| v["schemes"][s]["avg_rmse_mm"].as_f64().unwrap();
+    let (ylgs, paper, aruco, fused) = (
+        avg("ylgs"),
+        avg("ylgs_paper_formula"),
+        avg("aruco"),
+        avg("fused"),
+    );
+    eprintln!(
+        "eval: ylgs {ylgs:.2}, paper formula {paper:.2}, aruco {aruco:.2}, fused {fused:.2}, color {:.2} mm",
+        avg("color")
+    );
+    assert!(ylgs <= 2.4, "YLGS RMSE {ylgs} mm");
+    assert!(
+        ylgs < paper,
+        "exact fusion {ylgs} vs the paper's formula {paper}"
+    );
+    assert!(ylgs < aruco, "YLGS {ylgs} vs ArUco {aruco}");
+    for g in v["schemes"]["ylgs"]["groups"].as_array().unwrap() {
+        assert_eq!(g["failures"], 0, "{g}");
+    }
+    // A headless welding run: every weld named, and named right.
+    let journal = common::tmp("engine", "welds.jsonl");
+    let _ = std::fs::remove_file(&journal);
+    let out = common::run_ok(
+        common::ylgs()
+            .args([
+                "run",
+                "--headless",
+                "--fast",
+                "--seconds",
+                "20",
+                "--json",
+                "--calib-dir",
+                d,
+            ])
+            .arg("--journal")
+            .arg(&journal),
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let welds: Vec<&serde_json::Value> = lines
+        .iter()
+        .filter(|l| l["event"] == "weld_recorded")
+        .collect();
+    let right = welds
+        .iter()
+        .filter(|w| w["hole"] == w["truth_hole"])
+        .count();
+    assert!(welds.len() >= 4, "{} welds in 20 s", welds.len());
+    assert!(
+        right * 100 >= 95 * welds.len(),
+        "{right} of {} right",
+        welds.len()
+    );
+    let recorded = std::fs::read_to_string(&journal).unwrap().lines().count();
+    assert_eq!(recorded, welds.len(), "every weld is in the journal");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l["event"] == "tip" && l["tip_mm"].is_array())
+    );
+}

@@ -16,8 +16,12 @@ pub struct TipFilter {
     last: Duration,
     /// Acceleration noise density, mm/s².
     pub accel_mm_s2: f64,
-    /// Measurements farther than this many σ from the prediction are refused.
+    /// Measurements farther than this many σ from the prediction are refused…
     pub gate_sigma: f64,
+    /// …unless this many in a row are: then the track restarts from the
+    /// newest (the first measurement may have been the outlier).
+    pub restart_after: u32,
+    refused: u32,
 }
 
 impl TipFilter {
@@ -27,11 +31,14 @@ impl TipFilter {
             last: Duration::ZERO,
             accel_mm_s2,
             gate_sigma: 6.0,
+            restart_after: 3,
+            refused: 0,
         }
     }
 
     pub fn reset(&mut self) {
         self.state = None;
+        self.refused = 0;
     }
 
     /// The estimate at the last update and its covariance (diagonal).
@@ -78,10 +85,16 @@ impl TipFilter {
             let innov = zs[i] - xp[0];
             let s = pp[(0, 0)] + r[(i, i)];
             if innov * innov > self.gate_sigma * self.gate_sigma * s {
+                self.refused += 1;
+                if self.refused >= self.restart_after {
+                    self.reset();
+                    return self.update(t, z, r);
+                }
                 return false;
             }
             pred[i] = (xp, pp);
         }
+        self.refused = 0;
         for i in 0..3 {
             let (xp, pp) = pred[i];
             let s = pp[(0, 0)] + r[(i, i)];
@@ -113,5 +126,16 @@ mod tests {
         assert!(cov[(0, 0)] < 4.0);
         let wild = Point3::new(truth.x + 80.0, truth.y, truth.z);
         assert!(!f.update(Duration::from_millis(33 * 61), &wild, &r));
+        // A first measurement that was the outlier does not hold the track.
+        let mut g = TipFilter::new(50.0);
+        assert!(g.update(Duration::ZERO, &wild, &r));
+        let mut accepted = 0;
+        for k in 1..10u64 {
+            if g.update(Duration::from_millis(33 * k), &truth, &r) {
+                accepted += 1;
+            }
+        }
+        assert!(accepted >= 6);
+        assert!((g.estimate().unwrap().0 - truth).norm() < 1.0);
     }
 }

@@ -49,6 +49,44 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
         ui.colored_label(egui::Color32::LIGHT_RED, h);
     }
     ui.separator();
-    ui.label("Click the picture to steer the laser spot there (nominal calibration, plate depth).");
-    ui.label("Tip localization is not running yet: this view shows the raw station.");
+    egui::Grid::new("tip")
+        .num_columns(2)
+        .striped(true)
+        .show(ui, |ui| {
+            ui.label("Scheme");
+            ui.label(snap.scheme.name());
+            ui.end_row();
+            ui.label("Tip");
+            match &snap.tip {
+                Some(t) => ui.label(format!(
+                    "{:.1}, {:.1}, {:.1} mm ± {:.1}",
+                    t.tip_in_cam.x,
+                    t.tip_in_cam.y,
+                    t.tip_in_cam.z,
+                    t.covariance.trace().max(0.0).sqrt()
+                )),
+                None => ui.label("—"),
+            };
+            ui.end_row();
+            ui.label("Laser");
+            ui.label(if snap.loop_state.locked {
+                "locked"
+            } else {
+                "seeking"
+            });
+            ui.end_row();
+            ui.label("Arc");
+            ui.label(if snap.arc_on { "ON" } else { "off" });
+            ui.end_row();
+            ui.label("Hole under the tip");
+            ui.label(snap.candidate_hole.as_deref().unwrap_or("—"));
+            ui.end_row();
+            ui.label("Last welded");
+            ui.strong(snap.last_welded.as_deref().unwrap_or("—"));
+            ui.end_row();
+            ui.label("Progress");
+            ui.label(format!("{} / {}", snap.welded, snap.total_holes));
+            ui.end_row();
+        });
+    ui.label("Click the picture to steer the laser spot there (pauses the tracking loop).");
 }
