@@ -67,28 +67,46 @@ fn live_station_shows_its_devices() {
 fn clicking_the_live_view_steers_the_galvo() {
     let engine = sim_engine();
     wait_for_snapshot(&engine);
-    let before = engine.latest().unwrap().galvo.unwrap().commanded;
+    // Where a click on the picture centre must aim: the calibration in force
+    // (nominal here), through the centre pixel at the plate's 1200 mm.
+    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let cam = config.camera.model();
+    let ray = cam
+        .pixel_to_ray(&nalgebra::Point2::new(640.0, 360.0))
+        .unwrap()
+        .into_inner();
+    let expected = config
+        .galvo
+        .model()
+        .codes_for_target_in_cam(&nalgebra::Point3::from(ray * (1200.0 / ray.z)))
+        .unwrap();
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
     {
         let mut harness = Harness::builder()
             .with_size(egui::vec2(1400.0, 860.0))
             .build_ui(|ui| app.show(ui));
         harness.run();
-        // The picture centre lies left of the galvo (mounted 85 mm to the right).
         harness.get_by_role(egui::accesskit::Role::Image).click();
         harness.run();
     }
     let engine = app.into_engine().unwrap();
-    for _ in 0..200 {
+    let near = |c: ylgs::geometry::GalvoCodes| {
+        (i32::from(c.x) - i32::from(expected.x)).abs() <= 60
+            && (i32::from(c.y) - i32::from(expected.y)).abs() <= 60
+    };
+    for _ in 0..300 {
         let now = engine.latest().unwrap().galvo.unwrap().commanded;
-        if now != before {
-            assert!(
-                now.x < before.x,
-                "aimed left of centre: {now:?} vs {before:?}"
-            );
+        if near(now) {
+            // The click paused the tracking loop: the aim stays.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            let later = engine.latest().unwrap().galvo.unwrap().commanded;
+            assert_eq!(later, now, "the loop took the galvo back");
             return;
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
-    panic!("the galvo command never changed");
+    panic!(
+        "the galvo never aimed at the clicked pixel ({expected:?}); last {:?}",
+        engine.latest().unwrap().galvo.unwrap().commanded
+    );
 }
