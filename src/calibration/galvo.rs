@@ -8,9 +8,7 @@
 //! axis give identical beams, so the Y zero code stays at its nominal value
 //! and the pose absorbs it (`GalvoModel::with_y_zero_code`).
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::storage::Owned;
-use nalgebra::{DMatrix, DVector, Dyn, Isometry3, Point2, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DVector, Isometry3, Point2, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::devices::DeviceError;
@@ -202,57 +200,20 @@ fn predicted_pixel(
     camera.project(&p).ok().map(|px| (px, p))
 }
 
-struct Problem<'a> {
-    camera: &'a CameraModel,
-    start: GalvoModel,
-    samples: &'a [GalvoSample],
-    params: DVector<f64>,
-}
-
-impl Problem<'_> {
-    fn residuals_at(&self, p: &[f64]) -> Option<DVector<f64>> {
-        let model = model_from(&self.start, p);
-        let mut r = DVector::zeros(2 * self.samples.len());
-        for (i, s) in self.samples.iter().enumerate() {
-            let (px, _) = predicted_pixel(self.camera, &model, s)?;
-            r[2 * i] = px.x - s.spot_px[0];
-            r[2 * i + 1] = px.y - s.spot_px[1];
-        }
-        Some(r)
+fn residuals_at(
+    camera: &CameraModel,
+    start: &GalvoModel,
+    samples: &[GalvoSample],
+    p: &[f64],
+) -> Option<DVector<f64>> {
+    let model = model_from(start, p);
+    let mut r = DVector::zeros(2 * samples.len());
+    for (i, s) in samples.iter().enumerate() {
+        let (px, _) = predicted_pixel(camera, &model, s)?;
+        r[2 * i] = px.x - s.spot_px[0];
+        r[2 * i + 1] = px.y - s.spot_px[1];
     }
-}
-
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.params.copy_from(x);
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.params.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        self.residuals_at(self.params.as_slice())
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let mut j = DMatrix::zeros(2 * self.samples.len(), N_PARAMS);
-        let mut p = self.params.clone();
-        for (k, h) in STEPS.iter().enumerate() {
-            let x = p[k];
-            p[k] = x + h;
-            let plus = self.residuals_at(p.as_slice())?;
-            p[k] = x - h;
-            let minus = self.residuals_at(p.as_slice())?;
-            p[k] = x;
-            j.set_column(k, &((plus - minus) / (2.0 * h)));
-        }
-        Some(j)
-    }
+    Some(r)
 }
 
 fn solve(
@@ -260,22 +221,13 @@ fn solve(
     start: &GalvoModel,
     samples: &[GalvoSample],
 ) -> Result<GalvoModel, GalvoCalError> {
-    let problem = Problem {
-        camera,
-        start: *start,
-        samples,
-        params: DVector::zeros(N_PARAMS),
-    };
-    let (solved, report) = LevenbergMarquardt::new()
-        .with_patience(200)
-        .minimize(problem);
-    if !report.termination.was_successful() {
-        return Err(GalvoCalError::Fit(format!(
-            "Levenberg–Marquardt stopped: {:?}",
-            report.termination
-        )));
-    }
-    Ok(model_from(start, solved.params.as_slice()))
+    let p = super::lm::minimize(
+        |p| residuals_at(camera, start, samples, p),
+        &[0.0; N_PARAMS],
+        &STEPS,
+    )
+    .map_err(GalvoCalError::Fit)?;
+    Ok(model_from(start, &p))
 }
 
 /// Per-sample reprojection error (px) and ray distance (mm) under a model.

@@ -4,11 +4,8 @@
 //! `cam_from_plate` refined by Levenberg–Marquardt on the holes'
 //! reprojection error and the ranged points' distance to the plate.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::storage::Owned;
 use nalgebra::{
-    DMatrix, DVector, Dyn, Isometry2, Isometry3, Point2, Point3, Translation3, UnitQuaternion,
-    Vector3,
+    DVector, Isometry2, Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3,
 };
 use serde::{Deserialize, Serialize};
 
@@ -331,15 +328,6 @@ fn robust_plane(points: &[Point3<f64>]) -> Option<Plane> {
     Some(fit)
 }
 
-/// Reprojection (px) and range-to-plane (mm, weighted to match) residuals.
-struct Problem<'a> {
-    camera: &'a CameraModel,
-    start: Isometry3<f64>,
-    holes: &'a [(Point2<f64>, Point3<f64>)],
-    points: &'a [Point3<f64>],
-    params: DVector<f64>,
-}
-
 /// px of hole error worth one mm of ranged-point distance.
 const PX_PER_MM: f64 = 0.3;
 
@@ -351,57 +339,27 @@ fn pose_from(start: &Isometry3<f64>, p: &[f64]) -> Isometry3<f64> {
     )
 }
 
-impl Problem<'_> {
-    fn residuals_at(&self, p: &[f64]) -> Option<DVector<f64>> {
-        let pose = pose_from(&self.start, p);
-        let n = 2 * self.holes.len() + self.points.len();
-        let mut r = DVector::zeros(n);
-        for (i, (seen, w)) in self.holes.iter().enumerate() {
-            let q = self.camera.project(&pose.transform_point(w)).ok()?;
-            r[2 * i] = q.x - seen.x;
-            r[2 * i + 1] = q.y - seen.y;
-        }
-        let base = 2 * self.holes.len();
-        for (i, pt) in self.points.iter().enumerate() {
-            r[base + i] = PX_PER_MM * pose.inverse_transform_point(pt).z;
-        }
-        Some(r)
+/// Hole reprojection (px) and ranged points' distance to the plate (mm,
+/// weighted by `PX_PER_MM`) under the pose `p` departs from `start` by.
+fn residuals_at(
+    camera: &CameraModel,
+    start: &Isometry3<f64>,
+    holes: &[(Point2<f64>, Point3<f64>)],
+    points: &[Point3<f64>],
+    p: &[f64],
+) -> Option<DVector<f64>> {
+    let pose = pose_from(start, p);
+    let mut r = DVector::zeros(2 * holes.len() + points.len());
+    for (i, (seen, w)) in holes.iter().enumerate() {
+        let q = camera.project(&pose.transform_point(w)).ok()?;
+        r[2 * i] = q.x - seen.x;
+        r[2 * i + 1] = q.y - seen.y;
     }
-}
-
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.params.copy_from(x);
+    let base = 2 * holes.len();
+    for (i, pt) in points.iter().enumerate() {
+        r[base + i] = PX_PER_MM * pose.inverse_transform_point(pt).z;
     }
-
-    fn params(&self) -> DVector<f64> {
-        self.params.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        self.residuals_at(self.params.as_slice())
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let rows = 2 * self.holes.len() + self.points.len();
-        let mut j = DMatrix::zeros(rows, 6);
-        let mut p = self.params.clone();
-        for k in 0..6 {
-            let h = if k < 3 { 1e-6 } else { 1e-3 };
-            let x = p[k];
-            p[k] = x + h;
-            let plus = self.residuals_at(p.as_slice())?;
-            p[k] = x - h;
-            let minus = self.residuals_at(p.as_slice())?;
-            p[k] = x;
-            j.set_column(k, &((plus - minus) / (2.0 * h)));
-        }
-        Some(j)
-    }
+    Some(r)
 }
 
 fn refine(
@@ -410,19 +368,11 @@ fn refine(
     holes: &[(Point2<f64>, Point3<f64>)],
     points: &[Point3<f64>],
 ) -> Result<Isometry3<f64>, PlateCalError> {
-    let problem = Problem {
-        camera,
-        start,
-        holes,
-        points,
-        params: DVector::zeros(6),
-    };
-    let (solved, report) = LevenbergMarquardt::new().minimize(problem);
-    if !report.termination.was_successful() {
-        return Err(PlateCalError::Failed(format!(
-            "pose refinement stopped: {:?}",
-            report.termination
-        )));
-    }
-    Ok(pose_from(&start, solved.params.as_slice()))
+    let p = super::lm::minimize(
+        |p| residuals_at(camera, &start, holes, points, p),
+        &[0.0; 6],
+        &[1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3],
+    )
+    .map_err(|e| PlateCalError::Failed(format!("pose refinement: {e}")))?;
+    Ok(pose_from(&start, &p))
 }

@@ -392,6 +392,7 @@ impl Pipeline {
     /// fusion), and the ArUco pose rescaled to the ranged depths.
     fn fold_cycle(&mut self, frame: &Frame, fixes: &[FiducialFix], aruco: Option<Isometry3<f64>>) {
         let model: Vec<Point3<f64>> = fixes.iter().map(|f| self.geom.fiducials[f.index]).collect();
+        let mut rigid = false;
         for (scheme, pick) in [
             (
                 Scheme::Ylgs,
@@ -407,6 +408,7 @@ impl Pipeline {
             if fit.rms_mm > 3.0 {
                 continue;
             }
+            rigid |= scheme == Scheme::Ylgs;
             let tip = fit.measured_from_model.transform_point(&self.geom.tip);
             let n = fixes.len() as f64;
             let mean_cov = fixes
@@ -416,16 +418,20 @@ impl Pipeline {
             let cov = mean_cov * 4.0 + Matrix3::identity() * fit.rms_mm.powi(2);
             self.feed(scheme, frame, tip, cov);
         }
-        if let Some(pose) = aruco {
-            let ratios: Vec<f64> = fixes
+        // Fused: only ranges that form the torch's rigid shape, and that
+        // agree on one depth scale for the ArUco pose.
+        if let (Some(pose), true) = (aruco, rigid) {
+            let mut ratios: Vec<f64> = fixes
                 .iter()
                 .map(|f| {
                     let predicted = pose.transform_point(&self.geom.fiducials[f.index]);
                     f.exact.point_in_cam.coords.norm() / predicted.coords.norm()
                 })
                 .collect();
-            let s = ratios.iter().sum::<f64>() / ratios.len() as f64;
-            if (0.8..1.25).contains(&s) {
+            ratios.sort_by(f64::total_cmp);
+            let s = ratios[ratios.len() / 2];
+            let agree = ratios.iter().all(|r| (r - s).abs() < 0.01);
+            if agree && (0.8..1.25).contains(&s) {
                 let scaled = Isometry3::from_parts(
                     nalgebra::Translation3::from(pose.translation.vector * s),
                     pose.rotation,

@@ -1,0 +1,95 @@
+//! Nonlinear least squares for the calibrations: a residual function of a
+//! parameter vector, handed to the `levenberg-marquardt` crate with a
+//! central-difference Jacobian (one step size per parameter).
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::storage::Owned;
+use nalgebra::{DMatrix, DVector, Dyn};
+
+/// A problem given by its residuals; `None` means "not defined here".
+struct Numeric<'a, F: Fn(&[f64]) -> Option<DVector<f64>>> {
+    residuals: F,
+    steps: &'a [f64],
+    params: DVector<f64>,
+}
+
+impl<F: Fn(&[f64]) -> Option<DVector<f64>>> LeastSquaresProblem<f64, Dyn, Dyn> for Numeric<'_, F> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.params.copy_from(x);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.params.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        (self.residuals)(self.params.as_slice())
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let mut p = self.params.clone();
+        let mut columns = Vec::with_capacity(self.steps.len());
+        for (k, h) in self.steps.iter().enumerate() {
+            let x = p[k];
+            p[k] = x + h;
+            let plus = (self.residuals)(p.as_slice())?;
+            p[k] = x - h;
+            let minus = (self.residuals)(p.as_slice())?;
+            p[k] = x;
+            columns.push((plus - minus) / (2.0 * h));
+        }
+        Some(DMatrix::from_columns(&columns))
+    }
+}
+
+/// Minimizes the squared residuals from `start`; `steps` (one per
+/// parameter) are the finite-difference steps. Returns the parameters, or
+/// why the solver stopped short.
+pub fn minimize(
+    residuals: impl Fn(&[f64]) -> Option<DVector<f64>>,
+    start: &[f64],
+    steps: &[f64],
+) -> Result<Vec<f64>, String> {
+    let problem = Numeric {
+        residuals,
+        steps,
+        params: DVector::from_column_slice(start),
+    };
+    let (solved, report) = LevenbergMarquardt::new()
+        .with_patience(200)
+        .minimize(problem);
+    if !report.termination.was_successful() {
+        return Err(format!(
+            "Levenberg–Marquardt stopped: {:?}",
+            report.termination
+        ));
+    }
+    Ok(solved.params.as_slice().to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fits_a_known_exponential() {
+        // y = a·exp(b·x) with a = 2, b = −0.3, sampled without noise.
+        let xs: Vec<f64> = (0..20).map(f64::from).collect();
+        let ys: Vec<f64> = xs.iter().map(|x| 2.0 * (-0.3 * x).exp()).collect();
+        let r = |p: &[f64]| {
+            Some(DVector::from_iterator(
+                xs.len(),
+                xs.iter().zip(&ys).map(|(x, y)| p[0] * (p[1] * x).exp() - y),
+            ))
+        };
+        let p = minimize(r, &[1.0, 0.0], &[1e-6, 1e-6]).unwrap();
+        assert!(
+            (p[0] - 2.0).abs() < 1e-6 && (p[1] + 0.3).abs() < 1e-6,
+            "{p:?}"
+        );
+    }
+}
