@@ -19,6 +19,7 @@ build: setup
 	$(CARGO) build --release --locked
 
 run: build
+	bash scripts/calibrate-sim.sh
 	./target/release/ylgs
 
 test: setup-test

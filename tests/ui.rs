@@ -68,16 +68,16 @@ fn clicking_the_live_view_steers_the_galvo() {
     let engine = sim_engine();
     wait_for_snapshot(&engine);
     // Where a click on the picture centre must aim: the calibration in force
-    // (nominal here), through the centre pixel at the plate's 1200 mm.
+    // (calib/, nominal where empty), through the centre pixel at 1200 mm.
     let config = ylgs::station::StationConfig::default_sim().unwrap();
-    let cam = config.camera.model();
-    let ray = cam
+    let cal = ylgs::calibration::set::CalibrationSet::load(std::path::Path::new("calib"), &config);
+    let ray = cal
+        .camera
         .pixel_to_ray(&nalgebra::Point2::new(640.0, 360.0))
         .unwrap()
         .into_inner();
-    let expected = config
+    let expected = cal
         .galvo
-        .model()
         .codes_for_target_in_cam(&nalgebra::Point3::from(ray * (1200.0 / ray.z)))
         .unwrap();
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0);

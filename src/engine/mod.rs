@@ -51,7 +51,9 @@ pub struct Snapshot {
     pub health: Vec<String>,
     pub station_name: String,
     pub scheme: Scheme,
-    /// The active scheme's filtered tip, camera frame.
+    /// The tip in force, camera frame: the active scheme's filtered
+    /// estimate, or when it was not updated on this frame the freshest of
+    /// fused, ArUco, colour (its `scheme` says which).
     pub tip: Option<Estimate>,
     pub stickers: Option<Vec<Point2<f64>>>,
     pub tags: Vec<ArucoMarker>,
@@ -457,6 +459,10 @@ impl Engine {
                     .into_iter()
                     .find(|s| fresh(*s))
                     .and_then(|s| o.filtered.iter().find(|e| e.scheme == s).copied());
+                // The operator sees the freshest estimate in force.
+                if best.is_some() {
+                    tip = best;
+                }
                 if let Some(t) = best {
                     self.history.push_back(t);
                     while self.history.len() > 300 {
