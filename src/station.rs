@@ -100,11 +100,7 @@ pub struct GalvoConfig {
 
 impl GalvoConfig {
     pub fn cam_from_galvo(&self) -> Isometry3<f64> {
-        let [r, p, y] = self.rotation_deg.map(f64::to_radians);
-        Isometry3::from_parts(
-            Translation3::from(Vector3::from(self.translation_mm)),
-            UnitQuaternion::from_euler_angles(r, p, y),
-        )
+        crate::geometry::pose_from_mm_deg(self.translation_mm, self.rotation_deg)
     }
 
     pub fn model(&self) -> GalvoModel {

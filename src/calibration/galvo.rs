@@ -81,13 +81,12 @@ pub struct GalvoCalibration {
 impl GalvoCalibration {
     pub fn from_fit(fit: &GalvoFit, created: String) -> Self {
         let m = &fit.model;
-        let t = m.cam_from_galvo.translation.vector;
-        let (r, p, y) = m.cam_from_galvo.rotation.euler_angles();
+        let (translation_mm, rotation_deg) = crate::geometry::pose_to_mm_deg(&m.cam_from_galvo);
         Self {
             schema_version: super::files::SCHEMA_VERSION,
             created,
-            translation_mm: [t.x, t.y, t.z],
-            rotation_deg: [r, p, y].map(f64::to_degrees),
+            translation_mm,
+            rotation_deg,
             mirror_separation_mm: m.geometry.mirror_separation_mm,
             axis_skew_rad: m.geometry.axis_skew_rad,
             x_zero_code: m.x_map.zero_code,
@@ -102,11 +101,10 @@ impl GalvoCalibration {
     }
 
     pub fn model(&self) -> GalvoModel {
-        let [r, p, y] = self.rotation_deg.map(f64::to_radians);
         GalvoModel {
-            cam_from_galvo: Isometry3::from_parts(
-                Translation3::from(Vector3::from(self.translation_mm)),
-                UnitQuaternion::from_euler_angles(r, p, y),
+            cam_from_galvo: crate::geometry::pose_from_mm_deg(
+                self.translation_mm,
+                self.rotation_deg,
             ),
             geometry: GalvoGeometry {
                 mirror_separation_mm: self.mirror_separation_mm,

@@ -49,11 +49,7 @@ pub struct PlateCalibration {
 
 impl PlateCalibration {
     pub fn cam_from_plate(&self) -> Isometry3<f64> {
-        let [r, p, y] = self.rotation_deg.map(f64::to_radians);
-        Isometry3::from_parts(
-            Translation3::from(Vector3::from(self.translation_mm)),
-            UnitQuaternion::from_euler_angles(r, p, y),
-        )
+        crate::geometry::pose_from_mm_deg(self.translation_mm, self.rotation_deg)
     }
 
     /// Checks the values a loaded file carries.
@@ -89,13 +85,12 @@ pub struct PlateFit {
 
 impl PlateFit {
     pub fn to_file(&self, created: String) -> PlateCalibration {
-        let t = self.cam_from_plate.translation.vector;
-        let (r, p, y) = self.cam_from_plate.rotation.euler_angles();
+        let (translation_mm, rotation_deg) = crate::geometry::pose_to_mm_deg(&self.cam_from_plate);
         PlateCalibration {
             schema_version: super::files::SCHEMA_VERSION,
             created,
-            translation_mm: [t.x, t.y, t.z],
-            rotation_deg: [r, p, y].map(f64::to_degrees),
+            translation_mm,
+            rotation_deg,
             rms_px: self.rms_px,
             plane_rms_mm: self.plane_rms_mm,
             holes_matched: self.pairs.len(),

@@ -53,11 +53,44 @@ pub enum GeometryError {
 /// Result alias for geometry computations.
 pub type Result<T> = std::result::Result<T, GeometryError>;
 
+/// A pose from a translation (mm) and roll-pitch-yaw about x, y, z
+/// (degrees) — the form the station and calibration files write.
+pub fn pose_from_mm_deg(
+    translation_mm: [f64; 3],
+    rotation_deg: [f64; 3],
+) -> nalgebra::Isometry3<f64> {
+    let [r, p, y] = rotation_deg.map(f64::to_radians);
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(nalgebra::Vector3::from(translation_mm)),
+        nalgebra::UnitQuaternion::from_euler_angles(r, p, y),
+    )
+}
+
+/// The inverse of [`pose_from_mm_deg`].
+pub fn pose_to_mm_deg(pose: &nalgebra::Isometry3<f64>) -> ([f64; 3], [f64; 3]) {
+    let t = pose.translation.vector;
+    let (r, p, y) = pose.rotation.euler_angles();
+    ([t.x, t.y, t.z], [r, p, y].map(f64::to_degrees))
+}
+
 /// Returns `Err(NonFinite)` unless every value is finite.
 pub(crate) fn ensure_finite(what: &'static str, values: &[f64]) -> Result<()> {
     if values.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
         Err(GeometryError::NonFinite { what })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn file_poses_round_trip() {
+        let pose = super::pose_from_mm_deg([85.0, -35.0, 5.0], [0.3, -12.0, 170.0]);
+        let (t, r) = super::pose_to_mm_deg(&pose);
+        let back = super::pose_from_mm_deg(t, r);
+        assert!((back.translation.vector - pose.translation.vector).norm() < 1e-12);
+        assert!(back.rotation.angle_to(&pose.rotation) < 1e-12);
+        assert!((r[1] + 12.0).abs() < 1e-9);
     }
 }
