@@ -334,6 +334,22 @@ pub struct SimConfig {
     pub truth_scale: f64,
     /// Sensor noise on (shot, read, range noise).
     pub noise: bool,
+    /// The camera is a single-chip colour sensor with an RGGB Bayer filter,
+    /// demosaiced in the camera (all such cameras are).
+    #[serde(default = "default_true")]
+    pub bayer: bool,
+    /// JPEG quality of the camera's MJPG stream (a USB 2 UVC camera sends
+    /// 1280×720 at 30–60 Hz only as MJPG); 0 = raw frames.
+    #[serde(default = "default_mjpg_quality")]
+    pub mjpg_quality: u8,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_mjpg_quality() -> u8 {
+    85
 }
 
 /// A whole station file.

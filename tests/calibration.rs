@@ -163,8 +163,11 @@ fn camera_calibration_on_the_simulated_station_recovers_the_hidden_lens() {
     let config = ylgs::station::StationConfig::default_sim().unwrap();
     let truth = ylgs::sim::params::TrueParameters::from_config(&config).camera;
     let nominal = config.camera.model();
-    let board = camera::Board::parse("9x6", 40.0).unwrap();
-    let views = camera::sim_views(&config, 14, &board).unwrap();
+    // The board and view count `make run` calibrates with (a 9×6 board's
+    // 14 views left the principal point 1 px off once the frames went
+    // through the Bayer filter and MJPG).
+    let board = camera::Board::parse("13x7", 40.0).unwrap();
+    let views = camera::sim_views(&config, 24, &board).unwrap();
     let cal = camera::calibrate_grays(views, &board).unwrap();
     let c = cal.camera;
     eprintln!(

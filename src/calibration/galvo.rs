@@ -219,7 +219,7 @@ fn solve(
     start: &GalvoModel,
     samples: &[GalvoSample],
 ) -> Result<GalvoModel, GalvoCalError> {
-    let p = super::lm::minimize(
+    let p = crate::geometry::lm::minimize(
         |p| residuals_at(camera, start, samples, p),
         &[0.0; N_PARAMS],
         &STEPS,

@@ -5,7 +5,6 @@
 pub mod camera;
 pub mod files;
 pub mod galvo;
-mod lm;
 pub mod measure;
 pub mod plate;
 pub mod range;

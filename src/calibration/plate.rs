@@ -363,7 +363,7 @@ fn refine(
     holes: &[(Point2<f64>, Point3<f64>)],
     points: &[Point3<f64>],
 ) -> Result<Isometry3<f64>, PlateCalError> {
-    let p = super::lm::minimize(
+    let p = crate::geometry::lm::minimize(
         |p| residuals_at(camera, &start, holes, points, p),
         &[0.0; 6],
         &[1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3],

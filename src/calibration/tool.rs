@@ -105,7 +105,10 @@ pub fn order_fiducials(pixels: &[Point2<f64>]) -> Vec<usize> {
     idx
 }
 
-/// Finds the four stickers in a fresh frame and ranges each: their 3D
+/// Frames over which each sticker centroid is averaged.
+const CENTROID_FRAMES: usize = 8;
+
+/// Finds the four stickers in fresh frames and ranges each: their 3D
 /// centres in the camera frame, in frame order, or `None` when fewer than
 /// four are seen or one cannot be ranged.
 pub fn measure_fiducials(
@@ -118,13 +121,39 @@ pub fn measure_fiducials(
         .single_shot(std::time::Duration::from_millis(500))?
         .timestamp;
     let frame = frame_after(station, t)?;
-    let mut markers = color::detect(&frame.image, &ColorParams::default())
-        .map_err(|e| ToolCalError::Failed(format!("colour detection: {e}")))?;
-    if markers.len() < 4 {
+    let detect = |frame: &crate::devices::Frame| -> Result<Vec<Point2<f64>>, ToolCalError> {
+        let mut markers = color::detect(&frame.image, &ColorParams::default())
+            .map_err(|e| ToolCalError::Failed(format!("colour detection: {e}")))?;
+        markers.truncate(4); // largest first
+        Ok(markers.iter().map(|m| Point2::new(m.x, m.y)).collect())
+    };
+    let first = detect(&frame)?;
+    if first.len() < 4 {
         return Ok(None);
     }
-    markers.truncate(4); // largest first
-    let pixels: Vec<Point2<f64>> = markers.iter().map(|m| Point2::new(m.x, m.y)).collect();
+    // Each centroid averaged over several frames of the still torch: one
+    // frame's sensor noise and MJPG blocks move it by ~0.2 px.
+    let mut sums: Vec<(Point2<f64>, f64)> = first.iter().map(|p| (*p, 1.0)).collect();
+    for _ in 1..CENTROID_FRAMES {
+        let frame = station
+            .camera
+            .next_frame(std::time::Duration::from_secs(2))?;
+        for q in detect(&frame)? {
+            if let Some(slot) = sums
+                .iter_mut()
+                .zip(&first)
+                .find(|(_, p)| (q - **p).norm() < 3.0)
+                .map(|(s, _)| s)
+            {
+                slot.0 += q.coords;
+                slot.1 += 1.0;
+            }
+        }
+    }
+    let pixels: Vec<Point2<f64>> = sums
+        .iter()
+        .map(|(sum, n)| Point2::from(sum.coords / *n))
+        .collect();
     let mut out = Vec::with_capacity(4);
     for i in order_fiducials(&pixels) {
         match ranger.point_at_pixel(station, &pixels[i], depth_guess_mm)? {

@@ -16,6 +16,7 @@ use super::ylgs::{FiducialFix, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::devices::{DeviceError, Frame};
+use crate::geometry::pose::{PixelObservation, PoseFit, RangeObservation, fit_pose};
 use crate::geometry::torch::fit_rigid;
 use crate::station::{Station, StationConfig};
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
@@ -118,6 +119,13 @@ pub struct Pipeline {
 /// Nominal measurement σ of the camera-only schemes, mm (filter weights).
 const SIGMA_COLOR_MM: f64 = 6.0;
 const SIGMA_ARUCO_MM: f64 = 4.0;
+/// Standard deviation of a sticker centroid, px: the noise of the rendered
+/// and compressed frames plus the lighting's pull on the colour threshold.
+const SIGMA_STICKER_PX: f64 = 0.15;
+/// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
+const MAX_RIGID_RMS_MM: f64 = 3.0;
+/// Largest whitened residual RMS of an accepted YLGS pose (≈ 1 expected).
+const MAX_WHITENED_RMS: f64 = 4.0;
 
 fn pnp(
     cal: &CalibrationSet,
@@ -388,36 +396,38 @@ impl Pipeline {
         })
     }
 
-    /// A finished cycle: the rigid fit of the fiducials (exact and paper
-    /// fusion), and the ArUco pose rescaled to the ranged depths.
+    /// A finished cycle. YLGS: the torch pose from the fiducial pixels and
+    /// the ranges along their beams together (`geometry::pose`), started
+    /// from the rigid fit of the exactly fused points; the paper's formula:
+    /// the rigid fit of its fused points (the paper's method). Fused: the
+    /// ArUco pose rescaled to the ranged depths.
     fn fold_cycle(&mut self, frame: &Frame, fixes: &[FiducialFix], aruco: Option<Isometry3<f64>>) {
         let model: Vec<Point3<f64>> = fixes.iter().map(|f| self.geom.fiducials[f.index]).collect();
-        let mut rigid = false;
-        for (scheme, pick) in [
-            (
-                Scheme::Ylgs,
-                (|f: &FiducialFix| f.exact) as fn(&FiducialFix) -> crate::geometry::Fused,
-            ),
-            (Scheme::YlgsPaperFormula, |f: &FiducialFix| f.paper),
-        ] {
+        let rigid_fit = |pick: fn(&FiducialFix) -> crate::geometry::Fused| {
             let measured: Vec<Point3<f64>> = fixes.iter().map(|f| pick(f).point_in_cam).collect();
-            let Ok(fit) = fit_rigid(&model, &measured) else {
-                continue;
-            };
             // A fiducial that ranged another surface breaks the rigid shape.
-            if fit.rms_mm > 3.0 {
-                continue;
-            }
-            rigid |= scheme == Scheme::Ylgs;
+            fit_rigid(&model, &measured)
+                .ok()
+                .filter(|fit| fit.rms_mm <= MAX_RIGID_RMS_MM)
+        };
+        let exact = rigid_fit(|f| f.exact);
+        if let Some(start) = &exact
+            && let Some(fit) = self.pose_from_pixels_and_ranges(fixes, &start.measured_from_model)
+        {
+            let (tip, cov) = fit.point_with_covariance(&self.geom.tip);
+            self.feed(Scheme::Ylgs, frame, tip, cov);
+        }
+        if let Some(fit) = rigid_fit(|f| f.paper) {
             let tip = fit.measured_from_model.transform_point(&self.geom.tip);
             let n = fixes.len() as f64;
             let mean_cov = fixes
                 .iter()
-                .fold(Matrix3::zeros(), |a, f| a + pick(f).covariance / n);
+                .fold(Matrix3::zeros(), |a, f| a + f.paper.covariance / n);
             // The tip lever (~130 mm over a ~100 mm base) roughly doubles it.
             let cov = mean_cov * 4.0 + Matrix3::identity() * fit.rms_mm.powi(2);
-            self.feed(scheme, frame, tip, cov);
+            self.feed(Scheme::YlgsPaperFormula, frame, tip, cov);
         }
+        let rigid = exact.is_some();
         // Fused: only ranges that form the torch's rigid shape, and that
         // agree on one depth scale for the ArUco pose.
         if let (Some(pose), true) = (aruco, rigid) {
@@ -440,5 +450,36 @@ impl Pipeline {
                 self.feed(Scheme::Fused, frame, tip, Matrix3::identity() * 4.0);
             }
         }
+    }
+
+    /// The maximum-likelihood torch pose from the cycle's fiducial pixels
+    /// and ranges; `None` when it does not fit them within their noise.
+    fn pose_from_pixels_and_ranges(
+        &self,
+        fixes: &[FiducialFix],
+        start: &Isometry3<f64>,
+    ) -> Option<PoseFit> {
+        let f = self.cal.camera.fx;
+        let pixels: Vec<PixelObservation> = fixes
+            .iter()
+            .filter_map(|fix| {
+                Some(PixelObservation {
+                    point_in_body: self.geom.fiducials[fix.index],
+                    normalized: self.cal.camera.undistort_normalized(&fix.pixel).ok()?,
+                    sigma: SIGMA_STICKER_PX / f,
+                })
+            })
+            .collect();
+        let ranges: Vec<RangeObservation> = fixes
+            .iter()
+            .map(|fix| RangeObservation {
+                beam_origin_in_cam: fix.beam.origin,
+                beam_dir_in_cam: fix.beam.direction,
+                range_mm: fix.outside_mm,
+                sigma_mm: fix.outside_sigma_mm,
+            })
+            .collect();
+        let fit = fit_pose(start, &pixels, &ranges, &self.geom.face).ok()?;
+        (fit.whitened_rms <= MAX_WHITENED_RMS).then_some(fit)
     }
 }

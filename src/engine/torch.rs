@@ -3,10 +3,11 @@
 //! the tip, and the ArUco tags' corners carried over from the face drawing
 //! in the station file. Uncalibrated, F is the face frame itself.
 
-use nalgebra::{Isometry3, Point2, Point3};
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
+use crate::geometry::pose::FaceInBody;
 use crate::geometry::torch::fit_rigid;
 use crate::station::TorchConfig;
 
@@ -25,6 +26,8 @@ pub struct TorchGeometry {
     pub fiducials: Vec<Point3<f64>>,
     pub tip: Point3<f64>,
     pub tags: Vec<TagGeometry>,
+    /// The fiducial face (stickers and tags lie on it), in F.
+    pub face: FaceInBody,
     pub dictionary: String,
     /// Whether fiducials and tip come from a tool calibration.
     pub calibrated: bool,
@@ -90,6 +93,10 @@ impl TorchGeometry {
             fiducials,
             tip: cal.tip_in_torch,
             tags,
+            face: FaceInBody {
+                point: f_from_face.transform_point(&Point3::origin()),
+                normal: f_from_face.rotation * Vector3::z_axis(),
+            },
             dictionary: config.aruco_dictionary.clone(),
             calibrated,
         })

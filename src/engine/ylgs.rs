@@ -13,7 +13,7 @@ use nalgebra::{Point2, Point3};
 use crate::calibration::set::CalibrationSet;
 use crate::devices::{DeviceError, Frame};
 use crate::geometry::fusion::{FusionNoise, fuse_exact, fuse_paper};
-use crate::geometry::{Fused, GalvoCodes, GalvoModel};
+use crate::geometry::{BeamRay, Fused, GalvoCodes, GalvoModel};
 use crate::station::Station;
 use crate::vision::classic::ClassicDetector;
 use crate::vision::spot::Roi;
@@ -70,6 +70,11 @@ pub struct FiducialFix {
     pub pixel: Point2<f64>,
     /// Corrected optical path, mm.
     pub range_mm: f64,
+    /// The beam as the calibrated galvo model has it, and the path outside
+    /// the head along it (mm) with its standard deviation.
+    pub beam: BeamRay,
+    pub outside_mm: f64,
+    pub outside_sigma_mm: f64,
     pub exact: Fused,
     pub paper: Fused,
     /// Frames from the first move to the settled spot.
@@ -332,6 +337,9 @@ impl YlgsLoop {
                 index: i,
                 pixel: t,
                 range_mm,
+                beam,
+                outside_mm: outside,
+                outside_sigma_mm: noise.range_sigma_mm,
                 exact,
                 paper,
                 lock_frames,

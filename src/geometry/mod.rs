@@ -9,8 +9,10 @@ pub mod camera;
 pub mod dynamics;
 pub mod fusion;
 pub mod galvo;
+pub mod lm;
 pub mod metrics;
 pub mod plane;
+pub mod pose;
 pub mod torch;
 
 pub use camera::CameraModel;

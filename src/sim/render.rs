@@ -3,7 +3,8 @@
 //! each frame inside its bounding box with adaptive supersampling at edges,
 //! additive light (laser spot, glints, arc and flashlight blooms, flare),
 //! haze, then the sensor: exposure, gain, shot and read noise, 12-bit
-//! saturation and an sRGB-like tone curve to 8-bit BGR.
+//! saturation and an sRGB-like tone curve to 8-bit BGR; optionally a Bayer
+//! colour filter array demosaiced by the camera and an MJPG link.
 
 use nalgebra::{Point2, Point3, Vector3};
 use rayon::prelude::*;
@@ -109,6 +110,19 @@ pub struct Renderer {
     sigma_lut: Vec<f32>,
     /// 65 536 standard-normal samples, indexed by 16-bit slices of a pixel hash.
     gauss: Vec<f32>,
+    sensor: SensorFormat,
+    /// The raw colour-filter-array frame (Bayer sensors only).
+    mosaic: Vec<u8>,
+}
+
+/// What the camera's sensor and link do to a frame after exposure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SensorFormat {
+    /// A colour-filter-array sensor (RGGB) demosaiced by the camera, as
+    /// every single-chip colour camera; off renders full RGB per pixel.
+    pub bayer: bool,
+    /// JPEG quality of the MJPG link (1–100); 0 delivers raw frames.
+    pub mjpg_quality: u8,
 }
 
 /// Linear radiance of a shaded hit seen along `dir`.
@@ -179,7 +193,12 @@ const EDGE_SUPERSAMPLING: usize = 8;
 
 impl Renderer {
     /// Prepares the lens rays and the static background.
-    pub fn new(camera: CameraModel, plate: &Plate, texture_seed: u64) -> Self {
+    pub fn new(
+        camera: CameraModel,
+        plate: &Plate,
+        texture_seed: u64,
+        sensor: SensorFormat,
+    ) -> Self {
         let (width, height) = (camera.width as usize, camera.height as usize);
         let rays: Vec<[f32; 3]> = (0..width * height)
             .into_par_iter()
@@ -267,6 +286,8 @@ impl Renderer {
             rays,
             background,
             tone,
+            sensor,
+            mosaic: Vec::new(),
         }
     }
 
@@ -469,10 +490,32 @@ impl Renderer {
         let gauss = &self.gauss;
         let sigma_lut = &self.sigma_lut;
         let scratch = &self.scratch;
-        out.data
-            .par_chunks_mut(width * 3)
+        let bayer = self.sensor.bayer;
+        // Linear radiance of channel `c` (0 R, 1 G, 2 B) → an 8-bit value,
+        // with shot and read noise drawn from the 16-bit slice `k` of `h`.
+        let expose = |l: f32, h: u64, k: usize| -> u8 {
+            let mut e = (l * scale).max(0.0);
+            if noise {
+                let n = gauss[((h >> (16 * k)) & 0xFFFF) as usize];
+                let bin = ((e * (1024.0 / FULL_WELL_E)) as usize).min(1023);
+                e += sigma_lut[bin] * n;
+            }
+            let dn = (e.clamp(0.0, FULL_WELL_E) * gain / FULL_WELL_E).min(1.0);
+            tone[((dn * 4095.0) as usize).min(4095)]
+        };
+        let mosaic = &mut self.mosaic;
+        mosaic.resize(if bayer { width * height } else { 0 }, 0);
+        let mut rows: Vec<(&mut [u8], &mut [u8])> = if bayer {
+            mosaic.chunks_mut(width).map(|m| (m, &mut [][..])).collect()
+        } else {
+            out.data
+                .chunks_mut(width * 3)
+                .map(|r| (&mut [][..], r))
+                .collect()
+        };
+        rows.par_iter_mut()
             .enumerate()
-            .for_each(|(y, row)| {
+            .for_each(|(y, (mono, bgr))| {
                 let src = &scratch[y * width..(y + 1) * width];
                 // Haze row interpolation set-up.
                 let hz = haze.map(|h| {
@@ -492,20 +535,91 @@ impl Renderer {
                             + (t(r0 + 1, c0) * (1.0 - fx) + t(r0 + 1, c0 + 1) * fx) * fy;
                         l = l.map(|v| v * tr + h.airlight * (1.0 - tr));
                     }
-                    // One hash per pixel: three 16-bit indices into the normal table.
+                    // One hash per pixel: 16-bit indices into the normal table.
                     let h = if noise { mix64(row_key ^ x as u64) } else { 0 };
-                    // RGB radiance → BGR bytes.
-                    for (k, &c) in [2usize, 1, 0].iter().enumerate() {
-                        let mut e = (l[c] * scale).max(0.0);
-                        if noise {
-                            let n = gauss[((h >> (16 * k)) & 0xFFFF) as usize];
-                            let bin = ((e * (1024.0 / FULL_WELL_E)) as usize).min(1023);
-                            e += sigma_lut[bin] * n;
+                    if bayer {
+                        // RGGB colour filter array: one channel per photosite.
+                        mono[x] = expose(l[bayer_channel(x, y)], h, 0);
+                    } else {
+                        // RGB radiance → BGR bytes.
+                        for (k, &c) in [2usize, 1, 0].iter().enumerate() {
+                            bgr[x * 3 + k] = expose(l[c], h, k);
                         }
-                        let dn = (e.clamp(0.0, FULL_WELL_E) * gain / FULL_WELL_E).min(1.0);
-                        row[x * 3 + k] = tone[((dn * 4095.0) as usize).min(4095)];
                     }
                 }
             });
+        drop(rows);
+        if bayer && let Err(e) = demosaic(&self.mosaic, width, height, out) {
+            tracing::warn!("simulated camera: demosaicing failed ({e}); frame left black");
+        }
+        if self.sensor.mjpg_quality > 0 {
+            match mjpg_round_trip(out, self.sensor.mjpg_quality) {
+                Ok(decoded) => *out = decoded,
+                Err(e) => {
+                    tracing::warn!("simulated camera: MJPG coding failed ({e}); raw frame kept")
+                }
+            }
+        }
+    }
+}
+
+/// The colour filter over photosite (x, y) of the RGGB mosaic: 0 R, 1 G, 2 B.
+fn bayer_channel(x: usize, y: usize) -> usize {
+    match (y % 2, x % 2) {
+        (0, 0) => 0,
+        (1, 1) => 2,
+        _ => 1,
+    }
+}
+
+/// An RGGB mosaic → BGR by OpenCV's bilinear demosaicing, as a camera's ISP.
+fn demosaic(mosaic: &[u8], width: usize, height: usize, out: &mut Image) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let flat = opencv::core::Mat::from_slice(mosaic)?;
+    let raw = flat.reshape(1, height as i32)?;
+    let mut bgr = opencv::core::Mat::default();
+    // OpenCV names Bayer patterns by the second row's second and third
+    // pixels: RGGB starting at (0, 0) is its "BG".
+    opencv::imgproc::cvt_color_def(&raw, &mut bgr, opencv::imgproc::COLOR_BayerBG2BGR)?;
+    let bytes = bgr.data_bytes()?;
+    if bytes.len() != width * height * 3 {
+        return Err(opencv::Error::new(
+            opencv::core::StsBadSize,
+            format!(
+                "demosaiced {} bytes, expected {}",
+                bytes.len(),
+                width * height * 3
+            ),
+        ));
+    }
+    out.data.copy_from_slice(bytes);
+    Ok(())
+}
+
+/// What a UVC camera's MJPG stream does to a frame: JPEG at `quality` with
+/// 4:2:0 chroma, decoded by the host.
+fn mjpg_round_trip(img: &Image, quality: u8) -> opencv::Result<Image> {
+    crate::vision::composite::jpeg(img, i32::from(quality))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rggb_mosaic_demosaics_to_its_colour() {
+        let (w, h) = (16, 12);
+        let rgb = [200u8, 100, 30];
+        let mosaic: Vec<u8> = (0..w * h)
+            .map(|i| rgb[bayer_channel(i % w, i / w)])
+            .collect();
+        let mut out = Image::new(w as u32, h as u32);
+        demosaic(&mosaic, w, h, &mut out).unwrap();
+        let i = (6 * w + 7) * 3;
+        assert_eq!(
+            &out.data[i..i + 3],
+            &[30, 100, 200],
+            "BGR of a flat RGB patch"
+        );
     }
 }

@@ -11,7 +11,7 @@ use rand_pcg::Pcg64;
 use super::hash::{mix64, unit, value_noise};
 use super::markers::dict_6x6_250;
 use super::params::TrueParameters;
-use super::render::{Blob, FrameInputs, Haze, Renderer, SpotLook};
+use super::render::{Blob, FrameInputs, Haze, Renderer, SensorFormat, SpotLook};
 use super::scene::{Hit, Plate, SceneView, TorchModel};
 use super::trajectory::{TorchState, Trajectory};
 use crate::devices::{Frame, GalvoState, Image, RANGE_WINDOW_MM, RangeReading, RangeStatus};
@@ -96,7 +96,7 @@ impl SimWorld {
         ];
         let torch = TorchModel::standard(tags, truth.tip_in_torch);
         let seed = config.sim.seed;
-        let renderer = Renderer::new(truth.camera, &plate, seed);
+        let renderer = Renderer::new(truth.camera, &plate, seed, sensor_format(config));
         let glints = glints(&plate, seed);
         let galvo_disc = truth.galvo_dynamics.discretize(GALVO_STEP).ok();
         Ok(Self {
@@ -146,7 +146,12 @@ impl SimWorld {
         let pose = TrueParameters::from_config(&self.config).cam_from_plate;
         self.truth.cam_from_plate = pose;
         self.plate.cam_from_plate = pose;
-        self.renderer = Renderer::new(self.truth.camera, &self.plate, self.config.sim.seed);
+        self.renderer = Renderer::new(
+            self.truth.camera,
+            &self.plate,
+            self.config.sim.seed,
+            sensor_format(&self.config),
+        );
         self.glints = glints(&self.plate, self.config.sim.seed);
         Ok(())
     }
@@ -501,5 +506,13 @@ impl SimWorld {
             .pixel_to_ray(px)
             .ok()
             .map(|r| r.into_inner())
+    }
+}
+
+/// The simulated camera's sensor and link, from the station's `[sim]` table.
+fn sensor_format(config: &StationConfig) -> SensorFormat {
+    SensorFormat {
+        bayer: config.sim.bayer,
+        mjpg_quality: config.sim.mjpg_quality,
     }
 }

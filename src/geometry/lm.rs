@@ -1,5 +1,5 @@
-//! Nonlinear least squares for the calibrations: a residual function of a
-//! parameter vector, handed to the `levenberg-marquardt` crate with a
+//! Nonlinear least squares for the calibrations and the pose fit: a
+//! residual function of a parameter vector, handed to the `levenberg-marquardt` crate with a
 //! central-difference Jacobian (one step size per parameter).
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -31,19 +31,29 @@ impl<F: Fn(&[f64]) -> Option<DVector<f64>>> LeastSquaresProblem<f64, Dyn, Dyn> f
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let mut p = self.params.clone();
-        let mut columns = Vec::with_capacity(self.steps.len());
-        for (k, h) in self.steps.iter().enumerate() {
-            let x = p[k];
-            p[k] = x + h;
-            let plus = (self.residuals)(p.as_slice())?;
-            p[k] = x - h;
-            let minus = (self.residuals)(p.as_slice())?;
-            p[k] = x;
-            columns.push((plus - minus) / (2.0 * h));
-        }
-        Some(DMatrix::from_columns(&columns))
+        jacobian(&self.residuals, self.params.as_slice(), self.steps)
     }
+}
+
+/// The residuals' Jacobian at `params` by central differences, one step
+/// per parameter; `None` where the residuals are not defined.
+pub fn jacobian(
+    residuals: impl Fn(&[f64]) -> Option<DVector<f64>>,
+    params: &[f64],
+    steps: &[f64],
+) -> Option<DMatrix<f64>> {
+    let mut p = params.to_vec();
+    let mut columns = Vec::with_capacity(steps.len());
+    for (k, h) in steps.iter().enumerate() {
+        let x = p[k];
+        p[k] = x + h;
+        let plus = residuals(&p)?;
+        p[k] = x - h;
+        let minus = residuals(&p)?;
+        p[k] = x;
+        columns.push((plus - minus) / (2.0 * h));
+    }
+    Some(DMatrix::from_columns(&columns))
 }
 
 /// Minimizes the squared residuals from `start`; `steps` (one per
