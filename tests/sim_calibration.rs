@@ -375,7 +375,11 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
     );
     assert!(ylgs < aruco, "YLGS {ylgs} vs ArUco {aruco}");
     // The camera's pixels and the laser's ranges together beat the camera alone.
-    assert!(ylgs < avg("color"), "YLGS {ylgs} vs colour {}", avg("color"));
+    assert!(
+        ylgs < avg("color"),
+        "YLGS {ylgs} vs colour {}",
+        avg("color")
+    );
     for g in v["schemes"]["ylgs"]["groups"].as_array().unwrap() {
         assert_eq!(g["failures"], 0, "{g}");
     }

@@ -1,7 +1,7 @@
 //! UI tests with egui_kittest: what the window shows.
 
 use egui_kittest::Harness;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT, Queryable};
 use ylgs::ui::{StationInfo, YlgsApp};
 
 fn info() -> StationInfo {
@@ -17,6 +17,7 @@ fn info() -> StationInfo {
 #[test]
 fn window_shows_title_and_probed_facts() {
     let mut app = YlgsApp::new(info());
+    app.settings.tab = ylgs::ui::Tab::Devices;
     let mut harness = Harness::new_ui(|ui| app.show(ui));
     harness.run();
     harness.get_by_label("YLGS");
@@ -27,6 +28,7 @@ fn window_shows_title_and_probed_facts() {
 #[test]
 fn without_a_station_the_window_says_so() {
     let mut app = YlgsApp::new(info());
+    app.settings.tab = ylgs::ui::Tab::Devices;
     let mut harness = Harness::new_ui(|ui| app.show(ui));
     harness.run();
     harness.get_by_label("Station: none configured");
@@ -54,6 +56,7 @@ fn live_station_shows_its_devices() {
     let engine = sim_engine();
     wait_for_snapshot(&engine);
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Devices;
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1400.0, 860.0))
         .build_ui(|ui| app.show(ui));
@@ -109,4 +112,219 @@ fn clicking_the_live_view_steers_the_galvo() {
         "the galvo never aimed at the clicked pixel ({expected:?}); last {:?}",
         engine.latest().unwrap().galvo.unwrap().commanded
     );
+}
+
+fn harness_for(app: &mut YlgsApp) -> Harness<'_> {
+    Harness::builder()
+        .with_size(egui::vec2(1500.0, 900.0))
+        .build_ui(|ui| app.show(ui))
+}
+
+#[test]
+fn switching_the_scheme_reaches_the_engine() {
+    let engine = sim_engine();
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    {
+        let mut harness = harness_for(&mut app);
+        harness.run();
+        harness.get_by_label("ArUco").click();
+        harness.run();
+    }
+    let engine = app.into_engine().unwrap();
+    for _ in 0..300 {
+        if engine.latest().unwrap().scheme == ylgs::engine::pipeline::Scheme::Aruco {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("the engine never switched to ArUco");
+}
+
+#[test]
+fn importing_a_layout_with_errors_lists_the_line() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad-layout.csv");
+    std::fs::write(&bad, "id,x_mm,y_mm\n1,0,0\n2,abc,5\n").unwrap();
+    let mut app = YlgsApp::new(info());
+    app.settings.tab = ylgs::ui::Tab::Layout;
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness.get_by_label("Layout CSV").focus();
+    harness.run();
+    harness
+        .get_by_label("Layout CSV")
+        .type_text(bad.to_str().unwrap());
+    harness.run();
+    harness.get_by_label("Import").click();
+    harness.run();
+    harness.get_by_label_contains("line 3");
+    harness.get_by_label_contains("not imported");
+}
+
+#[test]
+fn a_good_layout_import_is_listed_in_the_recent_files() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-good-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("good-layout.csv");
+    std::fs::write(&good, "id,x_mm,y_mm\n1,0,0\n2,40,5\n3,80,0\n").unwrap();
+    let mut app = YlgsApp::new(info());
+    app.settings.tab = ylgs::ui::Tab::Layout;
+    {
+        let mut harness = harness_for(&mut app);
+        harness.run();
+        harness.get_by_label("Layout CSV").focus();
+        harness.run();
+        harness
+            .get_by_label("Layout CSV")
+            .type_text(good.to_str().unwrap());
+        harness.run();
+        harness.get_by_label("Import").click();
+        harness.run();
+        harness.get_by_label_contains("3 holes imported");
+    }
+    assert_eq!(
+        app.settings.recent_layouts,
+        vec![good.display().to_string()]
+    );
+}
+
+#[test]
+fn overlay_toggles_are_kept_in_the_settings() {
+    let mut app = YlgsApp::new(info());
+    {
+        let mut harness = harness_for(&mut app);
+        harness.run();
+        harness.get_by_label("Overlays").click();
+        harness.run();
+        harness.get_by_label("Tip crosshair").click();
+        harness.run();
+    }
+    assert!(!app.settings.overlays.tip);
+    assert!(
+        app.settings.overlays.spot,
+        "only the clicked overlay changed"
+    );
+    // The settings survive a round trip through eframe's storage format.
+    let text = serde_json::to_string(&app.settings).unwrap();
+    let back: ylgs::ui::Settings = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, app.settings);
+    let old: ylgs::ui::Settings = serde_json::from_str("{}").unwrap();
+    assert!(old.overlays.tip, "missing fields take their defaults");
+}
+
+#[test]
+fn the_error_plot_shows_a_loaded_evaluation_beside_the_paper() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let eval = dir.join("eval.json");
+    std::fs::write(
+        &eval,
+        r#"{"schemes": {"ylgs": {"groups": [{"distance_m": 0.9, "rmse_mm": 0.5, "mae_mm": 0.4, "max_mm": 1.0, "n": 9}], "avg_rmse_mm": 0.5, "avg_mae_mm": 0.4}}}"#,
+    )
+    .unwrap();
+    let mut app = YlgsApp::new(info());
+    app.settings.tab = ylgs::ui::Tab::ErrorPlot;
+    app.settings.eval_json = eval.display().to_string();
+    let settings = app.settings.clone();
+    let mut app = app.with_settings(settings);
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness.get_by_label_contains("1 evaluated scheme(s); dashed: the paper's Tables 3–5");
+}
+
+/// Calibrates the simulated station into a fresh folder (the CLI chain).
+fn calibrated_dir() -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-calib-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for step in [
+        &[
+            "camera",
+            "--sim",
+            "--views",
+            "24",
+            "--board",
+            "13x7",
+            "--square-mm",
+            "40",
+        ][..],
+        &["range"],
+        &["galvo"],
+        &["plate"],
+        &["tool"],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ylgs"))
+            .arg("calibrate")
+            .args(step)
+            .arg("--calib-dir")
+            .arg(&dir)
+            .arg("--save")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    dir
+}
+
+#[test]
+fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
+    let dir = calibrated_dir();
+    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let cal = ylgs::calibration::set::CalibrationSet::load(&dir, &config);
+    let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
+    let layout = Some(config.plate.layout.build());
+    let opened = ylgs::station::open(config).unwrap();
+    let engine = ylgs::engine::start_with(
+        opened.station,
+        ylgs::engine::EngineSetup {
+            pipeline,
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            layout,
+            journal: None,
+        },
+        Box::new(|| {}),
+    )
+    .unwrap();
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    let mut harness = harness_for(&mut app);
+    let started = std::time::Instant::now();
+    loop {
+        harness.run();
+        if harness
+            .query_by_label_contains("weld recorded: hole")
+            .is_some()
+        {
+            break;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(120),
+            "no weld recorded in two minutes"
+        );
+        // The event log page lists each weld.
+        harness.get_by_label("Events").click();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let node = harness.get_by_label_contains("weld recorded: hole");
+    let line = node
+        .accesskit_node()
+        .label()
+        .or_else(|| node.value())
+        .unwrap_or_default();
+    let hole = line
+        .split("hole ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap()
+        .to_owned();
+    harness.get_by_label("Hole map").click();
+    harness.run();
+    // The big "last welded" index and the progress count.
+    harness.get_by_label(&hole);
+    harness.get_by_label_contains("/ 95");
 }

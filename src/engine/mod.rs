@@ -64,6 +64,89 @@ pub struct Snapshot {
     pub last_welded: Option<String>,
     pub welded: usize,
     pub total_holes: usize,
+    /// The layout and each hole's state, for the hole map.
+    pub holes: Option<HoleMapState>,
+    /// The tip in force seen in the image, and its 1σ pixel covariance.
+    pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
+}
+
+/// The hole map's data: the layout and the welded flags are shared and
+/// replaced only when they change (a weld, a new layout).
+#[derive(Debug, Clone)]
+pub struct HoleMapState {
+    pub layout: Arc<Layout>,
+    /// By hole index.
+    pub welded: Arc<Vec<bool>>,
+    pub welded_count: usize,
+    /// The hole under the tip now.
+    pub candidate: Option<usize>,
+    /// The first hole of the welding sequence not yet welded.
+    pub next: Option<usize>,
+    pub last_welded: Option<usize>,
+}
+
+/// The layout in force and what has been welded on it.
+struct HoleBook {
+    layout: Arc<Layout>,
+    index: HoleIndex,
+    welded: Arc<Vec<bool>>,
+    next: Option<usize>,
+    last: Option<usize>,
+}
+
+impl HoleBook {
+    /// A layout with the journal's welds marked on it.
+    fn new(layout: Layout, journal: Option<&Journal>) -> Self {
+        let index = HoleIndex::new(&layout);
+        let by_id: std::collections::HashMap<&str, usize> = layout
+            .holes
+            .iter()
+            .enumerate()
+            .map(|(i, h)| (h.id.as_str(), i))
+            .collect();
+        let mut welded = vec![false; layout.holes.len()];
+        let mut last = None;
+        for r in journal.map(|j| j.records()).unwrap_or_default() {
+            if let Some(&i) = by_id.get(r.hole_id.as_str()) {
+                welded[i] = true;
+                last = Some(i);
+            }
+        }
+        let mut book = Self {
+            layout: Arc::new(layout),
+            index,
+            welded: Arc::new(welded),
+            next: None,
+            last,
+        };
+        book.next = book.find_next();
+        book
+    }
+
+    fn find_next(&self) -> Option<usize> {
+        (0..self.layout.holes.len())
+            .filter(|&i| !self.welded[i])
+            .min_by_key(|&i| self.layout.holes[i].sequence)
+    }
+
+    fn mark_welded(&mut self, i: usize) {
+        if let Some(w) = Arc::make_mut(&mut self.welded).get_mut(i) {
+            *w = true;
+        }
+        self.last = Some(i);
+        self.next = self.find_next();
+    }
+
+    fn state(&self, candidate: Option<usize>) -> HoleMapState {
+        HoleMapState {
+            layout: self.layout.clone(),
+            welded: self.welded.clone(),
+            welded_count: self.welded.iter().filter(|w| **w).count(),
+            candidate,
+            next: self.next,
+            last_welded: self.last,
+        }
+    }
 }
 
 /// What happened, in order.
@@ -108,6 +191,8 @@ pub enum Command {
     },
     AimCodes(GalvoCodes),
     SelectScheme(Scheme),
+    /// Work on this layout from now on (already checked by its reader).
+    LoadLayout(Layout),
     Stop,
 }
 
@@ -204,7 +289,7 @@ struct Engine {
     station: Station,
     pipeline: Pipeline,
     scheme: Scheme,
-    layout: Option<(Layout, HoleIndex)>,
+    holes: Option<HoleBook>,
     journal: Option<Journal>,
     events: Sender<Event>,
     /// Recent estimates of the active scheme, for weld attribution.
@@ -227,10 +312,9 @@ impl Engine {
             station,
             pipeline,
             scheme: setup.scheme,
-            layout: setup.layout.map(|l| {
-                let i = HoleIndex::new(&l);
-                (l, i)
-            }),
+            holes: setup
+                .layout
+                .map(|l| HoleBook::new(l, setup.journal.as_ref())),
             journal: setup.journal,
             events,
             history: VecDeque::new(),
@@ -262,9 +346,11 @@ impl Engine {
         }
     }
 
-    /// The hole under a tip (plate calibration, layout), with its distance.
-    fn hole_at(&self, tip: &Point3<f64>) -> Result<(String, f64), String> {
-        let (layout, index) = self.layout.as_ref().ok_or("no layout loaded")?;
+    /// The hole under a tip (plate calibration, layout): its index and id,
+    /// and the distance to its centre.
+    fn hole_at(&self, tip: &Point3<f64>) -> Result<(usize, String, f64), String> {
+        let book = self.holes.as_ref().ok_or("no layout loaded")?;
+        let (layout, index) = (&book.layout, &book.index);
         let p = self
             .pipeline
             .cal
@@ -272,7 +358,7 @@ impl Engine {
             .inverse_transform_point(tip);
         let m = match_hole(layout, index, p.x, p.y, MatchParams::default());
         match m.hole() {
-            Some(i) => Ok((layout.holes[i].id.clone(), m.distance_mm)),
+            Some(i) => Ok((i, layout.holes[i].id.clone(), m.distance_mm)),
             None => Err(format!(
                 "tip {:.1} mm from the nearest hole ({:?})",
                 m.distance_mm, m.outcome
@@ -303,7 +389,7 @@ impl Engine {
             return;
         };
         match self.hole_at(&est.tip_in_cam) {
-            Ok((hole, distance_mm)) => {
+            Ok((hole_index, hole, distance_mm)) => {
                 let sigma = est.covariance.trace().max(0.0).sqrt();
                 if let Some(j) = self.journal.as_mut() {
                     let record = WeldRecord {
@@ -327,6 +413,9 @@ impl Engine {
                 }
                 self.welded += 1;
                 self.last_welded = Some(hole.clone());
+                if let Some(book) = self.holes.as_mut() {
+                    book.mark_welded(hole_index);
+                }
                 self.emit(Event::WeldRecorded {
                     at_s: at.as_secs_f64(),
                     hole,
@@ -347,6 +436,9 @@ impl Engine {
         loop {
             match commands.try_recv() {
                 Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
+                Ok(Command::LoadLayout(layout)) => {
+                    self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
+                }
                 Ok(Command::SelectScheme(s)) => {
                     self.scheme = s;
                     self.pipeline.run_loop = s.uses_laser();
@@ -482,7 +574,14 @@ impl Engine {
                 arc_on = o.arc_on;
                 timings = o.timings;
             }
-            let candidate_hole = tip.and_then(|t| self.hole_at(&t.tip_in_cam).ok().map(|h| h.0));
+            let candidate = tip.and_then(|t| self.hole_at(&t.tip_in_cam).ok());
+            let candidate_hole = candidate.as_ref().map(|h| h.1.clone());
+            let cam = &self.pipeline.cal.camera;
+            let tip_pixel = tip.and_then(|t| {
+                let px = cam.project(&t.tip_in_cam).ok()?;
+                let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
+                Some((px, cov))
+            });
             let now = Instant::now();
             times.push_back(now);
             while times
@@ -514,7 +613,12 @@ impl Engine {
                 candidate_hole,
                 last_welded: self.last_welded.clone(),
                 welded: self.welded,
-                total_holes: self.layout.as_ref().map_or(0, |l| l.0.holes.len()),
+                total_holes: self.holes.as_ref().map_or(0, |b| b.layout.holes.len()),
+                holes: self
+                    .holes
+                    .as_ref()
+                    .map(|b| b.state(candidate.as_ref().map(|h| h.0))),
+                tip_pixel,
             })));
             repaint();
         }

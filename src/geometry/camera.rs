@@ -1,7 +1,7 @@
 //! Pinhole camera with Brown–Conrady distortion (k1 k2 p1 p2 k3), exactly as
 //! OpenCV defines it: projection, point undistortion and pixel → ray.
 
-use nalgebra::{Matrix2, Matrix3, Point2, Point3, Unit, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Point2, Point3, Unit, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{GeometryError, Result, ensure_finite};
@@ -116,6 +116,26 @@ impl CameraModel {
         Ok(self.pixel_of(self.distort_normalized(n)))
     }
 
+    /// The image of a 3D uncertainty: the pixel covariance of a point with
+    /// covariance `cov_in_cam` (mm²), to first order.
+    pub fn project_covariance(
+        &self,
+        point_in_cam: &Point3<f64>,
+        cov_in_cam: &Matrix3<f64>,
+    ) -> Result<Matrix2<f64>> {
+        let h = 1e-3 * point_in_cam.z.abs().max(1.0);
+        let mut j = Matrix2x3::zeros();
+        for k in 0..3 {
+            let mut plus = *point_in_cam;
+            let mut minus = *point_in_cam;
+            plus[k] += h;
+            minus[k] -= h;
+            let d = (self.project(&plus)? - self.project(&minus)?) / (2.0 * h);
+            j.set_column(k, &d);
+        }
+        Ok(j * cov_in_cam * j.transpose())
+    }
+
     /// Projects without distortion (the ideal pinhole pixel).
     pub fn project_ideal(&self, point_in_cam: &Point3<f64>) -> Result<Point2<f64>> {
         ensure_finite("point to project", point_in_cam.coords.as_slice())?;
@@ -193,6 +213,19 @@ impl CameraModel {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn a_lateral_millimetre_at_depth_z_is_f_over_z_pixels() {
+        let cam = CameraModel::pinhole(1600.0, 1600.0, 640.0, 360.0, 1280, 720);
+        let cov = Matrix3::from_diagonal(&Vector3::new(1.0, 4.0, 100.0));
+        let c = cam
+            .project_covariance(&Point3::new(0.0, 0.0, 1000.0), &cov)
+            .unwrap();
+        // On the axis depth does not move the pixel; x: 1.6 px per mm.
+        assert_relative_eq!(c[(0, 0)], 1.6f64.powi(2), epsilon = 1e-6);
+        assert_relative_eq!(c[(1, 1)], 4.0 * 1.6f64.powi(2), epsilon = 1e-6);
+        assert_relative_eq!(c[(0, 1)], 0.0, epsilon = 1e-9);
+    }
     use proptest::prelude::*;
 
     fn distorted() -> CameraModel {

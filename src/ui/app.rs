@@ -1,9 +1,70 @@
-//! The top-level eframe application and the native window.
+//! The top-level eframe application and the native window: the operator
+//! view (live picture with overlays, hole map, status bar, scheme selector)
+//! and the engineer's panels (events, error plot, layout import), with the
+//! settings kept by eframe's storage.
 
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::error_plot::ErrorPlot;
+use super::event_log::EventLog;
+use super::hole_map::HoleMapView;
+use super::layout_import::LayoutImport;
 use super::live_view::LiveView;
+use super::overlays::Overlays;
 use super::status::StationInfo;
 use crate::engine::{self, Command, EngineHandle};
 use crate::station::{self, StationConfig};
+
+/// The side panel's pages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Tab {
+    #[default]
+    HoleMap,
+    Events,
+    ErrorPlot,
+    Layout,
+    Devices,
+}
+
+impl Tab {
+    const ALL: [(Tab, &'static str); 5] = [
+        (Tab::HoleMap, "Hole map"),
+        (Tab::Events, "Events"),
+        (Tab::ErrorPlot, "Error plot"),
+        (Tab::Layout, "Layout"),
+        (Tab::Devices, "Devices"),
+    ];
+}
+
+/// What the app remembers between runs (eframe storage).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Settings {
+    pub overlays: Overlays,
+    pub tab: Tab,
+    pub dark: bool,
+    pub recent_layouts: Vec<String>,
+    /// The last evaluation result shown in the error plot.
+    pub eval_json: String,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            overlays: Overlays::default(),
+            tab: Tab::HoleMap,
+            dark: true,
+            recent_layouts: Vec::new(),
+            eval_json: "docs/eval.json".into(),
+        }
+    }
+}
+
+/// UI frames whose time the frame timer keeps.
+const TIMER_FRAMES: usize = 240;
 
 /// The operator application. It renders the engine's latest snapshot and
 /// sends commands; it owns no device or engine state.
@@ -14,6 +75,13 @@ pub struct YlgsApp {
     problem: Option<String>,
     live: LiveView,
     aim_depth_mm: f64,
+    pub settings: Settings,
+    hole_map: HoleMapView,
+    events: EventLog,
+    plot: ErrorPlot,
+    import: LayoutImport,
+    /// Recent UI frame times, ms (the app's own frame timer).
+    frame_ms: VecDeque<f64>,
 }
 
 impl YlgsApp {
@@ -25,6 +93,12 @@ impl YlgsApp {
             problem: None,
             live: LiveView::default(),
             aim_depth_mm: 1200.0,
+            settings: Settings::default(),
+            hole_map: HoleMapView::default(),
+            events: EventLog::default(),
+            plot: ErrorPlot::default(),
+            import: LayoutImport::default(),
+            frame_ms: VecDeque::new(),
         }
     }
 
@@ -45,38 +119,100 @@ impl YlgsApp {
         }
     }
 
+    /// Starts from saved settings.
+    pub fn with_settings(mut self, settings: Settings) -> Self {
+        self.plot.path.clone_from(&settings.eval_json);
+        if std::path::Path::new(&self.plot.path).is_file() {
+            self.plot.load();
+        }
+        self.settings = settings;
+        self
+    }
+
     /// Gives back the engine (tests, shutdown).
     pub fn into_engine(self) -> Option<EngineHandle> {
         self.engine
     }
 
+    /// Median and slowest UI frame time over the recent frames, ms.
+    pub fn frame_time_ms(&self) -> Option<(f64, f64)> {
+        let mut v: Vec<f64> = self.frame_ms.iter().copied().collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        Some((v[v.len() / 2], v[v.len() - 1]))
+    }
+
+    fn send(&self, c: Command) {
+        if let Some(e) = &self.engine {
+            e.send(c);
+        }
+    }
+
     /// Draws the whole window into `ui`.
     pub fn show(&mut self, ui: &mut egui::Ui) {
+        let started = Instant::now();
+        if let Some(e) = &self.engine {
+            self.events.drain(e.events());
+        }
+        let snap = self.engine.as_ref().and_then(EngineHandle::latest);
         egui::Panel::top("title_bar").show(ui, |ui| {
             ui.horizontal(|ui| {
                 ui.heading("YLGS");
                 ui.label("torch-tip localization station");
+                ui.separator();
+                if let Some(s) = &snap
+                    && let Some(pick) = super::scheme_selector::show(ui, s.scheme)
+                {
+                    self.send(Command::SelectScheme(pick));
+                }
+                ui.separator();
+                ui.menu_button("Overlays", |ui| self.settings.overlays.menu(ui));
+                if ui
+                    .selectable_label(self.settings.dark, "Dark")
+                    .on_hover_text("dark or light theme")
+                    .clicked()
+                {
+                    self.settings.dark = !self.settings.dark;
+                }
+                if let Some((median, worst)) = self.frame_time_ms() {
+                    ui.label(format!("UI {median:.1} ms (worst {worst:.1})"));
+                }
             });
         });
-        let snap = self.engine.as_ref().and_then(EngineHandle::latest);
+        ui.ctx().set_theme(if self.settings.dark {
+            egui::Theme::Dark
+        } else {
+            egui::Theme::Light
+        });
+        if let Some(s) = &snap {
+            let calibration: Vec<String> = self.info.calibration.iter().map(|p| p.line()).collect();
+            egui::Panel::bottom("status_bar").show(ui, |ui| {
+                super::status_bar::show(ui, s, &calibration);
+            });
+            if let Some(t) = &s.tip {
+                self.plot.record(
+                    s.frame.timestamp.as_secs_f64(),
+                    t.covariance.trace().max(0.0).sqrt(),
+                );
+            }
+        }
         egui::Panel::right("side")
-            .default_size(340.0)
+            .default_size(480.0)
             .show(ui, |ui| {
-                if let Some(s) = &snap {
-                    super::device_panel::show(ui, s);
-                    ui.separator();
-                }
-                ui.heading("Build");
-                for line in self.info.lines() {
-                    ui.label(line);
-                }
+                ui.horizontal(|ui| {
+                    for (tab, name) in Tab::ALL {
+                        ui.selectable_value(&mut self.settings.tab, tab, name);
+                    }
+                });
+                ui.separator();
+                self.side_page(ui, snap.as_deref());
             });
         egui::CentralPanel::default().show(ui, |ui| match (&snap, &self.problem) {
             (Some(s), _) => {
-                if let Some(px) = self.live.show(ui, s)
-                    && let Some(e) = &self.engine
-                {
-                    e.send(Command::AimAtPixel {
+                if let Some(px) = self.live.show(ui, s, &self.settings.overlays) {
+                    self.send(Command::AimAtPixel {
                         pixel: px,
                         depth_mm: self.aim_depth_mm,
                     });
@@ -95,12 +231,59 @@ impl YlgsApp {
                 ui.label("No station is running: there is no camera picture to show.");
             }
         });
+        self.frame_ms
+            .push_back(started.elapsed().as_secs_f64() * 1000.0);
+        while self.frame_ms.len() > TIMER_FRAMES {
+            self.frame_ms.pop_front();
+        }
+    }
+
+    fn side_page(&mut self, ui: &mut egui::Ui, snap: Option<&engine::Snapshot>) {
+        match self.settings.tab {
+            Tab::HoleMap => match snap.and_then(|s| s.holes.as_ref()) {
+                Some(h) => {
+                    self.hole_map.show(ui, h);
+                }
+                None => {
+                    ui.label("No layout loaded: import one on the Layout page.");
+                }
+            },
+            Tab::Events => self.events.show(ui),
+            Tab::ErrorPlot => {
+                self.plot.show(ui);
+                self.settings.eval_json.clone_from(&self.plot.path);
+            }
+            Tab::Layout => {
+                if let Some(layout) = self.import.show(ui, &mut self.settings.recent_layouts) {
+                    self.events.push(format!(
+                        "layout {} loaded ({} holes)",
+                        layout.name,
+                        layout.holes.len()
+                    ));
+                    self.send(Command::LoadLayout(layout));
+                }
+            }
+            Tab::Devices => {
+                if let Some(s) = snap {
+                    super::device_panel::show(ui, s);
+                    ui.separator();
+                }
+                ui.heading("Build");
+                for line in self.info.lines() {
+                    ui.label(line);
+                }
+            }
+        }
     }
 }
 
 impl eframe::App for YlgsApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.show(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
     }
 }
 
@@ -110,7 +293,8 @@ pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Resul
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("YLGS")
-            .with_inner_size([1400.0, 860.0]),
+            .with_inner_size([1500.0, 900.0])
+            .with_drag_and_drop(true),
         renderer: eframe::Renderer::Wgpu,
         ..Default::default()
     };
@@ -121,6 +305,10 @@ pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Resul
         options,
         Box::new(move |cc| {
             let ctx = cc.egui_ctx.clone();
+            let settings: Settings = cc
+                .storage
+                .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+                .unwrap_or_default();
             let app = match station::open(config) {
                 Ok(opened) => {
                     match engine::start(opened.station, Box::new(move || ctx.request_repaint())) {
@@ -130,7 +318,7 @@ pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Resul
                 }
                 Err(e) => YlgsApp::with_problem(info, e),
             };
-            Ok(Box::new(app))
+            Ok(Box::new(app.with_settings(settings)))
         }),
     )
     .map_err(|e| anyhow::anyhow!("could not open the window: {e}"))

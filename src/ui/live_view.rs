@@ -1,9 +1,11 @@
-//! The live camera view: one texture reused every frame, scaled to fit;
-//! a click asks the engine to steer the beam there.
+//! The live camera view: one texture reused every frame (its pixels
+//! replaced in place, the RGB buffer reused), scaled to fit, with the
+//! overlays on top; a click asks the engine to steer the beam there.
 
 use egui::{ColorImage, TextureHandle, TextureOptions};
 use nalgebra::Point2;
 
+use super::overlays::Overlays;
 use crate::engine::Snapshot;
 
 /// Live view state: the texture and the frame it shows.
@@ -16,7 +18,12 @@ pub struct LiveView {
 
 impl LiveView {
     /// Draws the latest frame; returns the image pixel the user clicked.
-    pub fn show(&mut self, ui: &mut egui::Ui, snap: &Snapshot) -> Option<Point2<f64>> {
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        snap: &Snapshot,
+        overlays: &Overlays,
+    ) -> Option<Point2<f64>> {
         let img = &snap.frame.image;
         if self.shown_seq != Some(snap.frame.seq) {
             self.rgb.clear();
@@ -50,6 +57,7 @@ impl LiveView {
                 .fit_to_exact_size(size)
                 .sense(egui::Sense::click()),
         );
+        overlays.paint(ui.painter(), response.rect, snap);
         if response.clicked()
             && let Some(pos) = response.interact_pointer_pos()
         {

@@ -2,8 +2,15 @@
 
 mod app;
 mod device_panel;
+pub mod error_plot;
+mod event_log;
+pub mod hole_map;
+pub mod layout_import;
 mod live_view;
+pub mod overlays;
+mod scheme_selector;
 mod status;
+mod status_bar;
 
-pub use app::{YlgsApp, run_native};
+pub use app::{Settings, Tab, YlgsApp, run_native};
 pub use status::StationInfo;

@@ -1,0 +1,64 @@
+//! The event log: the engine's events as they arrive, newest first.
+
+use std::collections::VecDeque;
+
+use crossbeam_channel::Receiver;
+
+use crate::engine::Event;
+
+/// Lines kept.
+const KEEP: usize = 500;
+
+/// The log's lines.
+#[derive(Debug, Default)]
+pub struct EventLog {
+    lines: VecDeque<String>,
+}
+
+/// One line for an event.
+pub fn describe(e: &Event) -> String {
+    match e {
+        Event::ArcStart { at_s } => format!("{at_s:8.2} s  arc on"),
+        Event::ArcStop { at_s } => format!("{at_s:8.2} s  arc off"),
+        Event::WeldRecorded {
+            at_s,
+            hole,
+            sigma_mm,
+            scheme,
+            distance_mm,
+            ..
+        } => format!(
+            "{at_s:8.2} s  weld recorded: hole {hole} ({distance_mm:.1} mm from its centre, σ {sigma_mm:.1} mm, {scheme})"
+        ),
+        Event::WeldUnattributed { at_s, reason } => {
+            format!("{at_s:8.2} s  weld NOT attributed: {reason}")
+        }
+        Event::DeviceLost { device, message } => format!("device lost: {device}: {message}"),
+        Event::DeviceBack { device } => format!("device back: {device}"),
+    }
+}
+
+impl EventLog {
+    /// Takes every event waiting on the channel.
+    pub fn drain(&mut self, events: &Receiver<Event>) {
+        for e in events.try_iter() {
+            self.push(describe(&e));
+        }
+    }
+
+    pub fn push(&mut self, line: String) {
+        self.lines.push_front(line);
+        self.lines.truncate(KEEP);
+    }
+
+    pub fn show(&self, ui: &mut egui::Ui) {
+        if self.lines.is_empty() {
+            ui.label("No events yet.");
+        }
+        egui::ScrollArea::vertical().show(ui, |ui| {
+            for l in &self.lines {
+                ui.monospace(l);
+            }
+        });
+    }
+}

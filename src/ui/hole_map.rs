@@ -1,0 +1,163 @@
+//! The hole map: the tube-sheet layout to scale, each hole coloured by its
+//! state (welded, not yet, the candidate under the tip, next in sequence),
+//! the last welded hole's index large, progress; zoom (wheel), pan (drag),
+//! fit (double-click or the button). Holes outside the view are skipped and
+//! labels are drawn only when they are large enough to read, so a
+//! 10 000-hole sheet stays smooth.
+
+use egui::{Align2, Color32, FontId, Pos2, Sense, Stroke, Vec2};
+
+use crate::engine::HoleMapState;
+
+pub const WELDED: Color32 = Color32::from_rgb(60, 170, 90);
+pub const OPEN: Color32 = Color32::from_rgb(95, 100, 110);
+pub const CANDIDATE: Color32 = Color32::from_rgb(255, 200, 40);
+pub const NEXT: Color32 = Color32::from_rgb(80, 150, 255);
+pub const LAST: Color32 = Color32::from_rgb(255, 90, 60);
+
+/// The map's view: centre of the view in plate mm and pixels per mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoleMapView {
+    pub center_mm: Vec2,
+    pub px_per_mm: f32,
+    /// Fit the layout into the panel on the next frame.
+    pub fit: bool,
+}
+
+impl Default for HoleMapView {
+    fn default() -> Self {
+        Self {
+            center_mm: Vec2::ZERO,
+            px_per_mm: 1.0,
+            fit: true,
+        }
+    }
+}
+
+/// What the map drew, for tests and the frame timer.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HoleMapStats {
+    pub drawn: usize,
+    pub labels: usize,
+}
+
+impl HoleMapView {
+    /// Draws the map of `state` filling `ui`'s remaining space.
+    pub fn show(&mut self, ui: &mut egui::Ui, state: &HoleMapState) -> HoleMapStats {
+        ui.horizontal(|ui| {
+            ui.label(egui::RichText::new("Last welded").strong());
+            let last = state
+                .last_welded
+                .and_then(|i| state.layout.holes.get(i))
+                .map_or("—".to_owned(), |h| h.id.clone());
+            ui.label(egui::RichText::new(last).size(40.0).strong().color(LAST));
+            ui.separator();
+            ui.label(
+                egui::RichText::new(format!(
+                    "{} / {}",
+                    state.welded_count,
+                    state.layout.holes.len()
+                ))
+                .size(22.0),
+            )
+            .on_hover_text("holes welded / holes in the layout");
+            ui.separator();
+            if ui.button("Fit").clicked() {
+                self.fit = true;
+            }
+        });
+        ui.horizontal(|ui| {
+            for (c, name) in [
+                (WELDED, "welded"),
+                (OPEN, "not welded"),
+                (CANDIDATE, "under the tip"),
+                (NEXT, "next in sequence"),
+                (LAST, "last welded"),
+            ] {
+                let (r, _) = ui.allocate_exact_size(Vec2::splat(10.0), Sense::hover());
+                ui.painter().circle_filled(r.center(), 5.0, c);
+                ui.small(name);
+            }
+        });
+        let size = ui.available_size().max(Vec2::splat(50.0));
+        let (response, painter) = ui.allocate_painter(size, Sense::click_and_drag());
+        let rect = response.rect;
+        painter.rect_filled(rect, 4.0, Color32::from_gray(24));
+        let layout = &state.layout;
+        if self.fit || response.double_clicked() {
+            let r = layout.extent_radius_mm().max(10.0) as f32;
+            self.center_mm = Vec2::ZERO;
+            self.px_per_mm = 0.95 * rect.width().min(rect.height()) / (2.0 * r);
+            self.fit = false;
+        }
+        if response.dragged() {
+            self.center_mm -= response.drag_delta() / self.px_per_mm * Vec2::new(1.0, -1.0);
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.px_per_mm = (self.px_per_mm * (scroll / 200.0).exp()).clamp(0.01, 200.0);
+            }
+        }
+        // Plate x to the right, plate y up.
+        let to_screen = |x: f64, y: f64| -> Pos2 {
+            rect.center()
+                + Vec2::new(
+                    (x as f32 - self.center_mm.x) * self.px_per_mm,
+                    -(y as f32 - self.center_mm.y) * self.px_per_mm,
+                )
+        };
+        let mut stats = HoleMapStats::default();
+        let visible = rect.expand(20.0);
+        let painter = painter.with_clip_rect(rect);
+        for (i, h) in layout.holes.iter().enumerate() {
+            let p = to_screen(h.x_mm, h.y_mm);
+            if !visible.contains(p) {
+                continue;
+            }
+            let d = if h.diameter_mm > 0.0 {
+                h.diameter_mm
+            } else {
+                10.0
+            };
+            let r = (d as f32 / 2.0 * self.px_per_mm).max(1.5);
+            let welded = state.welded.get(i).copied().unwrap_or(false);
+            let fill = if state.last_welded == Some(i) {
+                LAST
+            } else if state.candidate == Some(i) {
+                CANDIDATE
+            } else if welded {
+                WELDED
+            } else if state.next == Some(i) {
+                NEXT
+            } else {
+                OPEN
+            };
+            painter.circle_filled(p, r, fill);
+            if state.candidate == Some(i) {
+                painter.circle_stroke(p, r + 3.0, Stroke::new(2.0, CANDIDATE));
+            }
+            stats.drawn += 1;
+            if r >= 9.0 {
+                painter.text(
+                    p,
+                    Align2::CENTER_CENTER,
+                    &h.id,
+                    FontId::proportional((r * 0.8).min(14.0)),
+                    Color32::BLACK,
+                );
+                stats.labels += 1;
+            }
+        }
+        if layout.holes.is_empty() {
+            painter.text(
+                rect.center(),
+                Align2::CENTER_CENTER,
+                "the layout has no holes",
+                FontId::proportional(14.0),
+                Color32::GRAY,
+            );
+        }
+        stats
+    }
+}

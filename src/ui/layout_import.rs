@@ -1,0 +1,123 @@
+//! Layout import: a CSV path typed, picked in a file dialog (rfd) or dropped
+//! on the window; the file is read and checked (`layout::csv_io`) and its
+//! problems listed by line; recent files are kept with the settings.
+
+use std::path::Path;
+
+use crate::layout::Layout;
+use crate::layout::csv_io::read_layout;
+
+/// Recent files kept.
+const RECENT: usize = 8;
+
+/// The import panel's state.
+#[derive(Debug, Default)]
+pub struct LayoutImport {
+    pub path: String,
+    /// One line per problem of the last import ("line 3, column 2: …").
+    pub problems: Vec<String>,
+    /// What the last import did.
+    pub message: Option<String>,
+}
+
+/// Reads and checks a layout file: the layout and its warnings, or every
+/// problem by line.
+pub fn import(path: &Path) -> Result<(Layout, Vec<String>), Vec<String>> {
+    let line = |l: usize, c: Option<usize>, m: &str| match (l, c) {
+        (0, _) => m.to_owned(),
+        (l, Some(c)) => format!("line {l}, column {c}: {m}"),
+        (l, None) => format!("line {l}: {m}"),
+    };
+    match read_layout(path) {
+        Ok((layout, warnings)) => Ok((
+            layout,
+            warnings
+                .iter()
+                .map(|w| line(w.line, w.column, &w.message))
+                .collect(),
+        )),
+        Err(e) => Err(e
+            .errors
+            .iter()
+            .map(|w| line(w.line, w.column, &w.message))
+            .collect()),
+    }
+}
+
+impl LayoutImport {
+    /// Imports `self.path`; returns the layout to hand to the engine.
+    pub fn run(&mut self, recent: &mut Vec<String>) -> Option<Layout> {
+        let path = self.path.trim().to_owned();
+        match import(Path::new(&path)) {
+            Ok((layout, warnings)) => {
+                self.message = Some(format!(
+                    "{path}: {} holes imported{}",
+                    layout.holes.len(),
+                    if warnings.is_empty() {
+                        String::new()
+                    } else {
+                        format!(", {} warning(s)", warnings.len())
+                    }
+                ));
+                self.problems = warnings;
+                recent.retain(|r| *r != path);
+                recent.insert(0, path);
+                recent.truncate(RECENT);
+                Some(layout)
+            }
+            Err(problems) => {
+                self.message = Some(format!("{path}: not imported"));
+                self.problems = problems;
+                None
+            }
+        }
+    }
+
+    /// The panel; returns a layout imported on this frame.
+    pub fn show(&mut self, ui: &mut egui::Ui, recent: &mut Vec<String>) -> Option<Layout> {
+        let mut go = false;
+        ui.horizontal(|ui| {
+            let name = ui.label("Layout CSV");
+            let edit = ui
+                .add(
+                    egui::TextEdit::singleline(&mut self.path)
+                        .hint_text("path to a layout CSV, or drop the file on the window"),
+                )
+                .labelled_by(name.id);
+            go |= edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
+            if ui.button("Browse…").clicked()
+                && let Some(p) = rfd::FileDialog::new()
+                    .add_filter("layout CSV", &["csv", "txt"])
+                    .pick_file()
+            {
+                self.path = p.display().to_string();
+                go = true;
+            }
+            go |= ui.button("Import").clicked();
+        });
+        // A file dropped anywhere on the window.
+        if let Some(p) = ui.input(|i| i.raw.dropped_files.first().map(|f| f.path().to_path_buf())) {
+            self.path = p.display().to_string();
+            go = true;
+        }
+        if !recent.is_empty() {
+            ui.horizontal_wrapped(|ui| {
+                ui.label("Recent:");
+                for r in recent.clone() {
+                    if ui.small_button(&r).clicked() {
+                        self.path = r;
+                        go = true;
+                    }
+                }
+            });
+        }
+        let imported = if go { self.run(recent) } else { None };
+        if let Some(m) = &self.message {
+            ui.label(m);
+        }
+        for p in &self.problems {
+            ui.colored_label(egui::Color32::LIGHT_RED, p);
+        }
+        imported
+    }
+}

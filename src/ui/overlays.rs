@@ -1,0 +1,152 @@
+//! Overlays on the live view, each toggleable: the laser spot and its
+//! search box, the loop's target pixel, the markers (stickers with their
+//! order, tags with ids and edges), the tip crosshair with its 2σ ellipse,
+//! and the galvo lock state.
+
+use egui::{Color32, Painter, Pos2, Rect, Stroke, Vec2};
+use serde::{Deserialize, Serialize};
+
+use crate::engine::Snapshot;
+
+/// Which overlays are drawn (saved with the settings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Overlays {
+    pub spot: bool,
+    pub target: bool,
+    pub markers: bool,
+    pub tip: bool,
+    pub lock: bool,
+}
+
+impl Default for Overlays {
+    fn default() -> Self {
+        Self {
+            spot: true,
+            target: true,
+            markers: true,
+            tip: true,
+            lock: true,
+        }
+    }
+}
+
+/// Search box half size around the spot (the loop's ROI), image px.
+const SPOT_BOX_PX: f32 = 40.0;
+
+impl Overlays {
+    /// The toggles, as checkboxes.
+    pub fn menu(&mut self, ui: &mut egui::Ui) {
+        ui.checkbox(&mut self.spot, "Laser spot");
+        ui.checkbox(&mut self.target, "Target pixel");
+        ui.checkbox(&mut self.markers, "Markers");
+        ui.checkbox(&mut self.tip, "Tip crosshair");
+        ui.checkbox(&mut self.lock, "Galvo lock");
+    }
+
+    /// Draws the overlays of `snap` over the picture shown in `rect`.
+    pub fn paint(&self, painter: &Painter, rect: Rect, snap: &Snapshot) {
+        let img = &snap.frame.image;
+        let sx = rect.width() / img.width.max(1) as f32;
+        let sy = rect.height() / img.height.max(1) as f32;
+        let at = |x: f64, y: f64| -> Pos2 {
+            rect.min + Vec2::new((x as f32 + 0.5) * sx, (y as f32 + 0.5) * sy)
+        };
+        let painter = painter.with_clip_rect(rect);
+        if self.markers {
+            let blue = Color32::from_rgb(90, 200, 255);
+            if let Some(st) = &snap.stickers {
+                for (k, p) in st.iter().enumerate() {
+                    let c = at(p.x, p.y);
+                    painter.circle_stroke(c, 9.0, Stroke::new(1.5, blue));
+                    painter.text(
+                        c + Vec2::new(11.0, -11.0),
+                        egui::Align2::LEFT_BOTTOM,
+                        format!("F{}", k + 1),
+                        egui::FontId::monospace(12.0),
+                        blue,
+                    );
+                }
+            }
+            let green = Color32::from_rgb(120, 255, 120);
+            for m in &snap.tags {
+                let c: Vec<Pos2> = m.corners.iter().map(|c| at(c[0], c[1])).collect();
+                painter.add(egui::Shape::closed_line(c.clone(), Stroke::new(1.5, green)));
+                // The tag's x edge (first corner → second) drawn bold.
+                painter.line_segment([c[0], c[1]], Stroke::new(3.0, Color32::RED));
+                painter.text(
+                    at(m.center[0], m.center[1]),
+                    egui::Align2::CENTER_CENTER,
+                    format!("id {}", m.id),
+                    egui::FontId::monospace(12.0),
+                    green,
+                );
+            }
+        }
+        let ls = &snap.loop_state;
+        if self.target
+            && let Some(t) = ls.target
+        {
+            let c = at(t.x, t.y);
+            let s = Stroke::new(1.5, Color32::from_rgb(255, 0, 255));
+            painter.line_segment([c - Vec2::new(8.0, 8.0), c + Vec2::new(8.0, 8.0)], s);
+            painter.line_segment([c - Vec2::new(8.0, -8.0), c + Vec2::new(8.0, -8.0)], s);
+        }
+        if self.spot
+            && let Some(p) = ls.spot
+        {
+            let c = at(p.x, p.y);
+            let s = Stroke::new(1.5, Color32::from_rgb(255, 80, 80));
+            painter.circle_stroke(c, 6.0, s);
+            let half = Vec2::new(SPOT_BOX_PX * sx, SPOT_BOX_PX * sy);
+            painter.rect_stroke(
+                Rect::from_center_size(c, half * 2.0),
+                0.0,
+                Stroke::new(1.0, Color32::from_rgba_unmultiplied(255, 80, 80, 140)),
+                egui::StrokeKind::Middle,
+            );
+        }
+        if self.tip
+            && let Some((px, cov)) = &snap.tip_pixel
+        {
+            let c = at(px.x, px.y);
+            let s = Stroke::new(2.0, Color32::YELLOW);
+            painter.line_segment([c - Vec2::X * 14.0, c + Vec2::X * 14.0], s);
+            painter.line_segment([c - Vec2::Y * 14.0, c + Vec2::Y * 14.0], s);
+            // The 2σ ellipse of the tip's pixel covariance.
+            let e = cov.symmetric_eigen();
+            let (a, b) = (
+                e.eigenvalues[0].max(0.0).sqrt(),
+                e.eigenvalues[1].max(0.0).sqrt(),
+            );
+            let v = e.eigenvectors.column(0);
+            let angle = v[1].atan2(v[0]);
+            let points: Vec<Pos2> = (0..48)
+                .map(|k| {
+                    let t = std::f64::consts::TAU * f64::from(k) / 48.0;
+                    let (x, y) = (2.0 * a * t.cos(), 2.0 * b * t.sin());
+                    let (cs, sn) = (angle.cos(), angle.sin());
+                    at(px.x + x * cs - y * sn, px.y + x * sn + y * cs)
+                })
+                .collect();
+            painter.add(egui::Shape::closed_line(
+                points,
+                Stroke::new(1.0, Color32::YELLOW),
+            ));
+        }
+        if self.lock {
+            let (text, color) = if ls.locked {
+                ("LOCKED", Color32::from_rgb(80, 220, 120))
+            } else {
+                ("SEEKING", Color32::from_rgb(255, 170, 60))
+            };
+            painter.text(
+                rect.min + Vec2::new(10.0, 10.0),
+                egui::Align2::LEFT_TOP,
+                format!("galvo {text}"),
+                egui::FontId::proportional(16.0),
+                color,
+            );
+        }
+    }
+}
