@@ -233,23 +233,6 @@ fn full_calibration_recovers_the_hidden_truth() {
 mod common;
 
 /// The technician's chain through the command line (`ylgs calibrate …`).
-const CHAIN: [&[&str]; 5] = [
-    &[
-        "camera",
-        "--sim",
-        "--views",
-        "24",
-        "--board",
-        "13x7",
-        "--square-mm",
-        "40",
-    ],
-    &["range"],
-    &["galvo"],
-    &["plate"],
-    &["tool"],
-];
-
 /// The technician's chain through the command line, into one calibration
 /// folder, then what `ylgs info` says is in force; a corrupt file falls back
 /// to its `.bak` and says why.
@@ -258,7 +241,7 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
     let dir = common::tmp("calib-chain", "calib");
     let _ = std::fs::remove_dir_all(&dir);
     let d = dir.to_str().unwrap();
-    for step in CHAIN {
+    for step in common::CHAIN {
         let v = common::run_json(common::ylgs().arg("calibrate").args(step).args([
             "--calib-dir",
             d,
@@ -340,7 +323,7 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
     let dir = common::tmp("engine", "calib");
     let _ = std::fs::remove_dir_all(&dir);
     let d = dir.to_str().unwrap();
-    for step in CHAIN {
+    for step in common::CHAIN {
         common::run_ok(common::ylgs().arg("calibrate").args(step).args([
             "--calib-dir",
             d,

@@ -4,6 +4,8 @@ use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use ylgs::ui::{StationInfo, YlgsApp};
 
+mod common;
+
 fn info() -> StationInfo {
     StationInfo {
         version: "0.1.0".into(),
@@ -114,6 +116,18 @@ fn clicking_the_live_view_steers_the_galvo() {
     );
 }
 
+/// Types `path` into the layout page's field and presses Import.
+fn import_layout(harness: &mut Harness<'_>, path: &std::path::Path) {
+    harness.get_by_label("Layout CSV").focus();
+    harness.run();
+    harness
+        .get_by_label("Layout CSV")
+        .type_text(path.to_str().unwrap());
+    harness.run();
+    harness.get_by_label("Import").click();
+    harness.run();
+}
+
 fn harness_for(app: &mut YlgsApp) -> Harness<'_> {
     Harness::builder()
         .with_size(egui::vec2(1500.0, 900.0))
@@ -151,14 +165,7 @@ fn importing_a_layout_with_errors_lists_the_line() {
     app.settings.tab = ylgs::ui::Tab::Layout;
     let mut harness = harness_for(&mut app);
     harness.run();
-    harness.get_by_label("Layout CSV").focus();
-    harness.run();
-    harness
-        .get_by_label("Layout CSV")
-        .type_text(bad.to_str().unwrap());
-    harness.run();
-    harness.get_by_label("Import").click();
-    harness.run();
+    import_layout(&mut harness, &bad);
     harness.get_by_label_contains("line 3");
     harness.get_by_label_contains("not imported");
 }
@@ -174,14 +181,7 @@ fn a_good_layout_import_is_listed_in_the_recent_files() {
     {
         let mut harness = harness_for(&mut app);
         harness.run();
-        harness.get_by_label("Layout CSV").focus();
-        harness.run();
-        harness
-            .get_by_label("Layout CSV")
-            .type_text(good.to_str().unwrap());
-        harness.run();
-        harness.get_by_label("Import").click();
-        harness.run();
+        import_layout(&mut harness, &good);
         harness.get_by_label_contains("3 holes imported");
     }
     assert_eq!(
@@ -238,36 +238,7 @@ fn the_error_plot_shows_a_loaded_evaluation_beside_the_paper() {
 fn calibrated_dir() -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("ylgs-ui-calib-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    for step in [
-        &[
-            "camera",
-            "--sim",
-            "--views",
-            "24",
-            "--board",
-            "13x7",
-            "--square-mm",
-            "40",
-        ][..],
-        &["range"],
-        &["galvo"],
-        &["plate"],
-        &["tool"],
-    ] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ylgs"))
-            .arg("calibrate")
-            .args(step)
-            .arg("--calib-dir")
-            .arg(&dir)
-            .arg("--save")
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    common::calibrate_into(&dir);
     dir
 }
 

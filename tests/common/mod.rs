@@ -33,3 +33,36 @@ pub fn tmp(tag: &str, name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }
+
+/// The technician's calibration chain on the simulated station, as
+/// `ylgs calibrate` arguments (the same as `scripts/calibrate-sim.sh`).
+pub const CHAIN: [&[&str]; 5] = [
+    &[
+        "camera",
+        "--sim",
+        "--views",
+        "24",
+        "--board",
+        "13x7",
+        "--square-mm",
+        "40",
+    ],
+    &["range"],
+    &["galvo"],
+    &["plate"],
+    &["tool"],
+];
+
+/// Runs the whole chain into `dir` (`--save`).
+pub fn calibrate_into(dir: &std::path::Path) {
+    for step in CHAIN {
+        run_ok(
+            ylgs()
+                .arg("calibrate")
+                .args(step)
+                .arg("--calib-dir")
+                .arg(dir)
+                .arg("--save"),
+        );
+    }
+}
