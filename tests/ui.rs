@@ -40,7 +40,7 @@ fn sim_engine() -> ylgs::engine::EngineHandle {
     let mut c = ylgs::station::StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
     let opened = ylgs::station::open(c).unwrap();
-    ylgs::engine::start(opened.station, Box::new(|| {})).unwrap()
+    ylgs::engine::start(opened.station, None, Box::new(|| {})).unwrap()
 }
 
 fn wait_for_snapshot(e: &ylgs::engine::EngineHandle) {
@@ -258,6 +258,8 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
             scheme: ylgs::engine::pipeline::Scheme::Ylgs,
             layout,
             journal: None,
+            calib_dir: dir.clone(),
+            sim_technician: None,
         },
         Box::new(|| {}),
     )
@@ -298,4 +300,94 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
     // The big "last welded" index and the progress count.
     harness.get_by_label(&hole);
     harness.get_by_label_contains("/ 95");
+}
+
+/// An engine on the simulated station whose calibrations live in `dir`,
+/// with the simulator's scenario as the technician's hands.
+fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle {
+    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let cal = ylgs::calibration::set::CalibrationSet::load(dir, &config);
+    let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
+    let opened = ylgs::station::open(config.clone()).unwrap();
+    let sim = opened
+        .control
+        .map(|control| ylgs::calibration::jobs::SimTechnician { control, config });
+    ylgs::engine::start_with(
+        opened.station,
+        ylgs::engine::EngineSetup {
+            pipeline,
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            layout: None,
+            journal: None,
+            calib_dir: dir.to_path_buf(),
+            sim_technician: sim,
+        },
+        Box::new(|| {}),
+    )
+    .unwrap()
+}
+
+/// Runs the harness until a label containing `text` shows (or panics).
+fn run_until(harness: &mut Harness<'_>, text: &str, secs: u64) {
+    let started = std::time::Instant::now();
+    loop {
+        harness.run();
+        if harness.query_by_label_contains(text).is_some() {
+            return;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(secs),
+            "{text:?} never showed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-wizard-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("range.toml");
+    let engine = engine_calibrating_into(&dir);
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Calibration;
+    let mut harness = harness_for(&mut app);
+    for round in 0..2 {
+        harness.run();
+        harness.get_by_label("Rangefinder").click();
+        harness.run();
+        harness.get_by_label("Start").click();
+        run_until(&mut harness, "PASS (RMS ≤ 5 mm)", 60);
+        harness.get_by_label("Save").click();
+        run_until(&mut harness, "Saved to", 30);
+        assert!(file.is_file(), "round {round}: no range.toml written");
+    }
+    // The second save kept the first as the backup.
+    assert!(dir.join("range.toml.bak").is_file());
+}
+
+#[test]
+fn cancelling_the_galvo_wizard_changes_nothing() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-cancel-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let engine = engine_calibrating_into(&dir);
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Calibration;
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness.get_by_label("Galvo").click();
+    harness.run();
+    harness.get_by_label("Start").click();
+    run_until(&mut harness, "Now: raster", 60);
+    harness.get_by_label("Cancel").click();
+    run_until(&mut harness, "Stopped: cancelled by the technician", 60);
+    assert!(
+        !dir.join("galvo.toml").exists(),
+        "a cancelled job wrote a file"
+    );
 }

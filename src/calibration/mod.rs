@@ -5,6 +5,7 @@
 pub mod camera;
 pub mod files;
 pub mod galvo;
+pub mod jobs;
 pub mod measure;
 pub mod plate;
 pub mod range;

@@ -8,14 +8,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use nalgebra::Point2;
 
-use crate::calibration::files::{self, now_rfc3339};
-use crate::calibration::galvo::{self, GalvoCalibration, RasterPlan};
-use crate::calibration::measure::Ranger;
-use crate::calibration::plate::{self, PlateInputs, PlatePlan};
+use crate::calibration::camera;
+use crate::calibration::files;
+use crate::calibration::galvo::RasterPlan;
+use crate::calibration::jobs::{self, Job, SimTechnician, Technician};
 use crate::calibration::set::{self, CalibrationSet};
-use crate::calibration::{camera, range, tool};
 use crate::station::{self, OpenedStation, StationConfig};
 
 /// Where the station and its calibrations are.
@@ -162,16 +160,6 @@ fn prompt(what: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Progress on stderr, about every tenth of the way.
-fn progress_printer(label: String) -> impl FnMut(usize, usize) {
-    move |done, total| {
-        let step = (total / 10).max(1);
-        if done == total || done % step == 0 {
-            eprintln!("{label}: {done}/{total}");
-        }
-    }
-}
-
 /// Saves when asked, unless the result failed its threshold (and not forced).
 fn save_checked(
     save: &SaveArgs,
@@ -250,7 +238,10 @@ pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
             pairs,
             station,
             save,
-        } => calibrate_range(pairs, &station, &save),
+        } => {
+            let pairs = pairs.map(|p| read_pairs(&p)).transpose()?;
+            run_job(&Job::Range, pairs, &station, &save)
+        }
         CalibrateCommand::Galvo {
             distances,
             grid,
@@ -274,9 +265,17 @@ pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
                 shots,
                 ..RasterPlan::default()
             };
-            calibrate_galvo(&distances, &plan, &station, &save)
+            run_job(
+                &Job::Galvo {
+                    distances_mm: distances,
+                    plan,
+                },
+                None,
+                &station,
+                &save,
+            )
         }
-        CalibrateCommand::Plate { station, save } => calibrate_plate(&station, &save),
+        CalibrateCommand::Plate { station, save } => run_job(&Job::Plate, None, &station, &save),
         CalibrateCommand::Tool {
             method,
             poses,
@@ -284,7 +283,24 @@ pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
             shots,
             station,
             save,
-        } => calibrate_tool(&method, poses, hole.as_deref(), shots, &station, &save),
+        } => {
+            let pivot = match method.as_str() {
+                "pivot" => true,
+                "paper" => false,
+                _ => anyhow::bail!("--method: expected pivot or paper, found {method:?}"),
+            };
+            let poses = poses.unwrap_or(if pivot { 24 } else { 8 });
+            if pivot && poses < 4 {
+                anyhow::bail!("--poses: pivot calibration needs 4 or more, found {poses}");
+            }
+            let job = Job::Tool {
+                pivot,
+                poses,
+                hole,
+                shots,
+            };
+            run_job(&job, None, &station, &save)
+        }
     }
 }
 
@@ -345,92 +361,119 @@ fn calibrate_camera(
     })
 }
 
-fn calibrate_range(
-    pairs: Option<PathBuf>,
-    st: &StationArgs,
-    save: &SaveArgs,
-) -> anyhow::Result<()> {
-    let data = match pairs {
-        Some(p) => read_pairs(&p)?,
-        None => range::sim_pairs(&config_of(st)?).map_err(anyhow::Error::msg)?,
-    };
-    let cal = range::fit(&data)?;
-    let pass = cal.rms_mm <= 5.0;
-    let saved = save_checked(
-        save,
-        save.target(st, set::RANGE_FILE),
-        pass,
-        "RMS ≤ 5 mm",
-        |p| files::write_toml(p, &cal),
-    )?;
-    print_result(save.json, serde_json::to_value(&cal)?, pass, &saved, || {
-        println!(
-            "k {:.6}  b {:.3} mm  RMS {:.3} mm  worst {:.3} mm  ({} pairs, {} rejected)",
-            cal.k, cal.b_mm, cal.rms_mm, cal.worst_mm, cal.pairs_used, cal.pairs_rejected
-        );
-    })
+/// The technician at the command line: the simulator's scenario on a
+/// simulated station, otherwise a prompt on stdin for each step.
+struct CliTechnician {
+    sim: Option<SimTechnician>,
+    /// Reference pairs from `--pairs`.
+    pairs: Option<Vec<(f64, f64)>>,
 }
 
-fn calibrate_galvo(
-    distances: &[f64],
-    plan: &RasterPlan,
+impl CliTechnician {
+    fn new(opened: &OpenedStation, config: &StationConfig) -> Self {
+        Self {
+            sim: opened.control.clone().map(|control| SimTechnician {
+                control,
+                config: config.clone(),
+            }),
+            pairs: None,
+        }
+    }
+}
+
+impl Technician for CliTechnician {
+    fn place_plate(&mut self, distance_mm: f64) -> Result<(), String> {
+        match &mut self.sim {
+            Some(s) => s.place_plate(distance_mm),
+            None => prompt(&format!(
+                "Set the plate square to the camera at about {distance_mm:.0} mm"
+            )),
+        }
+    }
+
+    fn clear_plate(&mut self) -> Result<(), String> {
+        match &mut self.sim {
+            Some(s) => s.clear_plate(),
+            None => prompt("Clear the view of the plate (no torch in front of it)"),
+        }
+    }
+
+    fn hold_tip(
+        &mut self,
+        hole: &crate::layout::Hole,
+        index: usize,
+        total: usize,
+        attitude: [f64; 3],
+    ) -> Result<(), String> {
+        match &mut self.sim {
+            Some(s) => s.hold_tip(hole, index, total, attitude),
+            None => prompt(&format!(
+                "Pose {}/{total}: rest the nozzle in hole {} and tilt the torch a different way",
+                index + 1,
+                hole.id
+            )),
+        }
+    }
+
+    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {
+        if let Some(p) = self.pairs.take() {
+            return Some(Ok(p));
+        }
+        self.sim.as_mut().and_then(Technician::range_pairs)
+    }
+}
+
+/// Runs a station job on the configured station and reports it.
+fn run_job(
+    job: &Job,
+    pairs: Option<Vec<(f64, f64)>>,
     st: &StationArgs,
     save: &SaveArgs,
 ) -> anyhow::Result<()> {
     let config = config_of(st)?;
     let set = CalibrationSet::load(&st.calib_dir, &config);
-    warn_nominal(&set, &["camera", "range"]);
+    warn_nominal(&set, job.needs());
     let mut opened = open_station(&config)?;
-    let control = opened.control.clone();
-    let mut place = |d: f64| match &control {
-        Some(c) => c.place_plate(d),
-        None => prompt(&format!(
-            "Set the plate square to the camera at about {d:.0} mm"
-        )),
-    };
-    let mut last = (f64::NAN, 0);
-    let mut progress = |d: f64, i: usize, n: usize| {
-        let step = (n / 5).max(1);
-        if d != last.0 || i == n || i >= last.1 + step {
-            eprintln!("galvo: plate at {d:.0} mm: {i}/{n}");
-            last = (d, i);
+    let mut tech = CliTechnician::new(&opened, &config);
+    tech.pairs = pairs;
+    let name = job.name();
+    let mut last = (String::new(), 0);
+    let mut progress = |stage: &str, i: usize, n: usize| {
+        let step = (n / 10).max(1);
+        if stage != last.0 || i == n || i >= last.1 + step {
+            if n > 1 {
+                eprintln!("{name}: {stage}: {i}/{n}");
+            } else {
+                eprintln!("{name}: {stage}");
+            }
+            last = (stage.to_owned(), i);
         }
     };
-    let run = galvo::run(
+    let result = jobs::run(
+        job,
         &mut opened.station,
-        &set.camera,
-        &set.range,
-        &set.galvo,
-        distances,
-        plan,
-        &mut place,
+        &config,
+        &set,
+        &mut tech,
         &mut progress,
-    )?;
-    let cal = GalvoCalibration::from_fit(&run.fit, now_rfc3339());
-    let pass = run.fit.rms_px <= 0.5;
+    )
+    .map_err(anyhow::Error::msg)?;
+    let calibration = &result.calibration;
     let saved = save_checked(
         save,
-        save.target(st, set::GALVO_FILE),
-        pass,
-        "RMS ≤ 0.5 px",
-        |p| files::write_toml(p, &cal),
+        save.target(st, calibration.file_name()),
+        result.pass,
+        result.threshold,
+        |p| calibration.write(p),
     )?;
-    let mut v = serde_json::to_value(&cal)?;
-    v["rejected"] = run.fit.samples_rejected.into();
-    v["missed"] = run.missed.into();
-    print_result(save.json, v, pass, &saved, || {
-        println!(
-            "{} raster points used ({} rejected as outliers, {} without spot or range)",
-            run.fit.samples_used, run.fit.samples_rejected, run.missed
-        );
-        println!(
-            "residual RMS {:.3} px ({:.3} mm), worst {:.3} px",
-            run.fit.rms_px, run.fit.rms_mm, run.fit.worst_px
-        );
-        println!(
-            "head at {:.2?} mm, rotation {:.4?}°, mirrors {:.3} mm apart, skew {:.5} rad",
-            cal.translation_mm, cal.rotation_deg, cal.mirror_separation_mm, cal.axis_skew_rad
-        );
+    let mut v = calibration.to_json();
+    for (k, x) in &result.extra {
+        v[k] = x.clone();
+    }
+    print_result(save.json, v, result.pass, &saved, || {
+        for line in &result.summary {
+            println!("{line}");
+        }
     })
 }
 
@@ -448,170 +491,6 @@ fn warn_nominal(set: &CalibrationSet, needed: &[&str]) {
             }
         }
     }
-}
-
-fn calibrate_plate(st: &StationArgs, save: &SaveArgs) -> anyhow::Result<()> {
-    let config = config_of(st)?;
-    let set = CalibrationSet::load(&st.calib_dir, &config);
-    warn_nominal(&set, &["camera", "range", "galvo"]);
-    let mut opened = open_station(&config)?;
-    if opened.control.is_none() {
-        prompt("Clear the view of the plate (no torch in front of it)")
-            .map_err(anyhow::Error::msg)?;
-    }
-    let layout = config.plate.layout.build();
-    let mut printer = progress_printer("plate".into());
-    let fit = plate::run(
-        &mut opened.station,
-        &PlateInputs {
-            camera: &set.camera,
-            range: &set.range,
-            galvo: &set.galvo,
-            layout: &layout,
-            nominal: config.plate.cam_from_plate(),
-        },
-        &PlatePlan::default(),
-        &mut |stage, i, n| {
-            if n > 1 {
-                printer(i, n);
-            } else {
-                eprintln!("plate: {stage}");
-            }
-        },
-    )?;
-    let cal = fit.to_file(now_rfc3339());
-    let pass = fit.rms_px <= 0.5 && fit.plane_rms_mm <= 2.0 && fit.pairs.len() >= 6;
-    let saved = save_checked(
-        save,
-        save.target(st, set::PLATE_FILE),
-        pass,
-        "hole RMS ≤ 0.5 px, plane RMS ≤ 2 mm, 6 or more holes",
-        |p| files::write_toml(p, &cal),
-    )?;
-    let mut v = serde_json::to_value(&cal)?;
-    v["holes_detected"] = fit.holes_detected.into();
-    v["worst_px"] = fit.worst_px.into();
-    print_result(save.json, v, pass, &saved, || {
-        println!(
-            "{} holes detected, {} matched to the layout ({} holes); {} ranged points",
-            fit.holes_detected,
-            fit.pairs.len(),
-            layout.holes.len(),
-            fit.points.len()
-        );
-        println!(
-            "hole RMS {:.3} px (worst {:.3}), plane RMS {:.3} mm",
-            fit.rms_px, fit.worst_px, fit.plane_rms_mm
-        );
-        println!(
-            "plate at {:.2?} mm, rotation {:.4?}°",
-            cal.translation_mm, cal.rotation_deg
-        );
-    })
-}
-
-fn calibrate_tool(
-    method: &str,
-    poses: Option<usize>,
-    hole: Option<&str>,
-    shots: usize,
-    st: &StationArgs,
-    save: &SaveArgs,
-) -> anyhow::Result<()> {
-    let pivot = match method {
-        "pivot" => true,
-        "paper" => false,
-        _ => anyhow::bail!("--method: expected pivot or paper, found {method:?}"),
-    };
-    let poses = poses.unwrap_or(if pivot { 24 } else { 8 });
-    if pivot && poses < 4 {
-        anyhow::bail!("--poses: pivot calibration needs 4 or more, found {poses}");
-    }
-    let config = config_of(st)?;
-    let set = CalibrationSet::load(&st.calib_dir, &config);
-    warn_nominal(&set, &["camera", "range", "galvo", "plate"]);
-    let layout = config.plate.layout.build();
-    let rest = match hole {
-        Some(id) => layout
-            .holes
-            .iter()
-            .find(|h| h.id == id)
-            .with_context(|| format!("--hole: no hole {id:?} in the station's layout"))?,
-        None => layout
-            .holes
-            .iter()
-            .min_by(|a, b| a.x_mm.hypot(a.y_mm).total_cmp(&b.x_mm.hypot(b.y_mm)))
-            .context("the station's layout has no holes")?,
-    }
-    .clone();
-    let mut opened = open_station(&config)?;
-    let control = opened.control.clone();
-    let attitudes = tool::pivot_attitudes(poses);
-    let spot = Point2::new(rest.x_mm, rest.y_mm);
-    let mut place = |i: usize| match &control {
-        Some(c) => c.hold_tip_on_plate(&spot, attitudes[i]),
-        None if pivot => prompt(&format!(
-            "Pose {}/{poses}: rest the nozzle in hole {} and tilt the torch a different way",
-            i + 1,
-            rest.id
-        )),
-        None => prompt(&format!(
-            "Pose {}/{poses}: rest the nozzle in hole {}",
-            i + 1,
-            rest.id
-        )),
-    };
-    let ranger = Ranger {
-        camera: &set.camera,
-        range: &set.range,
-        galvo: &set.galvo,
-        shots,
-    };
-    let depth = set.cam_from_plate.translation.vector.z;
-    let measured = tool::measure_poses(
-        &mut opened.station,
-        &ranger,
-        depth,
-        poses,
-        if pivot { 4 } else { 1 },
-        &mut place,
-        &mut progress_printer("tool".into()),
-    )?;
-    let (cal, pivot_point) = if pivot {
-        let (cal, fit) = tool::pivot(&measured, now_rfc3339())?;
-        (cal, Some(fit.pivot_in_world))
-    } else {
-        let d = set
-            .cam_from_plate
-            .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
-        (tool::paper_method(&measured, &d, now_rfc3339())?, None)
-    };
-    let pass = cal.layout_rms_mm <= 1.0 && cal.rms_mm <= 2.0;
-    let saved = save_checked(
-        save,
-        save.target(st, set::TOOL_FILE),
-        pass,
-        "fiducial layout RMS ≤ 1 mm, pivot RMS ≤ 2 mm",
-        |p| files::write_toml(p, &cal),
-    )?;
-    let mut v = serde_json::to_value(&cal)?;
-    v["hole"] = rest.id.clone().into();
-    v["pivot_in_cam_mm"] = pivot_point.map_or(serde_json::Value::Null, |p| {
-        serde_json::json!([p.x, p.y, p.z])
-    });
-    print_result(save.json, v, pass, &saved, || {
-        println!(
-            "{} method, {} poses measured, nozzle resting in hole {}",
-            cal.method, cal.poses, rest.id
-        );
-        println!(
-            "tip in the torch frame {:.2?} mm; fiducial layout RMS {:.3} mm; fit RMS {:.3} mm",
-            cal.tip_in_torch_mm, cal.layout_rms_mm, cal.rms_mm
-        );
-        if let Some(p) = pivot_point {
-            println!("pivot point {:.2?} mm (camera frame)", [p.x, p.y, p.z]);
-        }
-    })
 }
 
 /// Reads `reference_mm,reading_mm` lines (a header and `#` comments allowed).

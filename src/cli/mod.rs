@@ -461,6 +461,8 @@ fn headless_run(
             scheme,
             layout: Some(layout),
             journal,
+            calib_dir: calib_dir.to_path_buf(),
+            sim_technician: None,
         },
         Box::new(|| {}),
     )?;

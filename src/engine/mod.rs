@@ -6,6 +6,7 @@
 //! repaint callback.
 
 pub mod arc;
+pub mod calibrate;
 pub mod filter;
 pub mod pipeline;
 pub mod torch;
@@ -22,6 +23,7 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use crate::calibration::jobs::{self, Job, JobResult, SimTechnician};
 use crate::calibration::set::CalibrationSet;
 use crate::devices::{Frame, GalvoState, RangeReading};
 use crate::geometry::GalvoCodes;
@@ -179,6 +181,35 @@ pub enum Event {
     DeviceBack {
         device: String,
     },
+    /// A calibration job's progress.
+    CalibrationProgress {
+        job: &'static str,
+        stage: String,
+        done: usize,
+        total: usize,
+    },
+    /// The job needs the technician: do this, then Continue.
+    CalibrationPrompt {
+        job: &'static str,
+        text: String,
+    },
+    /// The job finished; its result waits to be saved or discarded.
+    CalibrationFinished {
+        job: &'static str,
+        pass: bool,
+        threshold: &'static str,
+        summary: Vec<String>,
+    },
+    /// The job stopped (an error, or cancelled); nothing was changed.
+    CalibrationFailed {
+        job: &'static str,
+        reason: String,
+    },
+    /// The result was written (the previous file kept as `.bak`) and is in force.
+    CalibrationSaved {
+        job: &'static str,
+        path: String,
+    },
 }
 
 /// Commands the UI sends.
@@ -193,6 +224,16 @@ pub enum Command {
     SelectScheme(Scheme),
     /// Work on this layout from now on (already checked by its reader).
     LoadLayout(Layout),
+    /// Run a calibration job (tracking pauses until it ends).
+    Calibrate(Job),
+    /// The technician did what the job asked.
+    Continue,
+    CancelCalibration,
+    /// Save the finished job's result (`force`: even if it failed its threshold).
+    SaveCalibration {
+        force: bool,
+    },
+    DiscardCalibration,
     Stop,
 }
 
@@ -202,6 +243,11 @@ pub struct EngineSetup {
     pub scheme: Scheme,
     pub layout: Option<Layout>,
     pub journal: Option<Journal>,
+    /// Where calibrations are saved and reloaded from.
+    pub calib_dir: std::path::PathBuf,
+    /// On a simulated station: the scenario that moves the plate and the
+    /// torch for calibration jobs (the technician's hands, not the truth).
+    pub sim_technician: Option<SimTechnician>,
 }
 
 /// Handle to a running engine.
@@ -242,8 +288,13 @@ impl Drop for EngineHandle {
 
 /// Starts the engine on a station with the calibrations in force (the
 /// station file's nominal values where none) and the default scheme.
-pub fn start(station: Station, repaint: Box<dyn Fn() + Send>) -> std::io::Result<EngineHandle> {
-    let cal = CalibrationSet::load(std::path::Path::new("calib"), &station.config);
+pub fn start(
+    station: Station,
+    sim_technician: Option<SimTechnician>,
+    repaint: Box<dyn Fn() + Send>,
+) -> std::io::Result<EngineHandle> {
+    let calib_dir = std::path::PathBuf::from("calib");
+    let cal = CalibrationSet::load(&calib_dir, &station.config);
     let layout = Some(station.config.plate.layout.build());
     let pipeline = Pipeline::new(&station.config, cal).map_err(std::io::Error::other)?;
     start_with(
@@ -253,6 +304,8 @@ pub fn start(station: Station, repaint: Box<dyn Fn() + Send>) -> std::io::Result
             scheme: Scheme::Ylgs,
             layout,
             journal: None,
+            calib_dir,
+            sim_technician,
         },
         repaint,
     )
@@ -297,6 +350,14 @@ struct Engine {
     last_welded: Option<String>,
     welded: usize,
     lost: std::collections::BTreeSet<String>,
+    calib_dir: std::path::PathBuf,
+    sim_technician: Option<SimTechnician>,
+    /// A job asked for, run after the commands of this frame.
+    job: Option<Job>,
+    /// A finished job's result awaiting Save or Discard.
+    finished: Option<(&'static str, JobResult)>,
+    /// Commands that arrived during a job, handled after it.
+    deferred: Vec<Command>,
 }
 
 impl Engine {
@@ -321,6 +382,11 @@ impl Engine {
             last_welded,
             welded,
             lost: Default::default(),
+            calib_dir: setup.calib_dir,
+            sim_technician: setup.sim_technician,
+            job: None,
+            finished: None,
+            deferred: Vec::new(),
         }
     }
 
@@ -433,9 +499,18 @@ impl Engine {
     }
 
     fn handle_commands(&mut self, commands: &Receiver<Command>, health: &mut Vec<String>) -> bool {
+        let mut deferred = std::mem::take(&mut self.deferred).into_iter();
         loop {
-            match commands.try_recv() {
+            let next = match deferred.next() {
+                Some(c) => Ok(c),
+                None => commands.try_recv(),
+            };
+            match next {
                 Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
+                Ok(Command::Calibrate(job)) => self.job = Some(job),
+                Ok(Command::Continue | Command::CancelCalibration) => {}
+                Ok(Command::SaveCalibration { force }) => self.save_calibration(force),
+                Ok(Command::DiscardCalibration) => self.finished = None,
                 Ok(Command::LoadLayout(layout)) => {
                     self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
                 }
@@ -473,6 +548,104 @@ impl Engine {
         }
     }
 
+    /// Runs a calibration job on the engine's devices (tracking paused).
+    fn run_job(&mut self, job: &Job, commands: &Receiver<Command>) {
+        let desk = calibrate::Desk {
+            job: job.name(),
+            commands,
+            events: &self.events,
+            deferred: Default::default(),
+            cancelled: Default::default(),
+        };
+        let config = self.station.config.clone();
+        if let Some(s) = &self.sim_technician {
+            // The simulated welder steps back while the technician works.
+            s.control.set_torch_hidden(true);
+        }
+        let result = {
+            let mut tech = calibrate::WizardTechnician {
+                desk: &desk,
+                sim: self.sim_technician.as_mut(),
+            };
+            jobs::run(
+                job,
+                &mut self.station,
+                &config,
+                &self.pipeline.cal,
+                &mut tech,
+                &mut |stage, i, n| desk.progress(stage, i, n),
+            )
+        };
+        if let Some(s) = &self.sim_technician {
+            s.control.set_static_torch(None);
+            s.control.set_torch_hidden(false);
+            if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
+                tracing::error!("simulator: the plate could not go back: {e}");
+            }
+        }
+        self.deferred = desk.deferred.into_inner();
+        self.pipeline.reset();
+        match result {
+            Ok(r) => {
+                self.emit(Event::CalibrationFinished {
+                    job: job.name(),
+                    pass: r.pass,
+                    threshold: r.threshold,
+                    summary: r.summary.clone(),
+                });
+                self.finished = Some((job.name(), r));
+            }
+            Err(reason) => self.emit(Event::CalibrationFailed {
+                job: job.name(),
+                reason,
+            }),
+        }
+    }
+
+    /// Writes the finished job's result and puts it in force.
+    fn save_calibration(&mut self, force: bool) {
+        let Some((job, r)) = self.finished.take() else {
+            return;
+        };
+        if !r.pass && !force {
+            self.emit(Event::CalibrationFailed {
+                job,
+                reason: format!(
+                    "the result fails its threshold ({}); nothing was saved",
+                    r.threshold
+                ),
+            });
+            self.finished = Some((job, r));
+            return;
+        }
+        let path = self.calib_dir.join(r.calibration.file_name());
+        let written = std::fs::create_dir_all(&self.calib_dir)
+            .map_err(|e| format!("cannot create {}: {e}", self.calib_dir.display()))
+            .and_then(|()| r.calibration.write(&path).map_err(|e| e.to_string()));
+        if let Err(reason) = written {
+            self.emit(Event::CalibrationFailed { job, reason });
+            return;
+        }
+        let cal = CalibrationSet::load(&self.calib_dir, &self.station.config);
+        match Pipeline::new(&self.station.config, cal) {
+            Ok(mut p) => {
+                p.run_loop = self.scheme.uses_laser();
+                self.pipeline = p;
+                self.emit(Event::CalibrationSaved {
+                    job,
+                    path: path.display().to_string(),
+                });
+            }
+            Err(reason) => self.emit(Event::CalibrationFailed {
+                job,
+                reason: format!(
+                    "saved to {}, but it cannot be used: {reason}",
+                    path.display()
+                ),
+            }),
+        }
+    }
+
     fn run(
         &mut self,
         out: &ArcSwapOption<Snapshot>,
@@ -488,6 +661,10 @@ impl Engine {
             let mut health = Vec::new();
             if !self.handle_commands(commands, &mut health) {
                 return;
+            }
+            if let Some(job) = self.job.take() {
+                self.run_job(&job, commands);
+                continue;
             }
             let frame = match self.station.camera.next_frame(Duration::from_millis(500)) {
                 Ok(f) => {

@@ -15,6 +15,8 @@ use super::layout_import::LayoutImport;
 use super::live_view::LiveView;
 use super::overlays::Overlays;
 use super::status::StationInfo;
+use super::wizard::Wizard;
+use crate::calibration::jobs::SimTechnician;
 use crate::engine::{self, Command, EngineHandle};
 use crate::station::{self, StationConfig};
 
@@ -26,15 +28,17 @@ pub enum Tab {
     Events,
     ErrorPlot,
     Layout,
+    Calibration,
     Devices,
 }
 
 impl Tab {
-    const ALL: [(Tab, &'static str); 5] = [
+    const ALL: [(Tab, &'static str); 6] = [
         (Tab::HoleMap, "Hole map"),
         (Tab::Events, "Events"),
         (Tab::ErrorPlot, "Error plot"),
         (Tab::Layout, "Layout"),
+        (Tab::Calibration, "Calibration"),
         (Tab::Devices, "Devices"),
     ];
 }
@@ -80,6 +84,7 @@ pub struct YlgsApp {
     events: EventLog,
     plot: ErrorPlot,
     import: LayoutImport,
+    wizard: Wizard,
     /// Recent UI frame times, ms (the app's own frame timer).
     frame_ms: VecDeque<f64>,
 }
@@ -98,6 +103,7 @@ impl YlgsApp {
             events: EventLog::default(),
             plot: ErrorPlot::default(),
             import: LayoutImport::default(),
+            wizard: Wizard::default(),
             frame_ms: VecDeque::new(),
         }
     }
@@ -154,7 +160,10 @@ impl YlgsApp {
     pub fn show(&mut self, ui: &mut egui::Ui) {
         let started = Instant::now();
         if let Some(e) = &self.engine {
-            self.events.drain(e.events());
+            for ev in e.events().try_iter() {
+                self.events.log(&ev);
+                self.wizard.on_event(&ev);
+            }
         }
         let snap = self.engine.as_ref().and_then(EngineHandle::latest);
         egui::Panel::top("title_bar").show(ui, |ui| {
@@ -263,6 +272,11 @@ impl YlgsApp {
                     self.send(Command::LoadLayout(layout));
                 }
             }
+            Tab::Calibration => {
+                for c in self.wizard.show(ui) {
+                    self.send(c);
+                }
+            }
             Tab::Devices => {
                 if let Some(s) = snap {
                     super::device_panel::show(ui, s);
@@ -309,9 +323,18 @@ pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Resul
                 .storage
                 .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
                 .unwrap_or_default();
+            let sim_config = config.clone();
             let app = match station::open(config) {
                 Ok(opened) => {
-                    match engine::start(opened.station, Box::new(move || ctx.request_repaint())) {
+                    let sim = opened.control.map(|control| SimTechnician {
+                        control,
+                        config: sim_config,
+                    });
+                    match engine::start(
+                        opened.station,
+                        sim,
+                        Box::new(move || ctx.request_repaint()),
+                    ) {
                         Ok(e) => YlgsApp::with_engine(info, e, depth),
                         Err(e) => YlgsApp::with_problem(info, format!("engine thread: {e}")),
                     }

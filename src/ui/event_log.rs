@@ -2,8 +2,6 @@
 
 use std::collections::VecDeque;
 
-use crossbeam_channel::Receiver;
-
 use crate::engine::Event;
 
 /// Lines kept.
@@ -35,14 +33,32 @@ pub fn describe(e: &Event) -> String {
         }
         Event::DeviceLost { device, message } => format!("device lost: {device}: {message}"),
         Event::DeviceBack { device } => format!("device back: {device}"),
+        Event::CalibrationProgress {
+            job,
+            stage,
+            done,
+            total,
+        } => format!("calibration {job}: {stage} {done}/{total}"),
+        Event::CalibrationPrompt { job, text } => format!("calibration {job}: {text}"),
+        Event::CalibrationFinished {
+            job,
+            pass,
+            threshold,
+            ..
+        } => format!(
+            "calibration {job}: {} ({threshold})",
+            if *pass { "PASS" } else { "FAIL" }
+        ),
+        Event::CalibrationFailed { job, reason } => format!("calibration {job} stopped: {reason}"),
+        Event::CalibrationSaved { job, path } => format!("calibration {job} saved to {path}"),
     }
 }
 
 impl EventLog {
-    /// Takes every event waiting on the channel.
-    pub fn drain(&mut self, events: &Receiver<Event>) {
-        for e in events.try_iter() {
-            self.push(describe(&e));
+    /// Logs an event (progress reports are not logged line by line).
+    pub fn log(&mut self, e: &Event) {
+        if !matches!(e, Event::CalibrationProgress { .. }) {
+            self.push(describe(e));
         }
     }
 

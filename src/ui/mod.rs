@@ -11,6 +11,7 @@ pub mod overlays;
 mod scheme_selector;
 mod status;
 mod status_bar;
+mod wizard;
 
 pub use app::{Settings, Tab, YlgsApp, run_native};
 pub use status::StationInfo;

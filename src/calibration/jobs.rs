@@ -1,0 +1,478 @@
+//! The station calibrations as jobs that drive the devices — rangefinder,
+//! galvo, plate, tool — shared by `ylgs calibrate` and the GUI's wizards:
+//! each runs with a `Technician` (who moves the plate or the torch when
+//! asked: the simulator's scenario, a prompt on stdin, or the wizard's
+//! Continue button) and reports progress; the result carries its pass/fail
+//! threshold, a summary and the file it would be saved as. Nothing is
+//! written here: saving is the caller's decision.
+
+use std::path::Path;
+
+use nalgebra::Point2;
+
+use super::files::{self, CalibFileError, now_rfc3339};
+use super::galvo::{self, GalvoCalibration, RasterPlan};
+use super::measure::Ranger;
+use super::plate::{self, PlateCalibration, PlateInputs, PlatePlan};
+use super::range::{self, RangeCalibration};
+use super::set::{self, CalibrationSet};
+use super::tool::{self, ToolCalibration};
+use crate::layout::Hole;
+use crate::station::{Station, StationConfig};
+
+/// Who does what the procedures cannot: moving the plate and the torch.
+/// Each call returns when the step is done, or `Err` to stop the job.
+pub trait Technician {
+    /// Set the plate square to the camera at about `distance_mm`.
+    fn place_plate(&mut self, distance_mm: f64) -> Result<(), String>;
+    /// Clear the view of the plate (no torch in front of it).
+    fn clear_plate(&mut self) -> Result<(), String>;
+    /// Rest the nozzle in `hole` for pose `index` of `total`, tilted by
+    /// `attitude` (roll, pitch, yaw, rad; a person tilts it "a different way").
+    fn hold_tip(
+        &mut self,
+        hole: &Hole,
+        index: usize,
+        total: usize,
+        attitude: [f64; 3],
+    ) -> Result<(), String>;
+    /// Reference distances with readings for the rangefinder fit, when the
+    /// technician has them (the simulator does); `None`: measure them.
+    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>>;
+}
+
+/// Which calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Job {
+    Range,
+    Galvo {
+        distances_mm: Vec<f64>,
+        plan: RasterPlan,
+    },
+    Plate,
+    Tool {
+        /// Pivot (solves for the tip) or the paper's method (tip = hole centre).
+        pivot: bool,
+        poses: usize,
+        /// The hole the nozzle rests in; default the one nearest the centre.
+        hole: Option<String>,
+        shots: usize,
+    },
+}
+
+impl Job {
+    /// The default galvo job (three plate distances, 11 × 9 raster).
+    pub fn galvo() -> Self {
+        Job::Galvo {
+            distances_mm: vec![900.0, 1200.0, 1500.0],
+            plan: RasterPlan::default(),
+        }
+    }
+
+    /// The default tool job: pivot calibration over 24 poses.
+    pub fn tool_pivot() -> Self {
+        Job::Tool {
+            pivot: true,
+            poses: 24,
+            hole: None,
+            shots: 30,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Job::Range => "range",
+            Job::Galvo { .. } => "galvo",
+            Job::Plate => "plate",
+            Job::Tool { .. } => "tool",
+        }
+    }
+
+    /// The calibrations this one builds on.
+    pub fn needs(&self) -> &'static [&'static str] {
+        match self {
+            Job::Range => &[],
+            Job::Galvo { .. } => &["camera", "range"],
+            Job::Plate => &["camera", "range", "galvo"],
+            Job::Tool { .. } => &["camera", "range", "galvo", "plate"],
+        }
+    }
+}
+
+/// A calibration ready to be saved.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Calibration {
+    Range(RangeCalibration),
+    Galvo(GalvoCalibration),
+    Plate(PlateCalibration),
+    Tool(ToolCalibration),
+}
+
+impl Calibration {
+    /// Its file name in the calibration folder.
+    pub fn file_name(&self) -> &'static str {
+        match self {
+            Calibration::Range(_) => set::RANGE_FILE,
+            Calibration::Galvo(_) => set::GALVO_FILE,
+            Calibration::Plate(_) => set::PLATE_FILE,
+            Calibration::Tool(_) => set::TOOL_FILE,
+        }
+    }
+
+    /// Writes it (temporary file, read back, previous kept as `.bak`).
+    pub fn write(&self, path: &Path) -> Result<(), CalibFileError> {
+        match self {
+            Calibration::Range(c) => files::write_toml(path, c),
+            Calibration::Galvo(c) => files::write_toml(path, c),
+            Calibration::Plate(c) => files::write_toml(path, c),
+            Calibration::Tool(c) => files::write_toml(path, c),
+        }
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        match self {
+            Calibration::Range(c) => serde_json::to_value(c),
+            Calibration::Galvo(c) => serde_json::to_value(c),
+            Calibration::Plate(c) => serde_json::to_value(c),
+            Calibration::Tool(c) => serde_json::to_value(c),
+        }
+        .unwrap_or(serde_json::Value::Null)
+    }
+}
+
+/// What a finished job found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobResult {
+    pub calibration: Calibration,
+    pub pass: bool,
+    /// The threshold it was judged against, in words.
+    pub threshold: &'static str,
+    /// Human-readable result lines.
+    pub summary: Vec<String>,
+    /// Extra facts for `--json` output.
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Progress: (stage, done, total).
+pub type Progress<'a> = &'a mut dyn FnMut(&str, usize, usize);
+
+/// Runs `job` on the station with the calibrations in force.
+pub fn run(
+    job: &Job,
+    station: &mut Station,
+    config: &StationConfig,
+    set: &CalibrationSet,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    match job {
+        Job::Range => run_range(station, tech, progress),
+        Job::Galvo { distances_mm, plan } => {
+            run_galvo(station, set, distances_mm, plan, tech, progress)
+        }
+        Job::Plate => run_plate(station, config, set, tech, progress),
+        Job::Tool {
+            pivot,
+            poses,
+            hole,
+            shots,
+        } => run_tool(
+            station,
+            config,
+            set,
+            ToolPlan {
+                pivot: *pivot,
+                poses: *poses,
+                hole: hole.as_deref(),
+                shots: *shots,
+            },
+            tech,
+            progress,
+        ),
+    }
+}
+
+/// Reference distances the technician sets for the rangefinder fit, mm.
+pub const RANGE_REFERENCES_MM: [f64; 7] = [900.0, 1000.0, 1100.0, 1200.0, 1300.0, 1400.0, 1500.0];
+
+fn run_range(
+    station: &mut Station,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    let pairs = match tech.range_pairs() {
+        Some(p) => p?,
+        None => {
+            let mut pairs = Vec::new();
+            for (i, reference) in RANGE_REFERENCES_MM.iter().enumerate() {
+                tech.place_plate(*reference)?;
+                let mut readings: Vec<f64> = Vec::new();
+                for _ in 0..15 {
+                    let r = station
+                        .rangefinder
+                        .single_shot(std::time::Duration::from_millis(500))
+                        .map_err(|e| e.to_string())?;
+                    readings.extend(r.distance_mm);
+                }
+                if readings.len() < 5 {
+                    return Err(format!(
+                        "only {} of 15 readings at {reference:.0} mm: is the target in the beam?",
+                        readings.len()
+                    ));
+                }
+                readings.sort_by(f64::total_cmp);
+                pairs.push((*reference, readings[readings.len() / 2]));
+                progress("ranging", i + 1, RANGE_REFERENCES_MM.len());
+            }
+            pairs
+        }
+    };
+    let cal = range::fit(&pairs).map_err(|e| e.to_string())?;
+    Ok(JobResult {
+        pass: cal.rms_mm <= 5.0,
+        threshold: "RMS ≤ 5 mm",
+        summary: vec![format!(
+            "k {:.6}  b {:.3} mm  RMS {:.3} mm  worst {:.3} mm  ({} pairs, {} rejected)",
+            cal.k, cal.b_mm, cal.rms_mm, cal.worst_mm, cal.pairs_used, cal.pairs_rejected
+        )],
+        calibration: Calibration::Range(cal),
+        extra: Default::default(),
+    })
+}
+
+fn run_galvo(
+    station: &mut Station,
+    set: &CalibrationSet,
+    distances_mm: &[f64],
+    plan: &RasterPlan,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    let mut place = |d: f64| tech.place_plate(d);
+    let mut report = |d: f64, i: usize, n: usize| {
+        progress(&format!("raster, plate at {d:.0} mm"), i, n);
+    };
+    let run = galvo::run(
+        station,
+        &set.camera,
+        &set.range,
+        &set.galvo,
+        distances_mm,
+        plan,
+        &mut place,
+        &mut report,
+    )
+    .map_err(|e| e.to_string())?;
+    let cal = GalvoCalibration::from_fit(&run.fit, now_rfc3339());
+    let mut extra = serde_json::Map::new();
+    extra.insert("rejected".into(), run.fit.samples_rejected.into());
+    extra.insert("missed".into(), run.missed.into());
+    Ok(JobResult {
+        pass: run.fit.rms_px <= 0.5,
+        threshold: "RMS ≤ 0.5 px",
+        summary: vec![
+            format!(
+                "{} raster points used ({} rejected as outliers, {} without spot or range)",
+                run.fit.samples_used, run.fit.samples_rejected, run.missed
+            ),
+            format!(
+                "residual RMS {:.3} px ({:.3} mm), worst {:.3} px",
+                run.fit.rms_px, run.fit.rms_mm, run.fit.worst_px
+            ),
+            format!(
+                "head at {:.2?} mm, rotation {:.4?}°, mirrors {:.3} mm apart, skew {:.5} rad",
+                cal.translation_mm, cal.rotation_deg, cal.mirror_separation_mm, cal.axis_skew_rad
+            ),
+        ],
+        calibration: Calibration::Galvo(cal),
+        extra,
+    })
+}
+
+fn run_plate(
+    station: &mut Station,
+    config: &StationConfig,
+    set: &CalibrationSet,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    tech.clear_plate()?;
+    let layout = config.plate.layout.build();
+    let fit = plate::run(
+        station,
+        &PlateInputs {
+            camera: &set.camera,
+            range: &set.range,
+            galvo: &set.galvo,
+            layout: &layout,
+            nominal: config.plate.cam_from_plate(),
+        },
+        &PlatePlan::default(),
+        progress,
+    )
+    .map_err(|e| e.to_string())?;
+    let cal = fit.to_file(now_rfc3339());
+    let mut extra = serde_json::Map::new();
+    extra.insert("holes_detected".into(), fit.holes_detected.into());
+    extra.insert("worst_px".into(), fit.worst_px.into());
+    Ok(JobResult {
+        pass: fit.rms_px <= 0.5 && fit.plane_rms_mm <= 2.0 && fit.pairs.len() >= 6,
+        threshold: "hole RMS ≤ 0.5 px, plane RMS ≤ 2 mm, 6 or more holes",
+        summary: vec![
+            format!(
+                "{} holes detected, {} matched to the layout ({} holes); {} ranged points",
+                fit.holes_detected,
+                fit.pairs.len(),
+                layout.holes.len(),
+                fit.points.len()
+            ),
+            format!(
+                "hole RMS {:.3} px (worst {:.3}), plane RMS {:.3} mm",
+                fit.rms_px, fit.worst_px, fit.plane_rms_mm
+            ),
+            format!(
+                "plate at {:.2?} mm, rotation {:.4?}°",
+                cal.translation_mm, cal.rotation_deg
+            ),
+        ],
+        calibration: Calibration::Plate(cal),
+        extra,
+    })
+}
+
+struct ToolPlan<'a> {
+    pivot: bool,
+    poses: usize,
+    hole: Option<&'a str>,
+    shots: usize,
+}
+
+fn run_tool(
+    station: &mut Station,
+    config: &StationConfig,
+    set: &CalibrationSet,
+    plan: ToolPlan<'_>,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    let ToolPlan {
+        pivot,
+        poses,
+        hole,
+        shots,
+    } = plan;
+    if pivot && poses < 4 {
+        return Err(format!(
+            "pivot calibration needs 4 or more poses, found {poses}"
+        ));
+    }
+    let layout = config.plate.layout.build();
+    let rest = match hole {
+        Some(id) => layout
+            .holes
+            .iter()
+            .find(|h| h.id == id)
+            .ok_or_else(|| format!("no hole {id:?} in the station's layout"))?,
+        None => layout
+            .holes
+            .iter()
+            .min_by(|a, b| a.x_mm.hypot(a.y_mm).total_cmp(&b.x_mm.hypot(b.y_mm)))
+            .ok_or("the station's layout has no holes")?,
+    }
+    .clone();
+    let attitudes = tool::pivot_attitudes(poses);
+    let mut place = |i: usize| tech.hold_tip(&rest, i, poses, attitudes[i]);
+    let ranger = Ranger {
+        camera: &set.camera,
+        range: &set.range,
+        galvo: &set.galvo,
+        shots,
+    };
+    let depth = set.cam_from_plate.translation.vector.z;
+    let mut report = |i: usize, n: usize| progress("poses", i, n);
+    let measured = tool::measure_poses(
+        station,
+        &ranger,
+        depth,
+        poses,
+        if pivot { 4 } else { 1 },
+        &mut place,
+        &mut report,
+    )
+    .map_err(|e| e.to_string())?;
+    let (cal, pivot_point) = if pivot {
+        let (cal, fit) = tool::pivot(&measured, now_rfc3339()).map_err(|e| e.to_string())?;
+        (cal, Some(fit.pivot_in_world))
+    } else {
+        let d = set
+            .cam_from_plate
+            .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
+        (
+            tool::paper_method(&measured, &d, now_rfc3339()).map_err(|e| e.to_string())?,
+            None,
+        )
+    };
+    let mut summary = vec![
+        format!(
+            "{} method, {} poses measured, nozzle resting in hole {}",
+            cal.method, cal.poses, rest.id
+        ),
+        format!(
+            "tip in the torch frame {:.2?} mm; fiducial layout RMS {:.3} mm; fit RMS {:.3} mm",
+            cal.tip_in_torch_mm, cal.layout_rms_mm, cal.rms_mm
+        ),
+    ];
+    if let Some(p) = pivot_point {
+        summary.push(format!(
+            "pivot point {:.2?} mm (camera frame)",
+            [p.x, p.y, p.z]
+        ));
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("hole".into(), rest.id.clone().into());
+    extra.insert(
+        "pivot_in_cam_mm".into(),
+        pivot_point.map_or(serde_json::Value::Null, |p| {
+            serde_json::json!([p.x, p.y, p.z])
+        }),
+    );
+    Ok(JobResult {
+        pass: cal.layout_rms_mm <= 1.0 && cal.rms_mm <= 2.0,
+        threshold: "fiducial layout RMS ≤ 1 mm, pivot RMS ≤ 2 mm",
+        summary,
+        calibration: Calibration::Tool(cal),
+        extra,
+    })
+}
+
+/// The simulated technician: the simulator's scenario moves the plate and
+/// the torch (the engine never sees its ground truth).
+pub struct SimTechnician {
+    pub control: crate::sim::SimControl,
+    pub config: StationConfig,
+}
+
+impl Technician for SimTechnician {
+    fn place_plate(&mut self, distance_mm: f64) -> Result<(), String> {
+        self.control.place_plate(distance_mm)
+    }
+
+    fn clear_plate(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn hold_tip(
+        &mut self,
+        hole: &Hole,
+        _index: usize,
+        _total: usize,
+        attitude: [f64; 3],
+    ) -> Result<(), String> {
+        self.control
+            .hold_tip_on_plate(&Point2::new(hole.x_mm, hole.y_mm), attitude)
+    }
+
+    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {
+        Some(range::sim_pairs(&self.config))
+    }
+}

@@ -1,0 +1,228 @@
+//! The calibration wizard (the technician): pick a calibration, read what
+//! to do, run it on the station with a progress bar, answer its prompts
+//! (Continue) or cancel at any point, see its residuals against the pass
+//! threshold, then save (the previous file kept as `.bak`) or discard.
+//! Numbered steps; nothing is written until Save.
+
+use crate::calibration::jobs::Job;
+use crate::engine::{Command, Event};
+
+/// The calibrations the wizard offers, with what the technician prepares.
+pub const CHOICES: [(&str, &str); 5] = [
+    (
+        "Rangefinder",
+        "Known distances: the laser is ranged against references 0.9–1.5 m away and k, b fitted.",
+    ),
+    (
+        "Galvo",
+        "Automatic raster: the plate is set at 0.9, 1.2 and 1.5 m; at each the spot is stepped over an 11 × 9 grid and the beam model fitted.",
+    ),
+    (
+        "Plate",
+        "Clear the view of the plate: its plane is ranged and its holes matched to the layout.",
+    ),
+    (
+        "Tool (pivot)",
+        "Rest the nozzle in the hole nearest the centre and tilt the torch about it, 24 poses.",
+    ),
+    (
+        "Tool (paper)",
+        "The paper's method: rest the nozzle in the hole nearest the centre, 8 poses; the tip is that hole's centre.",
+    ),
+];
+
+fn job_of(choice: usize) -> Job {
+    match choice {
+        0 => Job::Range,
+        1 => Job::galvo(),
+        2 => Job::Plate,
+        4 => Job::Tool {
+            pivot: false,
+            poses: 8,
+            hole: None,
+            shots: 30,
+        },
+        _ => Job::tool_pivot(),
+    }
+}
+
+/// Where the wizard is.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Stage {
+    #[default]
+    Choose,
+    Running {
+        stage: String,
+        done: usize,
+        total: usize,
+        prompt: Option<String>,
+    },
+    Result {
+        pass: bool,
+        threshold: &'static str,
+        summary: Vec<String>,
+    },
+    Saved(String),
+    Stopped(String),
+}
+
+/// The wizard's state (it mirrors the engine's events; the engine owns the job).
+#[derive(Debug, Default)]
+pub struct Wizard {
+    pub choice: usize,
+    pub stage: Stage,
+}
+
+impl Wizard {
+    /// Follows the engine's calibration events.
+    pub fn on_event(&mut self, e: &Event) {
+        match e {
+            Event::CalibrationProgress {
+                stage, done, total, ..
+            } => {
+                self.stage = Stage::Running {
+                    stage: stage.clone(),
+                    done: *done,
+                    total: *total,
+                    prompt: None,
+                }
+            }
+            Event::CalibrationPrompt { text, .. } => match &mut self.stage {
+                Stage::Running { prompt, .. } => *prompt = Some(text.clone()),
+                _ => {
+                    self.stage = Stage::Running {
+                        stage: "waiting for the technician".into(),
+                        done: 0,
+                        total: 0,
+                        prompt: Some(text.clone()),
+                    }
+                }
+            },
+            Event::CalibrationFinished {
+                pass,
+                threshold,
+                summary,
+                ..
+            } => {
+                self.stage = Stage::Result {
+                    pass: *pass,
+                    threshold,
+                    summary: summary.clone(),
+                }
+            }
+            // A refused save keeps the result on screen.
+            Event::CalibrationFailed { reason, .. }
+                if !matches!(self.stage, Stage::Result { .. }) =>
+            {
+                self.stage = Stage::Stopped(reason.clone());
+            }
+            Event::CalibrationSaved { path, .. } => self.stage = Stage::Saved(path.clone()),
+            _ => {}
+        }
+    }
+
+    /// Draws the wizard; returns the commands for the engine.
+    pub fn show(&mut self, ui: &mut egui::Ui) -> Vec<Command> {
+        let mut out = Vec::new();
+        let step = |ui: &mut egui::Ui, n: u32, text: &str, now: bool| {
+            let t = egui::RichText::new(format!("{n}. {text}"));
+            ui.label(if now { t.strong() } else { t.weak() });
+        };
+        let at = match self.stage {
+            Stage::Choose | Stage::Stopped(_) => 1,
+            Stage::Running { .. } => 2,
+            Stage::Result { .. } => 3,
+            Stage::Saved(_) => 4,
+        };
+        step(ui, 1, "Choose the calibration and prepare", at == 1);
+        step(ui, 2, "Run it on the station", at == 2);
+        step(ui, 3, "Check the result against its threshold", at == 3);
+        step(
+            ui,
+            4,
+            "Save (the previous file is kept as .bak) or discard",
+            at == 4,
+        );
+        ui.separator();
+        match &self.stage {
+            Stage::Choose | Stage::Stopped(_) | Stage::Saved(_) => {
+                if let Stage::Stopped(r) = &self.stage {
+                    ui.colored_label(egui::Color32::LIGHT_RED, format!("Stopped: {r}"));
+                }
+                if let Stage::Saved(p) = &self.stage {
+                    ui.colored_label(
+                        egui::Color32::LIGHT_GREEN,
+                        format!("Saved to {p}; it is in force."),
+                    );
+                }
+                for (i, (name, _)) in CHOICES.iter().enumerate() {
+                    ui.radio_value(&mut self.choice, i, *name);
+                }
+                ui.label(CHOICES[self.choice.min(CHOICES.len() - 1)].1);
+                ui.label("The camera intrinsics: `ylgs calibrate camera` (chessboard views).");
+                if ui.button("Start").clicked() {
+                    out.push(Command::Calibrate(job_of(self.choice)));
+                    self.stage = Stage::Running {
+                        stage: "starting".into(),
+                        done: 0,
+                        total: 0,
+                        prompt: None,
+                    };
+                }
+            }
+            Stage::Running {
+                stage,
+                done,
+                total,
+                prompt,
+            } => {
+                ui.label(format!("Now: {stage}"));
+                let f = if *total > 0 {
+                    *done as f32 / *total as f32
+                } else {
+                    0.0
+                };
+                ui.add(egui::ProgressBar::new(f).show_percentage());
+                if let Some(p) = prompt {
+                    ui.strong(p);
+                    if ui.button("Continue").clicked() {
+                        out.push(Command::Continue);
+                    }
+                }
+                if ui.button("Cancel").clicked() {
+                    out.push(Command::CancelCalibration);
+                }
+            }
+            Stage::Result {
+                pass,
+                threshold,
+                summary,
+            } => {
+                for l in summary {
+                    ui.monospace(l);
+                }
+                if *pass {
+                    ui.colored_label(egui::Color32::LIGHT_GREEN, format!("PASS ({threshold})"));
+                } else {
+                    ui.colored_label(egui::Color32::LIGHT_RED, format!("FAIL ({threshold})"));
+                }
+                let pass = *pass;
+                let mut discard = false;
+                ui.horizontal(|ui| {
+                    if pass && ui.button("Save").clicked() {
+                        out.push(Command::SaveCalibration { force: false });
+                    }
+                    if !pass && ui.button("Save anyway").clicked() {
+                        out.push(Command::SaveCalibration { force: true });
+                    }
+                    discard = ui.button("Discard").clicked();
+                });
+                if discard {
+                    out.push(Command::DiscardCalibration);
+                    self.stage = Stage::Choose;
+                }
+            }
+        }
+        out
+    }
+}
