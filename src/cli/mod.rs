@@ -32,6 +32,12 @@ pub enum Command {
         /// Station file (default: the built-in simulated station).
         #[arg(long)]
         station: Option<PathBuf>,
+        /// Import this layout CSV at start (as the Layout page would).
+        #[arg(long)]
+        layout: Option<PathBuf>,
+        /// Log the UI frame time (median and worst) every this many seconds.
+        #[arg(long)]
+        frame_log_s: Option<f64>,
     },
     /// The engine without a window: tip estimates and events as JSON lines.
     Run {
@@ -111,7 +117,6 @@ pub enum Command {
         #[command(subcommand)]
         what: DetectCommand,
     },
-    /// Save one frame of the simulated station as an image.
     /// The paper's evaluation (Tables 3–5) on the simulated station.
     Eval {
         /// Repetitions per distance group and position.
@@ -136,6 +141,7 @@ pub enum Command {
         #[arg(long, default_value = "calib")]
         calib_dir: PathBuf,
     },
+    /// Save one frame of the simulated station as an image.
     Snapshot {
         #[arg(long)]
         out: PathBuf,
@@ -277,14 +283,29 @@ fn init_tracing() {
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command.unwrap_or(Command::Gui { station: None }) {
-        Command::Gui { station } => {
+    match cli.command.unwrap_or(Command::Gui {
+        station: None,
+        layout: None,
+        frame_log_s: None,
+    }) {
+        Command::Gui {
+            station,
+            layout,
+            frame_log_s,
+        } => {
             let config = station_config(station.as_deref())?;
             let mut info = StationInfo::probe();
             info.calibration =
                 crate::calibration::set::CalibrationSet::load(Path::new("calib"), &config)
                     .provenance;
-            ui::run_native(info, config)
+            ui::run_native(
+                info,
+                config,
+                ui::StartOptions {
+                    layout,
+                    frame_log_s,
+                },
+            )
         }
         Command::Run {
             headless,

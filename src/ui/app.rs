@@ -67,6 +67,15 @@ impl Default for Settings {
     }
 }
 
+/// What the command line asks of the window at start.
+#[derive(Debug, Clone, Default)]
+pub struct StartOptions {
+    /// A layout CSV to import.
+    pub layout: Option<std::path::PathBuf>,
+    /// Log the UI frame time every this many seconds.
+    pub frame_log_s: Option<f64>,
+}
+
 /// UI frames whose time the frame timer keeps.
 const TIMER_FRAMES: usize = 240;
 
@@ -87,6 +96,8 @@ pub struct YlgsApp {
     wizard: Wizard,
     /// Recent UI frame times, ms (the app's own frame timer).
     frame_ms: VecDeque<f64>,
+    /// Log the frame time every this often, and when it was last logged.
+    frame_log: Option<(std::time::Duration, Instant)>,
 }
 
 impl YlgsApp {
@@ -105,6 +116,7 @@ impl YlgsApp {
             import: LayoutImport::default(),
             wizard: Wizard::default(),
             frame_ms: VecDeque::new(),
+            frame_log: None,
         }
     }
 
@@ -132,6 +144,25 @@ impl YlgsApp {
             self.plot.load();
         }
         self.settings = settings;
+        self
+    }
+
+    /// Applies the command line's start options.
+    pub fn with_start(mut self, start: &StartOptions) -> Self {
+        if let Some(p) = &start.layout {
+            self.import.path = p.display().to_string();
+            self.settings.tab = Tab::HoleMap;
+            if let Some(layout) = self.import.run(&mut self.settings.recent_layouts) {
+                self.send(Command::LoadLayout(layout));
+            }
+            for problem in &self.import.problems {
+                self.events.push(problem.clone());
+            }
+        }
+        self.frame_log = start
+            .frame_log_s
+            .filter(|s| *s > 0.0)
+            .map(|s| (std::time::Duration::from_secs_f64(s), Instant::now()));
         self
     }
 
@@ -245,6 +276,22 @@ impl YlgsApp {
         while self.frame_ms.len() > TIMER_FRAMES {
             self.frame_ms.pop_front();
         }
+        if let Some((every, last)) = &mut self.frame_log
+            && last.elapsed() >= *every
+        {
+            *last = Instant::now();
+            if let Some((median, worst)) = self.frame_time_ms() {
+                let holes = snap
+                    .as_ref()
+                    .and_then(|s| s.holes.as_ref())
+                    .map_or(0, |h| h.layout.holes.len());
+                tracing::info!(
+                    "UI frame time: median {median:.2} ms, worst {worst:.2} ms over the last {} frames ({holes} holes, tab {:?})",
+                    self.frame_ms.len(),
+                    self.settings.tab
+                );
+            }
+        }
     }
 
     fn side_page(&mut self, ui: &mut egui::Ui, snap: Option<&engine::Snapshot>) {
@@ -303,7 +350,11 @@ impl eframe::App for YlgsApp {
 
 /// Opens the native window titled "YLGS" on the given station and runs
 /// until it is closed.
-pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Result<()> {
+pub fn run_native(
+    mut info: StationInfo,
+    config: StationConfig,
+    start: StartOptions,
+) -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("YLGS")
@@ -341,7 +392,7 @@ pub fn run_native(mut info: StationInfo, config: StationConfig) -> anyhow::Resul
                 }
                 Err(e) => YlgsApp::with_problem(info, e),
             };
-            Ok(Box::new(app.with_settings(settings)))
+            Ok(Box::new(app.with_settings(settings).with_start(&start)))
         }),
     )
     .map_err(|e| anyhow::anyhow!("could not open the window: {e}"))

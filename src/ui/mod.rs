@@ -13,5 +13,5 @@ mod status;
 mod status_bar;
 mod wizard;
 
-pub use app::{Settings, Tab, YlgsApp, run_native};
+pub use app::{Settings, StartOptions, Tab, YlgsApp, run_native};
 pub use status::StationInfo;
