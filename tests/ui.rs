@@ -391,3 +391,50 @@ fn cancelling_the_galvo_wizard_changes_nothing() {
         "a cancelled job wrote a file"
     );
 }
+
+#[test]
+fn the_hole_map_draws_each_state_in_its_colour() {
+    use std::sync::Arc;
+    use ylgs::layout::{Hole, Layout};
+    // A 5 × 4 grid: two welded, one under the tip, the next in sequence,
+    // and the last welded.
+    let holes: Vec<Hole> = (0..20)
+        .map(|i| Hole {
+            id: format!("{}", i + 1),
+            x_mm: f64::from(i % 5) * 30.0 - 60.0,
+            y_mm: f64::from(i / 5) * 30.0 - 45.0,
+            diameter_mm: 19.0,
+            sequence: i as usize,
+            row: None,
+            col: None,
+        })
+        .collect();
+    let mut welded = vec![false; 20];
+    welded[0] = true;
+    welded[1] = true;
+    welded[2] = true;
+    let state = ylgs::engine::HoleMapState {
+        layout: Arc::new(Layout {
+            name: "grid".into(),
+            holes,
+        }),
+        welded: Arc::new(welded),
+        welded_count: 3,
+        candidate: Some(12),
+        next: Some(3),
+        last_welded: Some(2),
+    };
+    let mut view = ylgs::ui::hole_map::HoleMapView::default();
+    let mut stats = ylgs::ui::hole_map::HoleMapStats::default();
+    let mut harness = Harness::builder()
+        .with_size(egui::vec2(420.0, 380.0))
+        .wgpu()
+        .build_ui(|ui| stats = view.show(ui, &state));
+    harness.run();
+    harness.get_by_label("3");
+    harness.get_by_label("3 / 20");
+    harness.snapshot("hole_map_states");
+    drop(harness);
+    assert_eq!(stats.drawn, 20);
+    assert!(stats.labels >= 20, "labels are drawn when holes are large");
+}
