@@ -2,6 +2,8 @@
 //! the frame and reading types they produce. Each device has a simulated
 //! implementation (`sim`) and, later, real drivers.
 
+pub mod protocol;
+
 use std::sync::Arc;
 use std::time::Duration;
 
