@@ -42,15 +42,33 @@ pub enum ConfigError {
 pub enum DeviceKind {
     #[default]
     Sim,
+    /// A serial device (rangefinder or galvo bridge) on `*_port`.
+    Serial,
 }
 
-/// Which implementation drives each role.
+/// Which implementation drives each role, and where the real ones are.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct DevicesConfig {
     pub camera: DeviceKind,
     pub galvo: DeviceKind,
     pub rangefinder: DeviceKind,
+    /// Serial rangefinder: port, protocol and baud rate.
+    #[serde(default)]
+    pub rangefinder_port: Option<PathBuf>,
+    #[serde(default)]
+    pub rangefinder_protocol: Option<crate::devices::protocol::RangeProtocol>,
+    #[serde(default = "default_baud")]
+    pub rangefinder_baud: u32,
+    /// Serial galvo bridge: port and baud rate.
+    #[serde(default)]
+    pub galvo_port: Option<PathBuf>,
+    #[serde(default = "default_baud")]
+    pub galvo_baud: u32,
+}
+
+fn default_baud() -> u32 {
+    115_200
 }
 
 /// Nominal camera intrinsics and capture settings.
@@ -513,30 +531,65 @@ pub struct OpenedStation {
     pub control: Option<SimControl>,
 }
 
-/// Builds the station's devices.
+/// Builds the station's devices: the simulator for the simulated roles,
+/// serial drivers for the serial ones (a simulated camera can work with a
+/// real galvo or rangefinder).
 pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
-    match (
-        config.devices.camera,
-        config.devices.galvo,
-        config.devices.rangefinder,
-    ) {
-        (DeviceKind::Sim, DeviceKind::Sim, DeviceKind::Sim) => {
-            let rig = sim::SimRig::new(&config)?;
-            let truth = rig.ground_truth();
-            let control = rig.control();
-            let (camera, galvo, rangefinder) = rig.into_devices();
-            Ok(OpenedStation {
-                station: Station {
-                    config,
-                    camera: Box::new(camera),
-                    galvo: Box::new(galvo),
-                    rangefinder: Box::new(rangefinder),
-                },
-                truth: Some(truth),
-                control: Some(control),
-            })
-        }
+    let d = &config.devices;
+    if d.camera != DeviceKind::Sim {
+        return Err(format!(
+            "{}: [devices] camera = {:?} is not supported yet; expected \"sim\"",
+            DEFAULT_STATION, d.camera
+        ));
     }
+    let rig = sim::SimRig::new(&config)?;
+    let truth = rig.ground_truth();
+    let control = rig.control();
+    let (camera, sim_galvo, sim_range) = rig.into_devices();
+    let galvo: Box<dyn crate::devices::Galvo> = match d.galvo {
+        DeviceKind::Sim => Box::new(sim_galvo),
+        DeviceKind::Serial => {
+            let port = d.galvo_port.clone().ok_or(
+                "[devices] galvo = \"serial\" needs galvo_port (the bridge's serial device)",
+            )?;
+            let model = config.galvo.model();
+            Box::new(crate::devices::serial::SerialGalvo::new(
+                port,
+                d.galvo_baud,
+                crate::devices::GalvoLimits {
+                    max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
+                    x_map: model.x_map,
+                    y_map: model.y_map,
+                },
+            ))
+        }
+    };
+    let rangefinder: Box<dyn crate::devices::Rangefinder> = match d.rangefinder {
+        DeviceKind::Sim => Box::new(sim_range),
+        DeviceKind::Serial => {
+            let port = d.rangefinder_port.clone().ok_or(
+                "[devices] rangefinder = \"serial\" needs rangefinder_port (its serial device)",
+            )?;
+            let protocol = d.rangefinder_protocol.ok_or(
+                "[devices] rangefinder = \"serial\" needs rangefinder_protocol: benewake, jrt or ascii",
+            )?;
+            Box::new(crate::devices::serial::SerialRangefinder::new(
+                port,
+                d.rangefinder_baud,
+                protocol,
+            ))
+        }
+    };
+    Ok(OpenedStation {
+        station: Station {
+            config,
+            camera: Box::new(camera),
+            galvo,
+            rangefinder,
+        },
+        truth: Some(truth),
+        control: Some(control),
+    })
 }
 
 #[cfg(test)]

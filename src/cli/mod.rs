@@ -14,6 +14,7 @@ use crate::station::{Condition, StationConfig};
 use crate::ui::{self, StationInfo};
 
 mod calibrate;
+mod hardware;
 use calibrate::CalibrateCommand;
 
 /// YLGS — torch-tip localization station.
@@ -101,6 +102,21 @@ pub enum Command {
         /// Fraction of images for validation.
         #[arg(long, default_value_t = 0.2)]
         val_fraction: f64,
+    },
+    /// Device emulators on a pseudo-terminal (for tests and bring-up).
+    Emulate {
+        #[command(subcommand)]
+        what: hardware::EmulateCommand,
+    },
+    /// Probe a serial device.
+    Probe {
+        #[command(subcommand)]
+        what: hardware::ProbeCommand,
+    },
+    /// List serial ports and cameras.
+    Devices {
+        #[arg(long)]
+        json: bool,
     },
     /// Calibrate the camera, rangefinder, galvo, torch tool or plate.
     Calibrate {
@@ -383,6 +399,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Detect { what } => detect(what),
         Command::Layout { what } => layout(what),
         Command::Calibrate { what } => calibrate::calibrate(what),
+        Command::Emulate { what } => hardware::emulate(what),
+        Command::Probe { what } => hardware::probe(what),
+        Command::Devices { json } => hardware::devices(json),
         Command::Eval {
             reps,
             seed,

@@ -2,7 +2,9 @@
 //! the frame and reading types they produce. Each device has a simulated
 //! implementation (`sim`) and, later, real drivers.
 
+pub mod emulate;
 pub mod protocol;
+pub mod serial;
 
 use std::sync::Arc;
 use std::time::Duration;

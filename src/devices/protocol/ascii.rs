@@ -90,7 +90,10 @@ fn decode(body: &str) -> Option<RangeFrame> {
     let mut parts = body.split(' ');
     match (parts.next(), parts.next(), parts.next(), parts.next()) {
         (Some("D"), Some(d), Some(s), None) => {
-            let d: f64 = d.parse().ok().filter(|d: &f64| d.is_finite() && *d >= 0.0)?;
+            let d: f64 = d
+                .parse()
+                .ok()
+                .filter(|d: &f64| d.is_finite() && *d >= 0.0)?;
             Some(RangeFrame {
                 distance_mm: Some(d),
                 strength: s.parse().ok()?,
@@ -128,7 +131,15 @@ impl Decoder for Parser {
         for l in lines {
             match open(&l).ok().and_then(decode) {
                 Some(f) => out.push(f),
-                None => self.rejected += 1,
+                None => {
+                    self.rejected += 1;
+                    // Garbage without a line end runs into the next line:
+                    // resynchronize byte by byte on the sealed tail.
+                    if let Some(f) = (1..l.len()).find_map(|i| open(&l[i..]).ok().and_then(decode))
+                    {
+                        out.push(f);
+                    }
+                }
             }
         }
         out
@@ -150,7 +161,7 @@ mod tests {
         assert!(line.starts_with("D 1234.5 800*"));
         let mut p = Parser::default();
         let stream = format!(
-            "{line}garbage\nD 1.0 5*00\n{}{}",
+            "{line}garbage\nD 1.0 5*00\n\x01#{}{}",
             encode_error(RangeStatus::WeakSignal),
             encode_reading(1300.0, 700)
         );
@@ -159,7 +170,8 @@ mod tests {
         assert_eq!(r[0].distance_mm, Some(1234.5));
         assert_eq!(r[1].status, RangeStatus::WeakSignal);
         assert_eq!(r[2].distance_mm, Some(1300.0));
-        assert_eq!(p.rejected(), 2);
+        // The error line had garbage in front of it: rejected, then found.
+        assert_eq!(p.rejected(), 3);
         assert_eq!(open(b"S*53"), Ok("S"));
     }
 

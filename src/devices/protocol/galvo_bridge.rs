@@ -21,14 +21,28 @@ pub enum Request {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Reply {
     /// `Set` accepted: the codes latched, at the bridge's clock (µs).
-    Ok { x: u16, y: u16, t_us: u64 },
+    Ok {
+        x: u16,
+        y: u16,
+        t_us: u64,
+    },
     /// The applied position; `settled` once the amplifier reports in
     /// position (or the settle time has passed).
-    Position { x: u16, y: u16, settled: bool },
-    Version { protocol: u32, output: String },
+    Position {
+        x: u16,
+        y: u16,
+        settled: bool,
+    },
+    Version {
+        protocol: u32,
+        output: String,
+    },
     /// Refused: 1 syntax, 2 checksum, 3 out of range, 4 amplifier fault,
     /// 5 watchdog (no command for too long: the beam was parked).
-    Error { code: u32, text: String },
+    Error {
+        code: u32,
+        text: String,
+    },
 }
 
 /// A line the protocol cannot use.
@@ -129,23 +143,76 @@ mod tests {
 
     #[test]
     fn requests_and_replies_round_trip() {
-        for r in [Request::Set { x: 0, y: 65535 }, Request::Query, Request::Version] {
+        for r in [
+            Request::Set { x: 0, y: 65535 },
+            Request::Query,
+            Request::Version,
+        ] {
             let line = encode_request(7, &r);
             assert!(line.ends_with('\n'));
             assert_eq!(decode_request(line.trim_end().as_bytes()).unwrap(), (7, r));
         }
         for r in [
-            Reply::Ok { x: 32768, y: 1, t_us: 123_456 },
-            Reply::Position { x: 5, y: 6, settled: true },
-            Reply::Version { protocol: 1, output: "xy2-100".into() },
-            Reply::Error { code: 3, text: "out of range".into() },
+            Reply::Ok {
+                x: 32768,
+                y: 1,
+                t_us: 123_456,
+            },
+            Reply::Position {
+                x: 5,
+                y: 6,
+                settled: true,
+            },
+            Reply::Version {
+                protocol: 1,
+                output: "xy2-100".into(),
+            },
+            Reply::Error {
+                code: 3,
+                text: "out of range".into(),
+            },
         ] {
             let line = encode_reply(65535, &r);
-            assert_eq!(decode_reply(line.trim_end().as_bytes()).unwrap(), (65535, r));
+            assert_eq!(
+                decode_reply(line.trim_end().as_bytes()).unwrap(),
+                (65535, r)
+            );
         }
-        assert_eq!(encode_request(1, &Request::Query), "1 Q*00\n".replace("00", &format!("{:02X}", b'1' ^ b' ' ^ b'Q')));
-        assert!(matches!(decode_reply(b"1 OK 5 6 7*00"), Err(BridgeError::Line(_))));
-        assert!(matches!(decode_request(b"1 G 70000 5*").map_err(|_| ()), Err(())));
+        assert_eq!(
+            encode_request(1, &Request::Query),
+            "1 Q*00\n".replace("00", &format!("{:02X}", b'1' ^ b' ' ^ b'Q'))
+        );
+        assert!(matches!(
+            decode_reply(b"1 OK 5 6 7*00"),
+            Err(BridgeError::Line(_))
+        ));
+        assert!(matches!(
+            decode_request(b"1 G 70000 5*").map_err(|_| ()),
+            Err(())
+        ));
+    }
+
+    #[test]
+    fn the_documented_example_session_decodes() {
+        let doc = include_str!("../../../docs/protocols/galvo-bridge.md");
+        let mut n = 0;
+        for line in doc.lines() {
+            let line = line.split("  (").next().unwrap_or(line).trim_end();
+            if let Some(req) = line.strip_prefix("host:   ") {
+                // Requests decode, except the deliberately out-of-range one.
+                let r = decode_request(req.as_bytes());
+                assert!(r.is_ok() || req.starts_with("4 G"), "{req}: {r:?}");
+                if let Ok((seq, req_decoded)) = r {
+                    assert_eq!(encode_request(seq, &req_decoded).trim_end(), req);
+                }
+                n += 1;
+            } else if let Some(rep) = line.strip_prefix("bridge: ") {
+                let (seq, reply) = decode_reply(rep.as_bytes()).unwrap();
+                assert_eq!(encode_reply(seq, &reply).trim_end(), rep);
+                n += 1;
+            }
+        }
+        assert_eq!(n, 8);
     }
 
     proptest! {

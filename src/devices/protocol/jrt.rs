@@ -42,7 +42,11 @@ pub fn single_shot() -> Vec<u8> {
 
 /// Continuous measurement on or off (off: a single shot ends it).
 pub fn continuous(on: bool) -> Vec<u8> {
-    frame(HEADER, MEASURE_REGISTER, &[if on { 0x0004 } else { 0x0000 }])
+    frame(
+        HEADER,
+        MEASURE_REGISTER,
+        &[if on { 0x0004 } else { 0x0000 }],
+    )
 }
 
 /// A result frame (what the module sends).
@@ -195,15 +199,27 @@ mod tests {
 
     #[test]
     fn commands_and_results_round_trip() {
-        assert_eq!(single_shot(), vec![0xAA, 0x00, 0x00, 0x20, 0x00, 0x01, 0x00, 0x00, 0x21]);
-        assert_eq!(continuous(true), vec![0xAA, 0x00, 0x00, 0x20, 0x00, 0x01, 0x00, 0x04, 0x25]);
+        assert_eq!(
+            single_shot(),
+            vec![0xAA, 0x00, 0x00, 0x20, 0x00, 0x01, 0x00, 0x00, 0x21]
+        );
+        assert_eq!(
+            continuous(true),
+            vec![0xAA, 0x00, 0x00, 0x20, 0x00, 0x01, 0x00, 0x04, 0x25]
+        );
         let mut buf = [single_shot(), vec![1, 2, 3], continuous(true)].concat();
         assert_eq!(
             decode_commands(&mut buf),
             vec![HostCommand::SingleShot, HostCommand::Continuous]
         );
         let mut p = Parser::default();
-        let stream = [encode_result(1234, 900), vec![0x55, 0xAA], encode_error(3), encode_result(1250, 880)].concat();
+        let stream = [
+            encode_result(1234, 900),
+            vec![0x55, 0xAA],
+            encode_error(3),
+            encode_result(1250, 880),
+        ]
+        .concat();
         let r = p.push(&stream);
         assert_eq!(r.len(), 3);
         assert_eq!(r[0].distance_mm, Some(1234.0));

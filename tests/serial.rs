@@ -1,0 +1,291 @@
+//! The serial drivers against their emulators through real pseudo-terminals,
+//! with every fault; the probe CLI; a device unplugged and plugged back
+//! while the engine runs.
+
+mod common;
+
+use std::io::BufRead;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use ylgs::devices::protocol::RangeProtocol;
+use ylgs::devices::serial::{SerialGalvo, SerialRangefinder};
+use ylgs::devices::{Galvo, Rangefinder};
+
+/// Starts `ylgs emulate …` and returns it with the pty path it printed.
+fn emulator(args: &[&str]) -> (Child, String) {
+    let mut child = common::ylgs()
+        .arg("emulate")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_owned())
+}
+
+fn sent_log(path: &std::path::Path) -> Vec<f64> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["distance_mm"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect()
+}
+
+/// The readings must be the sent ones, in order, with few missing.
+fn check_against_log(got: &[f64], sent: &[f64]) -> f64 {
+    assert!(!got.is_empty(), "no readings");
+    let first = sent
+        .iter()
+        .position(|s| *s == got[0])
+        .expect("first reading was never sent");
+    let mut i = first;
+    for g in got {
+        while i < sent.len() && sent[i] != *g {
+            i += 1;
+        }
+        assert!(
+            i < sent.len(),
+            "{g} was not sent (or out of order): got {got:?}, sent {sent:?}"
+        );
+        i += 1;
+    }
+    // Valid frames sent over the span the readings cover.
+    got.len() as f64 / (i - first) as f64
+}
+
+#[test]
+fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
+    let log = common::tmp("serial", "benewake-sent.jsonl");
+    let (mut emu, port) = emulator(&[
+        "rangefinder",
+        "--protocol",
+        "benewake",
+        "--ramp",
+        "--garbage",
+        "0.2",
+        "--bad-checksum",
+        "0.1",
+        "--truncate",
+        "0.1",
+        "--seconds",
+        "6",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    let v = common::run_json(common::ylgs().args([
+        "probe",
+        "rangefinder",
+        "--port",
+        &port,
+        "--protocol",
+        "benewake",
+        "--count",
+        "200",
+        "--timeout-s",
+        "5",
+        "--json",
+    ]));
+    let _ = emu.kill();
+    let _ = emu.wait();
+    let got: Vec<f64> = v["readings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["distance_mm"].as_f64().unwrap())
+        .collect();
+    assert_eq!(got.len(), 200);
+    let recovered = check_against_log(&got, &sent_log(&log));
+    eprintln!(
+        "benewake: recovered {recovered:.3} of the valid frames, rejected {}",
+        v["rejected"]
+    );
+    assert!(recovered >= 0.9, "recovered only {recovered:.3}");
+    assert!(v["rejected"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
+    for protocol in ["jrt", "ascii"] {
+        let log = common::tmp("serial", &format!("{protocol}-sent.jsonl"));
+        let (mut emu, port) = emulator(&[
+            "rangefinder",
+            "--protocol",
+            protocol,
+            "--ramp",
+            "--garbage",
+            "0.2",
+            "--bad-checksum",
+            "0.1",
+            "--truncate",
+            "0.1",
+            "--seconds",
+            "6",
+            "--log",
+            log.to_str().unwrap(),
+        ]);
+        let mut rf = SerialRangefinder::new(
+            port.into(),
+            115_200,
+            RangeProtocol::parse(protocol).unwrap(),
+        );
+        // Single shots: each answered (or refused with a clear error).
+        let mut shots = 0;
+        for _ in 0..20 {
+            if let Ok(r) = rf.single_shot(Duration::from_millis(300))
+                && r.distance_mm.is_some()
+            {
+                shots += 1;
+            }
+        }
+        assert!(shots >= 14, "{protocol}: {shots} of 20 single shots");
+        rf.set_continuous(true).unwrap();
+        let mut got = Vec::new();
+        let deadline = Instant::now() + Duration::from_secs(4);
+        while got.len() < 150 && Instant::now() < deadline {
+            if let Ok(r) = rf.next_reading(Duration::from_millis(200))
+                && let Some(d) = r.distance_mm
+            {
+                got.push(d);
+            }
+        }
+        let _ = emu.kill();
+        let _ = emu.wait();
+        let recovered = check_against_log(&got, &sent_log(&log));
+        eprintln!(
+            "{protocol}: recovered {recovered:.3}, rejected {}",
+            rf.rejected()
+        );
+        assert!(
+            recovered >= 0.9,
+            "{protocol}: recovered only {recovered:.3}"
+        );
+        assert!(rf.rejected() > 0);
+    }
+}
+
+#[test]
+fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums() {
+    let (mut emu, port) = emulator(&["galvo", "--bad-checksum", "0.2", "--seconds", "20"]);
+    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let model = config.galvo.model();
+    let mut g = SerialGalvo::new(
+        port.clone().into(),
+        115_200,
+        ylgs::devices::GalvoLimits {
+            max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
+            x_map: model.x_map,
+            y_map: model.y_map,
+        },
+    );
+    for (x, y) in [(30_000u16, 34_000u16), (33_000, 31_000), (32_768, 32_768)] {
+        g.command(ylgs::geometry::GalvoCodes { x, y }).unwrap();
+        let s = g.state().unwrap();
+        assert_eq!((s.commanded.x, s.commanded.y), (x, y));
+    }
+    assert!(g.rejected > 0, "the emulator's broken replies were noticed");
+    drop(g); // a serial port is opened by one program at a time
+    let v = common::run_json(common::ylgs().args([
+        "probe", "galvo", "--port", &port, "--x", "31000", "--y", "33000", "--json",
+    ]));
+    assert_eq!(v["applied"], serde_json::json!([31000, 33000]));
+    assert!(v["version"].as_str().unwrap().contains("protocol 1"));
+    let _ = emu.kill();
+    let _ = emu.wait();
+}
+
+#[test]
+fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
+    let link = common::tmp("serial", "rangefinder-link");
+    let l = link.to_str().unwrap().to_owned();
+    let (mut first, _) = emulator(&[
+        "rangefinder",
+        "--protocol",
+        "jrt",
+        "--link",
+        &l,
+        "--seconds",
+        "30",
+    ]);
+    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    config.devices.rangefinder = ylgs::station::DeviceKind::Serial;
+    config.devices.rangefinder_port = Some(link.clone());
+    config.devices.rangefinder_protocol = Some(RangeProtocol::Jrt);
+    let opened = ylgs::station::open(config).unwrap();
+    let engine = ylgs::engine::start(opened.station, None, Box::new(|| {})).unwrap();
+    let wait_for = |what: &str, pred: &dyn Fn(&ylgs::engine::Event) -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < deadline {
+            if let Ok(e) = engine.events().recv_timeout(Duration::from_millis(100))
+                && pred(&e)
+            {
+                return e;
+            }
+        }
+        panic!("no {what} event");
+    };
+    // Running: ranges arrive.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while engine
+        .latest()
+        .and_then(|s| s.range)
+        .and_then(|r| r.distance_mm)
+        .is_none()
+    {
+        assert!(
+            Instant::now() < deadline,
+            "no range from the serial rangefinder"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Unplugged.
+    let _ = first.kill();
+    let _ = first.wait();
+    let lost = wait_for(
+        "device lost",
+        &|e| matches!(e, ylgs::engine::Event::DeviceLost { device, .. } if device.contains("rangefinder")),
+    );
+    eprintln!("{lost:?}");
+    assert!(
+        engine.latest().unwrap().frame.seq > 0,
+        "the engine kept running"
+    );
+    // Plugged back (a new pseudo-terminal behind the same link).
+    let (mut second, _) = emulator(&[
+        "rangefinder",
+        "--protocol",
+        "jrt",
+        "--link",
+        &l,
+        "--seconds",
+        "30",
+    ]);
+    wait_for(
+        "device back",
+        &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if device.contains("rangefinder")),
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while engine
+        .latest()
+        .and_then(|s| s.range)
+        .and_then(|r| r.distance_mm)
+        .is_none()
+    {
+        assert!(
+            Instant::now() < deadline,
+            "no range after the device came back"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = second.kill();
+    let _ = second.wait();
+}
