@@ -44,6 +44,8 @@ pub enum DeviceKind {
     Sim,
     /// A serial device (rangefinder or galvo bridge) on `*_port`.
     Serial,
+    /// A camera through OpenCV (`camera_source`: index, device, file, URL).
+    Opencv,
 }
 
 /// Which implementation drives each role, and where the real ones are.
@@ -53,6 +55,12 @@ pub struct DevicesConfig {
     pub camera: DeviceKind,
     pub galvo: DeviceKind,
     pub rangefinder: DeviceKind,
+    /// OpenCV camera: `0`, `/dev/video2`, a video file or a URL, and the
+    /// FOURCC to ask for (`MJPG` for 1280×720 at 30–60 Hz over USB 2).
+    #[serde(default)]
+    pub camera_source: Option<String>,
+    #[serde(default)]
+    pub camera_fourcc: Option<String>,
     /// Serial rangefinder: port, protocol and baud rate.
     #[serde(default)]
     pub rangefinder_port: Option<PathBuf>,
@@ -536,18 +544,41 @@ pub struct OpenedStation {
 /// real galvo or rangefinder).
 pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
     let d = &config.devices;
-    if d.camera != DeviceKind::Sim {
-        return Err(format!(
-            "{}: [devices] camera = {:?} is not supported yet; expected \"sim\"",
-            DEFAULT_STATION, d.camera
-        ));
-    }
     let rig = sim::SimRig::new(&config)?;
     let truth = rig.ground_truth();
     let control = rig.control();
-    let (camera, sim_galvo, sim_range) = rig.into_devices();
+    let (sim_camera, sim_galvo, sim_range) = rig.into_devices();
+    let camera: Box<dyn crate::devices::Camera> = match d.camera {
+        DeviceKind::Sim => Box::new(sim_camera),
+        DeviceKind::Opencv => {
+            let source = d.camera_source.as_deref().ok_or(
+                "[devices] camera = \"opencv\" needs camera_source (an index, a device, a video file or a URL)",
+            )?;
+            let c = &config.camera;
+            Box::new(
+                crate::devices::camera::OpenCvCamera::open(
+                    crate::devices::camera::CameraSource::parse(source),
+                    crate::devices::camera::CaptureSettings {
+                        width: c.width,
+                        height: c.height,
+                        fps: c.fps,
+                        fourcc: d.camera_fourcc.clone(),
+                        exposure: std::time::Duration::from_secs_f64(c.exposure_ms / 1000.0),
+                        gain_db: c.gain_db,
+                    },
+                )
+                .map_err(|e| e.to_string())?,
+            )
+        }
+        DeviceKind::Serial => {
+            return Err("[devices] camera = \"serial\": a camera is \"sim\" or \"opencv\"".into());
+        }
+    };
     let galvo: Box<dyn crate::devices::Galvo> = match d.galvo {
         DeviceKind::Sim => Box::new(sim_galvo),
+        DeviceKind::Opencv => {
+            return Err("[devices] galvo = \"opencv\": a galvo is \"sim\" or \"serial\"".into());
+        }
         DeviceKind::Serial => {
             let port = d.galvo_port.clone().ok_or(
                 "[devices] galvo = \"serial\" needs galvo_port (the bridge's serial device)",
@@ -566,6 +597,11 @@ pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
     };
     let rangefinder: Box<dyn crate::devices::Rangefinder> = match d.rangefinder {
         DeviceKind::Sim => Box::new(sim_range),
+        DeviceKind::Opencv => {
+            return Err(
+                "[devices] rangefinder = \"opencv\": a rangefinder is \"sim\" or \"serial\"".into(),
+            );
+        }
         DeviceKind::Serial => {
             let port = d.rangefinder_port.clone().ok_or(
                 "[devices] rangefinder = \"serial\" needs rangefinder_port (its serial device)",
@@ -583,7 +619,7 @@ pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
     Ok(OpenedStation {
         station: Station {
             config,
-            camera: Box::new(camera),
+            camera,
             galvo,
             rangefinder,
         },

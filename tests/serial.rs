@@ -289,3 +289,67 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let _ = second.kill();
     let _ = second.wait();
 }
+
+#[test]
+fn a_video_file_plays_as_a_camera_at_its_own_rate_and_loops() {
+    use opencv::core::{Mat, Scalar, Size};
+    use opencv::prelude::*;
+    use ylgs::devices::Camera;
+    use ylgs::devices::camera::{CameraSource, CaptureSettings, OpenCvCamera};
+    let path = common::tmp("camera", "clip.avi");
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut w = opencv::videoio::VideoWriter::new_def(
+        path.to_str().unwrap(),
+        fourcc,
+        20.0,
+        Size::new(64, 48),
+    )
+    .unwrap();
+    assert!(w.is_opened().unwrap(), "OpenCV cannot write MJPG AVI here");
+    for i in 0..10 {
+        // Frame i is a flat grey of level 20·i.
+        let m = Mat::new_rows_cols_with_default(
+            48,
+            64,
+            opencv::core::CV_8UC3,
+            Scalar::all(f64::from(20 * i)),
+        )
+        .unwrap();
+        w.write(&m).unwrap();
+    }
+    w.release().unwrap();
+    let settings = CaptureSettings {
+        width: 64,
+        height: 48,
+        fps: 30.0,
+        fourcc: None,
+        exposure: Duration::from_millis(4),
+        gain_db: 0.0,
+    };
+    let mut cam = OpenCvCamera::open(
+        CameraSource::parse(path.to_str().unwrap()),
+        settings.clone(),
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    let mut levels = Vec::new();
+    for _ in 0..15 {
+        let f = cam.next_frame(Duration::from_secs(1)).unwrap();
+        assert_eq!((f.image.width, f.image.height), (64, 48));
+        levels.push(f.image.data[0]);
+    }
+    let took = t0.elapsed().as_secs_f64();
+    // 15 frames at the file's 20 fps: about 0.7 s, not as fast as it decodes.
+    assert!(took > 0.6, "played in {took:.2} s");
+    // Frame 10 is the first again (JPEG moves a flat level by a little).
+    assert!(
+        (i32::from(levels[10]) - i32::from(levels[0])).abs() <= 3,
+        "{levels:?}"
+    );
+    assert!((i32::from(levels[5]) - 100).abs() <= 4, "{levels:?}");
+    // A missing device is an error that names it.
+    let e = OpenCvCamera::open(CameraSource::parse("/dev/video-none"), settings)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("/dev/video-none"), "{e}");
+}

@@ -1,7 +1,8 @@
 //! Device traits the engine talks to — camera, galvo, rangefinder — and
 //! the frame and reading types they produce. Each device has a simulated
-//! implementation (`sim`) and, later, real drivers.
+//! implementation (`sim`) and a real driver (`camera`, `serial`).
 
+pub mod camera;
 pub mod emulate;
 pub mod protocol;
 pub mod serial;
