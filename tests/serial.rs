@@ -234,19 +234,19 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         panic!("no {what} event");
     };
     // Running: ranges arrive.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while engine
-        .latest()
-        .and_then(|s| s.range)
-        .and_then(|r| r.distance_mm)
-        .is_none()
-    {
-        assert!(
-            Instant::now() < deadline,
-            "no range from the serial rangefinder"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let wait_for_range = |what: &str| {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while engine
+            .latest()
+            .and_then(|s| s.range)
+            .and_then(|r| r.distance_mm)
+            .is_none()
+        {
+            assert!(Instant::now() < deadline, "no range {what}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    wait_for_range("from the serial rangefinder");
     // Unplugged.
     let _ = first.kill();
     let _ = first.wait();
@@ -273,19 +273,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         "device back",
         &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if device.contains("rangefinder")),
     );
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while engine
-        .latest()
-        .and_then(|s| s.range)
-        .and_then(|r| r.distance_mm)
-        .is_none()
-    {
-        assert!(
-            Instant::now() < deadline,
-            "no range after the device came back"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_range("after the device came back");
     let _ = second.kill();
     let _ = second.wait();
 }

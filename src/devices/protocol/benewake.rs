@@ -12,7 +12,7 @@
 //! bring-up and coarse stations; YLGS's accuracy figures need a mm-class
 //! phase-shift module (`jrt`).
 
-use super::{Decoder, RangeFrame};
+use super::{Decoder, RangeFrame, Rejects};
 use crate::devices::RangeStatus;
 
 pub const HEADER: u8 = 0x59;
@@ -122,9 +122,7 @@ fn reading(f: &[u8], unit: Unit) -> Option<RangeFrame> {
 pub struct Parser {
     unit: Unit,
     buf: Vec<u8>,
-    rejected: usize,
-    /// Inside a run of skipped bytes (counted once per run).
-    skipping: bool,
+    rejects: Rejects,
 }
 
 impl Parser {
@@ -132,17 +130,13 @@ impl Parser {
         Self {
             unit,
             buf: Vec::new(),
-            rejected: 0,
-            skipping: false,
+            rejects: Rejects::default(),
         }
     }
 
     fn skip_one(&mut self) {
         self.buf.remove(0);
-        if !self.skipping {
-            self.rejected += 1;
-            self.skipping = true;
-        }
+        self.rejects.skipped();
     }
 }
 
@@ -156,15 +150,11 @@ impl Decoder for Parser {
                 Some(0) => {}
                 Some(i) => {
                     self.buf.drain(..i);
-                    if !self.skipping {
-                        self.rejected += 1;
-                        self.skipping = true;
-                    }
+                    self.rejects.skipped();
                 }
                 None => {
-                    if !self.buf.is_empty() && !self.skipping {
-                        self.rejected += 1;
-                        self.skipping = true;
+                    if !self.buf.is_empty() {
+                        self.rejects.skipped();
                     }
                     self.buf.clear();
                     return out;
@@ -188,7 +178,7 @@ impl Decoder for Parser {
                 Some(r) => {
                     out.push(r);
                     self.buf.drain(..FRAME_LEN);
-                    self.skipping = false;
+                    self.rejects.accepted();
                 }
                 // Resynchronize one byte on: a valid frame may start inside.
                 None => self.skip_one(),
@@ -197,7 +187,7 @@ impl Decoder for Parser {
     }
 
     fn rejected(&self) -> usize {
-        self.rejected
+        self.rejects.count
     }
 }
 

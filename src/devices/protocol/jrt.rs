@@ -7,7 +7,7 @@
 //! big-endian) and the signal quality (u16). Errors come as `EE` frames
 //! with a code: 0x03 weak signal, 0x04 saturated, 0x05 out of range.
 
-use super::{Decoder, RangeFrame};
+use super::{Decoder, RangeFrame, Rejects};
 use crate::devices::RangeStatus;
 
 pub const HEADER: u8 = 0xAA;
@@ -106,17 +106,13 @@ pub fn decode_commands(buf: &mut Vec<u8>) -> Vec<HostCommand> {
 #[derive(Debug, Clone, Default)]
 pub struct Parser {
     buf: Vec<u8>,
-    rejected: usize,
-    skipping: bool,
+    rejects: Rejects,
 }
 
 impl Parser {
     fn skip(&mut self, n: usize) {
         self.buf.drain(..n.min(self.buf.len()));
-        if !self.skipping {
-            self.rejected += 1;
-            self.skipping = true;
-        }
+        self.rejects.skipped();
     }
 }
 
@@ -180,7 +176,7 @@ impl Decoder for Parser {
                 Some(r) => {
                     out.push(r);
                     self.buf.drain(..len);
-                    self.skipping = false;
+                    self.rejects.accepted();
                 }
                 None => self.skip(1),
             }
@@ -188,7 +184,7 @@ impl Decoder for Parser {
     }
 
     fn rejected(&self) -> usize {
-        self.rejected
+        self.rejects.count
     }
 }
 

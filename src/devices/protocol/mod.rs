@@ -19,6 +19,28 @@ pub struct RangeFrame {
     pub status: crate::devices::RangeStatus,
 }
 
+/// Counts what a decoder throws away: each run of skipped bytes once.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Rejects {
+    pub count: usize,
+    skipping: bool,
+}
+
+impl Rejects {
+    /// Bytes were skipped (a new run counts once).
+    pub fn skipped(&mut self) {
+        if !self.skipping {
+            self.count += 1;
+            self.skipping = true;
+        }
+    }
+
+    /// A frame was accepted: the next skip starts a new run.
+    pub fn accepted(&mut self) {
+        self.skipping = false;
+    }
+}
+
 /// A streaming decoder: bytes in, frames out.
 pub trait Decoder: Send {
     /// Feeds bytes; returns the frames completed by them, in order.
