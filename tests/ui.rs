@@ -438,3 +438,29 @@ fn the_hole_map_draws_each_state_in_its_colour() {
     assert_eq!(stats.drawn, 20);
     assert!(stats.labels >= 20, "labels are drawn when holes are large");
 }
+
+#[test]
+fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_request() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-camera-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let engine = engine_calibrating_into(&dir);
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Calibration;
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness.get_by_label("Camera").click();
+    harness.run();
+    harness.get_by_label("Start").click();
+    run_until(&mut harness, "PASS (RMS ≤ 0.5 px)", 120);
+    harness.get_by_label_contains("coverage map");
+    harness.get_by_label_contains("worst view");
+    harness.get_by_label("Discard").click();
+    harness.run();
+    harness.get_by_label("Start");
+    assert!(
+        !dir.join("camera.yaml").exists(),
+        "a discarded result was written"
+    );
+}

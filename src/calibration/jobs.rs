@@ -9,7 +9,9 @@
 use std::path::Path;
 
 use nalgebra::Point2;
+use opencv::core::Mat;
 
+use super::camera::{self, Board, CameraCalibration};
 use super::files::{self, CalibFileError, now_rfc3339};
 use super::galvo::{self, GalvoCalibration, RasterPlan};
 use super::measure::Ranger;
@@ -39,11 +41,158 @@ pub trait Technician {
     /// Reference distances with readings for the rangefinder fit, when the
     /// technician has them (the simulator does); `None`: measure them.
     fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>>;
+    /// Chessboard views the technician supplies (the simulator renders
+    /// them); `None`: capture them from the live camera.
+    fn board_views(
+        &mut self,
+        n: usize,
+        board: &Board,
+    ) -> Option<Result<Vec<(std::path::PathBuf, Mat)>, String>>;
+    /// Between live captures: a chance to stop (`Err`).
+    fn keep_going(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Coverage grid of the live capture (cells across, down).
+const COVERAGE: (usize, usize) = (8, 6);
+
+/// Live chessboard capture: a view is taken when the board is found, has
+/// held still since the last frame (mean corner motion < 1 px) and covers
+/// a coverage cell no earlier view covered.
+fn capture_views(
+    station: &mut Station,
+    n: usize,
+    board: &Board,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<Vec<(std::path::PathBuf, Mat)>, String> {
+    let mut views = Vec::new();
+    let mut covered = vec![false; COVERAGE.0 * COVERAGE.1];
+    let mut last: Option<Vec<(f32, f32)>> = None;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(600);
+    while views.len() < n {
+        tech.keep_going()?;
+        if std::time::Instant::now() > deadline {
+            return Err(format!(
+                "only {} of {n} views in 10 minutes: move the board to new parts of the picture",
+                views.len()
+            ));
+        }
+        let frame = station
+            .camera
+            .next_frame(std::time::Duration::from_secs(2))
+            .map_err(|e| e.to_string())?;
+        let bgr = crate::vision::image_io::to_mat(&frame.image).map_err(|e| e.to_string())?;
+        let mut gray = Mat::default();
+        opencv::imgproc::cvt_color_def(&bgr, &mut gray, opencv::imgproc::COLOR_BGR2GRAY)
+            .map_err(|e| e.to_string())?;
+        let Some(corners) = camera::find_corners(&gray, board).map_err(|e| e.to_string())? else {
+            last = None;
+            continue;
+        };
+        let pts: Vec<(f32, f32)> = corners.iter().map(|p| (p.x, p.y)).collect();
+        let still = last.as_ref().is_some_and(|l| {
+            l.len() == pts.len()
+                && l.iter()
+                    .zip(&pts)
+                    .map(|(a, b)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt())
+                    .sum::<f32>()
+                    / (pts.len() as f32)
+                    < 1.0
+        });
+        last = Some(pts.clone());
+        let (w, h) = (frame.image.width as f32, frame.image.height as f32);
+        let cells: Vec<usize> = pts
+            .iter()
+            .map(|(x, y)| {
+                let cx = ((x / w) * COVERAGE.0 as f32).clamp(0.0, COVERAGE.0 as f32 - 1.0) as usize;
+                let cy = ((y / h) * COVERAGE.1 as f32).clamp(0.0, COVERAGE.1 as f32 - 1.0) as usize;
+                cy * COVERAGE.0 + cx
+            })
+            .collect();
+        if still && cells.iter().any(|c| !covered[*c]) {
+            for c in cells {
+                covered[c] = true;
+            }
+            views.push((
+                std::path::PathBuf::from(format!("live-view-{:02}", views.len() + 1)),
+                gray,
+            ));
+            progress("views captured", views.len(), n);
+            last = None;
+        }
+    }
+    Ok(views)
+}
+
+fn run_camera(
+    station: &mut Station,
+    n: usize,
+    board: &Board,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<JobResult, String> {
+    progress("views", 0, n);
+    let views = match tech.board_views(n, board) {
+        Some(v) => v?,
+        None => capture_views(station, n, board, tech, progress)?,
+    };
+    progress("fitting the lens", n, n);
+    let cal = camera::calibrate_grays(views, board).map_err(|e| e.to_string())?;
+    let c = &cal.camera;
+    let mut summary = vec![
+        format!(
+            "fx {:.2}  fy {:.2}  cx {:.2}  cy {:.2}  dist {:.5?}",
+            c.fx, c.fy, c.cx, c.cy, c.dist
+        ),
+        format!(
+            "RMS {:.4} px over {} views, coverage {:.0} %",
+            cal.rms_px,
+            cal.views_used.len(),
+            cal.coverage * 100.0
+        ),
+    ];
+    let worst = cal
+        .views_used
+        .iter()
+        .zip(&cal.per_view_rms_px)
+        .max_by(|a, b| a.1.total_cmp(b.1));
+    if let Some((name, e)) = worst {
+        summary.push(format!("worst view {name}: {e:.3} px"));
+    }
+    summary.push("coverage map (corners per cell):".into());
+    for row in &cal.coverage_grid {
+        summary.push(
+            row.iter()
+                .map(|n| {
+                    if *n == 0 {
+                        " .".to_owned()
+                    } else {
+                        format!("{n:2}")
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join(""),
+        );
+    }
+    Ok(JobResult {
+        pass: cal.rms_px <= 0.5,
+        threshold: "RMS ≤ 0.5 px",
+        summary,
+        calibration: Calibration::Camera(cal),
+        extra: Default::default(),
+    })
 }
 
 /// Which calibration.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Job {
+    /// Camera intrinsics from chessboard views.
+    Camera {
+        views: usize,
+        board: Board,
+    },
     Range,
     Galvo {
         distances_mm: Vec<f64>,
@@ -61,6 +210,18 @@ pub enum Job {
 }
 
 impl Job {
+    /// The default camera job: 24 views of the recommended 13 × 7, 40 mm board.
+    pub fn camera() -> Self {
+        Job::Camera {
+            views: 24,
+            board: Board {
+                cols: 13,
+                rows: 7,
+                square_mm: 40.0,
+            },
+        }
+    }
+
     /// The default galvo job (three plate distances, 11 × 9 raster).
     pub fn galvo() -> Self {
         Job::Galvo {
@@ -81,6 +242,7 @@ impl Job {
 
     pub fn name(&self) -> &'static str {
         match self {
+            Job::Camera { .. } => "camera",
             Job::Range => "range",
             Job::Galvo { .. } => "galvo",
             Job::Plate => "plate",
@@ -91,7 +253,7 @@ impl Job {
     /// The calibrations this one builds on.
     pub fn needs(&self) -> &'static [&'static str] {
         match self {
-            Job::Range => &[],
+            Job::Camera { .. } | Job::Range => &[],
             Job::Galvo { .. } => &["camera", "range"],
             Job::Plate => &["camera", "range", "galvo"],
             Job::Tool { .. } => &["camera", "range", "galvo", "plate"],
@@ -100,8 +262,9 @@ impl Job {
 }
 
 /// A calibration ready to be saved.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Calibration {
+    Camera(CameraCalibration),
     Range(RangeCalibration),
     Galvo(GalvoCalibration),
     Plate(PlateCalibration),
@@ -112,6 +275,7 @@ impl Calibration {
     /// Its file name in the calibration folder.
     pub fn file_name(&self) -> &'static str {
         match self {
+            Calibration::Camera(_) => set::CAMERA_FILE,
             Calibration::Range(_) => set::RANGE_FILE,
             Calibration::Galvo(_) => set::GALVO_FILE,
             Calibration::Plate(_) => set::PLATE_FILE,
@@ -122,6 +286,7 @@ impl Calibration {
     /// Writes it (temporary file, read back, previous kept as `.bak`).
     pub fn write(&self, path: &Path) -> Result<(), CalibFileError> {
         match self {
+            Calibration::Camera(c) => files::write_camera_yaml(path, c),
             Calibration::Range(c) => files::write_toml(path, c),
             Calibration::Galvo(c) => files::write_toml(path, c),
             Calibration::Plate(c) => files::write_toml(path, c),
@@ -131,6 +296,7 @@ impl Calibration {
 
     pub fn to_json(&self) -> serde_json::Value {
         match self {
+            Calibration::Camera(c) => serde_json::to_value(c),
             Calibration::Range(c) => serde_json::to_value(c),
             Calibration::Galvo(c) => serde_json::to_value(c),
             Calibration::Plate(c) => serde_json::to_value(c),
@@ -141,7 +307,7 @@ impl Calibration {
 }
 
 /// What a finished job found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct JobResult {
     pub calibration: Calibration,
     pub pass: bool,
@@ -166,6 +332,7 @@ pub fn run(
     progress: Progress<'_>,
 ) -> Result<JobResult, String> {
     match job {
+        Job::Camera { views, board } => run_camera(station, *views, board, tech, progress),
         Job::Range => run_range(station, tech, progress),
         Job::Galvo { distances_mm, plan } => {
             run_galvo(station, set, distances_mm, plan, tech, progress)
@@ -474,5 +641,13 @@ impl Technician for SimTechnician {
 
     fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {
         Some(range::sim_pairs(&self.config))
+    }
+
+    fn board_views(
+        &mut self,
+        n: usize,
+        board: &Board,
+    ) -> Option<Result<Vec<(std::path::PathBuf, Mat)>, String>> {
+        Some(camera::sim_views(&self.config, n, board).map_err(|e| e.to_string()))
     }
 }

@@ -415,6 +415,14 @@ impl Technician for CliTechnician {
         }
     }
 
+    fn board_views(
+        &mut self,
+        n: usize,
+        board: &camera::Board,
+    ) -> Option<Result<Vec<(PathBuf, opencv::core::Mat)>, String>> {
+        self.sim.as_mut().and_then(|s| s.board_views(n, board))
+    }
+
     fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {
         if let Some(p) = self.pairs.take() {
             return Some(Ok(p));

@@ -149,4 +149,16 @@ impl Technician for WizardTechnician<'_, '_> {
     fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {
         self.sim.as_mut().and_then(|s| s.range_pairs())
     }
+
+    fn board_views(
+        &mut self,
+        n: usize,
+        board: &crate::calibration::camera::Board,
+    ) -> Option<Result<Vec<(std::path::PathBuf, opencv::core::Mat)>, String>> {
+        self.sim.as_mut().and_then(|s| s.board_views(n, board))
+    }
+
+    fn keep_going(&mut self) -> Result<(), String> {
+        self.desk.check()
+    }
 }

@@ -8,7 +8,11 @@ use crate::calibration::jobs::Job;
 use crate::engine::{Command, Event};
 
 /// The calibrations the wizard offers, with what the technician prepares.
-pub const CHOICES: [(&str, &str); 5] = [
+pub const CHOICES: [(&str, &str); 6] = [
+    (
+        "Camera",
+        "Hold the 13 × 7, 40 mm chessboard in view and move it: a view is taken each time it is still and covers new parts of the picture (24 views). The lens is then fitted; the coverage map and the worst view are shown.",
+    ),
     (
         "Rangefinder",
         "Known distances: the laser is ranged against references 0.9–1.5 m away and k, b fitted.",
@@ -33,10 +37,11 @@ pub const CHOICES: [(&str, &str); 5] = [
 
 fn job_of(choice: usize) -> Job {
     match choice {
-        0 => Job::Range,
-        1 => Job::galvo(),
-        2 => Job::Plate,
-        4 => Job::Tool {
+        0 => Job::camera(),
+        1 => Job::Range,
+        2 => Job::galvo(),
+        3 => Job::Plate,
+        5 => Job::Tool {
             pivot: false,
             poses: 8,
             hole: None,
@@ -159,7 +164,6 @@ impl Wizard {
                     ui.radio_value(&mut self.choice, i, *name);
                 }
                 ui.label(CHOICES[self.choice.min(CHOICES.len() - 1)].1);
-                ui.label("The camera intrinsics: `ylgs calibrate camera` (chessboard views).");
                 if ui.button("Start").clicked() {
                     out.push(Command::Calibrate(job_of(self.choice)));
                     self.stage = Stage::Running {
