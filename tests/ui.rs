@@ -464,3 +464,56 @@ fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_requ
         "a discarded result was written"
     );
 }
+
+#[test]
+fn the_settings_page_switches_the_rangefinder_to_a_serial_device_without_leaving_the_app() {
+    // A JRT-style rangefinder emulator behind a fixed link.
+    let link = std::env::temp_dir().join(format!("ylgs-ui-rf-{}", std::process::id()));
+    let mut emu = std::process::Command::new(env!("CARGO_BIN_EXE_ylgs"))
+        .args([
+            "emulate",
+            "rangefinder",
+            "--protocol",
+            "jrt",
+            "--seconds",
+            "60",
+            "--link",
+        ])
+        .arg(&link)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::BufRead;
+        let mut line = String::new();
+        std::io::BufReader::new(emu.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+    }
+    let engine = sim_engine();
+    wait_for_snapshot(&engine);
+    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0).with_config(config);
+    app.settings.tab = ylgs::ui::Tab::Settings;
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness.get_by_label("Rangefinder").click();
+    harness.run();
+    harness.get_by_label("serial").click();
+    harness.run();
+    harness.get_by_label("Rangefinder port").focus();
+    harness.run();
+    harness
+        .get_by_label("Rangefinder port")
+        .type_text(link.to_str().unwrap());
+    harness.run();
+    harness.get_by_label("Apply (restart the station)").click();
+    harness.run();
+    harness.get_by_label("Events").click();
+    run_until(&mut harness, "station restarted with the new settings", 30);
+    // The serial rangefinder is the one in use: unplugging it is reported.
+    let _ = emu.kill();
+    let _ = emu.wait();
+    run_until(&mut harness, "device lost: jrt rangefinder", 30);
+}

@@ -14,6 +14,7 @@ use super::hole_map::HoleMapView;
 use super::layout_import::LayoutImport;
 use super::live_view::LiveView;
 use super::overlays::Overlays;
+use super::settings_panel::{SettingsAction, SettingsPanel};
 use super::status::StationInfo;
 use super::wizard::Wizard;
 use crate::calibration::jobs::SimTechnician;
@@ -30,16 +31,18 @@ pub enum Tab {
     Layout,
     Calibration,
     Devices,
+    Settings,
 }
 
 impl Tab {
-    const ALL: [(Tab, &'static str); 6] = [
+    const ALL: [(Tab, &'static str); 7] = [
         (Tab::HoleMap, "Hole map"),
         (Tab::Events, "Events"),
         (Tab::ErrorPlot, "Error plot"),
         (Tab::Layout, "Layout"),
         (Tab::Calibration, "Calibration"),
         (Tab::Devices, "Devices"),
+        (Tab::Settings, "Settings"),
     ];
 }
 
@@ -94,6 +97,9 @@ pub struct YlgsApp {
     plot: ErrorPlot,
     import: LayoutImport,
     wizard: Wizard,
+    settings_panel: SettingsPanel,
+    /// The station the window runs (a copy for the settings page).
+    config: Option<StationConfig>,
     /// Recent UI frame times, ms (the app's own frame timer).
     frame_ms: VecDeque<f64>,
     /// Log the frame time every this often, and when it was last logged.
@@ -115,6 +121,8 @@ impl YlgsApp {
             plot: ErrorPlot::default(),
             import: LayoutImport::default(),
             wizard: Wizard::default(),
+            settings_panel: SettingsPanel::default(),
+            config: None,
             frame_ms: VecDeque::new(),
             frame_log: None,
         }
@@ -164,6 +172,38 @@ impl YlgsApp {
             .filter(|s| *s > 0.0)
             .map(|s| (std::time::Duration::from_secs_f64(s), Instant::now()));
         self
+    }
+
+    /// The station configuration the window runs (for the settings page).
+    pub fn with_config(mut self, config: StationConfig) -> Self {
+        self.config = Some(config);
+        self
+    }
+
+    /// Stops the station and starts it again with `config`.
+    fn restart(&mut self, config: StationConfig, repaint: Box<dyn Fn() + Send>) {
+        // Dropping the handle stops and joins the engine thread.
+        self.engine = None;
+        self.problem = None;
+        self.config = Some(config.clone());
+        let sim_config = config.clone();
+        match station::open(config) {
+            Ok(opened) => {
+                let sim = opened.control.map(|control| SimTechnician {
+                    control,
+                    config: sim_config,
+                });
+                match engine::start(opened.station, sim, repaint) {
+                    Ok(e) => {
+                        self.engine = Some(e);
+                        self.events
+                            .push("station restarted with the new settings".into());
+                    }
+                    Err(e) => self.problem = Some(format!("engine thread: {e}")),
+                }
+            }
+            Err(e) => self.problem = Some(e),
+        }
     }
 
     /// Gives back the engine (tests, shutdown).
@@ -324,6 +364,14 @@ impl YlgsApp {
                     self.send(c);
                 }
             }
+            Tab::Settings => {
+                if let Some(SettingsAction::Apply(c)) =
+                    self.settings_panel.show(ui, self.config.as_ref())
+                {
+                    let ctx = ui.ctx().clone();
+                    self.restart(*c, Box::new(move || ctx.request_repaint()));
+                }
+            }
             Tab::Devices => {
                 if let Some(s) = snap {
                     super::device_panel::show(ui, s);
@@ -375,6 +423,7 @@ pub fn run_native(
                 .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
                 .unwrap_or_default();
             let sim_config = config.clone();
+            let kept = config.clone();
             let app = match station::open(config) {
                 Ok(opened) => {
                     let sim = opened.control.map(|control| SimTechnician {
@@ -392,7 +441,11 @@ pub fn run_native(
                 }
                 Err(e) => YlgsApp::with_problem(info, e),
             };
-            Ok(Box::new(app.with_settings(settings).with_start(&start)))
+            Ok(Box::new(
+                app.with_config(kept)
+                    .with_settings(settings)
+                    .with_start(&start),
+            ))
         }),
     )
     .map_err(|e| anyhow::anyhow!("could not open the window: {e}"))

@@ -9,6 +9,7 @@ pub mod layout_import;
 mod live_view;
 pub mod overlays;
 mod scheme_selector;
+mod settings_panel;
 mod status;
 mod status_bar;
 mod wizard;

@@ -1,0 +1,180 @@
+//! The settings page: the station file and its devices (simulated or real,
+//! with ports and protocols), applied by restarting the station; and the
+//! window's own settings (theme, overlays — kept by eframe).
+
+use crate::devices::protocol::RangeProtocol;
+use crate::station::{DeviceKind, StationConfig};
+
+/// What the page asks the app to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SettingsAction {
+    /// Restart the station with this configuration.
+    Apply(Box<StationConfig>),
+}
+
+/// The page's editing state.
+#[derive(Debug, Default)]
+pub struct SettingsPanel {
+    /// The configuration being edited (a copy; the engine keeps its own).
+    pub draft: Option<StationConfig>,
+    /// Where to save the station file.
+    pub save_path: String,
+    pub message: Option<String>,
+}
+
+/// A row: the role's name and a choice of device kind.
+fn kind_picker(ui: &mut egui::Ui, role: &str, kind: &mut DeviceKind, choices: &[DeviceKind]) {
+    let name = ui.label(role);
+    egui::ComboBox::from_id_salt(role)
+        .selected_text(format!("{kind:?}").to_lowercase())
+        .show_ui(ui, |ui| {
+            for c in choices {
+                ui.selectable_value(kind, *c, format!("{c:?}").to_lowercase());
+            }
+        })
+        .response
+        .labelled_by(name.id);
+}
+
+fn path_field(ui: &mut egui::Ui, label: &str, value: &mut Option<std::path::PathBuf>) {
+    let mut text = value
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    let name = ui.label(label);
+    if ui
+        .text_edit_singleline(&mut text)
+        .labelled_by(name.id)
+        .changed()
+    {
+        *value = (!text.trim().is_empty()).then(|| text.trim().into());
+    }
+}
+
+impl SettingsPanel {
+    /// Draws the page for the station in force (`current`).
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        current: Option<&StationConfig>,
+    ) -> Option<SettingsAction> {
+        if self.draft.is_none() {
+            self.draft = current.cloned();
+        }
+        let Some(draft) = self.draft.as_mut() else {
+            ui.label("No station is configured.");
+            return None;
+        };
+        let mut action = None;
+        ui.heading(format!("Station: {}", draft.name));
+        let d = &mut draft.devices;
+        egui::Grid::new("device_settings")
+            .num_columns(2)
+            .show(ui, |ui| {
+                kind_picker(
+                    ui,
+                    "Camera",
+                    &mut d.camera,
+                    &[DeviceKind::Sim, DeviceKind::Opencv],
+                );
+                ui.end_row();
+                if d.camera == DeviceKind::Opencv {
+                    let mut src = d.camera_source.clone().unwrap_or_default();
+                    let name = ui.label("Camera source (0, /dev/video2, file, URL)");
+                    if ui
+                        .text_edit_singleline(&mut src)
+                        .labelled_by(name.id)
+                        .changed()
+                    {
+                        d.camera_source = (!src.trim().is_empty()).then(|| src.trim().to_owned());
+                    }
+                    ui.end_row();
+                }
+                kind_picker(
+                    ui,
+                    "Galvo",
+                    &mut d.galvo,
+                    &[DeviceKind::Sim, DeviceKind::Serial],
+                );
+                ui.end_row();
+                if d.galvo == DeviceKind::Serial {
+                    path_field(ui, "Galvo bridge port", &mut d.galvo_port);
+                    ui.end_row();
+                }
+                kind_picker(
+                    ui,
+                    "Rangefinder",
+                    &mut d.rangefinder,
+                    &[DeviceKind::Sim, DeviceKind::Serial],
+                );
+                ui.end_row();
+                if d.rangefinder == DeviceKind::Serial {
+                    path_field(ui, "Rangefinder port", &mut d.rangefinder_port);
+                    ui.end_row();
+                    let name = ui.label("Protocol");
+                    let p = d.rangefinder_protocol.get_or_insert(RangeProtocol::Jrt);
+                    egui::ComboBox::from_id_salt("range_protocol")
+                        .selected_text(p.name())
+                        .show_ui(ui, |ui| {
+                            for c in [
+                                RangeProtocol::Benewake,
+                                RangeProtocol::Jrt,
+                                RangeProtocol::Ascii,
+                            ] {
+                                ui.selectable_value(p, c, c.name());
+                            }
+                        })
+                        .response
+                        .labelled_by(name.id);
+                    ui.end_row();
+                }
+            });
+        let mut revert = false;
+        ui.horizontal(|ui| {
+            if ui.button("Apply (restart the station)").clicked() {
+                action = Some(SettingsAction::Apply(Box::new(draft.clone())));
+            }
+            revert = ui.button("Revert").clicked();
+        });
+        if revert {
+            self.draft = current.cloned();
+        }
+        ui.horizontal(|ui| {
+            let name = ui.label("Save the station file as");
+            ui.text_edit_singleline(&mut self.save_path)
+                .labelled_by(name.id);
+            if ui.button("Save").clicked() {
+                self.message = Some(match self.draft.as_ref().map(save_station) {
+                    Some(Ok(text)) => match std::fs::write(&self.save_path, text) {
+                        Ok(()) => format!("saved {}", self.save_path),
+                        Err(e) => format!("cannot write {}: {e}", self.save_path),
+                    },
+                    Some(Err(e)) => e,
+                    None => "no station to save".into(),
+                });
+            }
+        });
+        if let Some(m) = &self.message {
+            ui.label(m);
+        }
+        action
+    }
+}
+
+/// The station file's text.
+pub fn save_station(config: &StationConfig) -> Result<String, String> {
+    toml::to_string_pretty(config).map_err(|e| format!("cannot write the station file: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_saved_station_file_reads_back_the_same() {
+        let c = StationConfig::default_sim().unwrap();
+        let text = save_station(&c).unwrap();
+        let back = StationConfig::parse(&text, std::path::Path::new("saved.toml")).unwrap();
+        assert_eq!(back, c);
+    }
+}
