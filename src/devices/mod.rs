@@ -57,6 +57,24 @@ impl Image {
         Some([self.data[i], self.data[i + 1], self.data[i + 2]])
     }
 
+    /// The part of the image in the rectangle (clamped to the image).
+    pub fn crop(&self, x0: u32, y0: u32, width: u32, height: u32) -> Image {
+        let x0 = x0.min(self.width);
+        let y0 = y0.min(self.height);
+        let w = width.min(self.width - x0);
+        let h = height.min(self.height - y0);
+        let mut data = Vec::with_capacity(w as usize * h as usize * 3);
+        for y in y0..y0 + h {
+            let start = (y as usize * self.width as usize + x0 as usize) * 3;
+            data.extend_from_slice(&self.data[start..start + w as usize * 3]);
+        }
+        Image {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
     /// Mean of all channels, 0–255.
     pub fn mean_luminance(&self) -> f64 {
         if self.data.is_empty() {

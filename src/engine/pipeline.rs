@@ -110,6 +110,9 @@ pub struct Pipeline {
     pub run_loop: bool,
     /// The stickers of the last frame, in the torch frame's order.
     last_stickers: Option<Vec<Point2<f64>>>,
+    /// Where the torch's markers were on the last frame (their bounding
+    /// box, px): the next frame searches there first (§3.6).
+    torch_box: Option<[f64; 4]>,
     /// The loop's targets on the last frame.
     last_targets: Option<Vec<Point2<f64>>>,
     /// Schemes updated on the frame in progress.
@@ -126,6 +129,37 @@ const SIGMA_STICKER_PX: f64 = 0.15;
 const MAX_RIGID_RMS_MM: f64 = 3.0;
 /// Largest whitened residual RMS of an accepted YLGS pose (≈ 1 expected).
 const MAX_WHITENED_RMS: f64 = 4.0;
+
+/// Margin around the markers' last bounding box, px (a hand moves the
+/// torch a few tens of pixels between frames).
+const ROI_MARGIN_PX: f64 = 80.0;
+
+/// The bounding box (x0, y0, x1, y1) of points, if any.
+fn bounding_box(points: &[[f64; 2]]) -> Option<[f64; 4]> {
+    let first = points.first()?;
+    Some(
+        points
+            .iter()
+            .fold([first[0], first[1], first[0], first[1]], |b, p| {
+                [
+                    b[0].min(p[0]),
+                    b[1].min(p[1]),
+                    b[2].max(p[0]),
+                    b[3].max(p[1]),
+                ]
+            }),
+    )
+}
+
+/// The search rectangle (x0, y0, width, height) around a box, in the image.
+fn roi_around(b: [f64; 4], img: &crate::devices::Image) -> (u32, u32, u32, u32) {
+    let (w, h) = (f64::from(img.width), f64::from(img.height));
+    let x0 = (b[0] - ROI_MARGIN_PX).clamp(0.0, w);
+    let y0 = (b[1] - ROI_MARGIN_PX).clamp(0.0, h);
+    let x1 = (b[2] + ROI_MARGIN_PX).clamp(0.0, w);
+    let y1 = (b[3] + ROI_MARGIN_PX).clamp(0.0, h);
+    (x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32)
+}
 
 fn pnp(
     cal: &CalibrationSet,
@@ -154,6 +188,7 @@ impl Pipeline {
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
             last_stickers: None,
+            torch_box: None,
             last_targets: None,
             updated: Vec::new(),
         })
@@ -164,6 +199,7 @@ impl Pipeline {
         self.ylgs.reset();
         self.arc = ArcTrigger::new(self.arc.params);
         self.last_stickers = None;
+        self.torch_box = None;
         self.last_targets = None;
         for f in &mut self.filters {
             f.reset();
@@ -278,9 +314,27 @@ impl Pipeline {
         lap("arc", &mut timings);
 
         // I: colour stickers.
-        let mut seen: Vec<Point2<f64>> = color::detect(&frame.image, &self.color)
-            .map(|m| m.iter().map(|c| Point2::new(c.x, c.y)).collect())
-            .unwrap_or_default();
+        // Search the torch's last region first; the whole frame when it is
+        // not there (§3.6).
+        let roi = self.torch_box.map(|b| roi_around(b, &frame.image));
+        let n = self.geom.fiducials.len();
+        let detect_colour = |img: &crate::devices::Image, off: (u32, u32)| -> Vec<Point2<f64>> {
+            color::detect(img, &self.color)
+                .map(|m| {
+                    m.iter()
+                        .map(|c| Point2::new(c.x + f64::from(off.0), c.y + f64::from(off.1)))
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
+        let mut seen = match &cropped {
+            Some((img, off)) => detect_colour(img, *off),
+            None => Vec::new(),
+        };
+        if seen.len() + 1 < n {
+            seen = detect_colour(&frame.image, (0, 0));
+        }
         // The sticker under the laser spot: its centroid is pulled by the
         // spot, so it keeps the pixel it had before the spot arrived.
         if let Some((_, clean)) = self.ylgs.lasered()
@@ -311,7 +365,27 @@ impl Pipeline {
         lap("color", &mut timings);
 
         // II: ArUco tags.
-        let tags = self.aruco.detect(&frame.image).unwrap_or_default();
+        let expected = self.geom.tags.len();
+        let mut tags = match &cropped {
+            Some((img, off)) => {
+                let mut t = self.aruco.detect(img).unwrap_or_default();
+                for m in &mut t {
+                    for c in m.corners.iter_mut().chain(std::iter::once(&mut m.center)) {
+                        c[0] += f64::from(off.0);
+                        c[1] += f64::from(off.1);
+                    }
+                }
+                t
+            }
+            None => Vec::new(),
+        };
+        if tags.len() < expected {
+            tags = self.aruco.detect(&frame.image).unwrap_or_default();
+        }
+        // The region for the next frame: around every marker seen now.
+        let mut points: Vec<[f64; 2]> = seen.iter().map(|p| [p.x, p.y]).collect();
+        points.extend(tags.iter().flat_map(|m| m.corners));
+        self.torch_box = bounding_box(&points);
         let (mut obj, mut img) = (Vec::new(), Vec::new());
         for m in &tags {
             if let Some(g) = self.geom.tags.iter().find(|g| g.id == m.id) {
