@@ -66,6 +66,8 @@ pub enum Stage {
         pass: bool,
         threshold: &'static str,
         summary: Vec<String>,
+        /// Why a save did not happen (the result stays on screen).
+        note: Option<String>,
     },
     Saved(String),
     Stopped(String),
@@ -113,14 +115,14 @@ impl Wizard {
                     pass: *pass,
                     threshold,
                     summary: summary.clone(),
+                    note: None,
                 }
             }
-            // A refused save keeps the result on screen.
-            Event::CalibrationFailed { reason, .. }
-                if !matches!(self.stage, Stage::Result { .. }) =>
-            {
-                self.stage = Stage::Stopped(reason.clone());
-            }
+            Event::CalibrationFailed { reason, .. } => match &mut self.stage {
+                // A refused or failed save keeps the result on screen.
+                Stage::Result { note, .. } => *note = Some(reason.clone()),
+                _ => self.stage = Stage::Stopped(reason.clone()),
+            },
             Event::CalibrationSaved { path, .. } => self.stage = Stage::Saved(path.clone()),
             _ => {}
         }
@@ -201,9 +203,13 @@ impl Wizard {
                 pass,
                 threshold,
                 summary,
+                note,
             } => {
                 for l in summary {
                     ui.monospace(l);
+                }
+                if let Some(n) = note {
+                    ui.colored_label(egui::Color32::LIGHT_RED, n);
                 }
                 if *pass {
                     ui.colored_label(egui::Color32::LIGHT_GREEN, format!("PASS ({threshold})"));
