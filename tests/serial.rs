@@ -40,6 +40,27 @@ fn sent_log(path: &std::path::Path) -> Vec<f64> {
         .collect()
 }
 
+/// A rangefinder emulator sending unique distances through every fault,
+/// logging what it sent to `log`.
+fn faulty_rangefinder(protocol: &str, log: &std::path::Path) -> (Child, String) {
+    emulator(&[
+        "rangefinder",
+        "--protocol",
+        protocol,
+        "--ramp",
+        "--garbage",
+        "0.2",
+        "--bad-checksum",
+        "0.1",
+        "--truncate",
+        "0.1",
+        "--seconds",
+        "6",
+        "--log",
+        log.to_str().unwrap(),
+    ])
+}
+
 /// The readings must be the sent ones, in order, with few missing.
 fn check_against_log(got: &[f64], sent: &[f64]) -> f64 {
     assert!(!got.is_empty(), "no readings");
@@ -65,22 +86,7 @@ fn check_against_log(got: &[f64], sent: &[f64]) -> f64 {
 #[test]
 fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
     let log = common::tmp("serial", "benewake-sent.jsonl");
-    let (mut emu, port) = emulator(&[
-        "rangefinder",
-        "--protocol",
-        "benewake",
-        "--ramp",
-        "--garbage",
-        "0.2",
-        "--bad-checksum",
-        "0.1",
-        "--truncate",
-        "0.1",
-        "--seconds",
-        "6",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (mut emu, port) = faulty_rangefinder("benewake", &log);
     let v = common::run_json(common::ylgs().args([
         "probe",
         "rangefinder",
@@ -116,22 +122,7 @@ fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
 fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
     for protocol in ["jrt", "ascii"] {
         let log = common::tmp("serial", &format!("{protocol}-sent.jsonl"));
-        let (mut emu, port) = emulator(&[
-            "rangefinder",
-            "--protocol",
-            protocol,
-            "--ramp",
-            "--garbage",
-            "0.2",
-            "--bad-checksum",
-            "0.1",
-            "--truncate",
-            "0.1",
-            "--seconds",
-            "6",
-            "--log",
-            log.to_str().unwrap(),
-        ]);
+        let (mut emu, port) = faulty_rangefinder(protocol, &log);
         let mut rf = SerialRangefinder::new(
             port.into(),
             115_200,

@@ -328,6 +328,19 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
     .unwrap()
 }
 
+/// The app on the calibration page of an engine calibrating into a fresh
+/// folder (returned).
+fn calibration_page(tag: &str) -> (std::path::PathBuf, YlgsApp) {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let engine = engine_calibrating_into(&dir);
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Calibration;
+    (dir, app)
+}
+
 /// Runs the harness until a label containing `text` shows (or panics).
 fn run_until(harness: &mut Harness<'_>, text: &str, secs: u64) {
     let started = std::time::Instant::now();
@@ -346,14 +359,8 @@ fn run_until(harness: &mut Harness<'_>, text: &str, secs: u64) {
 
 #[test]
 fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup() {
-    let dir = std::env::temp_dir().join(format!("ylgs-ui-wizard-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let (dir, mut app) = calibration_page("wizard");
     let file = dir.join("range.toml");
-    let engine = engine_calibrating_into(&dir);
-    wait_for_snapshot(&engine);
-    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
-    app.settings.tab = ylgs::ui::Tab::Calibration;
     let mut harness = harness_for(&mut app);
     for round in 0..2 {
         harness.run();
@@ -371,13 +378,7 @@ fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup(
 
 #[test]
 fn cancelling_the_galvo_wizard_changes_nothing() {
-    let dir = std::env::temp_dir().join(format!("ylgs-ui-cancel-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let engine = engine_calibrating_into(&dir);
-    wait_for_snapshot(&engine);
-    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
-    app.settings.tab = ylgs::ui::Tab::Calibration;
+    let (dir, mut app) = calibration_page("cancel");
     let mut harness = harness_for(&mut app);
     harness.run();
     harness.get_by_label("Galvo").click();
@@ -441,13 +442,7 @@ fn the_hole_map_draws_each_state_in_its_colour() {
 
 #[test]
 fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_request() {
-    let dir = std::env::temp_dir().join(format!("ylgs-ui-camera-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let engine = engine_calibrating_into(&dir);
-    wait_for_snapshot(&engine);
-    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
-    app.settings.tab = ylgs::ui::Tab::Calibration;
+    let (dir, mut app) = calibration_page("camera");
     let mut harness = harness_for(&mut app);
     harness.run();
     harness.get_by_label("Camera").click();
