@@ -197,15 +197,19 @@ fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums(
 fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let link = common::tmp("serial", "rangefinder-link");
     let l = link.to_str().unwrap().to_owned();
-    let (mut first, _) = emulator(&[
-        "rangefinder",
-        "--protocol",
-        "jrt",
-        "--link",
-        &l,
-        "--seconds",
-        "30",
-    ]);
+    // A JRT-style rangefinder plugged in behind the link.
+    let plug_in = || {
+        emulator(&[
+            "rangefinder",
+            "--protocol",
+            "jrt",
+            "--link",
+            &l,
+            "--seconds",
+            "30",
+        ])
+    };
+    let (mut first, _) = plug_in();
     let mut config = ylgs::station::StationConfig::default_sim().unwrap();
     config.sim.realtime = false;
     config.devices.rangefinder = ylgs::station::DeviceKind::Serial;
@@ -251,15 +255,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         "the engine kept running"
     );
     // Plugged back (a new pseudo-terminal behind the same link).
-    let (mut second, _) = emulator(&[
-        "rangefinder",
-        "--protocol",
-        "jrt",
-        "--link",
-        &l,
-        "--seconds",
-        "30",
-    ]);
+    let (mut second, _) = plug_in();
     wait_for(
         "device back",
         &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if device.contains("rangefinder")),
