@@ -5,7 +5,7 @@ CARGO ?= cargo
 ORT_DYLIB_PATH := $(CURDIR)/.cache/onnxruntime/libonnxruntime.so.1.31.1
 export ORT_DYLIB_PATH
 
-.PHONY: all setup setup-test build run test screenshot bench clean
+.PHONY: all setup setup-test build run test screenshot bench clean model ablation
 
 all: build
 
@@ -40,3 +40,16 @@ clean:
 
 bench: build .cache/venv/bin/python
 	./target/release/ylgs bench --peer .cache/venv/bin/python
+
+# The laser-spot detector (training/): a pinned PyTorch + Ultralytics
+# environment (about 6 GB), then `ylgs dataset` and training on the CPU.
+.cache/train-venv/.installed: training/requirements.txt
+	python3 -m venv .cache/train-venv
+	.cache/train-venv/bin/pip install -q -r training/requirements.txt
+	touch $@
+
+model: build .cache/train-venv/.installed
+	bash scripts/train-model.sh model
+
+ablation: build .cache/train-venv/.installed
+	bash scripts/train-model.sh ablation

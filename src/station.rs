@@ -392,6 +392,21 @@ pub struct StationConfig {
     pub torch: TorchConfig,
     pub plate: PlateConfig,
     pub sim: SimConfig,
+    #[serde(default)]
+    pub vision: VisionConfig,
+}
+
+/// The detectors' settings.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionConfig {
+    /// The laser-spot detector: `auto` (the trained YOLO model whenever ONNX
+    /// Runtime is present, else classic), `yolo` or `classic`.
+    #[serde(default)]
+    pub spot_detector: crate::vision::spot_finder::SpotChoice,
+    /// A model other than the shipped `assets/models/laser-spot.onnx`.
+    #[serde(default)]
+    pub spot_model: Option<PathBuf>,
 }
 
 impl StationConfig {

@@ -112,6 +112,77 @@ fn dataset_command_writes_a_valid_yolo_dataset() {
 }
 
 #[test]
+fn dataset_composites_use_real_photos_but_not_the_detector_tests_own() {
+    let dir = std::env::temp_dir().join(format!("ylgs-dsc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = run_ok(ylgs().args([
+        "dataset",
+        "--out",
+        dir.to_str().unwrap(),
+        "--n",
+        "30",
+        "--size",
+        "160",
+        "--composites",
+        "1",
+        "--val-fraction",
+        "0",
+    ]));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["composites"].as_u64(), Some(30), "{v}");
+    assert!(v["with_spot"].as_u64().unwrap() >= 10, "{v}");
+    let img = ylgs::vision::image_io::read_image(&dir.join("images/train/000000.jpg")).unwrap();
+    assert_eq!((img.width, img.height), (160, 160));
+    let held_out = ylgs::sim::dataset::training_backgrounds(std::path::Path::new(
+        ylgs::vision::composite::OPENCV_DOC_DATA,
+    ))
+    .unwrap();
+    assert!(held_out.len() > 20);
+    for name in ylgs::vision::composite::BACKGROUNDS {
+        assert!(
+            !held_out.iter().any(|p| p.ends_with(name)),
+            "{name} is a test image"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let bad = ylgs()
+        .args([
+            "dataset",
+            "--out",
+            "/tmp/x",
+            "--n",
+            "3",
+            "--composites",
+            "1.5",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&bad.stderr)
+            .contains("--composites: expected a fraction 0–1, found 1.5")
+    );
+    let bad = ylgs()
+        .args([
+            "dataset",
+            "--out",
+            "/tmp/x",
+            "--n",
+            "3",
+            "--composites",
+            "0.5",
+        ])
+        .args(["--backgrounds", "/nonexistent/photos"])
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&bad.stderr)
+            .contains("--backgrounds /nonexistent/photos: cannot read the folder"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+}
+
+#[test]
 fn dataset_command_rejects_bad_arguments_in_one_sentence() {
     let out = ylgs()
         .args(["dataset", "--out", "/tmp/x", "--n", "0"])

@@ -102,6 +102,14 @@ pub enum Command {
         /// Fraction of images for validation.
         #[arg(long, default_value_t = 0.2)]
         val_fraction: f64,
+        /// Fraction of images that are real photographs with spots, glare
+        /// and glints composited in (0 = all rendered by the simulator).
+        #[arg(long, default_value_t = 0.0)]
+        composites: f64,
+        /// Background photographs for the composites (the detector tests'
+        /// twelve are left out).
+        #[arg(long, default_value = crate::vision::composite::OPENCV_DOC_DATA)]
+        backgrounds: PathBuf,
     },
     /// Device emulators on a pseudo-terminal (for tests and bring-up).
     Emulate {
@@ -391,8 +399,18 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             seed,
             size,
             val_fraction,
+            composites,
+            backgrounds,
         } => {
-            let summary = crate::sim::dataset::write(&out, n, seed, size, val_fraction)?;
+            let options = crate::sim::dataset::DatasetOptions {
+                n,
+                seed,
+                size,
+                val_fraction,
+                composites,
+                backgrounds,
+            };
+            let summary = crate::sim::dataset::write(&out, &options)?;
             println!("{}", serde_json::to_string(&summary)?);
             Ok(())
         }

@@ -52,6 +52,8 @@ pub struct Snapshot {
     /// Device problems, one line each.
     pub health: Vec<String>,
     pub station_name: String,
+    /// The spot detector in use ("spot detector: YOLO (laser-spot.onnx)").
+    pub spot_detector: String,
     pub scheme: Scheme,
     /// The tip in force, camera frame: the active scheme's filtered
     /// estimate, or when it was not updated on this frame the freshest of
@@ -776,6 +778,7 @@ impl Engine {
                 timings,
                 health,
                 station_name: self.station.config.name.clone(),
+                spot_detector: self.pipeline.spot_detector(),
                 scheme: self.scheme,
                 tip,
                 stickers,

@@ -21,6 +21,7 @@ use crate::geometry::torch::fit_rigid;
 use crate::station::{Station, StationConfig};
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
+use crate::vision::spot_finder::SpotFinder;
 
 /// The localization schemes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
@@ -178,12 +179,16 @@ impl Pipeline {
     pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, String> {
         let geom = TorchGeometry::new(&config.torch, &cal)?;
         let aruco = ArucoDetector::new(&geom.dictionary).map_err(|e| e.to_string())?;
+        let spot = SpotFinder::new(
+            config.vision.spot_detector,
+            config.vision.spot_model.as_deref(),
+        )?;
         Ok(Self {
             cal,
             geom,
             color: ColorParams::default(),
             aruco,
-            ylgs: YlgsLoop::new(LoopParams::default()),
+            ylgs: YlgsLoop::new(LoopParams::default(), spot),
             filters: Scheme::ALL.iter().map(|_| TipFilter::new(400.0)).collect(),
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
@@ -192,6 +197,11 @@ impl Pipeline {
             last_targets: None,
             updated: Vec::new(),
         })
+    }
+
+    /// Which spot detector the closed loop uses, in one line.
+    pub fn spot_detector(&self) -> String {
+        self.ylgs.detector().describe()
     }
 
     /// Forgets the tracked state (a new static pose, a scheme change).

@@ -15,8 +15,8 @@ use crate::devices::{DeviceError, Frame};
 use crate::geometry::fusion::{FusionNoise, fuse_exact, fuse_paper};
 use crate::geometry::{BeamRay, Fused, GalvoCodes, GalvoModel};
 use crate::station::Station;
-use crate::vision::classic::ClassicDetector;
 use crate::vision::spot::Roi;
+use crate::vision::spot_finder::SpotFinder;
 
 /// Settings of the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,10 +92,10 @@ pub struct LoopState {
 }
 
 /// The loop.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct YlgsLoop {
     pub params: LoopParams,
-    detector: ClassicDetector,
+    detector: SpotFinder,
     target: usize,
     codes: Option<GalvoCodes>,
     commanded_seq: u64,
@@ -123,10 +123,10 @@ fn codes_at(
 }
 
 impl YlgsLoop {
-    pub fn new(params: LoopParams) -> Self {
+    pub fn new(params: LoopParams, detector: SpotFinder) -> Self {
         Self {
             params,
-            detector: ClassicDetector::default(),
+            detector,
             target: 0,
             codes: None,
             commanded_seq: 0,
@@ -148,6 +148,11 @@ impl YlgsLoop {
     /// The fiducial the spot is on (or heading to) and its clean pixel.
     pub fn lasered(&self) -> Option<(usize, Point2<f64>)> {
         self.frozen
+    }
+
+    /// The spot detector the loop uses.
+    pub fn detector(&self) -> &SpotFinder {
+        &self.detector
     }
 
     pub fn state(&self) -> LoopState {
@@ -247,12 +252,12 @@ impl YlgsLoop {
             return Ok(None);
         }
         let img = &frame.image;
-        let roi = Roi::centered(t, p.roi_px, img.width, img.height);
+        let side = self.detector.roi_side(p.roi_px);
+        let roi = Roi::centered(t, side, img.width, img.height);
         let spot = self
             .detector
             .detect_roi(img, roi)
-            .into_iter()
-            .max_by(|a, b| a.score.total_cmp(&b.score))
+            .first()
             .map(|d| d.center());
         self.state.spot = spot;
         let Some(s) = spot else {

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use super::world::SimWorld;
 use crate::station::{Condition, StationConfig};
-use crate::vision::image_io;
+use crate::vision::{composite, image_io};
 
 /// Images rendered from one world (same plate) before a new one is built.
 const IMAGES_PER_WORLD: usize = 8;
@@ -41,6 +41,8 @@ pub struct DatasetSummary {
     pub train: usize,
     pub val: usize,
     pub with_spot: usize,
+    /// Of `images`, how many are real-photo composites.
+    pub composites: usize,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
@@ -77,14 +79,61 @@ fn random_world(
     SimWorld::new(&c).map_err(DatasetError::Sim)
 }
 
-/// Renders `n` images into `out`.
-pub fn write(
-    out: &Path,
-    n: usize,
-    seed: u64,
-    size: u32,
-    val_fraction: f64,
-) -> Result<DatasetSummary, DatasetError> {
+/// What to write.
+#[derive(Debug, Clone)]
+pub struct DatasetOptions {
+    pub n: usize,
+    pub seed: u64,
+    /// Square crop side, px.
+    pub size: u32,
+    pub val_fraction: f64,
+    /// Fraction of the images that are real photographs with spots, glare
+    /// and glints composited in (so a model does not learn the simulator's
+    /// look); the rest are rendered by the simulator.
+    pub composites: f64,
+    /// Folder of background photographs for the composites.
+    pub backgrounds: PathBuf,
+}
+
+/// The background photographs of `dir`: its `.jpg`/`.png` files, less the
+/// twelve that the detector tests hold out (`composite::BACKGROUNDS`).
+pub fn training_backgrounds(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        DatasetError::Argument(format!(
+            "--backgrounds {}: cannot read the folder ({e}); expected photographs \
+             (Debian's opencv-doc installs them at {})",
+            dir.display(),
+            composite::OPENCV_DOC_DATA
+        ))
+    })?;
+    let mut out: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            let photo = name.ends_with(".jpg") || name.ends_with(".png");
+            photo && !composite::BACKGROUNDS.contains(&name)
+        })
+        .collect();
+    out.sort();
+    if out.is_empty() {
+        return Err(DatasetError::Argument(format!(
+            "--backgrounds {}: no .jpg or .png photographs besides the detector tests' own",
+            dir.display()
+        )));
+    }
+    Ok(out)
+}
+
+/// Renders `options.n` images into `out`.
+pub fn write(out: &Path, options: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
+    let DatasetOptions {
+        n,
+        seed,
+        size,
+        val_fraction,
+        composites,
+        ..
+    } = *options;
     let base = StationConfig::default_sim().map_err(|e| DatasetError::Sim(e.to_string()))?;
     if n == 0 {
         return Err(DatasetError::Argument(
@@ -102,6 +151,16 @@ pub fn write(
             "--val-fraction: expected 0 ≤ f < 1, found {val_fraction}"
         )));
     }
+    if !(0.0..=1.0).contains(&composites) {
+        return Err(DatasetError::Argument(format!(
+            "--composites: expected a fraction 0–1, found {composites}"
+        )));
+    }
+    let backgrounds = if composites > 0.0 {
+        training_backgrounds(&options.backgrounds)?
+    } else {
+        Vec::new()
+    };
     for split in ["train", "val"] {
         for kind in ["images", "labels"] {
             let d = out.join(kind).join(split);
@@ -112,8 +171,19 @@ pub fn write(
     let mut rng = Pcg64::seed_from_u64(seed ^ 0x6461_7461);
     let mut world: Option<SimWorld> = None;
     let mut with_spot = 0;
+    let mut n_composites = 0;
     for i in 0..n {
-        if i % IMAGES_PER_WORLD == 0 {
+        let split = if i < n_train { "train" } else { "val" };
+        let stem = format!("{i:06}");
+        if !backgrounds.is_empty() && rng.random::<f64>() < composites {
+            let bg = &backgrounds[rng.random_range(0..backgrounds.len())];
+            let (image, label) = composite_sample(bg, &mut rng, size)?;
+            with_spot += usize::from(label.is_some());
+            n_composites += 1;
+            write_sample(out, split, &stem, &image, label)?;
+            continue;
+        }
+        if world.is_none() || i % IMAGES_PER_WORLD == 0 {
             world = Some(random_world(
                 &base,
                 &mut rng,
@@ -123,23 +193,16 @@ pub fn write(
         let Some(w) = world.as_mut() else {
             return Err(DatasetError::Sim("no world".into()));
         };
-        let split = if i < n_train { "train" } else { "val" };
         let (image, label) = render_sample(w, &mut rng, size);
-        if label.is_some() {
-            with_spot += 1;
-        }
-        let stem = format!("{i:06}");
-        let img_path = out.join("images").join(split).join(format!("{stem}.jpg"));
-        image_io::write_image(&img_path, &image)?;
-        let lbl_path = out.join("labels").join(split).join(format!("{stem}.txt"));
-        std::fs::write(&lbl_path, label.unwrap_or_default()).map_err(io(&lbl_path))?;
+        with_spot += usize::from(label.is_some());
+        write_sample(out, split, &stem, &image, label)?;
     }
     let yaml = out.join("data.yaml");
     let abs = std::fs::canonicalize(out).map_err(io(out))?;
     let mut f = std::fs::File::create(&yaml).map_err(io(&yaml))?;
     write!(
         f,
-        "# YLGS laser-spot dataset: ylgs dataset --n {n} --seed {seed} --size {size}\npath: {}\ntrain: images/train\nval: images/val\nnames:\n  0: laser\n",
+        "# YLGS laser-spot dataset: ylgs dataset --n {n} --seed {seed} --size {size} --composites {composites}\npath: {}\ntrain: images/train\nval: images/val\nnames:\n  0: laser\n",
         abs.display()
     )
     .map_err(io(&yaml))?;
@@ -149,7 +212,56 @@ pub fn write(
         train: n_train.min(n),
         val: n - n_train.min(n),
         with_spot,
+        composites: n_composites,
     })
+}
+
+fn write_sample(
+    out: &Path,
+    split: &str,
+    stem: &str,
+    image: &crate::devices::Image,
+    label: Option<String>,
+) -> Result<(), DatasetError> {
+    let img_path = out.join("images").join(split).join(format!("{stem}.jpg"));
+    image_io::write_image(&img_path, image)?;
+    let lbl_path = out.join("labels").join(split).join(format!("{stem}.txt"));
+    std::fs::write(&lbl_path, label.unwrap_or_default()).map_err(io(&lbl_path))
+}
+
+/// One composite: a random `size` crop of a real photograph (scaled to the
+/// camera's 1280 px width first, so objects have a plausible size), dimmed,
+/// with a spot (four times in five), glare, glints, a blue sticker or haze.
+fn composite_sample(
+    background: &Path,
+    rng: &mut Pcg64,
+    size: u32,
+) -> Result<(crate::devices::Image, Option<String>), DatasetError> {
+    let full = image_io::read_image(background)?;
+    let scale = rng.random_range(0.6..1.6) * 1280.0 / f64::from(full.width.max(1));
+    let w = ((f64::from(full.width) * scale) as u32).max(size);
+    let h = ((f64::from(full.height) * scale) as u32).max(size);
+    let big = composite::load_background(background, w as i32, h as i32)?;
+    let crop = big.crop(
+        rng.random_range(0..=w - size),
+        rng.random_range(0..=h - size),
+        size,
+        size,
+    );
+    let spec = composite::CompositeSpec {
+        with_spot: rng.random::<f64>() < 0.8,
+        stickers: rng.random_range(0..2),
+        glare: rng.random::<f64>() < 0.5,
+        glints: rng.random_range(0..8),
+        haze: rng.random::<f64>() < 0.3,
+    };
+    let (img, truth) = composite::compose(&crop, spec, rng.random())
+        .map_err(|e| DatasetError::Sim(format!("composite on {}: {e}", background.display())))?;
+    let label = truth
+        .spot
+        .filter(|c| visible(&img, *c))
+        .map(|c| label_line(c, (5.0 * truth.halo_sigma_px).max(6.0), size));
+    Ok((img, label))
 }
 
 /// One random sample: a crop of a rendered frame and its label (if a spot shows).
@@ -221,14 +333,17 @@ fn render_sample(
             let hi_x = (l.center.x - margin).min(f64::from(iw - size));
             let lo_y = (l.center.y + margin - f64::from(size)).max(0.0);
             let hi_y = (l.center.y - margin).min(f64::from(ih - size));
-            let pick = |lo: f64, hi: f64, rng: &mut Pcg64| {
-                if hi > lo {
+            // A spot at the frame's edge cannot have the full margin: the
+            // crop then sits against that edge.
+            let pick = |lo: f64, hi: f64, extent: u32, rng: &mut Pcg64| {
+                let v = if hi > lo {
                     rng.random_range(lo..hi)
                 } else {
-                    lo.max(0.0)
-                }
+                    lo
+                };
+                v.clamp(0.0, f64::from(extent - size)) as u32
             };
-            (pick(lo_x, hi_x, rng) as u32, pick(lo_y, hi_y, rng) as u32)
+            (pick(lo_x, hi_x, iw, rng), pick(lo_y, hi_y, ih, rng))
         }
         _ => (
             rng.random_range(0..=iw - size),
@@ -245,8 +360,25 @@ fn render_sample(
     let label = look.and_then(|l| {
         let c = Point2::new(l.center.x - f64::from(x0), l.center.y - f64::from(y0));
         let s = f64::from(size);
-        (c.x >= 0.0 && c.y >= 0.0 && c.x < s && c.y < s)
+        (c.x >= 0.0 && c.y >= 0.0 && c.x < s && c.y < s && visible(&crop, c))
             .then(|| label_line(c, (5.0 * l.halo_sigma_px).max(6.0), size))
     });
     (crop, label)
+}
+
+/// Whether a spot at `c` can be seen at all: not inside a region that the
+/// arc or glare has saturated (every pixel within 4 px near white). A spot
+/// there is labelled as nothing, since no detector could find it.
+fn visible(img: &crate::devices::Image, c: Point2<f64>) -> bool {
+    let (cx, cy) = (c.x.round() as i64, c.y.round() as i64);
+    (-4..=4).any(|dy| {
+        (-4..=4).any(|dx| {
+            let (x, y) = (cx + dx, cy + dy);
+            x >= 0
+                && y >= 0
+                && img
+                    .pixel(x as u32, y as u32)
+                    .is_some_and(|p| p.iter().any(|&v| v < 240))
+        })
+    })
 }

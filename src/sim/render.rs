@@ -112,7 +112,8 @@ pub struct Renderer {
     gauss: Vec<f32>,
     sensor: SensorFormat,
     /// The raw colour-filter-array frame (Bayer sensors only).
-    mosaic: Vec<u8>,
+    /// Raw 12-bit photosite values of the colour filter array (linear).
+    mosaic: Vec<u16>,
 }
 
 /// What the camera's sensor and link do to a frame after exposure.
@@ -493,7 +494,8 @@ impl Renderer {
         let bayer = self.sensor.bayer;
         // Linear radiance of channel `c` (0 R, 1 G, 2 B) → an 8-bit value,
         // with shot and read noise drawn from the 16-bit slice `k` of `h`.
-        let expose = |l: f32, h: u64, k: usize| -> u8 {
+        // The 12-bit raw value the sensor's ADC reads (linear light).
+        let raw = |l: f32, h: u64, k: usize| -> u16 {
             let mut e = (l * scale).max(0.0);
             if noise {
                 let n = gauss[((h >> (16 * k)) & 0xFFFF) as usize];
@@ -501,11 +503,12 @@ impl Renderer {
                 e += sigma_lut[bin] * n;
             }
             let dn = (e.clamp(0.0, FULL_WELL_E) * gain / FULL_WELL_E).min(1.0);
-            tone[((dn * 4095.0) as usize).min(4095)]
+            ((dn * 4095.0) as u16).min(4095)
         };
+        let expose = |l: f32, h: u64, k: usize| -> u8 { tone[usize::from(raw(l, h, k))] };
         let mosaic = &mut self.mosaic;
         mosaic.resize(if bayer { width * height } else { 0 }, 0);
-        let mut rows: Vec<(&mut [u8], &mut [u8])> = if bayer {
+        let mut rows: Vec<(&mut [u16], &mut [u8])> = if bayer {
             mosaic.chunks_mut(width).map(|m| (m, &mut [][..])).collect()
         } else {
             out.data
@@ -539,7 +542,7 @@ impl Renderer {
                     let h = if noise { mix64(row_key ^ x as u64) } else { 0 };
                     if bayer {
                         // RGGB colour filter array: one channel per photosite.
-                        mono[x] = expose(l[bayer_channel(x, y)], h, 0);
+                        mono[x] = raw(l[bayer_channel(x, y)], h, 0);
                     } else {
                         // RGB radiance → BGR bytes.
                         for (k, &c) in [2usize, 1, 0].iter().enumerate() {
@@ -549,7 +552,7 @@ impl Renderer {
                 }
             });
         drop(rows);
-        if bayer && let Err(e) = demosaic(&self.mosaic, width, height, out) {
+        if bayer && let Err(e) = demosaic(&self.mosaic, width, height, &self.tone, out) {
             tracing::warn!("simulated camera: demosaicing failed ({e}); frame left black");
         }
         if self.sensor.mjpg_quality > 0 {
@@ -572,8 +575,16 @@ fn bayer_channel(x: usize, y: usize) -> usize {
     }
 }
 
-/// An RGGB mosaic → BGR by OpenCV's bilinear demosaicing, as a camera's ISP.
-fn demosaic(mosaic: &[u8], width: usize, height: usize, out: &mut Image) -> opencv::Result<()> {
+/// A raw RGGB mosaic → 8-bit BGR as a camera's ISP does it: OpenCV's
+/// bilinear demosaicing on the linear raw values, then the tone curve
+/// (`tone`, indexed by the 12-bit value) that encodes the output.
+fn demosaic(
+    mosaic: &[u16],
+    width: usize,
+    height: usize,
+    tone: &[u8],
+    out: &mut Image,
+) -> opencv::Result<()> {
     use opencv::prelude::*;
     let flat = opencv::core::Mat::from_slice(mosaic)?;
     let raw = flat.reshape(1, height as i32)?;
@@ -581,18 +592,22 @@ fn demosaic(mosaic: &[u8], width: usize, height: usize, out: &mut Image) -> open
     // OpenCV names Bayer patterns by the second row's second and third
     // pixels: RGGB starting at (0, 0) is its "BG".
     opencv::imgproc::cvt_color_def(&raw, &mut bgr, opencv::imgproc::COLOR_BayerBG2BGR)?;
-    let bytes = bgr.data_bytes()?;
-    if bytes.len() != width * height * 3 {
+    let values = bgr.data_typed::<opencv::core::Vec3w>()?;
+    if values.len() * 3 != width * height * 3 || out.data.len() != width * height * 3 {
         return Err(opencv::Error::new(
             opencv::core::StsBadSize,
             format!(
-                "demosaiced {} bytes, expected {}",
-                bytes.len(),
-                width * height * 3
+                "demosaiced {} pixels, expected {}",
+                values.len(),
+                width * height
             ),
         ));
     }
-    out.data.copy_from_slice(bytes);
+    for (px, v) in out.data.chunks_exact_mut(3).zip(values) {
+        for k in 0..3 {
+            px[k] = tone[usize::from(v[k]).min(tone.len() - 1)];
+        }
+    }
     Ok(())
 }
 
@@ -609,17 +624,19 @@ mod tests {
     #[test]
     fn the_rggb_mosaic_demosaics_to_its_colour() {
         let (w, h) = (16, 12);
-        let rgb = [200u8, 100, 30];
-        let mosaic: Vec<u8> = (0..w * h)
+        let rgb = [3200u16, 1600, 480];
+        let mosaic: Vec<u16> = (0..w * h)
             .map(|i| rgb[bayer_channel(i % w, i / w)])
             .collect();
+        // A linear tone curve to 8 bits: the raw value / 16.
+        let tone: Vec<u8> = (0..4096).map(|v| (v / 16) as u8).collect();
         let mut out = Image::new(w as u32, h as u32);
-        demosaic(&mosaic, w, h, &mut out).unwrap();
+        demosaic(&mosaic, w, h, &tone, &mut out).unwrap();
         let i = (6 * w + 7) * 3;
         assert_eq!(
             &out.data[i..i + 3],
             &[30, 100, 200],
-            "BGR of a flat RGB patch"
+            "BGR of a flat RGB patch, through the tone curve"
         );
     }
 }

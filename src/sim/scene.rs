@@ -4,8 +4,9 @@
 
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
-use super::markers::MarkerBits;
+use super::markers::{MarkerBits, marker_bits};
 use crate::layout::Layout;
+use crate::station::TorchConfig;
 
 /// Surface materials; the renderer maps them to colours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,37 +101,45 @@ pub struct TorchModel {
 }
 
 impl TorchModel {
-    /// The standard torch: a 130 × 80 mm fiducial face with four stickers at
-    /// its corners (104 × 56 mm apart) and two 34 mm ArUco tags on a label;
-    /// the nozzle ends `tip` (the true tool offset) below and behind the face.
-    pub fn standard(tags: [MarkerBits; 2], tip: Point3<f64>) -> Self {
-        let [a, b] = tags;
-        Self {
+    /// The torch of a face drawing (the station file's `[torch]`): its
+    /// stickers and tags on a 130 × 80 mm face, a white label under the
+    /// tags with one module of quiet zone around them; the nozzle ends at
+    /// `tip` (the true tool offset) below and behind the face.
+    pub fn from_drawing(drawing: &TorchConfig, tip: Point3<f64>) -> Result<Self, String> {
+        let tags = drawing
+            .tags
+            .iter()
+            .map(|t| {
+                let bits = marker_bits(&drawing.aruco_dictionary, t.id)
+                    .map_err(|e| format!("torch tag {}: {e}", t.id))?;
+                Ok(TagPlacement {
+                    bits,
+                    center: Point2::new(t.center_mm[0], t.center_mm[1]),
+                    side_mm: t.side_mm,
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let label_half_mm = tags.iter().fold([0.0f64; 2], |acc, t| {
+            let reach = t.side_mm / 2.0 + t.side_mm / t.bits.side() as f64;
+            [
+                acc[0].max(t.center.x.abs() + reach),
+                acc[1].max(t.center.y.abs() + reach),
+            ]
+        });
+        Ok(Self {
             body_half_mm: Vector3::new(65.0, 40.0, 20.0),
-            stickers: vec![
-                Point2::new(-52.0, -28.0),
-                Point2::new(52.0, -28.0),
-                Point2::new(52.0, 28.0),
-                Point2::new(-52.0, 28.0),
-            ],
+            stickers: drawing
+                .stickers_mm
+                .iter()
+                .map(|p| Point2::new(p[0], p[1]))
+                .collect(),
             sticker_radius_mm: 6.0,
-            tags: vec![
-                TagPlacement {
-                    bits: a,
-                    center: Point2::new(-21.0, 0.0),
-                    side_mm: 34.0,
-                },
-                TagPlacement {
-                    bits: b,
-                    center: Point2::new(21.0, 0.0),
-                    side_mm: 34.0,
-                },
-            ],
-            label_half_mm: [43.0, 21.0],
+            tags,
+            label_half_mm,
             nozzle_start: Point3::new(0.0, 40.0, -20.0),
             tip,
             nozzle_radius_mm: 8.0,
-        }
+        })
     }
 
     /// The sticker centres in the torch frame (on the face, z = 0).
@@ -427,13 +436,11 @@ impl SceneView<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::markers::dict_6x6_250;
+    use crate::station::StationConfig;
 
     fn torch() -> TorchModel {
-        TorchModel::standard(
-            [dict_6x6_250(23).unwrap(), dict_6x6_250(40).unwrap()],
-            Point3::new(0.0, 125.0, -60.0),
-        )
+        let drawing = StationConfig::default_sim().unwrap().torch;
+        TorchModel::from_drawing(&drawing, Point3::new(0.0, 125.0, -60.0)).unwrap()
     }
 
     #[test]

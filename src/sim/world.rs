@@ -9,7 +9,6 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::hash::{mix64, unit, value_noise};
-use super::markers::dict_6x6_250;
 use super::params::TrueParameters;
 use super::render::{Blob, FrameInputs, Haze, Renderer, SensorFormat, SpotLook};
 use super::scene::{Hit, Plate, SceneView, TorchModel};
@@ -90,11 +89,7 @@ impl SimWorld {
             rim_mm: 1.2,
             board: config.plate.board,
         };
-        let tags = [
-            dict_6x6_250(23).map_err(|e| format!("ArUco dictionary: {e}"))?,
-            dict_6x6_250(40).map_err(|e| format!("ArUco dictionary: {e}"))?,
-        ];
-        let torch = TorchModel::standard(tags, truth.tip_in_torch);
+        let torch = TorchModel::from_drawing(&config.torch, truth.tip_in_torch)?;
         let seed = config.sim.seed;
         let renderer = Renderer::new(truth.camera, &plate, seed, sensor_format(config));
         let glints = glints(&plate, seed);

@@ -37,6 +37,7 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot, calibration: &[String]) {
         ));
         ui.separator();
         ui.label(format!("scheme {}", snap.scheme.name()));
+        ui.label(&snap.spot_detector);
         ui.separator();
         let arc = if snap.arc_on {
             egui::RichText::new(" ARC ON ")

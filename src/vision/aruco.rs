@@ -54,6 +54,51 @@ pub struct ArucoMarker {
     pub corners: [[f64; 2]; 4],
 }
 
+/// Cells of one marker including its one-cell black border: `cells[row][col]`
+/// is true for white.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MarkerBits {
+    pub id: i32,
+    pub cells: Vec<Vec<bool>>,
+}
+
+impl MarkerBits {
+    /// Number of cells per side (border included).
+    pub fn side(&self) -> usize {
+        self.cells.len()
+    }
+}
+
+/// The bits of marker `id` of one of OpenCV's predefined dictionaries, by
+/// name (`DICT_6X6_250`).
+pub fn marker_bits(dictionary: &str, id: i32) -> Result<MarkerBits, ArucoError> {
+    let index = dictionary_index(dictionary)?;
+    let dict = opencv::aruco::get_predefined_dictionary_i32(index)?;
+    bits_of(&dict, id)
+}
+
+fn dictionary_index(name: &str) -> Result<i32, ArucoError> {
+    DICTIONARIES
+        .iter()
+        .position(|d| d.eq_ignore_ascii_case(name))
+        .map(|i| i as i32)
+        .ok_or_else(|| ArucoError::UnknownDictionary(name.to_owned()))
+}
+
+fn bits_of(dict: &Ptr<opencv::aruco::Dictionary>, id: i32) -> Result<MarkerBits, ArucoError> {
+    let side = dict.marker_size() + 2;
+    let mut img = Mat::default();
+    opencv::aruco::draw_marker(dict, id, side, &mut img, 1)?;
+    let n = side as usize;
+    let mut cells = vec![vec![false; n]; n];
+    for (r, row) in cells.iter_mut().enumerate() {
+        for (c, cell) in row.iter_mut().enumerate() {
+            *cell = *img.at_2d::<u8>(r as i32, c as i32)? > 127;
+        }
+    }
+    Ok(MarkerBits { id, cells })
+}
+
 /// A detector for one dictionary.
 pub struct ArucoDetector {
     dictionary: Ptr<opencv::aruco::Dictionary>,
@@ -63,11 +108,8 @@ pub struct ArucoDetector {
 impl ArucoDetector {
     /// A detector for a dictionary by name (e.g. `DICT_6X6_250`).
     pub fn new(dictionary: &str) -> Result<Self, ArucoError> {
-        let index = DICTIONARIES
-            .iter()
-            .position(|d| d.eq_ignore_ascii_case(dictionary))
-            .ok_or_else(|| ArucoError::UnknownDictionary(dictionary.to_owned()))?;
-        let dictionary = opencv::aruco::get_predefined_dictionary_i32(index as i32)?;
+        let dictionary =
+            opencv::aruco::get_predefined_dictionary_i32(dictionary_index(dictionary)?)?;
         let mut params = opencv::aruco::DetectorParameters::create()?;
         params.set_corner_refinement_method(opencv::aruco::CORNER_REFINE_SUBPIX);
         params.set_corner_refinement_win_size(4);

@@ -35,6 +35,8 @@ pub const BACKGROUNDS: [&str; 12] = [
 #[derive(Debug, Clone, PartialEq)]
 pub struct CompositeTruth {
     pub spot: Option<Point2<f64>>,
+    /// σ of the spot's red halo, px (0 without a spot).
+    pub halo_sigma_px: f64,
     pub stickers: Vec<Point2<f64>>,
 }
 
@@ -177,7 +179,7 @@ pub fn compose(
     let mut c = Canvas::from_image(background);
     c.scale(rng.random_range(0.12..0.45));
     let (w, h) = (c.width as f64, c.height as f64);
-    let margin = 40.0;
+    let margin = 40.0f64.min(w.min(h) / 8.0);
     let pick = |rng: &mut Pcg64| {
         Point2::new(
             rng.random_range(margin..w - margin),
@@ -207,9 +209,11 @@ pub fn compose(
         let k = rng.random_range(1.0..8.0);
         c.add_gaussian(p, rng.random_range(0.5..1.0), [k, k, k]);
     }
+    let mut halo_sigma_px = 0.0;
     if let Some(p) = spot {
         let core = rng.random_range(0.7..1.3);
         let halo = rng.random_range(2.0..6.0);
+        halo_sigma_px = halo;
         let k = rng.random_range(3.0..25.0);
         c.add_gaussian(
             p,
@@ -239,5 +243,12 @@ pub fn compose(
         }
     }
     let img = jpeg(&c.to_image(), rng.random_range(80..96))?;
-    Ok((img, CompositeTruth { spot, stickers }))
+    Ok((
+        img,
+        CompositeTruth {
+            spot,
+            halo_sigma_px,
+            stickers,
+        },
+    ))
 }

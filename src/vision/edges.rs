@@ -4,11 +4,21 @@
 //! as the intersections of neighbouring lines. ArUco's own refinement on
 //! OpenCV 4.6 often leaves corners on whole pixels; lines through dozens of
 //! edge points do not.
+//!
+//! The profiles are taken in linear light. A camera encodes its pixels with
+//! a gamma (sRGB-like, about 2.2); the optics blur the edge in linear light,
+//! so the gradient peak of the *encoded* values sits on the dark side of the
+//! true edge. On a dark tag that shrinks the square by about 0.1 px a side,
+//! which PnP reads as the tag being 0.2 % farther away (2 mm at 1.2 m).
 
 use nalgebra::{Matrix2, Point2, Vector2};
 
 use crate::devices::Image;
 
+/// The encoding gamma of the camera's 8-bit output (sRGB-like UVC cameras).
+pub const CAMERA_GAMMA: f64 = 2.2;
+
+/// Linear-light luminance at a subpixel position (bilinear).
 fn luminance(img: &Image, x: f64, y: f64) -> Option<f64> {
     if x < 0.0 || y < 0.0 {
         return None;
@@ -16,8 +26,12 @@ fn luminance(img: &Image, x: f64, y: f64) -> Option<f64> {
     let (x0, y0) = (x.floor() as u32, y.floor() as u32);
     let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
     let px = |xx: u32, yy: u32| {
-        img.pixel(xx, yy)
-            .map(|p| (f64::from(p[0]) + f64::from(p[1]) + f64::from(p[2])) / 3.0)
+        img.pixel(xx, yy).map(|p| {
+            // Luma as the camera's JPEG codes it at full resolution (the
+            // chroma is subsampled), then back to linear light.
+            let y = 0.114 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.299 * f64::from(p[2]);
+            255.0 * (y / 255.0).powf(CAMERA_GAMMA)
+        })
     };
     let (a, b, c, d) = (
         px(x0, y0)?,
@@ -93,7 +107,7 @@ fn refine_once(img: &Image, corners: &[Point2<f64>; 4]) -> Option<[Point2<f64>; 
                 .map(|k| prof[k + 1] - prof[k - 1])
                 .collect();
             let strongest = grad.iter().copied().fold(0.0, f64::min);
-            if strongest > -10.0 {
+            if strongest > -5.0 {
                 continue;
             }
             let Some(k) = (1..grad.len() - 1).find(|&k| {

@@ -10,8 +10,9 @@ pub mod holes;
 pub mod image_io;
 pub mod runtime;
 pub mod spot;
+pub mod spot_finder;
 pub mod yolo;
 
-/// Where the trained laser-spot model is shipped (`make model`); while it is
-/// absent the classic detector is the default.
+/// Where the trained laser-spot model is shipped (`make model`). The engine
+/// uses it whenever ONNX Runtime is present; else the classic detector.
 pub const DEFAULT_SPOT_MODEL: &str = "assets/models/laser-spot.onnx";
