@@ -204,6 +204,76 @@ fn yolo_fixture_model_runs_through_onnx_runtime() {
     );
 }
 
+/// The shipped detector (`make model`) on the held-out real-photo
+/// composites: the twelve backgrounds are not among its training photos
+/// (`ylgs dataset` leaves them out). Tracking mode, as the closed loop runs
+/// it: a ROI of the model's input size around a prediction that is off by
+/// up to 40 px.
+#[test]
+fn trained_yolo_finds_spots_on_held_out_real_photo_composites() {
+    let mut det =
+        yolo::YoloDetector::load(&model("laser-spot.onnx"), yolo::YoloParams::default()).unwrap();
+    let side = det.input_hw.0 as u32;
+    let mut errors = Vec::new();
+    for (i, (img, truth)) in spot_composites(8).into_iter().enumerate() {
+        let pred = truth
+            + nalgebra::Vector2::new((i % 9) as f64 * 10.0 - 40.0, (i % 7) as f64 * 10.0 - 30.0);
+        let roi = Roi::centered(pred, side, img.width, img.height);
+        let e = det
+            .detect_roi(&img, roi)
+            .unwrap()
+            .first()
+            .map_or(f64::INFINITY, |d| (d.center() - truth).norm());
+        errors.push(e);
+    }
+    let n = errors.len();
+    let (within, median) = summarize(&mut errors);
+    eprintln!("YOLO, {side} px ROI: n={n} within 3 px {within:.3}, median {median:.3} px");
+    assert!(within >= 0.95, "only {within:.3} within 3 px");
+    assert!(median <= 0.5, "median {median:.3} px");
+}
+
+/// The shipped detector gives few confident spots where there is none:
+/// glare and glints alone.
+#[test]
+fn trained_yolo_ignores_glare_and_glints() {
+    let mut det =
+        yolo::YoloDetector::load(&model("laser-spot.onnx"), yolo::YoloParams::default()).unwrap();
+    let side = det.input_hw.0 as u32;
+    let (mut false_pos, mut total) = (0, 0);
+    for (b, name) in BACKGROUNDS.iter().enumerate() {
+        let bg = composite::load_background(&data(name), 1280, 720).unwrap();
+        for k in 0..3u64 {
+            let spec = CompositeSpec {
+                with_spot: false,
+                stickers: 0,
+                glare: true,
+                glints: 10,
+                haze: k == 1,
+            };
+            let (img, _) = composite::compose(&bg, spec, 77 + 1000 * b as u64 + k).unwrap();
+            let roi = Roi::centered(
+                Point2::new(320.0 + 300.0 * k as f64, 360.0),
+                side,
+                img.width,
+                img.height,
+            );
+            false_pos += det
+                .detect_roi(&img, roi)
+                .unwrap()
+                .iter()
+                .filter(|d| d.score > 0.5)
+                .count();
+            total += 1;
+        }
+    }
+    eprintln!("YOLO: {false_pos} confident false spots in {total} glare-only ROIs");
+    assert!(
+        false_pos * 10 <= total,
+        "{false_pos} confident false spots in {total} images"
+    );
+}
+
 #[test]
 fn a_model_of_the_wrong_shape_is_refused_with_both_shapes() {
     let err = match yolo::YoloDetector::load(

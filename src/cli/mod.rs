@@ -676,8 +676,9 @@ fn detect(what: DetectCommand) -> anyhow::Result<()> {
             json,
         } => {
             let img = image_io::read_image(&image)?;
-            let model_path =
-                model.unwrap_or_else(|| PathBuf::from(crate::vision::DEFAULT_SPOT_MODEL));
+            let model_path = model
+                .or_else(crate::vision::spot_finder::default_model_path)
+                .unwrap_or_else(|| PathBuf::from(crate::vision::DEFAULT_SPOT_MODEL));
             let use_yolo = match detector.as_deref() {
                 Some("yolo") => true,
                 Some("classic") => false,
