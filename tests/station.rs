@@ -145,41 +145,32 @@ fn dataset_composites_use_real_photos_but_not_the_detector_tests_own() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
-    let bad = ylgs()
-        .args([
-            "dataset",
-            "--out",
-            "/tmp/x",
-            "--n",
-            "3",
-            "--composites",
-            "1.5",
-        ])
+    let err = dataset_stderr(&["--composites", "1.5"]);
+    assert!(
+        err.contains("--composites: expected a fraction 0–1, found 1.5"),
+        "{err}"
+    );
+    let err = dataset_stderr(&[
+        "--composites",
+        "0.5",
+        "--backgrounds",
+        "/nonexistent/photos",
+    ]);
+    assert!(
+        err.contains("--backgrounds /nonexistent/photos: cannot read the folder"),
+        "{err}"
+    );
+}
+
+/// What `ylgs dataset` says on stderr for three images and `extra`.
+fn dataset_stderr(extra: &[&str]) -> String {
+    let out = ylgs()
+        .args(["dataset", "--out", "/tmp/x", "--n", "3"])
+        .args(extra)
         .output()
         .unwrap();
-    assert!(
-        String::from_utf8_lossy(&bad.stderr)
-            .contains("--composites: expected a fraction 0–1, found 1.5")
-    );
-    let bad = ylgs()
-        .args([
-            "dataset",
-            "--out",
-            "/tmp/x",
-            "--n",
-            "3",
-            "--composites",
-            "0.5",
-        ])
-        .args(["--backgrounds", "/nonexistent/photos"])
-        .output()
-        .unwrap();
-    assert!(
-        String::from_utf8_lossy(&bad.stderr)
-            .contains("--backgrounds /nonexistent/photos: cannot read the folder"),
-        "{}",
-        String::from_utf8_lossy(&bad.stderr)
-    );
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]
@@ -191,12 +182,10 @@ fn dataset_command_rejects_bad_arguments_in_one_sentence() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim(), "ylgs: --n: expected at least 1 image");
-    let out = ylgs()
-        .args(["dataset", "--out", "/tmp/x", "--n", "3", "--size", "5000"])
-        .output()
-        .unwrap();
+    let err = dataset_stderr(&["--size", "5000"]);
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("--size: expected 32–720 px, found 5000")
+        err.contains("--size: expected 32–720 px, found 5000"),
+        "{err}"
     );
 }
 

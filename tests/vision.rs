@@ -89,11 +89,9 @@ fn classic_detector_in_roi_mode_matches_full_frame() {
     );
 }
 
-#[test]
-fn glare_and_glints_alone_give_no_spot() {
-    let det = ClassicDetector::default();
-    let mut false_pos = 0;
-    let mut total = 0;
+/// Glare and glints alone, no spot: three per background.
+fn glare_only_composites() -> Vec<ylgs::devices::Image> {
+    let mut out = Vec::new();
     for (b, name) in BACKGROUNDS.iter().enumerate() {
         let bg = composite::load_background(&data(name), 1280, 720).unwrap();
         for k in 0..3u64 {
@@ -104,11 +102,25 @@ fn glare_and_glints_alone_give_no_spot() {
                 glints: 10,
                 haze: k == 1,
             };
-            let (img, _) = composite::compose(&bg, spec, 77 + 1000 * b as u64 + k).unwrap();
-            false_pos += det.detect(&img).iter().filter(|d| d.score > 0.5).count();
-            total += 1;
+            out.push(
+                composite::compose(&bg, spec, 77 + 1000 * b as u64 + k)
+                    .unwrap()
+                    .0,
+            );
         }
     }
+    out
+}
+
+#[test]
+fn glare_and_glints_alone_give_no_spot() {
+    let det = ClassicDetector::default();
+    let images = glare_only_composites();
+    let false_pos: usize = images
+        .iter()
+        .map(|img| det.detect(img).iter().filter(|d| d.score > 0.5).count())
+        .sum();
+    let total = images.len();
     assert!(
         false_pos * 10 <= total,
         "{false_pos} confident false spots in {total} images"
@@ -240,33 +252,23 @@ fn trained_yolo_ignores_glare_and_glints() {
     let mut det =
         yolo::YoloDetector::load(&model("laser-spot.onnx"), yolo::YoloParams::default()).unwrap();
     let side = det.input_hw.0 as u32;
-    let (mut false_pos, mut total) = (0, 0);
-    for (b, name) in BACKGROUNDS.iter().enumerate() {
-        let bg = composite::load_background(&data(name), 1280, 720).unwrap();
-        for k in 0..3u64 {
-            let spec = CompositeSpec {
-                with_spot: false,
-                stickers: 0,
-                glare: true,
-                glints: 10,
-                haze: k == 1,
-            };
-            let (img, _) = composite::compose(&bg, spec, 77 + 1000 * b as u64 + k).unwrap();
-            let roi = Roi::centered(
-                Point2::new(320.0 + 300.0 * k as f64, 360.0),
-                side,
-                img.width,
-                img.height,
-            );
-            false_pos += det
-                .detect_roi(&img, roi)
-                .unwrap()
-                .iter()
-                .filter(|d| d.score > 0.5)
-                .count();
-            total += 1;
-        }
+    let images = glare_only_composites();
+    let mut false_pos = 0;
+    for (i, img) in images.iter().enumerate() {
+        let roi = Roi::centered(
+            Point2::new(320.0 + 300.0 * (i % 3) as f64, 360.0),
+            side,
+            img.width,
+            img.height,
+        );
+        false_pos += det
+            .detect_roi(img, roi)
+            .unwrap()
+            .iter()
+            .filter(|d| d.score > 0.5)
+            .count();
     }
+    let total = images.len();
     eprintln!("YOLO: {false_pos} confident false spots in {total} glare-only ROIs");
     assert!(
         false_pos * 10 <= total,
