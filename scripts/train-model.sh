@@ -45,6 +45,10 @@ if [[ $mode == ablation ]]; then
     --workers 0 --seed 0 --threads 2 --out .cache/runs/ablation --table docs/ablation.md
 else
   "$py" training/train.py --data "$yaml" --variant full --imgsz "$imgsz" --epochs "$epochs" \
-    --batch 16 --seed 0 --workers 0 --threads 2 --out .cache/runs/full \
+    --batch 16 --seed 0 --workers 0 --threads 2 --out .cache/runs/full
+  # Shipped at a 128 px input: the same weights (the network is fully
+  # convolutional) on a smaller tracking ROI, 0.64× the work per frame.
+  "$py" training/train.py --data "$yaml" --variant full --imgsz "${EXPORT_IMGSZ:-128}" \
+    --out .cache/runs/full --weights .cache/runs/full/train/weights/best.pt \
     --export assets/models/laser-spot.onnx
 fi

@@ -35,7 +35,10 @@ def write_model_card(
     export = export or {}
     m = metrics
     variant = variant or m.get("variant", "?")
-    imgsz = m.get("imgsz") or (export.get("input", [None, [0, 0, 0, 0]])[1][2])
+    # The exported input size can differ from the training size: the model is
+    # fully convolutional, so it may be exported for a smaller tracking ROI.
+    train_imgsz = m.get("imgsz")
+    imgsz = export.get("input", [None, [0, 0, train_imgsz, train_imgsz]])[1][2] or train_imgsz
     mach = m.get("machine", {})
     out_shape = export.get("output", ["output0", ["1", "4+nc", "N"]])[1]
     lines = [
@@ -72,7 +75,7 @@ def write_model_card(
         "",
         "## Training",
         "",
-        f"- Epochs: {m.get('epochs', 'n/a')} (run: {m.get('epochs_run', 'n/a')}), image size {imgsz}, "
+        f"- Epochs: {m.get('epochs', 'n/a')} (run: {m.get('epochs_run', 'n/a')}), image size {train_imgsz}, "
         f"batch {m.get('batch', 'n/a')}, seed {m.get('seed', 'n/a')}, from scratch (no pretrained weights), FP32",
         f"- Mosaic off for the last {m.get('close_mosaic', 'n/a')} epochs; augmentation: "
         + ", ".join(f"{k} {v}" for k, v in (m.get("augment") or {}).items()),

@@ -603,11 +603,17 @@ fn demosaic(
             ),
         ));
     }
-    for (px, v) in out.data.chunks_exact_mut(3).zip(values) {
-        for k in 0..3 {
-            px[k] = tone[usize::from(v[k]).min(tone.len() - 1)];
-        }
-    }
+    let last = tone.len() - 1;
+    out.data
+        .par_chunks_mut(width * 3)
+        .zip(values.par_chunks(width))
+        .for_each(|(row, vals)| {
+            for (px, v) in row.chunks_exact_mut(3).zip(vals) {
+                for k in 0..3 {
+                    px[k] = tone[usize::from(v[k]).min(last)];
+                }
+            }
+        });
     Ok(())
 }
 

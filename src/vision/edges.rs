@@ -9,7 +9,9 @@
 //! a gamma (sRGB-like, about 2.2); the optics blur the edge in linear light,
 //! so the gradient peak of the *encoded* values sits on the dark side of the
 //! true edge. On a dark tag that shrinks the square by about 0.1 px a side,
-//! which PnP reads as the tag being 0.2 % farther away (2 mm at 1.2 m).
+//! which PnP reads as the tag being 0.2 % farther away (2 mm at 1.2 m). The
+//! MJPG link blurs after the tone curve, which leaves about 0.1 px the other
+//! way (docs/RESULTS.md, "What we tried on the ArUco side").
 
 use nalgebra::{Matrix2, Point2, Vector2};
 

@@ -99,6 +99,11 @@ impl YoloDetector {
             )));
         }
         let session = Session::builder(env)
+            .and_then(|b| {
+                b.with_optimization_level(ort::session::builder::GraphOptimizationLevel::All)
+                    .map_err(Into::into)
+            })
+            .and_then(|b| b.with_inter_threads(1).map_err(Into::into))
             .and_then(|b| b.with_intra_threads(params.threads).map_err(Into::into))
             .and_then(|mut b| b.commit_from_file(model))
             .map_err(|e| YoloError::Unavailable(format!("cannot load {}: {e}", model.display())))?;
