@@ -241,7 +241,8 @@ fn composite_sample(
     let scale = rng.random_range(0.6..1.6) * 1280.0 / f64::from(full.width.max(1));
     let w = ((f64::from(full.width) * scale) as u32).max(size);
     let h = ((f64::from(full.height) * scale) as u32).max(size);
-    let big = composite::load_background(background, w as i32, h as i32)?;
+    let big = composite::resize(&full, w as i32, h as i32)
+        .map_err(|e| DatasetError::Sim(format!("resizing {}: {e}", background.display())))?;
     let crop = big.crop(
         rng.random_range(0..=w - size),
         rng.random_range(0..=h - size),

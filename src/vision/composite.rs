@@ -130,11 +130,15 @@ impl Canvas {
 /// Loads a background photo resized to `width`×`height`.
 pub fn load_background(path: &Path, width: i32, height: i32) -> Result<Image, ImageIoError> {
     let img = image_io::read_image(path)?;
-    let fail = |e: opencv::Error| ImageIoError::Read {
+    resize(&img, width, height).map_err(|e| ImageIoError::Read {
         path: path.display().to_string(),
         reason: e.to_string(),
-    };
-    let mat = to_mat(&img).map_err(fail)?;
+    })
+}
+
+/// An image resized to `width`×`height` (area interpolation).
+pub fn resize(img: &Image, width: i32, height: i32) -> opencv::Result<Image> {
+    let mat = to_mat(img)?;
     let mut out = Mat::default();
     opencv::imgproc::resize(
         &mat,
@@ -143,9 +147,8 @@ pub fn load_background(path: &Path, width: i32, height: i32) -> Result<Image, Im
         0.0,
         0.0,
         opencv::imgproc::INTER_AREA,
-    )
-    .map_err(fail)?;
-    from_mat(&out).map_err(fail)
+    )?;
+    from_mat(&out)
 }
 
 /// JPEG round trip at `quality`.
