@@ -334,6 +334,8 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
         "eval",
         "--reps",
         "1",
+        "--conditions",
+        "lab",
         "--distances",
         "0.9,1.2,1.5",
         "--json",
@@ -366,6 +368,43 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
     for g in v["schemes"]["ylgs"]["groups"].as_array().unwrap() {
         assert_eq!(g["failures"], 0, "{g}");
     }
+    // Under arc glare and fume (the paper's field conditions) the colour
+    // thresholds lose the stickers; the coded tags and the laser do not.
+    let field = common::run_json(common::ylgs().args([
+        "eval",
+        "--reps",
+        "1",
+        "--conditions",
+        "arc,fume",
+        "--distances",
+        "1.2",
+        "--json",
+        "--calib-dir",
+        d,
+    ]));
+    let summary = |s: &str, c: &str| field["schemes"][s]["by_condition"][c].clone();
+    for c in ["arc", "fume"] {
+        eprintln!(
+            "{c}: color {}, aruco {}, ylgs {}",
+            summary("color", c),
+            summary("aruco", c),
+            summary("ylgs", c)
+        );
+        assert_eq!(summary("aruco", c)["failures"], 0, "{c}");
+        assert_eq!(summary("ylgs", c)["failures"], 0, "{c}");
+        assert!(
+            summary("ylgs", c)["rmse_mm"].as_f64().unwrap() <= 2.4,
+            "{c}"
+        );
+    }
+    let color_failures: u64 = ["arc", "fume"]
+        .iter()
+        .map(|c| summary("color", c)["failures"].as_u64().unwrap())
+        .sum();
+    assert!(
+        color_failures >= 2,
+        "colour lost {color_failures} of 6 trials"
+    );
     // A headless welding run: every weld named, and named right.
     let journal = common::tmp("engine", "welds.jsonl");
     let _ = std::fs::remove_file(&journal);

@@ -9,7 +9,7 @@ the collected metrics.json files to --json (default: the table's path with
 .json).
 
 usage:
-  python training/ablate.py --data DATA_YAML --imgsz 320 --epochs 100 --batch 16 \
+  python training/ablate.py --data DATA_YAML --imgsz 160 --epochs 8 --batch 16 \
       --out runs/ablation --table runs/ablation/ablation.md [--seed 0] [--workers 0] \
       [--variants baseline cbam cbam_dysample full] [--verbose]
 """
@@ -93,7 +93,7 @@ def write_table(path: Path, rows: list[dict], a, failed: list[str]):
     lines = [
         "# Laser-spot detector ablation",
         "",
-        f"Data `{Path(a.data).resolve()}` ({n[0]} train / {n[1]} val images), imgsz {a.imgsz}, {a.epochs} epochs, "
+        f"Data `{Path(a.data)}` ({n[0]} train / {n[1]} val images), imgsz {a.imgsz}, {a.epochs} epochs, "
         f"batch {a.batch}, seed {a.seed}, from scratch on CPU "
         f"({mach.get('platform', platform.platform())}, {mach.get('cpu_count', os.cpu_count())} CPUs, "
         f"{mach.get('torch_threads', '?')} torch threads). Metrics on the val split with best.pt.",

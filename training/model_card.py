@@ -4,7 +4,7 @@
 train.py calls write_model_card() after --export. Standalone, it rebuilds the
 card from a run's metrics.json (and export.json when present):
 
-  python training/model_card.py --metrics runs/full/metrics.json --onnx assets/models/spot-320.onnx
+  python training/model_card.py --metrics runs/full/metrics.json --onnx assets/models/spot-160.onnx
 
 The card is <onnx without .onnx>.md: architecture, input/output interface,
 data path and image counts, epochs, wall time, machine, val metrics and the

@@ -9,10 +9,10 @@ Variants (model YAMLs beside this file):
   full           yolo11n-cbam-dysample-asff.yaml   + ASFF detection head (the paper's model)
 
 usage:
-  python training/train.py --data DATA_YAML --variant full --imgsz 320 --epochs 100 \
-      --batch 16 --out runs/full [--seed 0] [--workers 0] [--export assets/models/spot-320.onnx]
-  python training/train.py --data DATA_YAML --variant full --imgsz 320 --out runs/full \
-      --weights runs/full/train/weights/best.pt --export spot-320.onnx   # export only
+  python training/train.py --data DATA_YAML --variant full --imgsz 160 --epochs 15 \
+      --batch 16 --out runs/full [--seed 0] [--workers 0] [--export assets/models/spot-160.onnx]
+  python training/train.py --data DATA_YAML --variant full --imgsz 128 --out runs/full \
+      --weights runs/full/train/weights/best.pt --export spot-128.onnx   # export only
 
 Writes DIR/metrics.json (precision, recall, mAP@0.5, mAP@0.5:0.95 on the val
 split, image counts, timings, machine, parameter count); Ultralytics' run

@@ -148,8 +148,9 @@ pub enum Command {
         reps: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Conditions, comma-separated: lab, flashlight, arc, fume.
-        #[arg(long, default_value = "lab")]
+        /// Conditions, comma-separated: lab, flashlight, arc, fume (pooled
+        /// per distance group, as the paper's "varying environmental conditions").
+        #[arg(long, default_value = "lab,flashlight,arc,fume")]
         conditions: String,
         /// Distance groups, m, comma-separated.
         #[arg(long, default_value = "0.9,1.0,1.1,1.2,1.3,1.4,1.5")]

@@ -33,7 +33,10 @@ impl Default for EvalParams {
         Self {
             reps: 3,
             seed: 1,
-            conditions: vec![Condition::Lab],
+            // The paper's §4.4 compares the schemes "under varying
+            // environmental conditions": lab light, flashlight glare, arc
+            // glare and fume, pooled per distance group.
+            conditions: Condition::ALL.to_vec(),
             distances_m: vec![0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5],
             hold_frames: 30,
         }
@@ -73,6 +76,18 @@ pub struct SchemeTable {
     pub avg_rmse_mm: f64,
     pub avg_mae_mm: f64,
     pub avg_euclidean_mm: f64,
+    /// Per condition, over all its distance groups.
+    pub by_condition: BTreeMap<&'static str, ConditionSummary>,
+}
+
+/// One scheme under one condition, all distance groups pooled.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConditionSummary {
+    pub rmse_mm: f64,
+    pub mae_mm: f64,
+    pub max_mm: f64,
+    pub n: usize,
+    pub failures: usize,
 }
 
 /// The whole evaluation.
@@ -165,11 +180,13 @@ pub fn run(
     })
 }
 
+/// (estimate, truth) pairs and the count of trials without an estimate.
+type PairsAndFailures = (Vec<(Point3<f64>, Point3<f64>)>, usize);
+
 /// Per scheme, per distance group: the paper's statistics.
 pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
     let mut out = BTreeMap::new();
     for scheme in Scheme::ALL {
-        type PairsAndFailures = (Vec<(Point3<f64>, Point3<f64>)>, usize);
         let mut by_d: BTreeMap<i64, PairsAndFailures> = BTreeMap::new();
         for t in trials.iter().filter(|t| t.scheme == scheme.name()) {
             let e = by_d
@@ -204,10 +221,36 @@ pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
                 avg_mae_mm: avg(|g| g.mae_mm),
                 avg_euclidean_mm: avg(|g| g.mean_euclidean_mm),
                 groups,
+                by_condition: by_condition(trials, scheme.name()),
             },
         );
     }
     out
+}
+
+/// One scheme's statistics per condition, all distance groups pooled.
+fn by_condition(trials: &[Trial], scheme: &str) -> BTreeMap<&'static str, ConditionSummary> {
+    let mut by_c: BTreeMap<&'static str, PairsAndFailures> = BTreeMap::new();
+    for t in trials.iter().filter(|t| t.scheme == scheme) {
+        let e = by_c.entry(t.condition).or_default();
+        match t.estimate_mm {
+            Some(est) => e.0.push((Point3::from(est), Point3::from(t.truth_mm))),
+            None => e.1 += 1,
+        }
+    }
+    by_c.into_iter()
+        .map(|(c, (pairs, failures))| {
+            let s = ErrorStats::from_pairs(&pairs);
+            let summary = ConditionSummary {
+                rmse_mm: s.map_or(f64::NAN, |s| s.rmse_mm),
+                mae_mm: s.map_or(f64::NAN, |s| s.mae_mm),
+                max_mm: s.map_or(f64::NAN, |s| s.max_mm),
+                n: pairs.len(),
+                failures,
+            };
+            (c, summary)
+        })
+        .collect()
 }
 
 /// A paper table: scheme, per-group (RMSE, MAE, max), the "Average" row.
@@ -260,6 +303,33 @@ pub const PAPER: [PaperTable; 3] = [
 /// Markdown tables, one per scheme, ours beside the paper's where it has one.
 pub fn markdown(report: &EvalReport) -> String {
     let mut s = String::new();
+    if report.conditions.len() > 1 {
+        s += "### by condition (all distance groups pooled)\n\n| scheme |";
+        for c in &report.conditions {
+            s += &format!(" {c} RMSE (mm) | {c} failures |");
+        }
+        s += "\n| --- |";
+        s += &" --- | --- |".repeat(report.conditions.len());
+        s += "\n";
+        for (name, table) in &report.schemes {
+            s += &format!("| {name} |");
+            for c in &report.conditions {
+                match table.by_condition.get(c) {
+                    Some(x) => {
+                        s += &format!(
+                            " {:.2} | {} of {} |",
+                            x.rmse_mm,
+                            x.failures,
+                            x.n + x.failures
+                        )
+                    }
+                    None => s += " | |",
+                }
+            }
+            s += "\n";
+        }
+        s += "\n";
+    }
     for (name, table) in &report.schemes {
         let paper = PAPER.iter().find(|p| p.0 == *name);
         s += &format!(
@@ -336,4 +406,55 @@ pub fn csv(report: &EvalReport) -> Result<Vec<u8>, csv::Error> {
         ])?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(condition: &'static str, distance_m: f64, error_mm: Option<f64>) -> Trial {
+        Trial {
+            scheme: "color",
+            condition,
+            distance_m,
+            position: "centre",
+            rep: 0,
+            truth_mm: [0.0, 0.0, 1000.0],
+            estimate_mm: error_mm.map(|e| [0.0, 0.0, 1000.0 + e]),
+        }
+    }
+
+    #[test]
+    fn conditions_are_pooled_per_group_and_summarised_apart() {
+        let trials = [
+            trial("lab", 0.9, Some(3.0)),
+            trial("lab", 1.5, Some(3.0)),
+            trial("fume", 0.9, Some(30.0)),
+            trial("fume", 1.5, None),
+        ];
+        let t = &tables(&trials)["color"];
+        // Per-axis RMSE of a 3 mm depth error: sqrt(9 / 3).
+        let lab = &t.by_condition["lab"];
+        assert!((lab.rmse_mm - 3f64.sqrt()).abs() < 1e-9);
+        assert_eq!((lab.n, lab.failures), (2, 0));
+        let fume = &t.by_condition["fume"];
+        assert!((fume.rmse_mm - 300f64.sqrt()).abs() < 1e-9);
+        assert_eq!((fume.n, fume.failures), (1, 1));
+        // The 0.9 m group pools both conditions; the 1.5 m group counts the failure.
+        assert_eq!((t.groups[0].n, t.groups[0].failures), (2, 0));
+        assert!((t.groups[0].rmse_mm - ((9.0 + 900.0) / 6.0f64).sqrt()).abs() < 1e-9);
+        assert_eq!((t.groups[1].n, t.groups[1].failures), (1, 1));
+        let md = markdown(&EvalReport {
+            schemes: tables(&trials),
+            trials: trials.to_vec(),
+            reps: 1,
+            seed: 1,
+            conditions: vec!["lab", "fume"],
+            hold_frames: 30,
+        });
+        assert!(
+            md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),
+            "{md}"
+        );
+    }
 }
