@@ -342,6 +342,9 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
         "--calib-dir",
         d,
     ]));
+    // The shipped model in the loop, as in docs/RESULTS.md.
+    let detector = v["spot_detector"].as_str().unwrap();
+    assert!(detector.contains("YOLO"), "{detector}");
     let avg = |s: &str| v["schemes"][s]["avg_rmse_mm"].as_f64().unwrap();
     let (ylgs, paper, aruco, fused) = (
         avg("ylgs"),

@@ -643,6 +643,7 @@ fn eval(
         }
     })
     .map_err(anyhow::Error::msg)?;
+    eprintln!("eval: the closed loop used the {}", report.spot_detector);
     if let Some(p) = &csv {
         crate::util::write_atomic(p, &tables::csv(&report)?)
             .with_context(|| format!("cannot write {}", p.display()))?;

@@ -100,6 +100,9 @@ pub struct EvalReport {
     pub seed: u64,
     pub conditions: Vec<&'static str>,
     pub hold_frames: usize,
+    /// The closed loop's spot detector, in one line (YOLO or the classic
+    /// fall-back, with the reason).
+    pub spot_detector: String,
 }
 
 const POSITIONS: [(&str, f64); 3] = [("left", -110.0), ("centre", 0.0), ("right", 110.0)];
@@ -120,8 +123,9 @@ pub fn run(
     };
     let mut st = opened.station;
     let mut pipeline = Pipeline::new(&c, cal.clone())?;
+    let spot_detector = pipeline.spot_detector();
     let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ 0x6576_616c);
-    let total = params.conditions.len() * params.distances_m.len() * POSITIONS.len() * params.reps;
+    let total = total_trials(params);
     let mut done = 0;
     let mut trials = Vec::new();
     for &cond in &params.conditions {
@@ -177,7 +181,12 @@ pub fn run(
         seed: params.seed,
         conditions: params.conditions.iter().map(|c| c.name()).collect(),
         hold_frames: params.hold_frames,
+        spot_detector,
     })
+}
+
+fn total_trials(params: &EvalParams) -> usize {
+    params.conditions.len() * params.distances_m.len() * POSITIONS.len() * params.reps
 }
 
 /// (estimate, truth) pairs and the count of trials without an estimate.
@@ -302,7 +311,13 @@ pub const PAPER: [PaperTable; 3] = [
 
 /// Markdown tables, one per scheme, ours beside the paper's where it has one.
 pub fn markdown(report: &EvalReport) -> String {
-    let mut s = String::new();
+    let mut s = format!(
+        "Conditions {}; {} repetition(s) per group and position, seed {}; {}.\n\n",
+        report.conditions.join(", "),
+        report.reps,
+        report.seed,
+        report.spot_detector
+    );
     if report.conditions.len() > 1 {
         s += "### by condition (all distance groups pooled)\n\n| scheme |";
         for c in &report.conditions {
@@ -451,6 +466,7 @@ mod tests {
             seed: 1,
             conditions: vec!["lab", "fume"],
             hold_frames: 30,
+            spot_detector: "spot detector: classic".into(),
         });
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),
