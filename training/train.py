@@ -474,6 +474,7 @@ def main(argv=None):
         summary = export(best, onnx_path, args.imgsz, args.opset, first_val_image(data_yaml))
         summary["export_s"] = round(time.perf_counter() - t, 2)
         summary["weights"] = str(best)
+        summary["command"] = command_line()
         (out / "export.json").write_text(json.dumps(summary, indent=2) + "\n")
         from model_card import write_model_card
 
