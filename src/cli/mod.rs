@@ -146,8 +146,11 @@ pub enum Command {
         /// Repetitions per distance group and position.
         #[arg(long, default_value_t = 3)]
         reps: usize,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// The simulated station's seed (its hidden truth and the trials'
+        /// poses); default: the station file's `[sim] seed`. Another seed is
+        /// another station, which needs its own calibration.
+        #[arg(long)]
+        seed: Option<u64>,
         /// Conditions, comma-separated: lab, flashlight, arc, fume (pooled
         /// per distance group, as the paper's "varying environmental conditions").
         #[arg(long, default_value = "lab,flashlight,arc,fume")]
@@ -588,7 +591,7 @@ fn headless_run(
 #[allow(clippy::too_many_arguments)]
 fn eval(
     reps: usize,
-    seed: u64,
+    seed: Option<u64>,
     conditions: &str,
     distances: &str,
     json: bool,
@@ -619,6 +622,19 @@ fn eval(
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let config = station_config(station.as_deref())?;
+    let seed = match seed {
+        Some(s) if s != config.sim.seed => {
+            eprintln!(
+                "warning: --seed {s} simulates another station than the station file's (seed {}); \
+                 the calibration in {} must come from that station (`[sim] seed = {s}`)",
+                config.sim.seed,
+                calib_dir.display()
+            );
+            s
+        }
+        Some(s) => s,
+        None => config.sim.seed,
+    };
     let cal = crate::calibration::set::CalibrationSet::load(calib_dir, &config);
     for p in &cal.provenance {
         if p.file.is_none() {
