@@ -192,20 +192,30 @@ fn total_trials(params: &EvalParams) -> usize {
 /// (estimate, truth) pairs and the count of trials without an estimate.
 type PairsAndFailures = (Vec<(Point3<f64>, Point3<f64>)>, usize);
 
+/// One scheme's trials pooled by `key`: (estimate, truth) pairs and failures.
+fn pooled<K: Ord>(
+    trials: &[Trial],
+    scheme: &str,
+    key: impl Fn(&Trial) -> K,
+) -> BTreeMap<K, PairsAndFailures> {
+    let mut out: BTreeMap<K, PairsAndFailures> = BTreeMap::new();
+    for t in trials.iter().filter(|t| t.scheme == scheme) {
+        let e = out.entry(key(t)).or_default();
+        match t.estimate_mm {
+            Some(est) => e.0.push((Point3::from(est), Point3::from(t.truth_mm))),
+            None => e.1 += 1,
+        }
+    }
+    out
+}
+
 /// Per scheme, per distance group: the paper's statistics.
 pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
     let mut out = BTreeMap::new();
     for scheme in Scheme::ALL {
-        let mut by_d: BTreeMap<i64, PairsAndFailures> = BTreeMap::new();
-        for t in trials.iter().filter(|t| t.scheme == scheme.name()) {
-            let e = by_d
-                .entry((t.distance_m * 1000.0).round() as i64)
-                .or_default();
-            match t.estimate_mm {
-                Some(est) => e.0.push((Point3::from(est), Point3::from(t.truth_mm))),
-                None => e.1 += 1,
-            }
-        }
+        let by_d = pooled(trials, scheme.name(), |t| {
+            (t.distance_m * 1000.0).round() as i64
+        });
         let groups: Vec<Group> = by_d
             .iter()
             .map(|(d, (pairs, failures))| {
@@ -239,15 +249,8 @@ pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
 
 /// One scheme's statistics per condition, all distance groups pooled.
 fn by_condition(trials: &[Trial], scheme: &str) -> BTreeMap<&'static str, ConditionSummary> {
-    let mut by_c: BTreeMap<&'static str, PairsAndFailures> = BTreeMap::new();
-    for t in trials.iter().filter(|t| t.scheme == scheme) {
-        let e = by_c.entry(t.condition).or_default();
-        match t.estimate_mm {
-            Some(est) => e.0.push((Point3::from(est), Point3::from(t.truth_mm))),
-            None => e.1 += 1,
-        }
-    }
-    by_c.into_iter()
+    pooled(trials, scheme, |t| t.condition)
+        .into_iter()
         .map(|(c, (pairs, failures))| {
             let s = ErrorStats::from_pairs(&pairs);
             let summary = ConditionSummary {
