@@ -46,6 +46,16 @@ fn summarize(errors: &mut [f64]) -> (f64, f64) {
     (within, errors[errors.len() / 2])
 }
 
+/// The spot accuracy: ≥ 95 % of top detections within 3 px of the
+/// truth, median ≤ 0.5 px (printed with `label`).
+fn assert_spot_accuracy(label: &str, errors: &mut [f64]) {
+    let n = errors.len();
+    let (within, median) = summarize(errors);
+    eprintln!("{label}: n={n} within 3 px {within:.3}, median {median:.3} px");
+    assert!(within >= 0.95, "{label}: only {within:.3} within 3 px");
+    assert!(median <= 0.5, "{label}: median {median:.3} px");
+}
+
 #[test]
 fn classic_detector_finds_spots_on_real_photo_composites() {
     let det = ClassicDetector::default();
@@ -61,10 +71,7 @@ fn classic_detector_finds_spots_on_real_photo_composites() {
     let mut sorted = errors.clone();
     sorted.sort_by(f64::total_cmp);
     eprintln!("classic errors p95 {:.3}", sorted[n * 95 / 100]);
-    let (within, median) = summarize(&mut errors);
-    eprintln!("classic full frame: n={n} within 3 px {within:.3}, median {median:.3} px");
-    assert!(within >= 0.95, "only {within:.3} within 3 px");
-    assert!(median <= 0.5, "median {median:.3} px");
+    assert_spot_accuracy("classic full frame", &mut errors);
 }
 
 #[test]
@@ -238,11 +245,7 @@ fn trained_yolo_finds_spots_on_held_out_real_photo_composites() {
             .map_or(f64::INFINITY, |d| (d.center() - truth).norm());
         errors.push(e);
     }
-    let n = errors.len();
-    let (within, median) = summarize(&mut errors);
-    eprintln!("YOLO, {side} px ROI: n={n} within 3 px {within:.3}, median {median:.3} px");
-    assert!(within >= 0.95, "only {within:.3} within 3 px");
-    assert!(median <= 0.5, "median {median:.3} px");
+    assert_spot_accuracy(&format!("YOLO, {side} px ROI"), &mut errors);
 }
 
 /// The shipped detector gives few confident spots where there is none:
