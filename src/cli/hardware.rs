@@ -304,8 +304,15 @@ pub fn probe(what: ProbeCommand) -> anyhow::Result<()> {
     }
 }
 
+/// `ylgs devices`.
+#[derive(Debug, Args)]
+pub struct DevicesArgs {
+    #[arg(long)]
+    json: bool,
+}
+
 /// Serial ports and V4L2 cameras.
-pub fn devices(json: bool) -> anyhow::Result<()> {
+pub fn devices(args: DevicesArgs) -> anyhow::Result<()> {
     let ports: Vec<serde_json::Value> = serialport::available_ports()
         .unwrap_or_default()
         .into_iter()
@@ -321,7 +328,7 @@ pub fn devices(json: bool) -> anyhow::Result<()> {
         .unwrap_or_default();
     cameras.sort();
     let v = serde_json::json!({"serial_ports": ports, "cameras": cameras});
-    super::print_json_or(json, &v, || {
+    super::print_json_or(args.json, &v, || {
         println!(
             "serial ports: {}",
             if ports.is_empty() {

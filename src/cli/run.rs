@@ -1,0 +1,174 @@
+//! `ylgs run --headless`: the engine without a window, tip estimates and
+//! events as lines on standard output.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+
+use super::station_config;
+
+/// `ylgs run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[arg(long)]
+    headless: bool,
+    /// Stop after this many seconds of station time.
+    #[arg(long, default_value_t = 40.0)]
+    seconds: f64,
+    /// color, aruco, ylgs, ylgs_paper_formula or fused.
+    #[arg(long, default_value = "ylgs")]
+    scheme: String,
+    /// One JSON object per line (the default is text).
+    #[arg(long)]
+    json: bool,
+    /// Append welds to this journal (JSON Lines).
+    #[arg(long)]
+    journal: Option<PathBuf>,
+    /// Simulated station only: run its clock as fast as the engine goes.
+    #[arg(long)]
+    fast: bool,
+    #[arg(long)]
+    station: Option<PathBuf>,
+    #[arg(long, default_value = "calib")]
+    calib_dir: PathBuf,
+}
+
+/// Runs the engine headless (the window is plain `ylgs`).
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let RunArgs {
+        headless,
+        seconds,
+        scheme,
+        json,
+        journal,
+        fast,
+        station,
+        calib_dir,
+    } = args;
+    if !headless {
+        anyhow::bail!("`ylgs run` needs --headless (the window is plain `ylgs`)");
+    }
+    headless_run(seconds, &scheme, json, journal, fast, station, &calib_dir)
+}
+
+/// `ylgs run --headless`: tip estimates twice a second and every event, one
+/// JSON object per line; on the simulated station each weld event also
+/// carries `truth_hole` (for evaluation; the engine never sees it).
+fn headless_run(
+    seconds: f64,
+    scheme: &str,
+    json: bool,
+    journal: Option<PathBuf>,
+    fast: bool,
+    station: Option<PathBuf>,
+    calib_dir: &Path,
+) -> anyhow::Result<()> {
+    use crate::engine::{self, EngineSetup, Event, pipeline::Pipeline, pipeline::Scheme};
+    let scheme = Scheme::parse(scheme).with_context(|| {
+        format!(
+            "--scheme: expected color, aruco, ylgs, ylgs_paper_formula or fused, found {scheme:?}"
+        )
+    })?;
+    if !(seconds > 0.0 && seconds <= 86_400.0) {
+        anyhow::bail!("--seconds: expected 0–86400, found {seconds}");
+    }
+    let mut config = station_config(station.as_deref())?;
+    if fast {
+        config.sim.realtime = false;
+    }
+    let cal = crate::calibration::set::CalibrationSet::load(calib_dir, &config);
+    for p in &cal.provenance {
+        if p.file.is_none() {
+            eprintln!(
+                "warning: no {} calibration in {}; nominal values",
+                p.name,
+                calib_dir.display()
+            );
+        }
+    }
+    let layout = config.plate.layout.build();
+    let journal = match journal {
+        Some(p) => {
+            let (j, report) = crate::layout::journal::Journal::open(&p)?;
+            for m in report.messages(&p) {
+                eprintln!("{m}");
+            }
+            Some(j)
+        }
+        None => None,
+    };
+    let pipeline = Pipeline::new(&config, cal).map_err(anyhow::Error::msg)?;
+    let opened = crate::station::open(config).map_err(anyhow::Error::msg)?;
+    let truth = opened.truth;
+    let handle = engine::start_with(
+        opened.station,
+        EngineSetup {
+            pipeline,
+            scheme,
+            layout: Some(layout),
+            journal,
+            calib_dir: calib_dir.to_path_buf(),
+            sim_technician: None,
+        },
+        Box::new(|| {}),
+    )?;
+    let mut next_tip = 0.0;
+    let (mut welds, mut right) = (0usize, 0usize);
+    loop {
+        let snap = handle.latest();
+        let t = snap
+            .as_ref()
+            .map_or(0.0, |s| s.frame.timestamp.as_secs_f64());
+        while let Ok(e) = handle.events().try_recv() {
+            let mut v = serde_json::to_value(&e)?;
+            if let Event::WeldRecorded { hole, .. } = &e {
+                welds += 1;
+                let th = truth
+                    .as_ref()
+                    .and_then(|g| g.snapshot())
+                    .and_then(|s| s.welding_hole);
+                if th.as_deref() == Some(hole.as_str()) {
+                    right += 1;
+                }
+                v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
+            }
+            if json {
+                println!("{v}");
+            } else {
+                println!("{:.2} s  {v}", t);
+            }
+        }
+        if let Some(s) = &snap
+            && t >= next_tip
+        {
+            next_tip = t + 0.5;
+            let v = serde_json::json!({
+                "event": "tip",
+                "at_s": t,
+                "scheme": s.scheme.name(),
+                "tip_mm": s.tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
+                "sigma_mm": s.tip.map(|e| e.covariance.trace().max(0.0).sqrt()),
+                "hole": s.candidate_hole,
+                "arc": s.arc_on,
+                "fps": s.fps,
+                "frame_ms": s.frame_ms,
+            });
+            if json {
+                println!("{v}");
+            } else {
+                println!("{t:.2} s  {v}");
+            }
+        }
+        if t >= seconds {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let summary = serde_json::json!({
+        "event": "summary", "seconds": seconds, "welds": welds,
+        "welds_matching_truth": if truth.is_some() { Some(right) } else { None },
+    });
+    println!("{summary}");
+    Ok(())
+}
