@@ -311,8 +311,11 @@ impl PlateConfig {
 }
 
 /// Scene conditions of the simulator (DESIGN §1, issue 3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
+#[value(rename_all = "kebab-case")]
 pub enum Condition {
     /// Even lab lighting.
     #[default]

@@ -4,14 +4,21 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use super::progress::Progress;
+
 /// `ylgs bench`.
 #[derive(Debug, Args)]
+#[command(after_help = "Example:\n  ylgs bench --json --peer .cache/venv/bin/python")]
 pub struct BenchArgs {
+    /// Print `{"stages":{"sim_frame_ms",…,"layout_match_us",…},"details":{"spot_classic_ms":
+    /// {"median_ms","p90_ms","runs"},"layout_match_us":{"median_us","p90_us","runs"},…},
+    /// "machine","notes"}` (every key ends in its unit).
     #[arg(long)]
     json: bool,
-    /// Timed runs per stage (after a warm-up).
+    /// Timed runs per stage (after a warm-up; at least 50).
     #[arg(long, default_value_t = 60)]
     runs: usize,
+    /// Station file (default: the built-in simulated station).
     #[arg(long)]
     station: Option<PathBuf>,
     /// Python with onnxruntime for the peer benchmark (e.g. .cache/venv/bin/python).
@@ -22,16 +29,24 @@ pub struct BenchArgs {
 /// Times every stage and prints the report.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let config = super::station_config(args.station.as_deref())?;
-    let report = crate::eval::bench::run(config, args.runs.max(50), args.peer.as_deref())
-        .map_err(anyhow::Error::msg)?;
+    let mut progress = Progress::new("bench");
+    let report = crate::eval::bench::run(
+        config,
+        args.runs.max(50),
+        args.peer.as_deref(),
+        &mut |stage, i, n| progress.update(stage, i, n),
+    )
+    .map_err(anyhow::Error::msg)?;
+    drop(progress);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("{}", report.machine);
         for (k, v) in &report.details {
+            let u = if v.unit == "us" { "µs" } else { v.unit };
             println!(
-                "{k:24} median {:8.3} ms  p90 {:8.3} ms  ({} runs)",
-                v.median_ms, v.p90_ms, v.runs
+                "{k:24} median {:8.3} {u}  p90 {:8.3} {u}  ({} runs)",
+                v.median, v.p90, v.runs
             );
         }
         if let Some(r) = report.stages.get("yolo_roi_rust_over_python") {

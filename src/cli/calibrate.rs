@@ -151,13 +151,15 @@ fn open_station(config: &StationConfig) -> anyhow::Result<OpenedStation> {
 
 /// Asks the technician to do something and waits for Enter.
 fn prompt(what: &str) -> Result<(), String> {
-    eprintln!("{what}, then press Enter (Ctrl-C to cancel).");
-    let mut line = String::new();
-    std::io::stdin()
-        .lock()
-        .read_line(&mut line)
-        .map_err(|e| format!("cannot read the answer: {e}"))?;
-    Ok(())
+    super::progress::suspend(|| {
+        eprintln!("{what}, then press Enter (Ctrl-C to cancel).");
+        let mut line = String::new();
+        std::io::stdin()
+            .lock()
+            .read_line(&mut line)
+            .map_err(|e| format!("cannot read the answer: {e}"))?;
+        Ok(())
+    })
 }
 
 /// Saves when asked, unless the result failed its threshold (and not forced).
@@ -444,19 +446,8 @@ fn run_job(
     let mut opened = open_station(&config)?;
     let mut tech = CliTechnician::new(&opened, &config);
     tech.pairs = pairs;
-    let name = job.name();
-    let mut last = (String::new(), 0);
-    let mut progress = |stage: &str, i: usize, n: usize| {
-        let step = (n / 10).max(1);
-        if stage != last.0 || i == n || i >= last.1 + step {
-            if n > 1 {
-                eprintln!("{name}: {stage}: {i}/{n}");
-            } else {
-                eprintln!("{name}: {stage}");
-            }
-            last = (stage.to_owned(), i);
-        }
-    };
+    let mut bar = super::progress::Progress::new(job.name());
+    let mut progress = |stage: &str, i: usize, n: usize| bar.update(stage, i, n);
     let result = jobs::run(
         job,
         &mut opened.station,
@@ -466,6 +457,7 @@ fn run_job(
         &mut progress,
     )
     .map_err(anyhow::Error::msg)?;
+    drop(bar);
     let calibration = &result.calibration;
     let saved = save_checked(
         save,

@@ -4,13 +4,23 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use super::progress::Progress;
+
 /// `ylgs dataset`.
 #[derive(Debug, Args)]
+#[command(
+    after_help = "Example:\n  ylgs dataset --out /tmp/spots --n 2000 --seed 1 --composites 0.3\n\n\
+                        Prints {\"out\",\"images\",\"train\",\"val\",\"with_spot\",\"composites\"} \
+                        as one JSON line when done."
+)]
 pub struct DatasetArgs {
+    /// Folder to write `images/{train,val}`, `labels/{train,val}` and `data.yaml` into.
     #[arg(long)]
     out: PathBuf,
+    /// Number of images.
     #[arg(long)]
     n: usize,
+    /// Seed of the random scenes (the same seed writes the same dataset).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Square crop size, px (native resolution, no resizing).
@@ -39,7 +49,11 @@ pub fn run(args: DatasetArgs) -> anyhow::Result<()> {
         composites: args.composites,
         backgrounds: args.backgrounds,
     };
-    let summary = crate::sim::dataset::write(&args.out, &options)?;
+    let mut progress = Progress::new("dataset");
+    let summary = crate::sim::dataset::write(&args.out, &options, &mut |i, n| {
+        progress.update("images", i, n);
+    })?;
+    drop(progress);
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }

@@ -2,42 +2,68 @@
 
 use std::path::PathBuf;
 
-use clap::Subcommand;
+use clap::{Subcommand, ValueEnum};
 
 use super::print_json_or;
+use super::progress::Progress;
+
+/// The laser-spot detectors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SpotDetector {
+    /// The trained YOLO model on ONNX Runtime.
+    Yolo,
+    /// White-core top-hat with a red-halo test (no model needed).
+    Classic,
+}
 
 /// The detectors `ylgs detect` runs.
 #[derive(Debug, Subcommand)]
 pub enum DetectCommand {
-    /// Laser spots: `{"detections":[{"x","y","w","h","score"}],"elapsed_ms"}`.
+    /// Laser spots in an image.
+    #[command(after_help = "Example:\n  ylgs snapshot --out f.png --time 5\n  \
+                            ylgs detect spot --image f.png --json\n  \
+                            ylgs detect spot --image f.png --detector classic")]
     Spot {
+        /// Image file (anything OpenCV reads).
         #[arg(long)]
         image: PathBuf,
-        /// yolo or classic (default: yolo when a model and ONNX Runtime are present).
-        #[arg(long)]
-        detector: Option<String>,
-        /// ONNX model for the YOLO detector.
+        /// Detector (default: yolo when a model and ONNX Runtime are present, else classic).
+        #[arg(long, value_enum)]
+        detector: Option<SpotDetector>,
+        /// ONNX model for the YOLO detector (default: the shipped assets/models/laser-spot.onnx).
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Print `{"detections":[{"x","y","w","h","score"}],"elapsed_ms"}` (centre and box
+        /// size in pixels) instead of text.
         #[arg(long)]
         json: bool,
     },
-    /// ArUco markers: `{"markers":[{"id","center","corners"}]}`.
+    /// ArUco markers in an image.
+    #[command(
+        after_help = "Example:\n  ylgs detect aruco --image f.png --dict DICT_6X6_250 --json"
+    )]
     Aruco {
+        /// Image file (anything OpenCV reads).
         #[arg(long)]
         image: PathBuf,
+        /// OpenCV predefined dictionary.
         #[arg(long, default_value = "DICT_6X6_250")]
         dict: String,
+        /// Print `{"markers":[{"id","center":[x,y],"corners":[[x,y]×4]}]}` (pixels) instead of text.
         #[arg(long)]
         json: bool,
     },
-    /// Colour markers: `{"markers":[{"x","y","area"}]}`.
+    /// Colour markers (the blue stickers) in an image.
+    #[command(after_help = "Example:\n  ylgs detect color --image f.png --json\n  \
+                            ylgs detect color --image f.png --hsv 100,120,70,130,255,255")]
     Color {
+        /// Image file (anything OpenCV reads).
         #[arg(long)]
         image: PathBuf,
-        /// H1,S1,V1,H2,S2,V2 on OpenCV's scale (default: the paper's blue).
+        /// H1,S1,V1,H2,S2,V2 on OpenCV's scale (H 0–180; default: the paper's blue, 100,120,70,130,255,255).
         #[arg(long)]
         hsv: Option<String>,
+        /// Print `{"markers":[{"x","y","area"}]}` (centroid in pixels, area in pixels²) instead of text.
         #[arg(long)]
         json: bool,
     },
@@ -57,14 +83,11 @@ pub fn run(what: DetectCommand) -> anyhow::Result<()> {
             let model_path = model
                 .or_else(crate::vision::spot_finder::default_model_path)
                 .unwrap_or_else(|| PathBuf::from(crate::vision::DEFAULT_SPOT_MODEL));
-            let use_yolo = match detector.as_deref() {
-                Some("yolo") => true,
-                Some("classic") => false,
+            let use_yolo = match detector {
+                Some(d) => d == SpotDetector::Yolo,
                 None => model_path.is_file() && crate::vision::runtime::locate().is_ok(),
-                Some(other) => {
-                    anyhow::bail!("--detector: expected yolo or classic, found {other:?}")
-                }
             };
+            let progress = Progress::spinner("detect", "looking for laser spots");
             let start = std::time::Instant::now();
             let dets = if use_yolo {
                 let mut d = yolo::YoloDetector::load(&model_path, yolo::YoloParams::default())?;
@@ -75,6 +98,7 @@ pub fn run(what: DetectCommand) -> anyhow::Result<()> {
                 (classic::ClassicDetector::default().detect(&img), start)
             };
             let elapsed_ms = dets.1.elapsed().as_secs_f64() * 1000.0;
+            drop(progress);
             let v = serde_json::json!({"detections": dets.0, "elapsed_ms": elapsed_ms});
             print_json_or(json, &v, || {
                 for d in &dets.0 {

@@ -5,13 +5,17 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::Args;
 
+use super::progress::Progress;
 use super::{print_json_or, station_config};
+use crate::eval::tables;
 use crate::station::Condition;
 
 /// `ylgs eval`.
 #[derive(Debug, Args)]
+#[command(after_help = "Example:\n  ylgs eval --reps 3 --json > eval.json\n  \
+                        ylgs eval --reps 1 --conditions lab,arc --distances 0.9,1.5 --csv trials.csv")]
 pub struct EvalArgs {
-    /// Repetitions per distance group and position.
+    /// Repetitions per distance group and position (1–100).
     #[arg(long, default_value_t = 3)]
     reps: usize,
     /// The simulated station's seed (its hidden truth and the trials'
@@ -19,18 +23,32 @@ pub struct EvalArgs {
     /// another station, which needs its own calibration.
     #[arg(long)]
     seed: Option<u64>,
-    /// Conditions, comma-separated: lab, flashlight, arc, fume (pooled
-    /// per distance group, as the paper's "varying environmental conditions").
-    #[arg(long, default_value = "lab,flashlight,arc,fume")]
-    conditions: String,
-    /// Distance groups, m, comma-separated.
-    #[arg(long, default_value = "0.9,1.0,1.1,1.2,1.3,1.4,1.5")]
-    distances: String,
+    /// Conditions, comma-separated (pooled per distance group, as the
+    /// paper's "varying environmental conditions").
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "lab,flashlight,arc,fume"
+    )]
+    conditions: Vec<Condition>,
+    /// Distance groups, m (0.3–5), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.9,1.0,1.1,1.2,1.3,1.4,1.5"
+    )]
+    distances: Vec<f64>,
+    /// Print `{"schemes":{"ylgs":{"groups":[{"distance_m","rmse_mm","mae_mm","max_mm",
+    /// "mean_euclidean_mm","n","failures"}],"avg_rmse_mm","avg_mae_mm","avg_euclidean_mm",
+    /// "by_condition":{"lab":{"rmse_mm",…}}},…},"reps","seed","conditions","hold_frames",
+    /// "spot_detector"}` instead of Markdown tables (`ylgs gui`'s error plot reads it).
     #[arg(long)]
     json: bool,
     /// Write every trial (truth and estimate per scheme) as CSV here.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Station file (default: the built-in simulated station).
     #[arg(long)]
     station: Option<PathBuf>,
     /// Folder of the calibrations in force.
@@ -40,106 +58,48 @@ pub struct EvalArgs {
 
 /// Runs the evaluation and prints its tables.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let EvalArgs {
-        reps,
-        seed,
-        conditions,
-        distances,
-        json,
-        csv,
-        station,
-        calib_dir,
-    } = args;
-    eval(
-        reps,
-        seed,
-        &conditions,
-        &distances,
-        json,
-        csv,
-        station,
-        &calib_dir,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-fn eval(
-    reps: usize,
-    seed: Option<u64>,
-    conditions: &str,
-    distances: &str,
-    json: bool,
-    csv: Option<PathBuf>,
-    station: Option<PathBuf>,
-    calib_dir: &Path,
-) -> anyhow::Result<()> {
-    use crate::eval::tables;
-    if !(1..=100).contains(&reps) {
-        anyhow::bail!("--reps: expected 1–100, found {reps}");
+    if !(1..=100).contains(&args.reps) {
+        anyhow::bail!("--reps: expected 1–100, found {}", args.reps);
     }
-    let conditions = conditions
-        .split(',')
-        .map(|c| {
-            Condition::parse(c.trim()).with_context(|| {
-                format!("--conditions: expected lab, flashlight, arc or fume, found {c:?}")
-            })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let distances_m = distances
-        .split(',')
-        .map(|d| {
-            d.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|v| (0.3..=5.0).contains(v))
-                .with_context(|| format!("--distances: expected metres 0.3–5, found {d:?}"))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let config = station_config(station.as_deref())?;
-    let seed = match seed {
-        Some(s) if s != config.sim.seed => {
-            eprintln!(
-                "warning: --seed {s} simulates another station than the station file's (seed {}); \
-                 the calibration in {} must come from that station (`[sim] seed = {s}`)",
-                config.sim.seed,
-                calib_dir.display()
-            );
-            s
-        }
-        Some(s) => s,
-        None => config.sim.seed,
-    };
-    let cal = crate::calibration::set::CalibrationSet::load(calib_dir, &config);
+    if let Some(d) = args.distances.iter().find(|d| !(0.3..=5.0).contains(*d)) {
+        anyhow::bail!("--distances: expected metres 0.3–5, found {d}");
+    }
+    let config = station_config(args.station.as_deref())?;
+    let seed = station_seed(args.seed, config.sim.seed, &args.calib_dir);
+    let cal = crate::calibration::set::CalibrationSet::load(&args.calib_dir, &config);
     for p in &cal.provenance {
         if p.file.is_none() {
             eprintln!(
                 "warning: no {} calibration in {}; using nominal values (run `ylgs calibrate … --save`)",
                 p.name,
-                calib_dir.display()
+                args.calib_dir.display()
             );
         }
     }
     let params = tables::EvalParams {
-        reps,
+        reps: args.reps,
         seed,
-        conditions,
-        distances_m,
+        conditions: args.conditions,
+        distances_m: args.distances,
         ..tables::EvalParams::default()
     };
     let started = std::time::Instant::now();
+    let mut bar = Progress::new("eval");
     let report = tables::run(&config, &cal, &params, &mut |i, n| {
-        if i == n || i % 7 == 0 {
-            eprintln!("eval: {i}/{n}");
-        }
+        bar.update("trials", i, n);
     })
     .map_err(anyhow::Error::msg)?;
-    eprintln!("eval: the closed loop used the {}", report.spot_detector);
-    if let Some(p) = &csv {
+    drop(bar);
+    eprintln!(
+        "eval: the closed loop's spot detector: {}",
+        report.spot_detector
+    );
+    if let Some(p) = &args.csv {
         crate::util::write_atomic(p, &tables::csv(&report)?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     let v = serde_json::to_value(&report)?;
-    print_json_or(json, &v, || {
+    print_json_or(args.json, &v, || {
         print!("{}", tables::markdown(&report));
         println!(
             "{} trials in {:.0} s",
@@ -147,4 +107,21 @@ fn eval(
             started.elapsed().as_secs_f64()
         );
     })
+}
+
+/// The seed to simulate: `--seed`, warning when it is another station than
+/// the station file's, else the file's.
+fn station_seed(given: Option<u64>, file_seed: u64, calib_dir: &Path) -> u64 {
+    match given {
+        Some(s) if s != file_seed => {
+            eprintln!(
+                "warning: --seed {s} simulates another station than the station file's (seed {file_seed}); \
+                 the calibration in {} must come from that station (`[sim] seed = {s}`)",
+                calib_dir.display()
+            );
+            s
+        }
+        Some(s) => s,
+        None => file_seed,
+    }
 }

@@ -8,6 +8,7 @@ use crate::ui::{self, StationInfo};
 
 /// `ylgs gui`.
 #[derive(Debug, Default, Args)]
+#[command(after_help = "Example:\n  ylgs gui --layout layouts/mock-plate.csv --frame-log-s 10")]
 pub struct GuiArgs {
     /// Station file (default: the built-in simulated station).
     #[arg(long)]
@@ -22,6 +23,15 @@ pub struct GuiArgs {
 
 /// Opens the window on the station.
 pub fn run(args: GuiArgs) -> anyhow::Result<()> {
+    let has_display = ["DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()));
+    if !has_display {
+        anyhow::bail!(
+            "no display to open the window on (DISPLAY and WAYLAND_DISPLAY are not set); \
+             run it in a desktop session, or use `ylgs run --headless`"
+        );
+    }
     let config = super::station_config(args.station.as_deref())?;
     let mut info = StationInfo::probe();
     info.calibration =
@@ -34,4 +44,48 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
             frame_log_s: args.frame_log_s,
         },
     )
+    .map_err(|e| anyhow::anyhow!("{}", without_source_location(&format!("{e:#}"))))
+}
+
+/// `text` without the " at /…/file.rs:123:" a windowing library puts in
+/// its errors (a path into the cargo registry means nothing to an operator).
+fn without_source_location(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(at) = rest.find(" at /") {
+        let tail = &rest[at + 4..];
+        let Some(end) = tail.find(": ") else { break };
+        let location = &tail[..end];
+        let is_source = location
+            .rsplit_once(':')
+            .is_some_and(|(file, line)| file.ends_with(".rs") && line.parse::<u32>().is_ok());
+        if !is_source {
+            out.push_str(&rest[..at + 4]);
+            rest = tail;
+            continue;
+        }
+        out.push_str(&rest[..at]);
+        out.push_str(": ");
+        rest = &tail[end + 2..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::without_source_location;
+
+    #[test]
+    fn a_source_location_is_left_out_of_window_errors() {
+        let winit = "could not open the window: winit EventLoopError: os error at \
+                     /root/.cargo/registry/src/index.crates.io-1949/winit-0.30.13/src/platform_impl/linux/mod.rs:788: \
+                     Failed to open connection to X server";
+        assert_eq!(
+            without_source_location(winit),
+            "could not open the window: winit EventLoopError: os error: Failed to open connection to X server"
+        );
+        let plain = "cannot read /tmp/a at /tmp/b: no such file";
+        assert_eq!(without_source_location(plain), plain);
+    }
 }

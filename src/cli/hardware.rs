@@ -2,7 +2,9 @@
 //! a pseudo-terminal, probes of a real (or emulated) serial device, and the
 //! serial ports and cameras this machine has.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -26,14 +28,16 @@ pub struct FaultArgs {
     /// Probability of a truncated frame.
     #[arg(long, default_value_t = 0.0)]
     truncate: f64,
-    /// Probability of a stall before a frame, and its length (ms).
+    /// Probability of a stall before a frame (of --stall-ms).
     #[arg(long, default_value_t = 0.0)]
     stall: f64,
+    /// Length of a stall, ms.
     #[arg(long, default_value_t = 200)]
     stall_ms: u64,
     /// Hang up (close the port) after this many seconds.
     #[arg(long)]
     hangup_after_s: Option<f64>,
+    /// Seed of the fault dice (the same seed injects the same faults).
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
@@ -62,49 +66,72 @@ impl FaultArgs {
     }
 }
 
+/// `ylgs emulate …`.
 #[derive(Debug, Subcommand)]
 pub enum EmulateCommand {
-    /// A rangefinder on a pseudo-terminal (prints its path).
+    /// A rangefinder on a pseudo-terminal (prints its path, then runs until
+    /// --seconds, SIGTERM or Ctrl-C, and removes its --link).
+    #[command(
+        after_help = "Example:\n  ylgs emulate rangefinder --protocol benewake --garbage 0.2 --link /tmp/rf &\n  \
+                            ylgs probe rangefinder --port /tmp/rf --protocol benewake --count 20 --json"
+    )]
     Rangefinder {
-        #[arg(long, default_value = "benewake")]
-        protocol: String,
+        /// The protocol it speaks.
+        #[arg(long, value_enum, default_value_t = RangeProtocol::Benewake)]
+        protocol: RangeProtocol,
         /// Frames per second when streaming.
         #[arg(long, default_value_t = 100.0)]
         rate_hz: f64,
-        /// Also make this symlink to the pseudo-terminal.
-        #[arg(long)]
-        link: Option<PathBuf>,
-        /// Write every valid reading sent as a JSON line here.
+        #[command(flatten)]
+        run: EmulatorRunArgs,
+        /// Write every valid reading sent as a JSON line `{"distance_mm","strength"}` here.
         #[arg(long)]
         log: Option<PathBuf>,
-        /// Stop after this many seconds (default: run until killed).
-        #[arg(long)]
-        seconds: Option<f64>,
         /// Protocol tests: distances 500, 510, 520, … mm instead of the simulator's.
         #[arg(long)]
         ramp: bool,
         #[command(flatten)]
         faults: FaultArgs,
     },
-    /// The galvo bridge on a pseudo-terminal (prints its path).
+    /// The galvo bridge on a pseudo-terminal (prints its path, then runs
+    /// until --seconds, SIGTERM or Ctrl-C, and removes its --link).
+    #[command(after_help = "Example:\n  ylgs emulate galvo --link /tmp/galvo &\n  \
+                            ylgs probe galvo --port /tmp/galvo --x 31000 --y 33000 --json")]
     Galvo {
-        #[arg(long)]
-        link: Option<PathBuf>,
-        #[arg(long)]
-        seconds: Option<f64>,
+        #[command(flatten)]
+        run: EmulatorRunArgs,
         #[command(flatten)]
         faults: FaultArgs,
     },
 }
 
+/// Where an emulator appears and how long it runs.
+#[derive(Debug, Args)]
+pub struct EmulatorRunArgs {
+    /// Also make this symlink to the pseudo-terminal (a stable name for a
+    /// station file); removed when the emulator stops, SIGTERM and Ctrl-C included.
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Stop after this many seconds (default: run until SIGTERM or Ctrl-C).
+    #[arg(long)]
+    seconds: Option<f64>,
+}
+
+/// `ylgs probe …`.
 #[derive(Debug, Subcommand)]
 pub enum ProbeCommand {
-    /// Read a rangefinder: `{"readings": [{"distance_mm", "strength"}], "rejected": N}`.
+    /// Read a rangefinder.
+    #[command(
+        after_help = "Example:\n  ylgs probe rangefinder --port /dev/ttyUSB0 --protocol jrt --count 20 --json"
+    )]
     Rangefinder {
+        /// Serial port (a device such as /dev/ttyUSB0, or an emulator's --link).
         #[arg(long)]
         port: PathBuf,
-        #[arg(long, default_value = "benewake")]
-        protocol: String,
+        /// The protocol it speaks.
+        #[arg(long, value_enum, default_value_t = RangeProtocol::Benewake)]
+        protocol: RangeProtocol,
+        /// Baud rate.
         #[arg(long, default_value_t = 115_200)]
         baud: u32,
         /// Readings to collect.
@@ -113,147 +140,157 @@ pub enum ProbeCommand {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 5.0)]
         timeout_s: f64,
+        /// Print `{"readings":[{"distance_mm","strength"}],"rejected","port","protocol"}`
+        /// (`rejected`: frames and garbage runs the decoder discarded) instead of text.
         #[arg(long)]
         json: bool,
     },
     /// Talk to a galvo bridge: its version, a move, the applied position.
+    #[command(
+        after_help = "Example:\n  ylgs probe galvo --port /dev/ttyACM0 --x 31000 --y 33000 --json"
+    )]
     Galvo {
+        /// Serial port (a device such as /dev/ttyACM0, or an emulator's --link).
         #[arg(long)]
         port: PathBuf,
+        /// Baud rate.
         #[arg(long, default_value_t = 115_200)]
         baud: u32,
+        /// X code to move to (16-bit, 32768 = centre).
         #[arg(long, default_value_t = 32768)]
         x: u16,
+        /// Y code to move to (16-bit, 32768 = centre).
         #[arg(long, default_value_t = 32768)]
         y: u16,
+        /// Print `{"version","commanded":[x,y],"applied":[x,y],"settled","ack_ms","rejected"}`
+        /// (codes; `rejected`: bad replies discarded) instead of text.
         #[arg(long)]
         json: bool,
     },
 }
 
-fn protocol(s: &str) -> anyhow::Result<RangeProtocol> {
-    RangeProtocol::parse(s)
-        .with_context(|| format!("--protocol: expected benewake, jrt or ascii, found {s:?}"))
+/// `ylgs devices`.
+#[derive(Debug, Args)]
+#[command(after_help = "Example:\n  ylgs devices --json")]
+pub struct DevicesArgs {
+    /// Print `{"serial_ports":[{"port","kind"}],"cameras":["/dev/video0",…]}` instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
-/// Stops the emulator after `seconds`, if given.
-fn stopper(seconds: Option<f64>) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+/// A stop flag set after `seconds` (if given) and by SIGTERM, SIGINT or
+/// SIGHUP; a second signal ends the process at once.
+fn stopper(seconds: Option<f64>) -> anyhow::Result<Arc<AtomicBool>> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     let stop = emulate::stop_flag();
+    for signal in [SIGTERM, SIGINT, SIGHUP] {
+        signal_hook::flag::register_conditional_shutdown(signal, 1, stop.clone())
+            .and_then(|_| signal_hook::flag::register(signal, stop.clone()))
+            .context("cannot install the emulator's signal handlers")?;
+    }
     if let Some(s) = seconds {
         let flag = stop.clone();
-        let _ = std::thread::Builder::new()
+        std::thread::Builder::new()
             .name("emulator-timer".into())
             .spawn(move || {
                 std::thread::sleep(Duration::from_secs_f64(s.max(0.0)));
                 flag.store(true, std::sync::atomic::Ordering::Relaxed);
-            });
+            })
+            .context("cannot start the emulator's timer")?;
     }
-    stop
+    Ok(stop)
 }
 
+/// Removes the emulator's `--link` when it stops, if it still points at
+/// this emulator's pseudo-terminal (a newer emulator may own it by then).
+struct LinkGuard {
+    link: Option<PathBuf>,
+    pty: PathBuf,
+}
+
+impl Drop for LinkGuard {
+    fn drop(&mut self) {
+        if let Some(l) = &self.link
+            && std::fs::read_link(l).is_ok_and(|target| target == self.pty)
+            && let Err(e) = std::fs::remove_file(l)
+        {
+            eprintln!("warning: cannot remove the link {}: {e}", l.display());
+        }
+    }
+}
+
+/// Opens the pseudo-terminal (and its link), prints its path and runs `body`.
+fn serve(
+    run: &EmulatorRunArgs,
+    body: impl FnOnce(&mut emulate::Pty, &AtomicBool) -> Result<(), String>,
+) -> anyhow::Result<()> {
+    let stop = stopper(run.seconds)?;
+    let mut pty = emulate::open_pty(run.link.as_ref()).map_err(anyhow::Error::msg)?;
+    let _guard = LinkGuard {
+        link: run.link.clone(),
+        pty: pty.path.clone(),
+    };
+    println!("{}", pty.path.display());
+    body(&mut pty, &stop).map_err(anyhow::Error::msg)
+}
+
+/// Runs one emulator.
 pub fn emulate(what: EmulateCommand) -> anyhow::Result<()> {
     match what {
         EmulateCommand::Rangefinder {
-            protocol: p,
+            protocol,
             rate_hz,
-            link,
+            run,
             log,
-            seconds,
             ramp,
             faults,
         } => {
-            let protocol = protocol(&p)?;
             let faults = faults.faults()?;
             let rig = emulate::simulator().map_err(anyhow::Error::msg)?;
-            let mut pty = emulate::open_pty(link.as_ref()).map_err(anyhow::Error::msg)?;
-            println!("{}", pty.path.display());
-            let stop = stopper(seconds);
-            emulate::run_rangefinder(
-                rig,
-                protocol,
-                &faults,
-                &EmulatorOptions {
-                    link,
-                    log,
-                    rate_hz,
-                    ramp,
-                },
-                &mut pty,
-                &stop,
-            )
-            .map_err(anyhow::Error::msg)
+            let options = EmulatorOptions {
+                link: run.link.clone(),
+                log,
+                rate_hz,
+                ramp,
+            };
+            serve(&run, |pty, stop| {
+                emulate::run_rangefinder(rig, protocol, &faults, &options, pty, stop)
+            })
         }
-        EmulateCommand::Galvo {
-            link,
-            seconds,
-            faults,
-        } => {
+        EmulateCommand::Galvo { run, faults } => {
             let faults = faults.faults()?;
             let rig = emulate::simulator().map_err(anyhow::Error::msg)?;
-            let mut pty = emulate::open_pty(link.as_ref()).map_err(anyhow::Error::msg)?;
-            println!("{}", pty.path.display());
-            let stop = stopper(seconds);
-            emulate::run_galvo(rig, &faults, &mut pty, &stop).map_err(anyhow::Error::msg)
+            serve(&run, |pty, stop| {
+                emulate::run_galvo(rig, &faults, pty, stop)
+            })
         }
     }
 }
 
+/// Fails at once, naming the port, when nothing is at `port`.
+fn existing_port(port: &Path) -> anyhow::Result<()> {
+    match std::fs::metadata(port) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => anyhow::bail!(
+            "no such port: {} (`ylgs devices` lists the serial ports)",
+            port.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// Probes one device.
 pub fn probe(what: ProbeCommand) -> anyhow::Result<()> {
     match what {
         ProbeCommand::Rangefinder {
             port,
-            protocol: p,
+            protocol,
             baud,
             count,
             timeout_s,
             json,
         } => {
-            let protocol = protocol(&p)?;
-            let mut rf = SerialRangefinder::new(port.clone(), baud, protocol);
-            let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
-            let mut readings = Vec::new();
-            let mut problem = None;
-            if protocol != RangeProtocol::Benewake {
-                rf.set_continuous(true)
-                    .with_context(|| format!("cannot open {}", port.display()))?;
-            }
-            while readings.len() < count && Instant::now() < deadline {
-                match rf.next_reading(Duration::from_millis(200)) {
-                    Ok(r) => {
-                        if let Some(d) = r.distance_mm {
-                            readings.push(
-                                serde_json::json!({"distance_mm": d, "strength": r.strength}),
-                            );
-                        }
-                    }
-                    Err(crate::devices::DeviceError::Timeout { .. }) => {}
-                    Err(e) => {
-                        problem = Some(e.to_string());
-                        std::thread::sleep(Duration::from_millis(50));
-                    }
-                }
-            }
-            let v = serde_json::json!({
-                "readings": readings,
-                "rejected": rf.rejected(),
-                "port": port.display().to_string(),
-                "protocol": protocol.name(),
-            });
-            super::print_json_or(json, &v, || {
-                for r in &readings {
-                    println!("{} mm  strength {}", r["distance_mm"], r["strength"]);
-                }
-                println!("{} readings, {} rejected", readings.len(), rf.rejected());
-            })?;
-            if readings.len() < count {
-                anyhow::bail!(
-                    "{}: {} of {count} readings in {timeout_s} s{}",
-                    port.display(),
-                    readings.len(),
-                    problem.map(|p| format!(" ({p})")).unwrap_or_default()
-                );
-            }
-            Ok(())
+            existing_port(&port)?;
+            probe_rangefinder(&port, protocol, baud, count, timeout_s, json)
         }
         ProbeCommand::Galvo {
             port,
@@ -262,53 +299,112 @@ pub fn probe(what: ProbeCommand) -> anyhow::Result<()> {
             y,
             json,
         } => {
-            let config =
-                crate::station::StationConfig::default_sim().map_err(anyhow::Error::msg)?;
-            let limits = crate::devices::GalvoLimits {
-                max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
-                x_map: config.galvo.model().x_map,
-                y_map: config.galvo.model().y_map,
-            };
-            let mut g = SerialGalvo::new(port.clone(), baud, limits);
-            let version = match g.request(Request::Version)? {
-                Reply::Version { protocol, output } => format!("protocol {protocol}, {output}"),
-                other => format!("{other:?}"),
-            };
-            let t = Instant::now();
-            g.command(crate::geometry::GalvoCodes { x, y })?;
-            let ack_ms = t.elapsed().as_secs_f64() * 1000.0;
-            let mut state = g.state()?;
-            let settle_deadline = Instant::now() + Duration::from_millis(500);
-            while !state.settled && Instant::now() < settle_deadline {
-                std::thread::sleep(Duration::from_millis(5));
-                state = g.state()?;
-            }
-            let v = serde_json::json!({
-                "version": version,
-                "commanded": [x, y],
-                "applied": [state.commanded.x, state.commanded.y],
-                "settled": state.settled,
-                "ack_ms": ack_ms,
-                "rejected": g.rejected,
-            });
-            super::print_json_or(json, &v, || {
-                println!("{version}");
-                println!(
-                    "moved to {x} {y}: acknowledged in {ack_ms:.1} ms; applied {} {}, {}",
-                    state.commanded.x,
-                    state.commanded.y,
-                    if state.settled { "settled" } else { "moving" }
-                );
-            })
+            existing_port(&port)?;
+            probe_galvo(&port, baud, crate::geometry::GalvoCodes { x, y }, json)
         }
     }
 }
 
-/// `ylgs devices`.
-#[derive(Debug, Args)]
-pub struct DevicesArgs {
-    #[arg(long)]
+/// `ylgs probe rangefinder`: `count` readings within `timeout_s`.
+fn probe_rangefinder(
+    port: &Path,
+    protocol: RangeProtocol,
+    baud: u32,
+    count: usize,
+    timeout_s: f64,
     json: bool,
+) -> anyhow::Result<()> {
+    let mut rf = SerialRangefinder::new(port.to_path_buf(), baud, protocol);
+    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+    let mut readings = Vec::new();
+    let mut problem = None;
+    if protocol != RangeProtocol::Benewake {
+        rf.set_continuous(true)
+            .with_context(|| format!("cannot open {}", port.display()))?;
+    }
+    while readings.len() < count && Instant::now() < deadline {
+        match rf.next_reading(Duration::from_millis(200)) {
+            Ok(r) => {
+                if let Some(d) = r.distance_mm {
+                    readings.push(serde_json::json!({"distance_mm": d, "strength": r.strength}));
+                }
+            }
+            Err(crate::devices::DeviceError::Timeout { .. }) => {}
+            Err(e) => {
+                problem = Some(e.to_string());
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+    }
+    let v = serde_json::json!({
+        "readings": readings,
+        "rejected": rf.rejected(),
+        "port": port.display().to_string(),
+        "protocol": protocol.name(),
+    });
+    super::print_json_or(json, &v, || {
+        for r in &readings {
+            println!("{} mm  strength {}", r["distance_mm"], r["strength"]);
+        }
+        println!("{} readings, {} rejected", readings.len(), rf.rejected());
+    })?;
+    if readings.len() < count {
+        anyhow::bail!(
+            "{}: {} of {count} readings in {timeout_s} s{}",
+            port.display(),
+            readings.len(),
+            problem.map(|p| format!(" ({p})")).unwrap_or_default()
+        );
+    }
+    Ok(())
+}
+
+/// `ylgs probe galvo`: the bridge's version, a move to `to`, the applied codes.
+fn probe_galvo(
+    port: &Path,
+    baud: u32,
+    to: crate::geometry::GalvoCodes,
+    json: bool,
+) -> anyhow::Result<()> {
+    let config = crate::station::StationConfig::default_sim().map_err(anyhow::Error::msg)?;
+    let limits = crate::devices::GalvoLimits {
+        max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
+        x_map: config.galvo.model().x_map,
+        y_map: config.galvo.model().y_map,
+    };
+    let mut g = SerialGalvo::new(port.to_path_buf(), baud, limits);
+    let version = match g.request(Request::Version)? {
+        Reply::Version { protocol, output } => format!("protocol {protocol}, {output}"),
+        other => format!("{other:?}"),
+    };
+    let t = Instant::now();
+    g.command(to)?;
+    let ack_ms = t.elapsed().as_secs_f64() * 1000.0;
+    let mut state = g.state()?;
+    let settle_deadline = Instant::now() + Duration::from_millis(500);
+    while !state.settled && Instant::now() < settle_deadline {
+        std::thread::sleep(Duration::from_millis(5));
+        state = g.state()?;
+    }
+    let v = serde_json::json!({
+        "version": version,
+        "commanded": [to.x, to.y],
+        "applied": [state.commanded.x, state.commanded.y],
+        "settled": state.settled,
+        "ack_ms": ack_ms,
+        "rejected": g.rejected,
+    });
+    super::print_json_or(json, &v, || {
+        println!("{version}");
+        println!(
+            "moved to {} {}: acknowledged in {ack_ms:.1} ms; applied {} {}, {}",
+            to.x,
+            to.y,
+            state.commanded.x,
+            state.commanded.y,
+            if state.settled { "settled" } else { "moving" }
+        );
+    })
 }
 
 /// Serial ports and V4L2 cameras.

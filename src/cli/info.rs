@@ -8,10 +8,13 @@ use crate::ui::StationInfo;
 
 /// `ylgs info`.
 #[derive(Debug, Args)]
+#[command(after_help = "Example:\n  ylgs info --json --calib-dir calib")]
 pub struct InfoArgs {
-    /// Print JSON instead of text.
+    /// Print `{"version","opencv","onnx_runtime","station","calibration":[{"name","file",
+    /// "created","age_s","quality","problem"}]}` instead of text.
     #[arg(long)]
     json: bool,
+    /// Station file (default: the built-in simulated station).
     #[arg(long)]
     station: Option<PathBuf>,
     /// Folder of the calibrations in force.

@@ -1,30 +1,50 @@
 //! `ylgs layout check|generate|report`: tube-sheet layouts and the weld report.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Subcommand;
 
+use crate::layout::{Layout, csv_io, generate, journal};
+
 /// `ylgs layout …`.
 #[derive(Debug, Subcommand)]
 pub enum LayoutCommand {
-    /// Check a layout CSV: `{"holes","errors":[{"line","column","message"}],"warnings"}`; exit 1 on errors.
+    /// Check a layout CSV (problems by line and column); exit 1 on errors.
+    #[command(after_help = "Example:\n  ylgs layout check layouts/hx-1000.csv --json")]
     Check {
+        /// The layout CSV.
         file: PathBuf,
+        /// Print `{"holes","errors":[{"line","column","message"}],"warnings":[…]}` instead of text.
         #[arg(long)]
         json: bool,
     },
-    /// Write a generated layout as CSV.
+    /// Write a generated layout as CSV (mm).
+    #[command(
+        after_help = "Example:\n  ylgs layout generate rings --rings 5 --pitch 45 --out plate.csv\n  \
+                            ylgs layout generate triangular --radius 500 --pitch 25 --out hx.csv"
+    )]
     Generate {
         #[command(subcommand)]
         kind: GenerateKind,
+        /// Output CSV (default: standard output).
         #[arg(long, global = true)]
         out: Option<PathBuf>,
     },
     /// Export the weld report (CSV, one row per hole) from a weld journal.
+    /// Hole centres are in the plate frame (`hole_x_plate_mm`), the tips in
+    /// the camera frame (`last_tip_x_cam_mm`), as journaled.
+    #[command(
+        after_help = "Example (the journal of a run on the simulated station, whose plate \
+                            is the mock plate):\n  \
+                            ylgs run --headless --seconds 40 --json --journal welds.jsonl\n  \
+                            ylgs layout report --layout layouts/mock-plate.csv --journal welds.jsonl --out report.csv"
+    )]
     Report {
+        /// The layout CSV the welds were made on.
         #[arg(long)]
         layout: PathBuf,
+        /// The weld journal (JSON Lines, from `ylgs run --journal` or the window).
         #[arg(long)]
         journal: PathBuf,
         /// Output CSV (default: standard output).
@@ -38,10 +58,13 @@ pub enum LayoutCommand {
 pub enum GenerateKind {
     /// Concentric rings around a centre hole (the paper's mock plate).
     Rings {
+        /// Rings around the centre hole.
         #[arg(long, default_value_t = 5)]
         rings: usize,
+        /// Distance between rings, mm.
         #[arg(long, default_value_t = 45.0)]
         pitch: f64,
+        /// Hole diameter, mm.
         #[arg(long, default_value_t = 19.0)]
         diameter: f64,
     },
@@ -54,76 +77,23 @@ pub enum GenerateKind {
 /// A pitch grid inside a bounding circle.
 #[derive(Debug, clap::Args)]
 pub struct GridArgs {
+    /// Radius of the bounding circle, mm.
     #[arg(long)]
     radius: f64,
+    /// Centre-to-centre distance of neighbouring holes, mm.
     #[arg(long)]
     pitch: f64,
+    /// Hole diameter, mm.
     #[arg(long, default_value_t = 19.0)]
     diameter: f64,
 }
 
 /// Runs one layout command.
 pub fn run(what: LayoutCommand) -> anyhow::Result<()> {
-    use crate::layout::{csv_io, generate, journal};
     match what {
-        LayoutCommand::Check { file, json } => {
-            let report = csv_io::check(&file);
-            if json {
-                println!("{}", serde_json::to_string(&report)?);
-            } else {
-                println!("{}: {} holes", file.display(), report.holes);
-                for (kind, list) in [("error", &report.errors), ("warning", &report.warnings)] {
-                    for e in list {
-                        match e.column {
-                            Some(c) => {
-                                println!("{kind}: line {}, column {c}: {}", e.line, e.message)
-                            }
-                            None => println!("{kind}: line {}: {}", e.line, e.message),
-                        }
-                    }
-                }
-            }
-            if report.errors.is_empty() {
-                Ok(())
-            } else {
-                Err(anyhow::anyhow!(
-                    "{}: {} error(s) in the layout",
-                    file.display(),
-                    report.errors.len()
-                ))
-            }
-        }
+        LayoutCommand::Check { file, json } => check(&file, json),
         LayoutCommand::Generate { kind, out } => {
-            let positive = |name: &str, v: f64| {
-                if v > 0.0 && v.is_finite() {
-                    Ok(())
-                } else {
-                    Err(anyhow::anyhow!(
-                        "--{name}: expected a positive number of mm, found {v}"
-                    ))
-                }
-            };
-            let l = match &kind {
-                &GenerateKind::Rings {
-                    rings,
-                    pitch,
-                    diameter,
-                } => {
-                    positive("pitch", pitch)?;
-                    positive("diameter", diameter)?;
-                    generate::circular_rings(rings, pitch, diameter)
-                }
-                GenerateKind::Square(g) | GenerateKind::Triangular(g) => {
-                    positive("radius", g.radius)?;
-                    positive("pitch", g.pitch)?;
-                    positive("diameter", g.diameter)?;
-                    if matches!(kind, GenerateKind::Square(_)) {
-                        generate::square_pitch(g.radius, g.pitch, g.diameter)
-                    } else {
-                        generate::triangular_pitch(g.radius, g.pitch, g.diameter)
-                    }
-                }
-            };
+            let l = generated(&kind)?;
             let bytes = csv_io::layout_csv(&l)?;
             match out {
                 Some(p) => {
@@ -139,22 +109,86 @@ pub fn run(what: LayoutCommand) -> anyhow::Result<()> {
             layout,
             journal,
             out,
-        } => {
-            let (l, _) = csv_io::read_layout(&layout)?;
-            if !journal.is_file() {
-                anyhow::bail!("weld journal {} does not exist", journal.display());
+        } => report(&layout, &journal, out.as_deref()),
+    }
+}
+
+/// `ylgs layout check`.
+fn check(file: &Path, json: bool) -> anyhow::Result<()> {
+    let report = csv_io::check(file);
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("{}: {} holes", file.display(), report.holes);
+        for (kind, list) in [("error", &report.errors), ("warning", &report.warnings)] {
+            for e in list {
+                match e.column {
+                    Some(c) => println!("{kind}: line {}, column {c}: {}", e.line, e.message),
+                    None => println!("{kind}: line {}: {}", e.line, e.message),
+                }
             }
-            let (j, replay) = journal::Journal::open(&journal)?;
-            for m in replay.messages(&journal) {
-                eprintln!("warning: {m}");
-            }
-            let csv = j.report_csv(&l)?;
-            match out {
-                Some(p) => crate::util::write_atomic(&p, &csv)
-                    .with_context(|| format!("cannot write {}", p.display()))?,
-                None => print!("{}", String::from_utf8_lossy(&csv)),
-            }
-            Ok(())
         }
     }
+    if report.errors.is_empty() {
+        Ok(())
+    } else {
+        Err(anyhow::anyhow!(
+            "{}: {} error(s) in the layout",
+            file.display(),
+            report.errors.len()
+        ))
+    }
+}
+
+/// The layout `kind` describes, its sizes checked.
+fn generated(kind: &GenerateKind) -> anyhow::Result<Layout> {
+    let positive = |name: &str, v: f64| {
+        if v > 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            Err(anyhow::anyhow!(
+                "--{name}: expected a positive number of mm, found {v}"
+            ))
+        }
+    };
+    Ok(match kind {
+        &GenerateKind::Rings {
+            rings,
+            pitch,
+            diameter,
+        } => {
+            positive("pitch", pitch)?;
+            positive("diameter", diameter)?;
+            generate::circular_rings(rings, pitch, diameter)
+        }
+        GenerateKind::Square(g) | GenerateKind::Triangular(g) => {
+            positive("radius", g.radius)?;
+            positive("pitch", g.pitch)?;
+            positive("diameter", g.diameter)?;
+            if matches!(kind, GenerateKind::Square(_)) {
+                generate::square_pitch(g.radius, g.pitch, g.diameter)
+            } else {
+                generate::triangular_pitch(g.radius, g.pitch, g.diameter)
+            }
+        }
+    })
+}
+
+/// `ylgs layout report`.
+fn report(layout: &Path, journal: &Path, out: Option<&Path>) -> anyhow::Result<()> {
+    let (l, _) = csv_io::read_layout(layout)?;
+    if !journal.is_file() {
+        anyhow::bail!("weld journal {} does not exist", journal.display());
+    }
+    let (j, replay) = journal::Journal::open(journal)?;
+    for m in replay.messages(journal) {
+        eprintln!("warning: {m}");
+    }
+    let csv = j.report_csv(&l)?;
+    match out {
+        Some(p) => crate::util::write_atomic(p, &csv)
+            .with_context(|| format!("cannot write {}", p.display()))?,
+        None => print!("{}", String::from_utf8_lossy(&csv)),
+    }
+    Ok(())
 }

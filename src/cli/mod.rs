@@ -19,6 +19,7 @@ mod gui;
 mod hardware;
 mod info;
 mod layout;
+mod progress;
 mod run;
 mod snapshot;
 
@@ -91,10 +92,28 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("ylgs: {e:#}");
+            eprintln!("ylgs: {}", one_sentence(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text
+/// the message before it already holds (library errors that write their
+/// `io::Error` into the message and also keep it as the source would
+/// otherwise say "(os error 2)" twice).
+fn one_sentence(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !text.contains(&s) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&s);
+        }
+    }
+    text
 }
 
 fn init_tracing() {
@@ -103,7 +122,7 @@ fn init_tracing() {
     // A second initialisation (tests) is harmless: keep the first.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(progress::log_writer)
         .try_init();
 }
 

@@ -3,33 +3,44 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
 
 use super::station_config;
+use crate::engine::pipeline::Scheme;
 
 /// `ylgs run`.
 #[derive(Debug, Args)]
+#[command(
+    after_help = "Example:\n  ylgs run --headless --seconds 40 --json --journal welds.jsonl\n  \
+                        ylgs layout report --layout layouts/mock-plate.csv --journal welds.jsonl"
+)]
 pub struct RunArgs {
+    /// Run without a window (required: the window is plain `ylgs`).
     #[arg(long)]
     headless: bool,
     /// Stop after this many seconds of station time.
     #[arg(long, default_value_t = 40.0)]
     seconds: f64,
-    /// color, aruco, ylgs, ylgs_paper_formula or fused.
-    #[arg(long, default_value = "ylgs")]
-    scheme: String,
-    /// One JSON object per line (the default is text).
+    /// The localization scheme whose tip is reported.
+    #[arg(long, value_enum, default_value_t = Scheme::Ylgs)]
+    scheme: Scheme,
+    /// Print one JSON object per line: the tip twice a second
+    /// (`{"event":"tip","at_s","tip_mm":[x,y,z] in the camera frame,"sigma_mm","hole",…}`),
+    /// every engine event (`"event"` names it; welds on the simulator add `"truth_hole"`)
+    /// and a last `{"event":"summary","seconds","welds","welds_matching_truth"}`
+    /// (default: the same objects as text after the station time).
     #[arg(long)]
     json: bool,
-    /// Append welds to this journal (JSON Lines).
+    /// Append welds to this journal (JSON Lines; `ylgs layout report` reads it).
     #[arg(long)]
     journal: Option<PathBuf>,
     /// Simulated station only: run its clock as fast as the engine goes.
     #[arg(long)]
     fast: bool,
+    /// Station file (default: the built-in simulated station).
     #[arg(long)]
     station: Option<PathBuf>,
+    /// Folder of the calibrations in force (missing files: nominal values, with a warning).
     #[arg(long, default_value = "calib")]
     calib_dir: PathBuf,
 }
@@ -49,7 +60,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if !headless {
         anyhow::bail!("`ylgs run` needs --headless (the window is plain `ylgs`)");
     }
-    headless_run(seconds, &scheme, json, journal, fast, station, &calib_dir)
+    headless_run(seconds, scheme, json, journal, fast, station, &calib_dir)
 }
 
 /// `ylgs run --headless`: tip estimates twice a second and every event, one
@@ -57,19 +68,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 /// carries `truth_hole` (for evaluation; the engine never sees it).
 fn headless_run(
     seconds: f64,
-    scheme: &str,
+    scheme: Scheme,
     json: bool,
     journal: Option<PathBuf>,
     fast: bool,
     station: Option<PathBuf>,
     calib_dir: &Path,
 ) -> anyhow::Result<()> {
-    use crate::engine::{self, EngineSetup, Event, pipeline::Pipeline, pipeline::Scheme};
-    let scheme = Scheme::parse(scheme).with_context(|| {
-        format!(
-            "--scheme: expected color, aruco, ylgs, ylgs_paper_formula or fused, found {scheme:?}"
-        )
-    })?;
+    use crate::engine::{self, EngineSetup, Event, pipeline::Pipeline};
     if !(seconds > 0.0 && seconds <= 86_400.0) {
         anyhow::bail!("--seconds: expected 0–86400, found {seconds}");
     }

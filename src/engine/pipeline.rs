@@ -23,14 +23,20 @@ use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
 use crate::vision::spot_finder::SpotFinder;
 
-/// The localization schemes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+/// The localization schemes (their command-line names are `name()`'s).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum Scheme {
+    /// I: colour stickers, PnP.
     Color,
+    /// II: ArUco tags, PnP.
     Aruco,
+    /// III: the closed galvo loop, pose from fiducial pixels and ranges.
     Ylgs,
+    /// III as the paper does it: its range formula and a rigid fit.
     YlgsPaperFormula,
+    /// The ArUco pose rescaled to the ranged depths.
     Fused,
 }
 
@@ -202,6 +208,11 @@ impl Pipeline {
     /// Which spot detector the closed loop uses, in one line.
     pub fn spot_detector(&self) -> String {
         self.ylgs.detector().describe()
+    }
+
+    /// The closed loop's spot detector, without the words "spot detector".
+    pub fn spot_detector_name(&self) -> String {
+        self.ylgs.detector().name()
     }
 
     /// Forgets the tracked state (a new static pose, a scheme change).

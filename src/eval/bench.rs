@@ -1,5 +1,7 @@
 //! `ylgs bench`: per-stage timings as medians over many runs after a
-//! warm-up, reported as `{"stages": {"sim_frame_ms": …}}`.
+//! warm-up, reported as `{"stages": {"sim_frame_ms": …}}`. Every key names
+//! its unit: a stage's name ends in it (`_ms`, `_us`) and so do its
+//! details (`{"median_ms","p90_ms","runs"}`, `{"median_us",…}`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -17,18 +19,32 @@ use crate::vision::color::{self, ColorParams};
 use crate::vision::spot::Roi;
 use crate::vision::yolo::{YoloDetector, YoloParams};
 
-/// One stage's timing.
-#[derive(Debug, Clone, Serialize)]
+/// One stage's timing, in `unit`.
+#[derive(Debug, Clone)]
 pub struct StageTiming {
-    pub median_ms: f64,
-    pub p90_ms: f64,
+    pub median: f64,
+    pub p90: f64,
     pub runs: usize,
+    /// "ms" or "us": the suffix of the stage's name and of these keys.
+    pub unit: &'static str,
+}
+
+impl Serialize for StageTiming {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(3))?;
+        m.serialize_entry(&format!("median_{}", self.unit), &self.median)?;
+        m.serialize_entry(&format!("p90_{}", self.unit), &self.p90)?;
+        m.serialize_entry("runs", &self.runs)?;
+        m.end()
+    }
 }
 
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
-    /// Median per stage, ms (the stable contract).
+    /// Median per stage in the unit its name ends with (the stable contract;
+    /// `yolo_roi_rust_over_python` is a ratio).
     pub stages: BTreeMap<String, f64>,
     pub details: BTreeMap<String, StageTiming>,
     pub machine: String,
@@ -52,9 +68,10 @@ pub fn time_stage(warmup: usize, runs: usize, mut f: impl FnMut()) -> StageTimin
         .collect();
     ms.sort_by(f64::total_cmp);
     StageTiming {
-        median_ms: ms[ms.len() / 2],
-        p90_ms: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
+        median: ms[ms.len() / 2],
+        p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
         runs: ms.len(),
+        unit: "ms",
     }
 }
 
@@ -68,19 +85,26 @@ fn machine() -> String {
 }
 
 /// Runs every stage on the simulated station (and, with `peer`, the Python
-/// onnxruntime peer on the same model and ROI).
+/// onnxruntime peer on the same model and ROI); `progress(stage, i, n)`
+/// after each group of stages.
 pub fn run(
     mut config: StationConfig,
     runs: usize,
     peer: Option<&Path>,
+    progress: &mut dyn FnMut(&str, usize, usize),
 ) -> Result<BenchReport, String> {
     config.sim.realtime = false;
     let mut details = BTreeMap::new();
     let mut notes = Vec::new();
+    let groups = 3 + crate::station::Condition::ALL.len();
+    progress("detectors", 0, groups);
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
+    progress("layout", 1, groups);
     layout_stages(runs, &mut details)?;
+    progress("engine frame", 2, groups);
     engine_stage(&config, runs, &mut details)?;
-    for condition in crate::station::Condition::ALL {
+    for (i, condition) in crate::station::Condition::ALL.into_iter().enumerate() {
+        progress(&format!("sim frame, {}", condition.name()), 3 + i, groups);
         let mut c = config.clone();
         c.sim.condition = condition;
         let opened = station::open(c)?;
@@ -101,18 +125,14 @@ pub fn run(
         };
         details.insert(name, timing);
     }
-    let mut stages: BTreeMap<String, f64> = details
-        .iter()
-        .map(|(k, v)| (k.clone(), v.median_ms))
-        .collect();
+    progress("done", groups, groups);
+    let mut stages: BTreeMap<String, f64> =
+        details.iter().map(|(k, v)| (k.clone(), v.median)).collect();
     if let (Some(rust), Some(py)) = (
         details.get("spot_yolo_roi_ms"),
         details.get("peer_python_ort_roi_ms"),
     ) {
-        stages.insert(
-            "yolo_roi_rust_over_python".into(),
-            rust.median_ms / py.median_ms,
-        );
+        stages.insert("yolo_roi_rust_over_python".into(), rust.median / py.median);
     }
     Ok(BenchReport {
         stages,
@@ -156,9 +176,10 @@ fn engine_stage(
     details.insert(
         "engine_frame_ms".into(),
         StageTiming {
-            median_ms: ms[ms.len() / 2],
-            p90_ms: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
+            median: ms[ms.len() / 2],
+            p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
             runs: ms.len(),
+            unit: "ms",
         },
     );
     Ok(())
@@ -300,9 +321,10 @@ fn python_peer(
         .as_f64()
         .ok_or("no median_ms in the peer's output")?;
     Ok(StageTiming {
-        median_ms,
-        p90_ms: f64::NAN,
+        median: median_ms,
+        p90: f64::NAN,
         runs,
+        unit: "ms",
     })
 }
 
@@ -329,7 +351,7 @@ fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Re
     let idx = index::HoleIndex::new(&layout);
     let params = index::MatchParams::default();
     let mut k = 0usize;
-    // 1000 matches per timed run; reported per match in µs (as ms × 1000).
+    // 1000 matches per timed run: its milliseconds are µs per match.
     let t = time_stage(3, runs, || {
         for _ in 0..1000 {
             k = (k + 7919) % layout.holes.len();
@@ -343,13 +365,6 @@ fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Re
             ));
         }
     });
-    details.insert(
-        "layout_match_us".into(),
-        StageTiming {
-            median_ms: t.median_ms,
-            p90_ms: t.p90_ms,
-            runs: t.runs,
-        },
-    );
+    details.insert("layout_match_us".into(), StageTiming { unit: "us", ..t });
     Ok(())
 }

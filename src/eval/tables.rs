@@ -100,8 +100,8 @@ pub struct EvalReport {
     pub seed: u64,
     pub conditions: Vec<&'static str>,
     pub hold_frames: usize,
-    /// The closed loop's spot detector, in one line (YOLO or the classic
-    /// fall-back, with the reason).
+    /// The closed loop's spot detector (YOLO and its model, or the classic
+    /// fall-back with the reason).
     pub spot_detector: String,
 }
 
@@ -123,7 +123,7 @@ pub fn run(
     };
     let mut st = opened.station;
     let mut pipeline = Pipeline::new(&c, cal.clone())?;
-    let spot_detector = pipeline.spot_detector();
+    let spot_detector = pipeline.spot_detector_name();
     let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ 0x6576_616c);
     let total = total_trials(params);
     let mut done = 0;
@@ -315,7 +315,7 @@ pub const PAPER: [PaperTable; 3] = [
 /// Markdown tables, one per scheme, ours beside the paper's where it has one.
 pub fn markdown(report: &EvalReport) -> String {
     let mut s = format!(
-        "Conditions {}; {} repetition(s) per group and position, seed {}; {}.\n\n",
+        "Conditions {}; {} repetition(s) per group and position, seed {}; spot detector: {}.\n\n",
         report.conditions.join(", "),
         report.reps,
         report.seed,
@@ -469,7 +469,7 @@ mod tests {
             seed: 1,
             conditions: vec!["lab", "fume"],
             hold_frames: 30,
-            spot_detector: "spot detector: classic".into(),
+            spot_detector: "classic".into(),
         });
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),

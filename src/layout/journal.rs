@@ -200,19 +200,21 @@ impl Journal {
         }
     }
 
-    /// The weld report as CSV text: one row per hole in sequence order.
+    /// The weld report as CSV text: one row per hole in sequence order. The
+    /// column names say the frame: hole centres in the plate frame (the
+    /// layout's), the last tip in the camera frame (as journaled).
     pub fn report_csv(&self, layout: &Layout) -> Result<Vec<u8>, csv::Error> {
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record([
             "sequence",
             "id",
-            "x_mm",
-            "y_mm",
+            "hole_x_plate_mm",
+            "hole_y_plate_mm",
             "welds",
             "first_weld_unix_s",
-            "last_tip_x_mm",
-            "last_tip_y_mm",
-            "last_tip_z_mm",
+            "last_tip_x_cam_mm",
+            "last_tip_y_cam_mm",
+            "last_tip_z_cam_mm",
             "last_sigma_mm",
             "scheme",
         ])?;

@@ -124,8 +124,12 @@ pub fn training_backgrounds(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     Ok(out)
 }
 
-/// Renders `options.n` images into `out`.
-pub fn write(out: &Path, options: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
+/// Renders `options.n` images into `out`; `progress(done, n)` after each.
+pub fn write(
+    out: &Path,
+    options: &DatasetOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<DatasetSummary, DatasetError> {
     let DatasetOptions {
         n,
         seed,
@@ -173,6 +177,7 @@ pub fn write(out: &Path, options: &DatasetOptions) -> Result<DatasetSummary, Dat
     let mut with_spot = 0;
     let mut n_composites = 0;
     for i in 0..n {
+        progress(i, n);
         let split = if i < n_train { "train" } else { "val" };
         let stem = format!("{i:06}");
         if !backgrounds.is_empty() && rng.random::<f64>() < composites {
@@ -197,6 +202,7 @@ pub fn write(out: &Path, options: &DatasetOptions) -> Result<DatasetSummary, Dat
         with_spot += usize::from(label.is_some());
         write_sample(out, split, &stem, &image, label)?;
     }
+    progress(n, n);
     let yaml = out.join("data.yaml");
     let abs = std::fs::canonicalize(out).map_err(io(out))?;
     let mut f = std::fs::File::create(&yaml).map_err(io(&yaml))?;

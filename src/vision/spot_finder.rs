@@ -95,20 +95,26 @@ impl SpotFinder {
         }
     }
 
-    /// One line for the status bar and logs.
+    /// One line for the status bar and logs: "spot detector: " and [`Self::name`].
     pub fn describe(&self) -> String {
+        format!("spot detector: {}", self.name())
+    }
+
+    /// The detector ("YOLO (laser-spot.onnx)", "classic (why)"), for a
+    /// field already named after the spot detector.
+    pub fn name(&self) -> String {
         match self {
             Self::Yolo { model, .. } => format!(
-                "spot detector: YOLO ({})",
+                "YOLO ({})",
                 model.file_name().map_or_else(
                     || model.display().to_string(),
                     |n| n.to_string_lossy().into_owned()
                 )
             ),
-            Self::Classic { reason: None, .. } => "spot detector: classic".to_owned(),
+            Self::Classic { reason: None, .. } => "classic".to_owned(),
             Self::Classic {
                 reason: Some(r), ..
-            } => format!("spot detector: classic ({r})"),
+            } => format!("classic ({r})"),
         }
     }
 

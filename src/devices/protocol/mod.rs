@@ -50,11 +50,15 @@ pub trait Decoder: Send {
 }
 
 /// The rangefinder protocols we speak.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
+#[value(rename_all = "lowercase")]
 pub enum RangeProtocol {
+    /// Benewake TF family (9-byte frames, checksum).
     Benewake,
+    /// JRT-style mm-class modules.
     Jrt,
+    /// An ASCII bridge.
     Ascii,
 }
 
