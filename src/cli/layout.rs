@@ -57,6 +57,10 @@ pub enum LayoutCommand {
 #[derive(Debug, Subcommand)]
 pub enum GenerateKind {
     /// Concentric rings around a centre hole (the paper's mock plate).
+    #[command(
+        after_help = "Example (the simulated station's plate, layouts/mock-plate.csv):\n  \
+                            ylgs layout generate rings --rings 5 --pitch 45 --diameter 19 --out plate.csv"
+    )]
     Rings {
         /// Rings around the centre hole.
         #[arg(long, default_value_t = 5)]
@@ -69,8 +73,15 @@ pub enum GenerateKind {
         diameter: f64,
     },
     /// Square pitch inside a circle.
+    #[command(
+        after_help = "Example:\n  ylgs layout generate square --radius 400 --pitch 32 --out square.csv"
+    )]
     Square(GridArgs),
     /// Triangular (60°) pitch inside a circle.
+    #[command(
+        after_help = "Example (the 1 015-hole sheet of layouts/hx-1000.csv):\n  \
+                            ylgs layout generate triangular --radius 427 --pitch 25 --out hx.csv"
+    )]
     Triangular(GridArgs),
 }
 

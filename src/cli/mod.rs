@@ -154,3 +154,61 @@ fn print_json_or(json: bool, value: &serde_json::Value, text: impl FnOnce()) -> 
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    use super::Cli;
+
+    /// Every flag of `cmd` and its subcommands has help, and every command
+    /// that runs something shows an example.
+    fn check(cmd: &clap::Command, path: &str, problems: &mut Vec<String>) {
+        for arg in cmd.get_arguments() {
+            let id = arg.get_id().as_str();
+            if !matches!(id, "help" | "version") && arg.get_help().is_none() {
+                problems.push(format!("{path} --{id}: no help"));
+            }
+        }
+        let subs: Vec<_> = cmd
+            .get_subcommands()
+            .filter(|s| s.get_name() != "help")
+            .collect();
+        if subs.is_empty() {
+            let example = cmd
+                .get_after_help()
+                .is_some_and(|h| h.to_string().contains("Example"));
+            if !example {
+                problems.push(format!("{path}: no example in --help"));
+            }
+        }
+        for s in subs {
+            check(s, &format!("{path} {}", s.get_name()), problems);
+        }
+    }
+
+    #[test]
+    fn every_flag_has_help_and_every_command_an_example() {
+        let mut cli = Cli::command();
+        cli.build();
+        cli.clone().debug_assert();
+        let mut problems = Vec::new();
+        // `ylgs calibrate` is the calibration suite's own (cli/calibrate.rs).
+        for s in cli
+            .get_subcommands()
+            .filter(|s| !matches!(s.get_name(), "calibrate" | "help"))
+        {
+            check(s, &format!("ylgs {}", s.get_name()), &mut problems);
+        }
+        assert!(problems.is_empty(), "{}", problems.join("\n"));
+    }
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let e = anyhow::Error::new(io).context("cannot read x: entity not found");
+        assert_eq!(super::one_sentence(&e), "cannot read x: entity not found");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(super::one_sentence(&e), "outer: inner");
+    }
+}

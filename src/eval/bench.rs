@@ -368,3 +368,23 @@ fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Re
     details.insert("layout_match_us".into(), StageTiming { unit: "us", ..t });
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::StageTiming;
+
+    #[test]
+    fn a_stage_timing_names_its_unit_in_its_keys() {
+        let t = StageTiming {
+            median: 3.9,
+            p90: 4.5,
+            runs: 60,
+            unit: "us",
+        };
+        let v = serde_json::to_value(&t).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"median_us": 3.9, "p90_us": 4.5, "runs": 60})
+        );
+    }
+}
