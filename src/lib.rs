@@ -4,9 +4,11 @@
 
 pub mod calibration;
 pub mod cli;
+pub mod config;
 pub mod devices;
 pub mod engine;
 pub mod eval;
+pub mod frame;
 pub mod geometry;
 pub mod layout;
 pub mod sim;

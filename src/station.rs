@@ -1,542 +1,13 @@
-//! Station configuration (TOML in `calib/`) and the set of devices built
-//! from it. `calib/sim-station.toml` is the default: every device simulated.
+//! The set of devices built from a station file: the device factory. It
+//! sits above the simulator and the drivers and picks, per role, the
+//! simulated device or the real driver the station file names.
 
-use std::path::{Path, PathBuf};
-
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
-
-use crate::devices::{Camera, Galvo, Rangefinder};
-use crate::geometry::dynamics::SecondOrder;
-use crate::geometry::{CameraModel, GalvoCodeMap, GalvoGeometry, GalvoModel};
-use crate::layout::{Layout, generate};
+use crate::config::{DeviceKind, StationConfig};
+use crate::devices::camera::{CameraSource, CaptureSettings, OpenCvCamera};
+use crate::devices::serial::{SerialGalvo, SerialRangefinder};
+use crate::devices::worker::{ThreadedGalvo, ThreadedRangefinder};
+use crate::devices::{Camera, Galvo, GalvoLimits, Rangefinder};
 use crate::sim::{self, GroundTruth, SimControl};
-
-/// Schema version this build reads and writes.
-pub const SCHEMA_VERSION: u32 = 1;
-
-/// The default station file, relative to the project root.
-pub const DEFAULT_STATION: &str = "calib/sim-station.toml";
-
-/// A station configuration could not be used.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("cannot read {path}: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
-    #[error("{path}: field `{field}`: {message}")]
-    Invalid {
-        path: PathBuf,
-        field: &'static str,
-        message: String,
-    },
-}
-
-/// Which implementation drives a device role.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum DeviceKind {
-    #[default]
-    Sim,
-    /// A serial device (rangefinder or galvo bridge) on `*_port`.
-    Serial,
-    /// A camera through OpenCV (`camera_source`: index, device, file, URL).
-    Opencv,
-}
-
-/// Which implementation drives each role, and where the real ones are.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct DevicesConfig {
-    pub camera: DeviceKind,
-    pub galvo: DeviceKind,
-    pub rangefinder: DeviceKind,
-    /// OpenCV camera: `0`, `/dev/video2`, a video file or a URL, and the
-    /// FOURCC to ask for (`MJPG` for 1280×720 at 30–60 Hz over USB 2).
-    #[serde(default)]
-    pub camera_source: Option<String>,
-    #[serde(default)]
-    pub camera_fourcc: Option<String>,
-    /// Serial rangefinder: port, protocol and baud rate.
-    #[serde(default)]
-    pub rangefinder_port: Option<PathBuf>,
-    #[serde(default)]
-    pub rangefinder_protocol: Option<crate::devices::protocol::RangeProtocol>,
-    #[serde(default = "default_baud")]
-    pub rangefinder_baud: u32,
-    /// Serial galvo bridge: port and baud rate.
-    #[serde(default)]
-    pub galvo_port: Option<PathBuf>,
-    #[serde(default = "default_baud")]
-    pub galvo_baud: u32,
-}
-
-fn default_baud() -> u32 {
-    115_200
-}
-
-/// Nominal camera intrinsics and capture settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraConfig {
-    pub width: u32,
-    pub height: u32,
-    pub fps: f64,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    /// k1 k2 p1 p2 k3
-    pub dist: [f64; 5],
-    pub exposure_ms: f64,
-    pub gain_db: f64,
-}
-
-impl CameraConfig {
-    pub fn model(&self) -> CameraModel {
-        CameraModel {
-            fx: self.fx,
-            fy: self.fy,
-            cx: self.cx,
-            cy: self.cy,
-            dist: self.dist,
-            width: self.width,
-            height: self.height,
-        }
-    }
-}
-
-/// Nominal galvo mount, geometry, range and dynamics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GalvoConfig {
-    /// Position of the galvo frame's origin in the camera frame, mm.
-    pub translation_mm: [f64; 3],
-    /// Rotation of the galvo frame, roll-pitch-yaw about x, y, z, degrees.
-    pub rotation_deg: [f64; 3],
-    pub mirror_separation_mm: f64,
-    pub max_mechanical_deg: f64,
-    pub tau_us: f64,
-    pub zeta: f64,
-}
-
-impl GalvoConfig {
-    pub fn cam_from_galvo(&self) -> Isometry3<f64> {
-        crate::geometry::pose_from_mm_deg(self.translation_mm, self.rotation_deg)
-    }
-
-    pub fn model(&self) -> GalvoModel {
-        let map = GalvoCodeMap::symmetric(self.max_mechanical_deg.to_radians());
-        GalvoModel {
-            cam_from_galvo: self.cam_from_galvo(),
-            geometry: GalvoGeometry {
-                mirror_separation_mm: self.mirror_separation_mm,
-                axis_skew_rad: 0.0,
-            },
-            x_map: map,
-            y_map: map,
-        }
-    }
-
-    pub fn dynamics(&self) -> SecondOrder {
-        SecondOrder {
-            gain: 1.0,
-            tau_s: self.tau_us * 1e-6,
-            zeta: self.zeta,
-        }
-    }
-}
-
-/// Rangefinder noise profile of the simulator.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum RangeNoise {
-    /// σ = 1 mm + 0.05 % of range (phase-shift modules).
-    #[default]
-    MmClass,
-    /// σ ≈ 0.5 % of range (the paper, §3.2).
-    PaperLike,
-}
-
-/// Nominal rangefinder calibration and behaviour.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RangefinderConfig {
-    /// Calibration `D_true = k·D_meas + b`.
-    pub k: f64,
-    pub b_mm: f64,
-    pub noise: RangeNoise,
-    /// Time one measurement takes, ms.
-    pub measure_ms: f64,
-}
-
-/// Nominal torch tool calibration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TorchConfig {
-    /// Nozzle tip in the torch's face frame, mm (nominal, before tool calibration).
-    pub nozzle_offset_mm: [f64; 3],
-    /// The fiducial face as drawn — x along the face, y down it, z out of
-    /// it, origin at its centre: the blue sticker centres, mm.
-    #[serde(default = "default_stickers")]
-    pub stickers_mm: Vec<[f64; 2]>,
-    /// The ArUco tags on the face.
-    #[serde(default = "default_tags")]
-    pub tags: Vec<TagConfig>,
-    #[serde(default = "default_dictionary")]
-    pub aruco_dictionary: String,
-}
-
-/// One ArUco tag on the torch face.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TagConfig {
-    pub id: i32,
-    /// Centre on the face, mm.
-    pub center_mm: [f64; 2],
-    /// Outer side (black border included), mm.
-    pub side_mm: f64,
-}
-
-fn default_stickers() -> Vec<[f64; 2]> {
-    vec![[-52.0, -28.0], [52.0, -28.0], [52.0, 28.0], [-52.0, 28.0]]
-}
-
-fn default_tags() -> Vec<TagConfig> {
-    vec![
-        TagConfig {
-            id: 23,
-            center_mm: [-21.0, 0.0],
-            side_mm: 34.0,
-        },
-        TagConfig {
-            id: 40,
-            center_mm: [21.0, 0.0],
-            side_mm: 34.0,
-        },
-    ]
-}
-
-fn default_dictionary() -> String {
-    "DICT_6X6_250".into()
-}
-
-/// The layout on the plate.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum LayoutConfig {
-    Rings {
-        rings: usize,
-        pitch_mm: f64,
-        diameter_mm: f64,
-    },
-    Square {
-        radius_mm: f64,
-        pitch_mm: f64,
-        diameter_mm: f64,
-    },
-    Triangular {
-        radius_mm: f64,
-        pitch_mm: f64,
-        diameter_mm: f64,
-    },
-}
-
-impl LayoutConfig {
-    pub fn build(&self) -> Layout {
-        match *self {
-            LayoutConfig::Rings {
-                rings,
-                pitch_mm,
-                diameter_mm,
-            } => generate::circular_rings(rings, pitch_mm, diameter_mm),
-            LayoutConfig::Square {
-                radius_mm,
-                pitch_mm,
-                diameter_mm,
-            } => generate::square_pitch(radius_mm, pitch_mm, diameter_mm),
-            LayoutConfig::Triangular {
-                radius_mm,
-                pitch_mm,
-                diameter_mm,
-            } => generate::triangular_pitch(radius_mm, pitch_mm, diameter_mm),
-        }
-    }
-}
-
-/// Nominal plate (tube sheet) pose.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PlateConfig {
-    /// Distance of the plate centre along the optical axis, mm.
-    pub distance_mm: f64,
-    /// Lateral offset of the plate centre (x, y), mm.
-    pub offset_mm: [f64; 2],
-    /// Tilt about the camera x and y axes, degrees.
-    pub tilt_deg: [f64; 2],
-    /// Radius of the plate disc, mm.
-    pub radius_mm: f64,
-    pub layout: LayoutConfig,
-    /// Show a chessboard target instead of the tube sheet (camera calibration).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub board: Option<ChessboardConfig>,
-}
-
-/// A chessboard calibration target: inner corners and square size.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ChessboardConfig {
-    pub cols: i32,
-    pub rows: i32,
-    pub square_mm: f64,
-}
-
-impl PlateConfig {
-    /// Pose of the plate frame W in the camera frame; W's z (the plate
-    /// normal) points back towards the camera.
-    pub fn cam_from_plate(&self) -> Isometry3<f64> {
-        let [tx, ty] = self.tilt_deg.map(f64::to_radians);
-        // Start facing the camera: W z = −C z, W x = C x, W y = −C y.
-        let facing = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
-        let tilt = UnitQuaternion::from_euler_angles(tx, ty, 0.0);
-        Isometry3::from_parts(
-            Translation3::new(self.offset_mm[0], self.offset_mm[1], self.distance_mm),
-            tilt * facing,
-        )
-    }
-}
-
-/// Scene conditions of the simulator (DESIGN §1, issue 3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Condition {
-    /// Even lab lighting.
-    #[default]
-    Lab,
-    /// The paper's lab glare: a wandering flashlight bloom.
-    Flashlight,
-    /// A welding arc burning at the tip: bloom, luminance jump, flare.
-    Arc,
-    /// Welding fume: drifting haze that lowers contrast.
-    Fume,
-}
-
-impl Condition {
-    pub const ALL: [Condition; 4] = [
-        Condition::Lab,
-        Condition::Flashlight,
-        Condition::Arc,
-        Condition::Fume,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Condition::Lab => "lab",
-            Condition::Flashlight => "flashlight",
-            Condition::Arc => "arc",
-            Condition::Fume => "fume",
-        }
-    }
-
-    /// Parses a condition name.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|c| c.name() == s)
-    }
-}
-
-/// Simulator settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimConfig {
-    pub seed: u64,
-    pub condition: Condition,
-    /// Pace frames at the camera rate (the GUI); off for tests and benchmarks.
-    pub realtime: bool,
-    /// How far the hidden truth departs from the nominal values (1 = realistic, 0 = none).
-    pub truth_scale: f64,
-    /// Sensor noise on (shot, read, range noise).
-    pub noise: bool,
-    /// The camera is a single-chip colour sensor with an RGGB Bayer filter,
-    /// demosaiced in the camera (all such cameras are).
-    #[serde(default = "default_true")]
-    pub bayer: bool,
-    /// JPEG quality of the camera's MJPG stream (a USB 2 UVC camera sends
-    /// 1280×720 at 30–60 Hz only as MJPG); 0 = raw frames.
-    #[serde(default = "default_mjpg_quality")]
-    pub mjpg_quality: u8,
-}
-
-fn default_true() -> bool {
-    true
-}
-
-fn default_mjpg_quality() -> u8 {
-    85
-}
-
-/// A whole station file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct StationConfig {
-    pub schema_version: u32,
-    pub name: String,
-    #[serde(default)]
-    pub devices: DevicesConfig,
-    pub camera: CameraConfig,
-    pub galvo: GalvoConfig,
-    pub rangefinder: RangefinderConfig,
-    pub torch: TorchConfig,
-    pub plate: PlateConfig,
-    pub sim: SimConfig,
-    #[serde(default)]
-    pub vision: VisionConfig,
-}
-
-/// The detectors' settings.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct VisionConfig {
-    /// The laser-spot detector: `auto` (the trained YOLO model whenever ONNX
-    /// Runtime is present, else classic), `yolo` or `classic`.
-    #[serde(default)]
-    pub spot_detector: crate::vision::spot_finder::SpotChoice,
-    /// A model other than the shipped `assets/models/laser-spot.onnx`.
-    #[serde(default)]
-    pub spot_model: Option<PathBuf>,
-}
-
-impl StationConfig {
-    /// The built-in default simulated station (same as `calib/sim-station.toml`).
-    pub fn default_sim() -> Result<Self, ConfigError> {
-        // The shipped file is embedded so the default works from any folder.
-        Self::parse(
-            include_str!("../calib/sim-station.toml"),
-            Path::new(DEFAULT_STATION),
-        )
-    }
-
-    /// Reads and checks a station file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
-    }
-
-    /// Parses and checks station TOML; `path` names it in errors.
-    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: StationConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
-        config.validate(path)?;
-        Ok(config)
-    }
-
-    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let invalid = |field: &'static str, message: String| ConfigError::Invalid {
-            path: path.to_path_buf(),
-            field,
-            message,
-        };
-        if self.schema_version != SCHEMA_VERSION {
-            return Err(invalid(
-                "schema_version",
-                format!("expected {SCHEMA_VERSION}, found {}", self.schema_version),
-            ));
-        }
-        let c = &self.camera;
-        if c.width < 64 || c.height < 64 || c.width > 8192 || c.height > 8192 {
-            return Err(invalid(
-                "camera.width",
-                format!("image size {}×{} is not 64–8192 px", c.width, c.height),
-            ));
-        }
-        if !(c.fps > 0.0 && c.fps <= 1000.0) {
-            return Err(invalid(
-                "camera.fps",
-                format!("expected 0–1000, found {}", c.fps),
-            ));
-        }
-        if let Err(e) = c.model().validate() {
-            return Err(invalid("camera.fx", e.to_string()));
-        }
-        if !(c.exposure_ms > 0.0 && c.exposure_ms < 1000.0 / c.fps) {
-            return Err(invalid(
-                "camera.exposure_ms",
-                format!(
-                    "expected 0 < exposure < frame period, found {}",
-                    c.exposure_ms
-                ),
-            ));
-        }
-        let g = &self.galvo;
-        if !(g.max_mechanical_deg > 0.0 && g.max_mechanical_deg < 40.0) {
-            return Err(invalid(
-                "galvo.max_mechanical_deg",
-                format!("expected 0–40, found {}", g.max_mechanical_deg),
-            ));
-        }
-        if !(g.tau_us > 0.0 && g.zeta > 0.0) {
-            return Err(invalid(
-                "galvo.tau_us",
-                "time constant and damping must be positive".into(),
-            ));
-        }
-        if !(g.mirror_separation_mm >= 0.0 && g.mirror_separation_mm < 100.0) {
-            return Err(invalid(
-                "galvo.mirror_separation_mm",
-                format!("expected 0–100, found {}", g.mirror_separation_mm),
-            ));
-        }
-        let r = &self.rangefinder;
-        if !(r.k > 0.5 && r.k < 2.0 && r.b_mm.is_finite()) {
-            return Err(invalid(
-                "rangefinder.k",
-                format!("expected 0.5 < k < 2, found {}", r.k),
-            ));
-        }
-        if !(r.measure_ms > 0.0 && r.measure_ms < 1000.0) {
-            return Err(invalid(
-                "rangefinder.measure_ms",
-                format!("expected 0–1000, found {}", r.measure_ms),
-            ));
-        }
-        let p = &self.plate;
-        if !(p.distance_mm >= 300.0 && p.distance_mm <= 5000.0) {
-            return Err(invalid(
-                "plate.distance_mm",
-                format!("expected 300–5000, found {}", p.distance_mm),
-            ));
-        }
-        if p.radius_mm.is_nan() || p.radius_mm <= 10.0 {
-            return Err(invalid(
-                "plate.radius_mm",
-                format!("expected > 10, found {}", p.radius_mm),
-            ));
-        }
-        if p.layout.build().holes.is_empty() {
-            return Err(invalid("plate.layout", "the layout has no holes".into()));
-        }
-        if !(self.sim.truth_scale >= 0.0 && self.sim.truth_scale <= 10.0) {
-            return Err(invalid(
-                "sim.truth_scale",
-                format!("expected 0–10, found {}", self.sim.truth_scale),
-            ));
-        }
-        Ok(())
-    }
-
-    /// Nominal tip in the torch frame.
-    pub fn nozzle_offset(&self) -> Point3<f64> {
-        Point3::from(Vector3::from(self.torch.nozzle_offset_mm))
-    }
-}
 
 /// The devices of one station.
 pub struct Station {
@@ -554,82 +25,61 @@ pub struct OpenedStation {
     pub control: Option<SimControl>,
 }
 
+/// A station could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum StationError {
+    /// The station file names a device it cannot drive.
+    #[error("station file [devices]: {0}")]
+    Devices(&'static str),
+    /// The simulator could not be built from the station file.
+    #[error("simulator: {0}")]
+    Sim(String),
+    /// A device's I/O thread could not be started.
+    #[error("cannot start the {role} thread: {source}")]
+    Thread {
+        /// camera, galvo or rangefinder.
+        role: &'static str,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+}
+
 /// Builds the station's devices: the simulator for the simulated roles,
-/// serial drivers for the serial ones (a simulated camera can work with a
-/// real galvo or rangefinder).
-pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
-    let d = &config.devices;
-    let rig = sim::SimRig::new(&config)?;
+/// the drivers for the real ones (a simulated camera can work with a real
+/// galvo or rangefinder). Serial drivers run on their own threads; an
+/// OpenCV camera that is absent opens as lost and keeps being retried.
+pub fn open(config: StationConfig) -> Result<OpenedStation, StationError> {
+    let rig = sim::SimRig::new(&config).map_err(StationError::Sim)?;
     let truth = rig.ground_truth();
     let control = rig.control();
     let (sim_camera, sim_galvo, sim_range) = rig.into_devices();
-    let camera: Box<dyn crate::devices::Camera> = match d.camera {
+    let d = &config.devices;
+    let camera: Box<dyn Camera> = match d.camera {
         DeviceKind::Sim => Box::new(sim_camera),
-        DeviceKind::Opencv => {
-            let source = d.camera_source.as_deref().ok_or(
-                "[devices] camera = \"opencv\" needs camera_source (an index, a device, a video file or a URL)",
-            )?;
-            let c = &config.camera;
-            Box::new(
-                crate::devices::camera::OpenCvCamera::open(
-                    crate::devices::camera::CameraSource::parse(source),
-                    crate::devices::camera::CaptureSettings {
-                        width: c.width,
-                        height: c.height,
-                        fps: c.fps,
-                        fourcc: d.camera_fourcc.clone(),
-                        exposure: std::time::Duration::from_secs_f64(c.exposure_ms / 1000.0),
-                        gain_db: c.gain_db,
-                    },
-                )
-                .map_err(|e| e.to_string())?,
-            )
-        }
+        DeviceKind::Opencv => Box::new(opencv_camera(&config)?),
         DeviceKind::Serial => {
-            return Err("[devices] camera = \"serial\": a camera is \"sim\" or \"opencv\"".into());
+            return Err(StationError::Devices(
+                "camera = \"serial\": a camera is \"sim\" or \"opencv\"",
+            ));
         }
     };
-    let galvo: Box<dyn crate::devices::Galvo> = match d.galvo {
+    let galvo: Box<dyn Galvo> = match d.galvo {
         DeviceKind::Sim => Box::new(sim_galvo),
         DeviceKind::Opencv => {
-            return Err("[devices] galvo = \"opencv\": a galvo is \"sim\" or \"serial\"".into());
+            return Err(StationError::Devices(
+                "galvo = \"opencv\": a galvo is \"sim\" or \"serial\"",
+            ));
         }
-        DeviceKind::Serial => {
-            let port = d.galvo_port.clone().ok_or(
-                "[devices] galvo = \"serial\" needs galvo_port (the bridge's serial device)",
-            )?;
-            let model = config.galvo.model();
-            Box::new(crate::devices::serial::SerialGalvo::new(
-                port,
-                d.galvo_baud,
-                crate::devices::GalvoLimits {
-                    max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
-                    x_map: model.x_map,
-                    y_map: model.y_map,
-                },
-            ))
-        }
+        DeviceKind::Serial => serial_galvo(&config)?,
     };
-    let rangefinder: Box<dyn crate::devices::Rangefinder> = match d.rangefinder {
+    let rangefinder: Box<dyn Rangefinder> = match d.rangefinder {
         DeviceKind::Sim => Box::new(sim_range),
         DeviceKind::Opencv => {
-            return Err(
-                "[devices] rangefinder = \"opencv\": a rangefinder is \"sim\" or \"serial\"".into(),
-            );
+            return Err(StationError::Devices(
+                "rangefinder = \"opencv\": a rangefinder is \"sim\" or \"serial\"",
+            ));
         }
-        DeviceKind::Serial => {
-            let port = d.rangefinder_port.clone().ok_or(
-                "[devices] rangefinder = \"serial\" needs rangefinder_port (its serial device)",
-            )?;
-            let protocol = d.rangefinder_protocol.ok_or(
-                "[devices] rangefinder = \"serial\" needs rangefinder_protocol: benewake, jrt or ascii",
-            )?;
-            Box::new(crate::devices::serial::SerialRangefinder::new(
-                port,
-                d.rangefinder_baud,
-                protocol,
-            ))
-        }
+        DeviceKind::Serial => serial_rangefinder(&config)?,
     };
     Ok(OpenedStation {
         station: Station {
@@ -643,50 +93,61 @@ pub fn open(config: StationConfig) -> Result<OpenedStation, String> {
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+fn opencv_camera(config: &StationConfig) -> Result<OpenCvCamera, StationError> {
+    let d = &config.devices;
+    let source = d.camera_source.as_deref().ok_or(StationError::Devices(
+        "camera = \"opencv\" needs camera_source (an index, a device, a video file or a URL)",
+    ))?;
+    let c = &config.camera;
+    Ok(OpenCvCamera::new(
+        CameraSource::parse(source),
+        CaptureSettings {
+            width: c.width,
+            height: c.height,
+            fps: c.fps,
+            fourcc: d.camera_fourcc.clone(),
+            exposure: std::time::Duration::from_secs_f64(c.exposure_ms / 1000.0),
+            gain_db: c.gain_db,
+        },
+    ))
+}
 
-    #[test]
-    fn shipped_default_station_parses_and_validates() {
-        let c = StationConfig::default_sim().unwrap();
-        assert_eq!(c.camera.width, 1280);
-        assert_eq!(c.sim.condition, Condition::Lab);
-        assert!(c.plate.layout.build().holes.len() > 50);
-    }
+fn serial_galvo(config: &StationConfig) -> Result<Box<dyn Galvo>, StationError> {
+    let d = &config.devices;
+    let port = d.galvo_port.clone().ok_or(StationError::Devices(
+        "galvo = \"serial\" needs galvo_port (the bridge's serial device)",
+    ))?;
+    let model = config.galvo.model();
+    let driver = SerialGalvo::new(
+        port,
+        d.galvo_baud,
+        GalvoLimits {
+            max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
+            x_map: model.x_map,
+            y_map: model.y_map,
+        },
+    );
+    let threaded =
+        ThreadedGalvo::spawn(Box::new(driver)).map_err(|source| StationError::Thread {
+            role: "galvo",
+            source,
+        })?;
+    Ok(Box::new(threaded))
+}
 
-    #[test]
-    fn bad_station_files_name_the_file_and_field() {
-        let good = include_str!("../calib/sim-station.toml");
-        let p = Path::new("calib/broken.toml");
-        let e = StationConfig::parse(&good.replace("fps = 30.0", "fps = -3.0"), p).unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "calib/broken.toml: field `camera.fps`: expected 0–1000, found -3"
-        );
-        let e = StationConfig::parse(&good.replace("schema_version = 1", "schema_version = 7"), p)
-            .unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("`schema_version`: expected 1, found 7"),
-            "{e}"
-        );
-        let e = StationConfig::parse(&good.replace("fx = ", "fxx = "), p).unwrap_err();
-        assert!(e.to_string().starts_with("calib/broken.toml: "), "{e}");
-        assert!(e.to_string().contains("fxx"), "{e}");
-        let e = StationConfig::load(Path::new("/nonexistent/station.toml")).unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("cannot read /nonexistent/station.toml"),
-            "{e}"
-        );
-    }
-
-    #[test]
-    fn plate_normal_faces_the_camera() {
-        let c = StationConfig::default_sim().unwrap();
-        let pose = c.plate.cam_from_plate();
-        let n = pose.rotation * Vector3::z();
-        assert!(n.z < -0.9, "{n:?}");
-    }
+fn serial_rangefinder(config: &StationConfig) -> Result<Box<dyn Rangefinder>, StationError> {
+    let d = &config.devices;
+    let port = d.rangefinder_port.clone().ok_or(StationError::Devices(
+        "rangefinder = \"serial\" needs rangefinder_port (its serial device)",
+    ))?;
+    let protocol = d.rangefinder_protocol.ok_or(StationError::Devices(
+        "rangefinder = \"serial\" needs rangefinder_protocol: benewake, jrt or ascii",
+    ))?;
+    let driver = SerialRangefinder::new(port, d.rangefinder_baud, protocol);
+    let threaded =
+        ThreadedRangefinder::spawn(Box::new(driver)).map_err(|source| StationError::Thread {
+            role: "rangefinder",
+            source,
+        })?;
+    Ok(Box::new(threaded))
 }

@@ -160,7 +160,7 @@ fn calibrate_range_cli_on_the_simulated_station() {
 
 #[test]
 fn camera_calibration_on_the_simulated_station_recovers_the_hidden_lens() {
-    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let config = ylgs::config::StationConfig::default_sim().unwrap();
     let truth = ylgs::sim::params::TrueParameters::from_config(&config).camera;
     let nominal = config.camera.model();
     // The board and view count `make run` calibrates with (a 9×6 board's

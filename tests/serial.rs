@@ -166,7 +166,7 @@ fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
 #[test]
 fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums() {
     let (mut emu, port) = emulator(&["galvo", "--bad-checksum", "0.2", "--seconds", "20"]);
-    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let config = ylgs::config::StationConfig::default_sim().unwrap();
     let model = config.galvo.model();
     let mut g = SerialGalvo::new(
         port.clone().into(),
@@ -210,9 +210,9 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         ])
     };
     let (mut first, _) = plug_in();
-    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
     config.sim.realtime = false;
-    config.devices.rangefinder = ylgs::station::DeviceKind::Serial;
+    config.devices.rangefinder = ylgs::config::DeviceKind::Serial;
     config.devices.rangefinder_port = Some(link.clone());
     config.devices.rangefinder_protocol = Some(RangeProtocol::Jrt);
     let opened = ylgs::station::open(config).unwrap();
@@ -247,18 +247,23 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let _ = first.wait();
     let lost = wait_for(
         "device lost",
-        &|e| matches!(e, ylgs::engine::Event::DeviceLost { device, .. } if device.contains("rangefinder")),
+        &|e| matches!(e, ylgs::engine::Event::DeviceLost { device, .. } if *device == "rangefinder"),
     );
     eprintln!("{lost:?}");
     assert!(
-        engine.latest().unwrap().frame.seq > 0,
+        engine
+            .latest()
+            .unwrap()
+            .frame
+            .as_ref()
+            .is_some_and(|f| f.seq > 0),
         "the engine kept running"
     );
     // Plugged back (a new pseudo-terminal behind the same link).
     let (mut second, _) = plug_in();
     wait_for(
         "device back",
-        &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if device.contains("rangefinder")),
+        &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if *device == "rangefinder"),
     );
     wait_for_range("after the device came back");
     let _ = second.kill();

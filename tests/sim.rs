@@ -5,11 +5,11 @@
 use std::time::Duration;
 
 use nalgebra::{Point2, Point3, Vector3};
+use ylgs::config::{Condition, StationConfig};
 use ylgs::devices::{Image, RangeStatus};
 use ylgs::geometry::dynamics::SecondOrder;
 use ylgs::geometry::{GalvoCodes, Plane};
 use ylgs::sim::SimWorld;
-use ylgs::station::{Condition, StationConfig};
 
 fn config(noise: bool) -> StationConfig {
     let mut c = StationConfig::default_sim().unwrap();
@@ -238,7 +238,7 @@ fn trajectory_welds_holes_in_sequence_with_the_arc() {
 /// simulated camera (every frame rendered at the same instant).
 #[test]
 fn the_camera_clock_always_moves_on() {
-    let mut c = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut c = ylgs::config::StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
     let mut w = ylgs::sim::SimWorld::new(&c).unwrap();
     for k in 1..200u32 {

@@ -7,9 +7,10 @@ use ylgs::calibration::galvo::{self, RasterPlan};
 use ylgs::calibration::measure::Ranger;
 use ylgs::calibration::plate::{self, PlateInputs, PlatePlan};
 use ylgs::calibration::{camera, range, tool};
+use ylgs::config::StationConfig;
 use ylgs::geometry::TorchFrame;
 use ylgs::geometry::{GalvoCodes, GalvoModel};
-use ylgs::station::{self, StationConfig};
+use ylgs::station;
 
 /// The default simulated station; `YLGS_TEST_SEED` picks another hidden
 /// truth (for sweeping seeds by hand; CI runs seed 1).

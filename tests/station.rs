@@ -3,9 +3,10 @@
 
 use std::time::Duration;
 
+use ylgs::config::StationConfig;
 use ylgs::devices::RangeStatus;
 use ylgs::geometry::GalvoCodes;
-use ylgs::station::{self, StationConfig};
+use ylgs::station;
 
 mod common;
 use common::{run_ok, ylgs};

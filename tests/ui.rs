@@ -37,7 +37,7 @@ fn without_a_station_the_window_says_so() {
 }
 
 fn sim_engine() -> ylgs::engine::EngineHandle {
-    let mut c = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut c = ylgs::config::StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
     let opened = ylgs::station::open(c).unwrap();
     ylgs::engine::start(opened.station, None, Box::new(|| {})).unwrap()
@@ -74,7 +74,7 @@ fn clicking_the_live_view_steers_the_galvo() {
     wait_for_snapshot(&engine);
     // Where a click on the picture centre must aim: the calibration in force
     // (calib/, nominal where empty), through the centre pixel at 1200 mm.
-    let config = ylgs::station::StationConfig::default_sim().unwrap();
+    let config = ylgs::config::StationConfig::default_sim().unwrap();
     let cal = ylgs::calibration::set::CalibrationSet::load(std::path::Path::new("calib"), &config);
     let ray = cal
         .camera
@@ -245,7 +245,7 @@ fn calibrated_dir() -> std::path::PathBuf {
 #[test]
 fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
     let dir = calibrated_dir();
-    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
     config.sim.realtime = false;
     let cal = ylgs::calibration::set::CalibrationSet::load(&dir, &config);
     let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
@@ -305,7 +305,7 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
 /// An engine on the simulated station whose calibrations live in `dir`,
 /// with the simulator's scenario as the technician's hands.
 fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle {
-    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
     config.sim.realtime = false;
     let cal = ylgs::calibration::set::CalibrationSet::load(dir, &config);
     let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
@@ -487,7 +487,7 @@ fn the_settings_page_switches_the_rangefinder_to_a_serial_device_without_leaving
     }
     let engine = sim_engine();
     wait_for_snapshot(&engine);
-    let mut config = ylgs::station::StationConfig::default_sim().unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
     config.sim.realtime = false;
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0).with_config(config);
     app.settings.tab = ylgs::ui::Tab::Settings;

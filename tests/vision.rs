@@ -306,8 +306,8 @@ fn a_model_of_the_wrong_shape_is_refused_with_both_shapes() {
 
 #[test]
 fn classic_detector_finds_the_simulated_spot_in_every_condition() {
+    use ylgs::config::{Condition, StationConfig};
     use ylgs::sim::SimWorld;
-    use ylgs::station::{Condition, StationConfig};
     let mut c = StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
     let mut w = SimWorld::new(&c).unwrap();
@@ -365,8 +365,8 @@ fn classic_detector_finds_the_simulated_spot_in_every_condition() {
 
 #[test]
 fn aruco_finds_both_torch_tags_on_a_rendered_frame_and_estimates_their_pose() {
+    use ylgs::config::StationConfig;
     use ylgs::sim::SimWorld;
-    use ylgs::station::StationConfig;
     let mut c = StationConfig::default_sim().unwrap();
     c.sim.realtime = false;
     let mut w = SimWorld::new(&c).unwrap();

@@ -252,7 +252,7 @@ pub fn calibrate(images: &[PathBuf], board: &Board) -> Result<CameraCalibration,
 /// corners of `square_mm`) at `n` poses 700–1300 mm away, tilted up to 35°,
 /// rendered by the simulator through its true (hidden) lens.
 pub fn sim_views(
-    base: &crate::station::StationConfig,
+    base: &crate::config::StationConfig,
     n: usize,
     board: &Board,
 ) -> Result<Vec<(PathBuf, Mat)>, CameraCalError> {
@@ -262,7 +262,7 @@ pub fn sim_views(
     for i in 0..n {
         let mut c = base.clone();
         c.sim.realtime = false;
-        c.plate.board = Some(crate::station::ChessboardConfig {
+        c.plate.board = Some(crate::config::ChessboardConfig {
             cols: board.cols,
             rows: board.rows,
             square_mm: board.square_mm,

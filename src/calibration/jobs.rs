@@ -19,8 +19,9 @@ use super::plate::{self, PlateCalibration, PlateInputs, PlatePlan};
 use super::range::{self, RangeCalibration};
 use super::set::{self, CalibrationSet};
 use super::tool::{self, ToolCalibration};
+use crate::config::StationConfig;
 use crate::layout::Hole;
-use crate::station::{Station, StationConfig};
+use crate::station::Station;
 
 /// Who does what the procedures cannot: moving the plate and the torch.
 /// Each call returns when the step is done, or `Err` to stop the job.

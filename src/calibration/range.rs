@@ -107,7 +107,7 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
 /// the holes of the first ring, and each reading paired with the reference
 /// distance (the simulator's true optical path, standing in for the tape or
 /// tracker a technician would use). Aims that land in a hole give no pair.
-pub fn sim_pairs(base: &crate::station::StationConfig) -> Result<Vec<(f64, f64)>, String> {
+pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<Vec<(f64, f64)>, String> {
     use nalgebra::Point3;
     let mut out = Vec::new();
     let nominal = base.galvo.model();
@@ -165,7 +165,7 @@ mod tests {
 
     #[test]
     fn recovers_the_simulators_hidden_bias() {
-        let config = crate::station::StationConfig::default_sim().unwrap();
+        let config = crate::config::StationConfig::default_sim().unwrap();
         let truth = crate::sim::params::TrueParameters::from_config(&config);
         let c = fit(&sim_pairs(&config).unwrap()).unwrap();
         // Hidden: reading = (D − b)/k, so D = k·reading + b.

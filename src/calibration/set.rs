@@ -13,8 +13,8 @@ use super::galvo::GalvoCalibration;
 use super::plate::PlateCalibration;
 use super::range::RangeCalibration;
 use super::tool::ToolCalibration;
+use crate::config::StationConfig;
 use crate::geometry::{CameraModel, GalvoModel};
-use crate::station::StationConfig;
 
 pub const CAMERA_FILE: &str = "camera.yaml";
 pub const RANGE_FILE: &str = "range.toml";
@@ -29,6 +29,8 @@ pub struct Provenance {
     pub name: &'static str,
     /// The file it was read from, or `None` for the station file's nominal values.
     pub file: Option<PathBuf>,
+    /// The file it should come from (`calib/galvo.toml`).
+    pub expected: PathBuf,
     pub created: Option<String>,
     pub age_s: Option<u64>,
     /// Its quality in words ("RMS 0.13 px over 24 views").
@@ -107,11 +109,11 @@ fn load_one<T>(path: &Path, read: impl Fn(&Path) -> Result<T, CalibFileError>) -
             match bak.exists().then(|| read(&bak)) {
                 Some(Ok(v)) => Loaded {
                     value: Some((v, bak)),
-                    problem: Some(format!("{e}; using the previous calibration")),
+                    problem: Some(format!("{e}")),
                 },
                 _ => Loaded {
                     value: None,
-                    problem: Some(format!("{e}; using nominal values")),
+                    problem: Some(format!("{e}")),
                 },
             }
         }
@@ -160,6 +162,7 @@ impl CalibrationSet {
             .map(|name| Provenance {
                 name,
                 file: None,
+                expected: PathBuf::from(file_name(name)),
                 created: None,
                 age_s: None,
                 quality: String::new(),
@@ -189,6 +192,7 @@ impl CalibrationSet {
                 prov.push(Provenance {
                     name,
                     file,
+                    expected: dir.join(file_name(name)),
                     created,
                     age_s,
                     quality,
@@ -292,5 +296,83 @@ impl CalibrationSet {
     /// One line per calibration.
     pub fn lines(&self) -> Vec<String> {
         self.provenance.iter().map(Provenance::line).collect()
+    }
+
+    /// What is calibrated, what runs on a previous file, and what runs on
+    /// nominal values, with the file and the reason.
+    pub fn status(&self) -> CalibrationStatus {
+        let mut st = CalibrationStatus {
+            lines: self.lines(),
+            uncalibrated: Vec::new(),
+        };
+        for p in &self.provenance {
+            let fallback = match &p.file {
+                None => Fallback::Nominal,
+                Some(f) if f != &p.expected => Fallback::Backup(f.clone()),
+                Some(_) => continue,
+            };
+            st.uncalibrated.push(CalibrationGap {
+                name: p.name,
+                file: p.expected.clone(),
+                reason: p
+                    .problem
+                    .clone()
+                    .unwrap_or_else(|| format!("no {}; nominal values", p.expected.display())),
+                fallback,
+            });
+        }
+        st
+    }
+}
+
+/// The file a calibration is saved in.
+pub fn file_name(name: &str) -> &'static str {
+    match name {
+        "camera" => CAMERA_FILE,
+        "range" => RANGE_FILE,
+        "galvo" => GALVO_FILE,
+        "tool" => TOOL_FILE,
+        _ => PLATE_FILE,
+    }
+}
+
+/// A calibration not in force from its own file.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CalibrationGap {
+    /// camera, range, galvo, tool or plate.
+    pub name: &'static str,
+    /// The file it should come from.
+    pub file: PathBuf,
+    /// Why it does not (missing, or what is wrong with it).
+    pub reason: String,
+    /// What is used instead.
+    pub fallback: Fallback,
+}
+
+/// What a calibration not in force from its own file is replaced by.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fallback {
+    /// The station file's nominal values.
+    Nominal,
+    /// The previous calibration, kept as `.bak` when it was replaced.
+    Backup(PathBuf),
+}
+
+/// The calibrations in force, as the snapshot and the banner show them.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct CalibrationStatus {
+    /// One line per calibration (file, age, quality).
+    pub lines: Vec<String>,
+    /// Calibrations not in force from their own file (missing or corrupt:
+    /// on nominal values or the previous `.bak`): the station is
+    /// uncalibrated and its welds are unverified.
+    pub uncalibrated: Vec<CalibrationGap>,
+}
+
+impl CalibrationStatus {
+    /// True when any calibration is not in force from its own file.
+    pub fn is_uncalibrated(&self) -> bool {
+        !self.uncalibrated.is_empty()
     }
 }

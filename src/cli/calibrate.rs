@@ -14,7 +14,8 @@ use crate::calibration::files;
 use crate::calibration::galvo::RasterPlan;
 use crate::calibration::jobs::{self, Job, SimTechnician, Technician};
 use crate::calibration::set::{self, CalibrationSet};
-use crate::station::{self, OpenedStation, StationConfig};
+use crate::config::StationConfig;
+use crate::station::{self, OpenedStation};
 
 /// Where the station and its calibrations are.
 #[derive(Debug, Args)]

@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 
-use crate::devices::emulate::{self, EmulatorOptions, Faults};
 use crate::devices::protocol::RangeProtocol;
 use crate::devices::protocol::galvo_bridge::{Reply, Request};
 use crate::devices::serial::{SerialGalvo, SerialRangefinder};
 use crate::devices::{Galvo, Rangefinder};
+use crate::sim::emulate::{self, EmulatorOptions, Faults};
 
 /// Faults an emulator injects.
 #[derive(Debug, Args)]
@@ -262,8 +262,7 @@ pub fn probe(what: ProbeCommand) -> anyhow::Result<()> {
             y,
             json,
         } => {
-            let config =
-                crate::station::StationConfig::default_sim().map_err(anyhow::Error::msg)?;
+            let config = crate::config::StationConfig::default_sim().map_err(anyhow::Error::msg)?;
             let limits = crate::devices::GalvoLimits {
                 max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
                 x_map: config.galvo.model().x_map,

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
-use crate::station::{Condition, StationConfig};
+use crate::config::{Condition, StationConfig};
 
 use crate::ui::{self, StationInfo};
 
@@ -530,11 +530,10 @@ fn headless_run(
     )?;
     let mut next_tip = 0.0;
     let (mut welds, mut right) = (0usize, 0usize);
+    let mut last_seq = (0u64, std::time::Instant::now());
     loop {
         let snap = handle.latest();
-        let t = snap
-            .as_ref()
-            .map_or(0.0, |s| s.frame.timestamp.as_secs_f64());
+        let t = snap.as_ref().map_or(0.0, |s| s.clock.as_secs_f64());
         while let Ok(e) = handle.events().try_recv() {
             let mut v = serde_json::to_value(&e)?;
             if let Event::WeldRecorded { hole, .. } = &e {
@@ -548,31 +547,17 @@ fn headless_run(
                 }
                 v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
             }
-            if json {
-                println!("{v}");
-            } else {
-                println!("{:.2} s  {v}", t);
-            }
+            emit_line(json, t, &v);
         }
-        if let Some(s) = &snap
-            && t >= next_tip
-        {
-            next_tip = t + 0.5;
-            let v = serde_json::json!({
-                "event": "tip",
-                "at_s": t,
-                "scheme": s.scheme.name(),
-                "tip_mm": s.tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
-                "sigma_mm": s.tip.map(|e| e.covariance.trace().max(0.0).sqrt()),
-                "hole": s.candidate_hole,
-                "arc": s.arc_on,
-                "fps": s.fps,
-                "frame_ms": s.frame_ms,
-            });
-            if json {
-                println!("{v}");
-            } else {
-                println!("{t:.2} s  {v}");
+        if let Some(s) = &snap {
+            if s.seq != last_seq.0 {
+                last_seq = (s.seq, std::time::Instant::now());
+            } else if last_seq.1.elapsed() > std::time::Duration::from_secs(5) {
+                anyhow::bail!("the engine published nothing for 5 s; it stopped");
+            }
+            if t >= next_tip {
+                next_tip = t + 0.5;
+                emit_line(json, t, &tip_line(s, t));
             }
         }
         if t >= seconds {
@@ -586,6 +571,49 @@ fn headless_run(
     });
     println!("{summary}");
     Ok(())
+}
+
+/// Prints one JSON line (with the station time first in text mode).
+fn emit_line(json: bool, t: f64, v: &serde_json::Value) {
+    if json {
+        println!("{v}");
+    } else {
+        println!("{t:.2} s  {v}");
+    }
+}
+
+/// The periodic line: the tip when frames arrive, a heartbeat with each
+/// device's state when they do not.
+fn tip_line(s: &crate::engine::Snapshot, t: f64) -> serde_json::Value {
+    let devices: serde_json::Map<String, serde_json::Value> = s
+        .devices
+        .iter()
+        .map(|d| {
+            let state = serde_json::to_value(&d.state).unwrap_or_default();
+            (d.role.name().to_owned(), state)
+        })
+        .collect();
+    if !s.frame_fresh {
+        return serde_json::json!({
+            "event": "heartbeat",
+            "at_s": t,
+            "devices": devices,
+            "alarms": s.alarms.len(),
+        });
+    }
+    serde_json::json!({
+        "event": "tip",
+        "at_s": t,
+        "scheme": s.scheme.name(),
+        "tip_mm": s.tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
+        "tip_in_plate_mm": s.tip_in_plate.map(|p| [p.x, p.y, p.z]),
+        "sigma_mm": s.sigma_mm(),
+        "hole": s.candidate_hole,
+        "arc": s.arc_on,
+        "fps": s.fps,
+        "frame_ms": s.frame_ms,
+        "alarms": s.alarms.len(),
+    })
 }
 
 #[allow(clippy::too_many_arguments)]

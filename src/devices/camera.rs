@@ -71,12 +71,31 @@ pub struct OpenCvCamera {
     retry_at: Instant,
     retry_wait: Duration,
     mat: Mat,
+    /// Why opening failed at start, for the first `next_frame`.
+    pending: Option<DeviceError>,
 }
 
 impl OpenCvCamera {
     /// Opens the source now; a device that is absent is an error naming it.
     pub fn open(source: CameraSource, settings: CaptureSettings) -> Result<Self, DeviceError> {
-        let mut c = Self {
+        let mut c = Self::closed(source, settings);
+        c.connect()?;
+        Ok(c)
+    }
+
+    /// Opens the source if it is there; otherwise the camera starts lost,
+    /// and each [`Camera::next_frame`] says why while it retries with backoff.
+    pub fn new(source: CameraSource, settings: CaptureSettings) -> Self {
+        let mut c = Self::closed(source, settings);
+        if let Err(e) = c.connect() {
+            c.retry_at = Instant::now() + c.retry_wait;
+            c.pending = Some(e);
+        }
+        c
+    }
+
+    fn closed(source: CameraSource, settings: CaptureSettings) -> Self {
+        Self {
             name: source.describe(),
             source,
             settings,
@@ -88,9 +107,8 @@ impl OpenCvCamera {
             retry_at: Instant::now(),
             retry_wait: Duration::from_millis(200),
             mat: Mat::default(),
-        };
-        c.connect()?;
-        Ok(c)
+            pending: None,
+        }
     }
 
     fn lost(&self, why: &str) -> DeviceError {
@@ -101,6 +119,13 @@ impl OpenCvCamera {
     }
 
     fn connect(&mut self) -> Result<(), DeviceError> {
+        if let CameraSource::Path(p) = &self.source
+            && !p.contains("://")
+            && !p.starts_with("/dev/")
+            && !std::path::Path::new(p).exists()
+        {
+            return Err(self.lost("cannot open: no such file"));
+        }
         let fail = |e: opencv::Error| self.lost(&format!("cannot open: {e}"));
         let mut cap = match &self.source {
             CameraSource::Index(i) => VideoCapture::new(*i, videoio::CAP_ANY).map_err(fail)?,
@@ -163,9 +188,14 @@ impl Camera for OpenCvCamera {
     }
 
     fn next_frame(&mut self, timeout: Duration) -> Result<Frame, DeviceError> {
+        if let Some(e) = self.pending.take() {
+            return Err(e);
+        }
         if self.cap.is_none() {
             if Instant::now() < self.retry_at {
-                return Err(self.lost("disconnected; reopening"));
+                return Err(DeviceError::Disconnected {
+                    device: self.name.clone(),
+                });
             }
             if let Err(e) = self.connect() {
                 self.retry_at = Instant::now() + self.retry_wait;

@@ -3,13 +3,13 @@
 //! implementation (`sim`) and a real driver (`camera`, `serial`).
 
 pub mod camera;
-pub mod emulate;
 pub mod protocol;
 pub mod serial;
+pub mod worker;
 
-use std::sync::Arc;
 use std::time::Duration;
 
+pub use crate::frame::{Frame, Image};
 use crate::geometry::{GalvoCodeMap, GalvoCodes, MirrorAngles};
 
 /// Why a device call failed.
@@ -27,71 +27,6 @@ pub enum DeviceError {
     },
     #[error("{device}: {message}")]
     Failed { device: String, message: String },
-}
-
-/// An 8-bit BGR image (OpenCV's channel order), row-major, no padding.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Image {
-    pub width: u32,
-    pub height: u32,
-    /// `width * height * 3` bytes, B G R per pixel.
-    pub data: Vec<u8>,
-}
-
-impl Image {
-    /// A black image.
-    pub fn new(width: u32, height: u32) -> Self {
-        Self {
-            width,
-            height,
-            data: vec![0; width as usize * height as usize * 3],
-        }
-    }
-
-    /// The B, G, R bytes of a pixel (x, y), or `None` outside the image.
-    pub fn pixel(&self, x: u32, y: u32) -> Option<[u8; 3]> {
-        if x >= self.width || y >= self.height {
-            return None;
-        }
-        let i = (y as usize * self.width as usize + x as usize) * 3;
-        Some([self.data[i], self.data[i + 1], self.data[i + 2]])
-    }
-
-    /// The part of the image in the rectangle (clamped to the image).
-    pub fn crop(&self, x0: u32, y0: u32, width: u32, height: u32) -> Image {
-        let x0 = x0.min(self.width);
-        let y0 = y0.min(self.height);
-        let w = width.min(self.width - x0);
-        let h = height.min(self.height - y0);
-        let mut data = Vec::with_capacity(w as usize * h as usize * 3);
-        for y in y0..y0 + h {
-            let start = (y as usize * self.width as usize + x0 as usize) * 3;
-            data.extend_from_slice(&self.data[start..start + w as usize * 3]);
-        }
-        Image {
-            width: w,
-            height: h,
-            data,
-        }
-    }
-
-    /// Mean of all channels, 0–255.
-    pub fn mean_luminance(&self) -> f64 {
-        if self.data.is_empty() {
-            return 0.0;
-        }
-        self.data.iter().map(|&v| u64::from(v)).sum::<u64>() as f64 / self.data.len() as f64
-    }
-}
-
-/// One camera frame, shared (never copied per consumer).
-#[derive(Debug, Clone)]
-pub struct Frame {
-    /// Consecutive frame number since the camera opened.
-    pub seq: u64,
-    /// Capture time on the station clock (since the station started).
-    pub timestamp: Duration,
-    pub image: Arc<Image>,
 }
 
 /// A camera.
@@ -152,6 +87,17 @@ pub trait Galvo: Send {
     }
     /// The commanded and the actual state.
     fn state(&mut self) -> Result<GalvoState, DeviceError>;
+    /// The newest state known without waiting on the device (a threaded
+    /// driver's last poll; by default a fresh [`Galvo::state`]).
+    fn latest_state(&mut self) -> Result<GalvoState, DeviceError> {
+        self.state()
+    }
+    /// The problem a threaded driver's last call or poll met (cleared by
+    /// its next success); `None` for drivers that report errors only as
+    /// call results.
+    fn current_fault(&self) -> Option<DeviceError> {
+        None
+    }
 }
 
 /// Status of one range reading.
@@ -193,4 +139,32 @@ pub trait Rangefinder: Send {
     /// In continuous mode: the newest reading not yet returned, waiting at
     /// most `timeout` for one.
     fn next_reading(&mut self, timeout: Duration) -> Result<RangeReading, DeviceError>;
+    /// `shots` readings for the current aim, without stalling the caller
+    /// where the driver can help it. A synchronous device measures them now
+    /// and returns `Some`. A threaded driver starts the burst at the first
+    /// call and returns `None` until it has finished, then `Some` once (the
+    /// next call starts a new burst).
+    fn burst(
+        &mut self,
+        shots: usize,
+        timeout: Duration,
+    ) -> Option<Result<Vec<RangeReading>, DeviceError>> {
+        Some(
+            (0..shots.max(1))
+                .map(|_| self.single_shot(timeout))
+                .collect(),
+        )
+    }
+    /// Forgets a burst in flight (the aim changed); its result is dropped.
+    fn cancel_burst(&mut self) {}
+    /// The newest reading this driver has taken, for display.
+    fn latest_reading(&self) -> Option<RangeReading> {
+        None
+    }
+    /// The problem a threaded driver's last call or idle poll met
+    /// (cleared by its next success); `None` for drivers that report
+    /// errors only as call results.
+    fn current_fault(&self) -> Option<DeviceError> {
+        None
+    }
 }

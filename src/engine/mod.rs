@@ -1,72 +1,114 @@
 //! The localization engine: a named thread that owns the station's devices,
 //! runs every camera frame through the pipeline (schemes I–III and fused),
-//! attributes welds to holes at arc start, publishes the latest
-//! [`Snapshot`] lock-free for the UI, sends [`Event`]s on a channel and takes
-//! typed [`Command`]s. It never waits on the UI; it wakes it through a
-//! repaint callback.
+//! attributes welds to holes at arc start, keeps each device role's typed
+//! state and the alarms, publishes the latest [`Snapshot`] lock-free for
+//! the UI (after every frame, and at least every 100 ms when none comes),
+//! sends [`Event`]s on a channel and takes typed [`Command`]s — including
+//! [`Command::Restart`], so that only the engine ever opens devices. It
+//! never waits on the UI; it wakes it through a repaint callback.
 
+pub mod alarms;
 pub mod arc;
+pub mod book;
 pub mod calibrate;
+mod commands;
+mod core;
 pub mod filter;
+pub mod health;
 pub mod pipeline;
 pub mod torch;
+mod welds;
 pub mod ylgs;
 
-use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::{Duration, SystemTime};
 
 use arc_swap::ArcSwapOption;
-use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use crossbeam_channel::{Receiver, Sender};
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
-use crate::calibration::jobs::{self, Job, JobResult, SimTechnician};
-use crate::calibration::set::CalibrationSet;
+use crate::calibration::jobs::{Job, SimTechnician};
+use crate::calibration::set::{CalibrationSet, CalibrationStatus};
+use crate::config::StationConfig;
 use crate::devices::{Frame, GalvoState, RangeReading};
 use crate::geometry::GalvoCodes;
 use crate::layout::Layout;
-use crate::layout::index::{HoleIndex, MatchParams, match_hole};
-use crate::layout::journal::{Journal, WeldRecord};
-use crate::station::Station;
+use crate::layout::journal::Journal;
+use crate::station::{Station, StationError};
 use crate::vision::aruco::ArucoMarker;
 
-use arc::ArcEdge;
+pub use alarms::{Alarm, AlarmChange, AlarmKind};
+pub use book::{HoleMapState, HoleUnderTip};
+pub use health::{DeviceRole, DeviceState, DeviceStatus};
 use pipeline::{Estimate, Pipeline, Scheme};
 use ylgs::LoopState;
 
-/// What the engine publishes after each frame.
+/// What the engine publishes after each frame, and as a heartbeat at
+/// least every 100 ms when no frame comes.
 #[derive(Debug, Clone)]
 pub struct Snapshot {
-    pub frame: Frame,
+    /// +1 per published snapshot (a heartbeat), wrapping.
+    pub seq: u64,
+    /// Station time of this snapshot: the frame's timestamp, or when no
+    /// frame came, the last one's plus the wall time since.
+    pub clock: Duration,
+    /// The newest frame, if any came; see `frame_fresh`.
+    pub frame: Option<Frame>,
+    /// The frame arrived for this snapshot (false: it is stale).
+    pub frame_fresh: bool,
+    /// When the newest frame arrived (wall clock).
+    pub frame_received: Option<SystemTime>,
+    /// The rangefinder's newest reading.
     pub range: Option<RangeReading>,
+    /// The galvo's newest state.
     pub galvo: Option<GalvoState>,
+    /// Each role's device and typed state.
+    pub devices: Vec<DeviceStatus>,
+    /// The calibrations in force (the engine's, current after a Save).
+    pub calibration: CalibrationStatus,
+    /// The alarms listed now.
+    pub alarms: Vec<Alarm>,
     /// Frames per second over the last second.
     pub fps: f64,
     /// Time the engine spent on this frame, ms.
     pub frame_ms: f64,
     /// Per-stage times of this frame, ms.
     pub timings: Vec<(&'static str, f64)>,
-    /// Device problems, one line each.
-    pub health: Vec<String>,
+    /// Transient problems of this frame (a refused aim), one line each.
+    pub notes: Vec<String>,
+    /// The station file's name.
     pub station_name: String,
-    /// The spot detector in use ("spot detector: YOLO (laser-spot.onnx)").
+    /// The spot detector in use ("YOLO (laser-spot.onnx)").
     pub spot_detector: String,
+    /// The scheme in force.
     pub scheme: Scheme,
     /// The tip in force, camera frame: the active scheme's filtered
     /// estimate, or when it was not updated on this frame the freshest of
     /// fused, ArUco, colour (its `scheme` says which).
     pub tip: Option<Estimate>,
+    /// The tip in force in the plate frame, mm (z: standoff from the plate).
+    pub tip_in_plate: Option<Point3<f64>>,
+    /// Sticker pixels in frame order, when all were seen.
     pub stickers: Option<Vec<Point2<f64>>>,
+    /// ArUco tags seen.
     pub tags: Vec<ArucoMarker>,
+    /// The closed loop's state.
     pub loop_state: LoopState,
+    /// The arc burns.
     pub arc_on: bool,
+    /// The hole under the tip now.
+    pub candidate: Option<HoleUnderTip>,
     /// The hole under the tip now, by id.
     pub candidate_hole: Option<String>,
+    /// The hole welded last, by id.
     pub last_welded: Option<String>,
+    /// Welds recorded (this layout, journal included).
     pub welded: usize,
+    /// Holes in the layout.
     pub total_holes: usize,
     /// The layout and each hole's state, for the hole map.
     pub holes: Option<HoleMapState>,
@@ -74,82 +116,15 @@ pub struct Snapshot {
     pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
 }
 
-/// The hole map's data: the layout and the welded flags are shared and
-/// replaced only when they change (a weld, a new layout).
-#[derive(Debug, Clone)]
-pub struct HoleMapState {
-    pub layout: Arc<Layout>,
-    /// By hole index.
-    pub welded: Arc<Vec<bool>>,
-    pub welded_count: usize,
-    /// The hole under the tip now.
-    pub candidate: Option<usize>,
-    /// The first hole of the welding sequence not yet welded.
-    pub next: Option<usize>,
-    pub last_welded: Option<usize>,
-}
-
-/// The layout in force and what has been welded on it.
-struct HoleBook {
-    layout: Arc<Layout>,
-    index: HoleIndex,
-    welded: Arc<Vec<bool>>,
-    next: Option<usize>,
-    last: Option<usize>,
-}
-
-impl HoleBook {
-    /// A layout with the journal's welds marked on it.
-    fn new(layout: Layout, journal: Option<&Journal>) -> Self {
-        let index = HoleIndex::new(&layout);
-        let by_id: std::collections::HashMap<&str, usize> = layout
-            .holes
-            .iter()
-            .enumerate()
-            .map(|(i, h)| (h.id.as_str(), i))
-            .collect();
-        let mut welded = vec![false; layout.holes.len()];
-        let mut last = None;
-        for r in journal.map(|j| j.records()).unwrap_or_default() {
-            if let Some(&i) = by_id.get(r.hole_id.as_str()) {
-                welded[i] = true;
-                last = Some(i);
-            }
-        }
-        let mut book = Self {
-            layout: Arc::new(layout),
-            index,
-            welded: Arc::new(welded),
-            next: None,
-            last,
-        };
-        book.next = book.find_next();
-        book
+impl Snapshot {
+    /// The state of one role.
+    pub fn device(&self, role: DeviceRole) -> Option<&DeviceStatus> {
+        self.devices.iter().find(|d| d.role == role)
     }
 
-    fn find_next(&self) -> Option<usize> {
-        (0..self.layout.holes.len())
-            .filter(|&i| !self.welded[i])
-            .min_by_key(|&i| self.layout.holes[i].sequence)
-    }
-
-    fn mark_welded(&mut self, i: usize) {
-        if let Some(w) = Arc::make_mut(&mut self.welded).get_mut(i) {
-            *w = true;
-        }
-        self.last = Some(i);
-        self.next = self.find_next();
-    }
-
-    fn state(&self, candidate: Option<usize>) -> HoleMapState {
-        HoleMapState {
-            layout: self.layout.clone(),
-            welded: self.welded.clone(),
-            welded_count: self.welded.iter().filter(|w| **w).count(),
-            candidate,
-            next: self.next,
-            last_welded: self.last,
-        }
+    /// The tip's 1σ radius, mm (√trace of its covariance).
+    pub fn sigma_mm(&self) -> Option<f64> {
+        self.tip.map(|t| t.covariance.trace().max(0.0).sqrt())
     }
 }
 
@@ -157,96 +132,190 @@ impl HoleBook {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
+    /// The calibrations in force (at start, after a Save or a restart).
+    Calibration {
+        /// Calibrations not from their own file (nominal values or the
+        /// previous `.bak`): the station is uncalibrated.
+        uncalibrated: Vec<&'static str>,
+        /// Why, one line each, naming the file.
+        problems: Vec<String>,
+    },
+    /// The arc struck.
     ArcStart {
+        /// Station time, s.
         at_s: f64,
     },
+    /// The arc went out.
     ArcStop {
+        /// Station time, s.
         at_s: f64,
     },
+    /// A weld was attributed to a hole and journaled.
     WeldRecorded {
+        /// Station time, s.
         at_s: f64,
+        /// The hole's id.
         hole: String,
+        /// The hole's index in the layout.
+        hole_index: usize,
+        /// The tip, camera frame, mm.
         tip_mm: [f64; 3],
+        /// The tip's 1σ radius, mm.
         sigma_mm: f64,
+        /// The scheme of the estimate.
         scheme: &'static str,
+        /// Distance from the hole centre, mm.
         distance_mm: f64,
+        /// The station ran on nominal calibration values.
+        unverified: bool,
     },
     /// An arc struck but no hole could be named.
     WeldUnattributed {
+        /// Station time, s.
         at_s: f64,
+        /// Why.
         reason: String,
     },
+    /// A device role stopped answering.
     DeviceLost {
-        device: String,
+        /// camera, galvo or rangefinder.
+        device: &'static str,
+        /// The device's own name.
+        name: String,
+        /// The error.
         message: String,
     },
+    /// A device role answers again.
     DeviceBack {
-        device: String,
+        /// camera, galvo or rangefinder.
+        device: &'static str,
+    },
+    /// An alarm was raised, cleared or acknowledged.
+    Alarm {
+        /// What happened to it.
+        change: AlarmChange,
+        /// The alarm.
+        #[serde(flatten)]
+        alarm: Alarm,
+    },
+    /// The station was reopened with new settings.
+    StationRestarted {
+        /// The station file's name.
+        station: String,
+    },
+    /// A restart was refused; the station runs as before.
+    RestartFailed {
+        /// Why.
+        reason: String,
     },
     /// A calibration job's progress.
     CalibrationProgress {
+        /// The job.
         job: &'static str,
+        /// Its stage.
         stage: String,
+        /// Steps done.
         done: usize,
+        /// Steps in all.
         total: usize,
     },
     /// The job needs the technician: do this, then Continue.
     CalibrationPrompt {
+        /// The job.
         job: &'static str,
+        /// What to do.
         text: String,
     },
     /// The job finished; its result waits to be saved or discarded.
     CalibrationFinished {
+        /// The job.
         job: &'static str,
+        /// It meets its threshold.
         pass: bool,
+        /// The threshold, in words.
         threshold: &'static str,
+        /// The result, in lines.
         summary: Vec<String>,
     },
     /// The job stopped (an error, or cancelled); nothing was changed.
     CalibrationFailed {
+        /// The job.
         job: &'static str,
+        /// Why.
         reason: String,
     },
     /// The result was written (the previous file kept as `.bak`) and is in force.
     CalibrationSaved {
+        /// The job.
         job: &'static str,
+        /// The file written.
         path: String,
     },
 }
 
-/// Commands the UI sends.
+/// Commands to the engine.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
     /// Steer the beam through this pixel at the given depth (pauses the loop).
     AimAtPixel {
+        /// The pixel.
         pixel: Point2<f64>,
+        /// The depth along its ray, mm.
         depth_mm: f64,
     },
+    /// Steer the beam to these codes (pauses the loop).
     AimCodes(GalvoCodes),
+    /// Use this scheme from now on.
     SelectScheme(Scheme),
     /// Work on this layout from now on (already checked by its reader).
     LoadLayout(Layout),
+    /// Acknowledge every alarm.
+    AcknowledgeAlarms,
+    /// Close the devices and open the station again with this file.
+    Restart(Box<StationConfig>),
     /// Run a calibration job (tracking pauses until it ends).
     Calibrate(Job),
     /// The technician did what the job asked.
     Continue,
+    /// Stop the calibration job.
     CancelCalibration,
     /// Save the finished job's result (`force`: even if it failed its threshold).
     SaveCalibration {
+        /// Save even a failed result.
         force: bool,
     },
+    /// Drop the finished job's result.
     DiscardCalibration,
+    /// Stop the engine.
     Stop,
+}
+
+/// The engine could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    /// The station's devices could not be opened.
+    #[error(transparent)]
+    Station(#[from] StationError),
+    /// The detectors could not be set up.
+    #[error("{0}")]
+    Pipeline(String),
+    /// The engine thread could not start.
+    #[error("cannot start the engine thread: {0}")]
+    Thread(#[from] std::io::Error),
 }
 
 /// What the engine works with besides the devices.
 pub struct EngineSetup {
+    /// The per-frame processing, with the calibrations in force.
     pub pipeline: Pipeline,
+    /// The scheme in force at start.
     pub scheme: Scheme,
+    /// The layout in force at start.
     pub layout: Option<Layout>,
+    /// Where welds are journaled.
     pub journal: Option<Journal>,
     /// Where calibrations are saved and reloaded from.
-    pub calib_dir: std::path::PathBuf,
+    pub calib_dir: PathBuf,
     /// On a simulated station: the scenario that moves the plate and the
     /// torch for calibration jobs (the technician's hands, not the truth).
     pub sim_technician: Option<SimTechnician>,
@@ -262,7 +331,7 @@ pub struct EngineHandle {
 }
 
 impl EngineHandle {
-    /// The newest snapshot, if any frame has arrived.
+    /// The newest snapshot, if one was published.
     pub fn latest(&self) -> Option<Arc<Snapshot>> {
         self.snapshot.load_full()
     }
@@ -270,6 +339,11 @@ impl EngineHandle {
     /// Sends a command; a stopped engine ignores it.
     pub fn send(&self, c: Command) {
         let _ = self.commands.send(c);
+    }
+
+    /// A sender for commands, for the pages of a UI.
+    pub fn sender(&self) -> Sender<Command> {
+        self.commands.clone()
     }
 
     /// The event stream.
@@ -288,17 +362,41 @@ impl Drop for EngineHandle {
     }
 }
 
-/// Starts the engine on a station with the calibrations in force (the
-/// station file's nominal values where none) and the default scheme.
+/// Opens the station a file describes and starts the engine on it with
+/// the calibrations in `calib_dir` and the YLGS scheme (the window's
+/// entry point: the UI never opens devices itself).
+pub fn launch(
+    config: StationConfig,
+    calib_dir: PathBuf,
+    repaint: Box<dyn Fn() + Send>,
+) -> Result<EngineHandle, EngineError> {
+    let opened = crate::station::open(config.clone())?;
+    let sim = opened
+        .control
+        .map(|control| SimTechnician { control, config });
+    start_in(opened.station, sim, calib_dir, repaint)
+}
+
+/// Starts the engine on a station with the calibrations in force in
+/// `calib/` (the station file's nominal values where none) and the
+/// default scheme.
 pub fn start(
     station: Station,
     sim_technician: Option<SimTechnician>,
     repaint: Box<dyn Fn() + Send>,
-) -> std::io::Result<EngineHandle> {
-    let calib_dir = std::path::PathBuf::from("calib");
+) -> Result<EngineHandle, EngineError> {
+    start_in(station, sim_technician, PathBuf::from("calib"), repaint)
+}
+
+fn start_in(
+    station: Station,
+    sim_technician: Option<SimTechnician>,
+    calib_dir: PathBuf,
+    repaint: Box<dyn Fn() + Send>,
+) -> Result<EngineHandle, EngineError> {
     let cal = CalibrationSet::load(&calib_dir, &station.config);
     let layout = Some(station.config.plate.layout.build());
-    let pipeline = Pipeline::new(&station.config, cal).map_err(std::io::Error::other)?;
+    let pipeline = Pipeline::new(&station.config, cal).map_err(EngineError::Pipeline)?;
     start_with(
         station,
         EngineSetup {
@@ -318,7 +416,7 @@ pub fn start_with(
     station: Station,
     setup: EngineSetup,
     repaint: Box<dyn Fn() + Send>,
-) -> std::io::Result<EngineHandle> {
+) -> Result<EngineHandle, EngineError> {
     let snapshot = Arc::new(ArcSwapOption::empty());
     let (tx, rx) = crossbeam_channel::unbounded();
     let (etx, erx) = crossbeam_channel::unbounded();
@@ -327,7 +425,7 @@ pub fn start_with(
     let thread = std::thread::Builder::new()
         .name("ylgs-engine".into())
         .spawn(move || {
-            let mut engine = Engine::new(station, setup, etx);
+            let mut engine = core::Engine::new(station, setup, etx);
             engine.run(&s2, &rx, &stop2, &*repaint);
         })?;
     Ok(EngineHandle {
@@ -337,470 +435,4 @@ pub fn start_with(
         stop,
         thread: Some(thread),
     })
-}
-
-/// The engine's state on its thread.
-struct Engine {
-    station: Station,
-    pipeline: Pipeline,
-    scheme: Scheme,
-    holes: Option<HoleBook>,
-    journal: Option<Journal>,
-    events: Sender<Event>,
-    /// Recent estimates of the active scheme, for weld attribution.
-    history: VecDeque<Estimate>,
-    last_welded: Option<String>,
-    welded: usize,
-    lost: std::collections::BTreeSet<String>,
-    calib_dir: std::path::PathBuf,
-    sim_technician: Option<SimTechnician>,
-    /// A job asked for, run after the commands of this frame.
-    job: Option<Job>,
-    /// A finished job's result awaiting Save or Discard.
-    finished: Option<(&'static str, JobResult)>,
-    /// Commands that arrived during a job, handled after it.
-    deferred: Vec<Command>,
-}
-
-impl Engine {
-    fn new(station: Station, setup: EngineSetup, events: Sender<Event>) -> Self {
-        let mut pipeline = setup.pipeline;
-        pipeline.run_loop = setup.scheme.uses_laser();
-        let welded = setup.journal.as_ref().map_or(0, |j| j.records().len());
-        let last_welded = setup
-            .journal
-            .as_ref()
-            .and_then(|j| j.records().last().map(|r| r.hole_id.clone()));
-        Self {
-            station,
-            pipeline,
-            scheme: setup.scheme,
-            holes: setup
-                .layout
-                .map(|l| HoleBook::new(l, setup.journal.as_ref())),
-            journal: setup.journal,
-            events,
-            history: VecDeque::new(),
-            last_welded,
-            welded,
-            lost: Default::default(),
-            calib_dir: setup.calib_dir,
-            sim_technician: setup.sim_technician,
-            job: None,
-            finished: None,
-            deferred: Vec::new(),
-        }
-    }
-
-    fn emit(&self, e: Event) {
-        let _ = self.events.send(e);
-    }
-
-    fn device_problem(&mut self, device: &str, message: String, health: &mut Vec<String>) {
-        health.push(format!("{device}: {message}"));
-        if self.lost.insert(device.to_owned()) {
-            self.emit(Event::DeviceLost {
-                device: device.to_owned(),
-                message,
-            });
-        }
-    }
-
-    fn device_ok(&mut self, device: &str) {
-        if self.lost.remove(device) {
-            self.emit(Event::DeviceBack {
-                device: device.to_owned(),
-            });
-        }
-    }
-
-    /// The hole under a tip (plate calibration, layout): its index and id,
-    /// and the distance to its centre.
-    fn hole_at(&self, tip: &Point3<f64>) -> Result<(usize, String, f64), String> {
-        let book = self.holes.as_ref().ok_or("no layout loaded")?;
-        let (layout, index) = (&book.layout, &book.index);
-        let p = self
-            .pipeline
-            .cal
-            .cam_from_plate
-            .inverse_transform_point(tip);
-        let m = match_hole(layout, index, p.x, p.y, MatchParams::default());
-        match m.hole() {
-            Some(i) => Ok((i, layout.holes[i].id.clone(), m.distance_mm)),
-            None => Err(format!(
-                "tip {:.1} mm from the nearest hole ({:?})",
-                m.distance_mm, m.outcome
-            )),
-        }
-    }
-
-    fn on_arc_start(&mut self, at: Duration) {
-        self.emit(Event::ArcStart {
-            at_s: at.as_secs_f64(),
-        });
-        // The last good estimate before the glare.
-        let before = at.saturating_sub(Duration::from_millis(30));
-        // Older than this, the estimate may be of the previous hole.
-        let oldest = at.saturating_sub(Duration::from_millis(900));
-        let Some(est) = self
-            .history
-            .iter()
-            .rev()
-            .find(|e| e.at <= before)
-            .filter(|e| e.at >= oldest)
-            .copied()
-        else {
-            self.emit(Event::WeldUnattributed {
-                at_s: at.as_secs_f64(),
-                reason: "no fresh tip estimate before the arc".into(),
-            });
-            return;
-        };
-        match self.hole_at(&est.tip_in_cam) {
-            Ok((hole_index, hole, distance_mm)) => {
-                let sigma = est.covariance.trace().max(0.0).sqrt();
-                if let Some(j) = self.journal.as_mut() {
-                    let record = WeldRecord {
-                        hole_id: hole.clone(),
-                        time_unix_s: std::time::SystemTime::now()
-                            .duration_since(std::time::UNIX_EPOCH)
-                            .map_or(0.0, |d| d.as_secs_f64()),
-                        tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
-                        sigma_mm: sigma,
-                        scheme: est.scheme.name().into(),
-                        note: None,
-                    };
-                    if let Err(e) = j.append(record) {
-                        tracing::error!("{e}");
-                        self.emit(Event::WeldUnattributed {
-                            at_s: at.as_secs_f64(),
-                            reason: e.to_string(),
-                        });
-                        return;
-                    }
-                }
-                self.welded += 1;
-                self.last_welded = Some(hole.clone());
-                if let Some(book) = self.holes.as_mut() {
-                    book.mark_welded(hole_index);
-                }
-                self.emit(Event::WeldRecorded {
-                    at_s: at.as_secs_f64(),
-                    hole,
-                    tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
-                    sigma_mm: sigma,
-                    scheme: est.scheme.name(),
-                    distance_mm,
-                });
-            }
-            Err(reason) => self.emit(Event::WeldUnattributed {
-                at_s: at.as_secs_f64(),
-                reason,
-            }),
-        }
-    }
-
-    fn handle_commands(&mut self, commands: &Receiver<Command>, health: &mut Vec<String>) -> bool {
-        let mut deferred = std::mem::take(&mut self.deferred).into_iter();
-        loop {
-            let next = match deferred.next() {
-                Some(c) => Ok(c),
-                None => commands.try_recv(),
-            };
-            match next {
-                Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
-                Ok(Command::Calibrate(job)) => self.job = Some(job),
-                Ok(Command::Continue | Command::CancelCalibration) => {}
-                Ok(Command::SaveCalibration { force }) => self.save_calibration(force),
-                Ok(Command::DiscardCalibration) => self.finished = None,
-                Ok(Command::LoadLayout(layout)) => {
-                    self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
-                }
-                Ok(Command::SelectScheme(s)) => {
-                    self.scheme = s;
-                    self.pipeline.run_loop = s.uses_laser();
-                    self.pipeline.reset();
-                    self.history.clear();
-                }
-                Ok(Command::AimCodes(c)) => {
-                    self.pipeline.run_loop = false;
-                    if let Err(e) = self.station.galvo.command(c) {
-                        health.push(e.to_string());
-                    }
-                }
-                Ok(Command::AimAtPixel { pixel, depth_mm }) => {
-                    self.pipeline.run_loop = false;
-                    let cal = &self.pipeline.cal;
-                    let codes = cal
-                        .camera
-                        .pixel_to_ray(&pixel)
-                        .map(|r| Point3::from(r.into_inner() * (depth_mm / r.z)))
-                        .and_then(|p| cal.galvo.codes_for_target_in_cam(&p));
-                    match codes {
-                        Ok(c) => {
-                            if let Err(e) = self.station.galvo.command(c) {
-                                health.push(e.to_string());
-                            }
-                        }
-                        Err(e) => health.push(format!("cannot aim there: {e}")),
-                    }
-                }
-                Err(TryRecvError::Empty) => return true,
-            }
-        }
-    }
-
-    /// Runs a calibration job on the engine's devices (tracking paused).
-    fn run_job(&mut self, job: &Job, commands: &Receiver<Command>) {
-        let desk = calibrate::Desk {
-            job: job.name(),
-            commands,
-            events: &self.events,
-            deferred: Default::default(),
-            cancelled: Default::default(),
-        };
-        let config = self.station.config.clone();
-        if let Some(s) = &self.sim_technician {
-            // The simulated welder steps back while the technician works.
-            s.control.set_torch_hidden(true);
-        }
-        let result = {
-            let mut tech = calibrate::WizardTechnician {
-                desk: &desk,
-                sim: self.sim_technician.as_mut(),
-            };
-            jobs::run(
-                job,
-                &mut self.station,
-                &config,
-                &self.pipeline.cal,
-                &mut tech,
-                &mut |stage, i, n| desk.progress(stage, i, n),
-            )
-        };
-        if let Some(s) = &self.sim_technician {
-            s.control.set_static_torch(None);
-            s.control.set_torch_hidden(false);
-            if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
-                tracing::error!("simulator: the plate could not go back: {e}");
-            }
-        }
-        self.deferred = desk.deferred.into_inner();
-        self.pipeline.reset();
-        match result {
-            Ok(r) => {
-                self.emit(Event::CalibrationFinished {
-                    job: job.name(),
-                    pass: r.pass,
-                    threshold: r.threshold,
-                    summary: r.summary.clone(),
-                });
-                self.finished = Some((job.name(), r));
-            }
-            Err(reason) => self.emit(Event::CalibrationFailed {
-                job: job.name(),
-                reason,
-            }),
-        }
-    }
-
-    /// Writes the finished job's result and puts it in force.
-    fn save_calibration(&mut self, force: bool) {
-        let Some((job, r)) = self.finished.take() else {
-            return;
-        };
-        if !r.pass && !force {
-            self.emit(Event::CalibrationFailed {
-                job,
-                reason: format!(
-                    "the result fails its threshold ({}); nothing was saved",
-                    r.threshold
-                ),
-            });
-            self.finished = Some((job, r));
-            return;
-        }
-        let path = self.calib_dir.join(r.calibration.file_name());
-        let written = std::fs::create_dir_all(&self.calib_dir)
-            .map_err(|e| format!("cannot create {}: {e}", self.calib_dir.display()))
-            .and_then(|()| r.calibration.write(&path).map_err(|e| e.to_string()));
-        if let Err(reason) = written {
-            self.emit(Event::CalibrationFailed { job, reason });
-            return;
-        }
-        let cal = CalibrationSet::load(&self.calib_dir, &self.station.config);
-        match Pipeline::new(&self.station.config, cal) {
-            Ok(mut p) => {
-                p.run_loop = self.scheme.uses_laser();
-                self.pipeline = p;
-                self.emit(Event::CalibrationSaved {
-                    job,
-                    path: path.display().to_string(),
-                });
-            }
-            Err(reason) => self.emit(Event::CalibrationFailed {
-                job,
-                reason: format!(
-                    "saved to {}, but it cannot be used: {reason}",
-                    path.display()
-                ),
-            }),
-        }
-    }
-
-    fn run(
-        &mut self,
-        out: &ArcSwapOption<Snapshot>,
-        commands: &Receiver<Command>,
-        stop: &AtomicBool,
-        repaint: &dyn Fn(),
-    ) {
-        let mut times: VecDeque<Instant> = VecDeque::new();
-        let camera_name = self.station.camera.name().to_owned();
-        let galvo_name = self.station.galvo.name().to_owned();
-        let range_name = self.station.rangefinder.name().to_owned();
-        while !stop.load(Ordering::Relaxed) {
-            let mut health = Vec::new();
-            if !self.handle_commands(commands, &mut health) {
-                return;
-            }
-            if let Some(job) = self.job.take() {
-                self.run_job(&job, commands);
-                continue;
-            }
-            let frame = match self.station.camera.next_frame(Duration::from_millis(500)) {
-                Ok(f) => {
-                    self.device_ok(&camera_name);
-                    f
-                }
-                Err(e) => {
-                    let mut h = Vec::new();
-                    self.device_problem(&camera_name, e.to_string(), &mut h);
-                    std::thread::sleep(Duration::from_millis(50));
-                    continue;
-                }
-            };
-            let t0 = Instant::now();
-            let output = match self.pipeline.process(&mut self.station, &frame) {
-                Ok(o) => Some(o),
-                Err(e) => {
-                    let device = match &e {
-                        crate::devices::DeviceError::Failed { device, .. }
-                        | crate::devices::DeviceError::Timeout { device, .. } => device.clone(),
-                        _ => galvo_name.clone(),
-                    };
-                    self.device_problem(&device, e.to_string(), &mut health);
-                    None
-                }
-            };
-            let range = match self
-                .station
-                .rangefinder
-                .single_shot(Duration::from_millis(50))
-            {
-                Ok(r) => {
-                    self.device_ok(&range_name);
-                    Some(r)
-                }
-                Err(e) => {
-                    self.device_problem(&range_name, e.to_string(), &mut health);
-                    None
-                }
-            };
-            let galvo = match self.station.galvo.state() {
-                Ok(g) => {
-                    self.device_ok(&galvo_name);
-                    Some(g)
-                }
-                Err(e) => {
-                    self.device_problem(&galvo_name, e.to_string(), &mut health);
-                    None
-                }
-            };
-            let mut tip = None;
-            let (mut stickers, mut tags, mut loop_state, mut arc_on, mut timings) =
-                (None, Vec::new(), None, false, Vec::new());
-            if let Some(o) = output {
-                tip = o.filtered.iter().find(|e| e.scheme == self.scheme).copied();
-                // For attribution: the active scheme's estimate when it was
-                // updated on this frame, else the best camera-only one of
-                // this frame (a hole is 19 mm across; ArUco's few mm do).
-                let fresh = |s: Scheme| o.updated.contains(&s);
-                let best = [self.scheme, Scheme::Fused, Scheme::Aruco, Scheme::Color]
-                    .into_iter()
-                    .find(|s| fresh(*s))
-                    .and_then(|s| o.filtered.iter().find(|e| e.scheme == s).copied());
-                // The operator sees the freshest estimate in force.
-                if best.is_some() {
-                    tip = best;
-                }
-                if let Some(t) = best {
-                    self.history.push_back(t);
-                    while self.history.len() > 300 {
-                        self.history.pop_front();
-                    }
-                }
-                match o.arc {
-                    ArcEdge::Started(at) => self.on_arc_start(at),
-                    ArcEdge::Stopped(at) => self.emit(Event::ArcStop {
-                        at_s: at.as_secs_f64(),
-                    }),
-                    ArcEdge::None => {}
-                }
-                stickers = o.stickers;
-                tags = o.tags;
-                loop_state = Some(o.loop_state);
-                arc_on = o.arc_on;
-                timings = o.timings;
-            }
-            let candidate = tip.and_then(|t| self.hole_at(&t.tip_in_cam).ok());
-            let candidate_hole = candidate.as_ref().map(|h| h.1.clone());
-            let cam = &self.pipeline.cal.camera;
-            let tip_pixel = tip.and_then(|t| {
-                let px = cam.project(&t.tip_in_cam).ok()?;
-                let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
-                Some((px, cov))
-            });
-            let now = Instant::now();
-            times.push_back(now);
-            while times
-                .front()
-                .is_some_and(|t| now - *t > Duration::from_secs(1))
-            {
-                times.pop_front();
-            }
-            out.store(Some(Arc::new(Snapshot {
-                frame,
-                range,
-                galvo,
-                fps: times.len() as f64,
-                frame_ms: t0.elapsed().as_secs_f64() * 1000.0,
-                timings,
-                health,
-                station_name: self.station.config.name.clone(),
-                spot_detector: self.pipeline.spot_detector(),
-                scheme: self.scheme,
-                tip,
-                stickers,
-                tags,
-                loop_state: loop_state.unwrap_or(ylgs::LoopState {
-                    target: None,
-                    spot: None,
-                    codes: None,
-                    locked: false,
-                }),
-                arc_on,
-                candidate_hole,
-                last_welded: self.last_welded.clone(),
-                welded: self.welded,
-                total_holes: self.holes.as_ref().map_or(0, |b| b.layout.holes.len()),
-                holes: self
-                    .holes
-                    .as_ref()
-                    .map(|b| b.state(candidate.as_ref().map(|h| h.0))),
-                tip_pixel,
-            })));
-            repaint();
-        }
-    }
 }

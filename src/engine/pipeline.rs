@@ -11,14 +11,16 @@ use serde::Serialize;
 
 use super::arc::{ArcEdge, ArcParams, ArcTrigger};
 use super::filter::TipFilter;
+use super::health::RoleError;
 use super::torch::TorchGeometry;
 use super::ylgs::{FiducialFix, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
-use crate::devices::{DeviceError, Frame};
+use crate::config::StationConfig;
+use crate::devices::{Frame, Image};
 use crate::geometry::pose::{PixelObservation, PoseFit, RangeObservation, fit_pose};
 use crate::geometry::torch::fit_rigid;
-use crate::station::{Station, StationConfig};
+use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
 use crate::vision::spot_finder::SpotFinder;
@@ -153,7 +155,7 @@ fn bounding_box(points: &[[f64; 2]]) -> Option<[f64; 4]> {
 }
 
 /// The search rectangle (x0, y0, width, height) around a box, in the image.
-fn roi_around(b: [f64; 4], img: &crate::devices::Image) -> (u32, u32, u32, u32) {
+fn roi_around(b: [f64; 4], img: &Image) -> (u32, u32, u32, u32) {
     let (w, h) = (f64::from(img.width), f64::from(img.height));
     let x0 = (b[0] - ROI_MARGIN_PX).clamp(0.0, w);
     let y0 = (b[1] - ROI_MARGIN_PX).clamp(0.0, h);
@@ -310,7 +312,7 @@ impl Pipeline {
         &mut self,
         station: &mut Station,
         frame: &Frame,
-    ) -> Result<FrameOutput, DeviceError> {
+    ) -> Result<FrameOutput, RoleError> {
         self.updated.clear();
         let mut timings = Vec::new();
         let mut clock = Instant::now();
@@ -322,13 +324,58 @@ impl Pipeline {
         let arc = self.arc.feed(frame.timestamp, frame.image.mean_luminance());
         let arc_on = self.arc.is_on();
         lap("arc", &mut timings);
-
-        // I: colour stickers.
         // Search the torch's last region first; the whole frame when it is
         // not there (§3.6).
         let roi = self.torch_box.map(|b| roi_around(b, &frame.image));
+        let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
+        let (seen, stickers, color_pose) = self.colour_stage(frame, cropped.as_ref());
+        lap("color", &mut timings);
+        let (tags, aruco_pose) = self.aruco_stage(frame, cropped.as_ref(), &seen);
+        lap("aruco", &mut timings);
+        let fixes = if self.run_loop {
+            self.loop_stage(station, frame, stickers.clone(), aruco_pose.or(color_pose))?
+        } else {
+            None
+        };
+        if let Some(fx) = &fixes {
+            self.fold_cycle(frame, fx, aruco_pose);
+        }
+        lap("ylgs", &mut timings);
+        let filtered = Scheme::ALL
+            .iter()
+            .filter_map(|s| {
+                self.estimate(*s).map(|mut e| {
+                    e.at = frame.timestamp;
+                    e
+                })
+            })
+            .collect();
+        Ok(FrameOutput {
+            stickers,
+            tags,
+            loop_state: self.ylgs.state(),
+            fixes,
+            filtered,
+            updated: std::mem::take(&mut self.updated),
+            arc,
+            arc_on,
+            timings,
+        })
+    }
+
+    /// Scheme I: the blue stickers (in the ROI first), in the torch
+    /// frame's order, and the colour pose.
+    fn colour_stage(
+        &mut self,
+        frame: &Frame,
+        cropped: Option<&(Image, (u32, u32))>,
+    ) -> (
+        Vec<Point2<f64>>,
+        Option<Vec<Point2<f64>>>,
+        Option<Isometry3<f64>>,
+    ) {
         let n = self.geom.fiducials.len();
-        let detect_colour = |img: &crate::devices::Image, off: (u32, u32)| -> Vec<Point2<f64>> {
+        let detect_colour = |img: &Image, off: (u32, u32)| -> Vec<Point2<f64>> {
             color::detect(img, &self.color)
                 .map(|m| {
                     m.iter()
@@ -337,8 +384,7 @@ impl Pipeline {
                 })
                 .unwrap_or_default()
         };
-        let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
-        let mut seen = match &cropped {
+        let mut seen = match cropped {
             Some((img, off)) => detect_colour(img, *off),
             None => Vec::new(),
         };
@@ -365,18 +411,22 @@ impl Pipeline {
         self.last_stickers.clone_from(&stickers);
         if let Some(pose) = color_pose {
             let tip = pose.transform_point(&self.geom.tip);
-            self.feed(
-                Scheme::Color,
-                frame,
-                tip,
-                Matrix3::identity() * SIGMA_COLOR_MM.powi(2),
-            );
+            let cov = Matrix3::identity() * SIGMA_COLOR_MM.powi(2);
+            self.feed(Scheme::Color, frame, tip, cov);
         }
-        lap("color", &mut timings);
+        (seen, stickers, color_pose)
+    }
 
-        // II: ArUco tags.
+    /// Scheme II: the ArUco tags (in the ROI first) and their pose; sets
+    /// the next frame's ROI around every marker seen.
+    fn aruco_stage(
+        &mut self,
+        frame: &Frame,
+        cropped: Option<&(Image, (u32, u32))>,
+        seen: &[Point2<f64>],
+    ) -> (Vec<ArucoMarker>, Option<Isometry3<f64>>) {
         let expected = self.geom.tags.len();
-        let mut tags = match &cropped {
+        let mut tags = match cropped {
             Some((img, off)) => {
                 let mut t = self.aruco.detect(img).unwrap_or_default();
                 for m in &mut t {
@@ -410,74 +460,49 @@ impl Pipeline {
         };
         if let Some(pose) = aruco_pose {
             let tip = pose.transform_point(&self.geom.tip);
-            self.feed(
-                Scheme::Aruco,
-                frame,
-                tip,
-                Matrix3::identity() * SIGMA_ARUCO_MM.powi(2),
-            );
+            let cov = Matrix3::identity() * SIGMA_ARUCO_MM.powi(2);
+            self.feed(Scheme::Aruco, frame, tip, cov);
         }
-        lap("aruco", &mut timings);
+        (tags, aruco_pose)
+    }
 
-        // III: the closed loop on the fiducials.
-        let mut fixes = None;
-        if self.run_loop {
-            let prior = aruco_pose.or(color_pose);
-            let targets: Option<Vec<Point2<f64>>> = stickers.clone().or_else(|| {
-                let pose = prior?;
-                self.geom
-                    .fiducials
-                    .iter()
-                    .map(|f| self.cal.camera.project(&pose.transform_point(f)).ok())
-                    .collect()
-            });
-            // The torch moved since the last frame: the cycle restarts.
-            if let (Some(now), Some(before)) = (&targets, &self.last_targets)
-                && now.len() == before.len()
-                && now.iter().zip(before).any(|(a, b)| (a - b).norm() > 3.0)
-            {
-                self.ylgs.restart_cycle();
-            }
-            self.last_targets.clone_from(&targets);
-            if let (Some(targets), Some(pose)) = (targets, prior) {
-                let hints: Vec<f64> = self
-                    .geom
-                    .fiducials
-                    .iter()
-                    .map(|f| pose.transform_point(f).z)
-                    .collect();
-                fixes = self
-                    .ylgs
-                    .step(station, frame, &targets, &hints, &self.cal)?;
-            } else {
-                self.ylgs.reset();
-            }
+    /// Scheme III: the closed loop on the fiducials (the stickers' pixels,
+    /// or the camera pose's projection of them).
+    fn loop_stage(
+        &mut self,
+        station: &mut Station,
+        frame: &Frame,
+        stickers: Option<Vec<Point2<f64>>>,
+        prior: Option<Isometry3<f64>>,
+    ) -> Result<Option<Vec<FiducialFix>>, RoleError> {
+        let targets: Option<Vec<Point2<f64>>> = stickers.or_else(|| {
+            let pose = prior?;
+            self.geom
+                .fiducials
+                .iter()
+                .map(|f| self.cal.camera.project(&pose.transform_point(f)).ok())
+                .collect()
+        });
+        // The torch moved since the last frame: the cycle restarts.
+        if let (Some(now), Some(before)) = (&targets, &self.last_targets)
+            && now.len() == before.len()
+            && now.iter().zip(before).any(|(a, b)| (a - b).norm() > 3.0)
+        {
+            self.ylgs.restart_cycle();
         }
-        if let Some(fx) = &fixes {
-            self.fold_cycle(frame, fx, aruco_pose);
-        }
-        lap("ylgs", &mut timings);
-
-        let filtered = Scheme::ALL
+        self.last_targets.clone_from(&targets);
+        let (Some(targets), Some(pose)) = (targets, prior) else {
+            self.ylgs.reset();
+            station.rangefinder.cancel_burst();
+            return Ok(None);
+        };
+        let hints: Vec<f64> = self
+            .geom
+            .fiducials
             .iter()
-            .filter_map(|s| {
-                self.estimate(*s).map(|mut e| {
-                    e.at = frame.timestamp;
-                    e
-                })
-            })
+            .map(|f| pose.transform_point(f).z)
             .collect();
-        Ok(FrameOutput {
-            stickers,
-            tags,
-            loop_state: self.ylgs.state(),
-            fixes,
-            filtered,
-            updated: std::mem::take(&mut self.updated),
-            arc,
-            arc_on,
-            timings,
-        })
+        self.ylgs.step(station, frame, &targets, &hints, &self.cal)
     }
 
     /// A finished cycle. YLGS: the torch pose from the fiducial pixels and

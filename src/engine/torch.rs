@@ -7,9 +7,9 @@ use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
+use crate::config::TorchConfig;
 use crate::geometry::pose::FaceInBody;
 use crate::geometry::torch::fit_rigid;
-use crate::station::TorchConfig;
 
 /// One tag: id and its corners in F, in the order ArUco reports them.
 #[derive(Debug, Clone, PartialEq)]

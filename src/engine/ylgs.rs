@@ -10,8 +10,9 @@ use std::time::Duration;
 
 use nalgebra::{Point2, Point3};
 
+use super::health::RoleError;
 use crate::calibration::set::CalibrationSet;
-use crate::devices::{DeviceError, Frame};
+use crate::devices::{Frame, RangeReading};
 use crate::geometry::fusion::{FusionNoise, fuse_exact, fuse_paper};
 use crate::geometry::{BeamRay, Fused, GalvoCodes, GalvoModel};
 use crate::station::Station;
@@ -109,6 +110,8 @@ pub struct YlgsLoop {
     /// spot on a sticker moves the sticker's centroid, and a target that
     /// follows the spot would chase it.
     frozen: Option<(usize, Point2<f64>)>,
+    /// The spot is settled and a range burst is in flight.
+    ranging: bool,
 }
 
 fn codes_at(
@@ -142,6 +145,7 @@ impl YlgsLoop {
                 locked: false,
             },
             frozen: None,
+            ranging: false,
         }
     }
 
@@ -161,6 +165,7 @@ impl YlgsLoop {
 
     /// Forgets the cycle in progress (the torch left, the scheme changed).
     pub fn reset(&mut self) {
+        self.ranging = false;
         self.target = 0;
         self.codes = None;
         self.frozen = None;
@@ -179,8 +184,8 @@ impl YlgsLoop {
         station: &mut Station,
         codes: GalvoCodes,
         seq: u64,
-    ) -> Result<(), DeviceError> {
-        station.galvo.command(codes)?;
+    ) -> Result<(), RoleError> {
+        station.galvo.command(codes).map_err(RoleError::galvo)?;
         self.codes = Some(codes);
         self.commanded_seq = seq;
         self.state.codes = Some(codes);
@@ -188,6 +193,7 @@ impl YlgsLoop {
     }
 
     fn next_target(&mut self, n: usize) {
+        self.ranging = false;
         self.target = (self.target + 1) % n;
         self.codes = None;
         self.frozen = None;
@@ -206,23 +212,14 @@ impl YlgsLoop {
         targets: &[Point2<f64>],
         depth_hint: &[f64],
         cal: &CalibrationSet,
-    ) -> Result<Option<Vec<FiducialFix>>, DeviceError> {
+    ) -> Result<Option<Vec<FiducialFix>>, RoleError> {
         let n = targets.len();
         if n < 3 || depth_hint.len() != n {
             self.reset();
+            station.rangefinder.cancel_burst();
             return Ok(None);
         }
-        if self.fixes.len() != n {
-            self.fixes = vec![None; n];
-            self.depth = vec![None; n];
-            self.target %= n;
-        }
-        // Fixes older than the loop's memory belong to another pose.
-        for f in &mut self.fixes {
-            if f.is_some_and(|f| frame.timestamp.saturating_sub(f.at) > p_max_age(&self.params)) {
-                *f = None;
-            }
-        }
+        self.prepare_cycle(frame, n);
         let i = self.target;
         let t = match self.frozen {
             Some((k, px)) if k == i && (px - targets[i]).norm() < 20.0 => px,
@@ -233,7 +230,6 @@ impl YlgsLoop {
         };
         let depth = self.depth[i].unwrap_or(depth_hint[i]);
         self.state.target = Some(t);
-        let p = self.params;
         let Some(codes) = self.codes else {
             // Calibrated open-loop first move.
             match codes_at(&cal.galvo, cal, &t, depth) {
@@ -243,114 +239,35 @@ impl YlgsLoop {
             self.state.locked = false;
             return Ok(None);
         };
-        if frame.seq <= self.commanded_seq + p.latency_frames {
+        if frame.seq <= self.commanded_seq + self.params.latency_frames {
             return Ok(None);
         }
         self.frames += 1;
-        if self.frames > p.max_frames {
+        if self.frames > self.params.max_frames {
+            station.rangefinder.cancel_burst();
             self.next_target(n);
             return Ok(None);
         }
-        let img = &frame.image;
-        let side = self.detector.roi_side(p.roi_px);
-        let roi = Roi::centered(t, side, img.width, img.height);
-        let spot = self
-            .detector
-            .detect_roi(img, roi)
-            .first()
-            .map(|d| d.center());
-        self.state.spot = spot;
-        let Some(s) = spot else {
-            self.good = 0;
-            return Ok(None);
-        };
-        let err = s - t;
-        if err.norm() < p.settle_px {
-            self.good += 1;
-            self.integral = [0.0; 2];
-        } else {
-            self.good = 0;
-            let (Some(ct), Some(cs)) = (
-                codes_at(&cal.galvo, cal, &t, depth),
-                codes_at(&cal.galvo, cal, &s, depth),
-            ) else {
-                self.next_target(n);
-                return Ok(None);
-            };
-            let delta = [
-                f64::from(ct.x) - f64::from(cs.x),
-                f64::from(ct.y) - f64::from(cs.y),
-            ];
-            self.integral[0] += delta[0];
-            self.integral[1] += delta[1];
-            let step = |c: u16, k: usize| {
-                (f64::from(c) + p.kp * delta[k] + p.ki * self.integral[k])
-                    .round()
-                    .clamp(0.0, 65535.0) as u16
-            };
-            let next = GalvoCodes {
-                x: step(codes.x, 0),
-                y: step(codes.y, 1),
-            };
-            self.command(station, next, frame.seq)?;
-            self.state.locked = false;
+        if !self.ranging && !self.track(station, frame, t, depth, codes, n, cal)? {
             return Ok(None);
         }
-        if self.good < p.settle_frames {
-            return Ok(None);
-        }
+        // Settled: range (the burst may take frames on a slow link; the aim
+        // is held meanwhile), then fuse.
         self.state.locked = true;
-        // Settled: range and fuse.
-        let mut values = Vec::with_capacity(p.shots);
-        let mut at = frame.timestamp;
-        for _ in 0..p.shots.max(1) {
-            let r = station
-                .rangefinder
-                .single_shot(Duration::from_millis(100))?;
-            at = r.timestamp;
-            values.extend(r.distance_mm);
-        }
-        let lock_frames = self.frames;
-        if values.len() * 2 < p.shots.max(1) {
-            self.next_target(n);
-            return Ok(None);
-        }
-        values.sort_by(f64::total_cmp);
-        let range_mm = cal.range.correct(values[values.len() / 2]);
-        let Ok(beam) = cal.galvo.beam_in_cam(codes) else {
-            self.next_target(n);
-            return Ok(None);
+        self.ranging = true;
+        let p = self.params;
+        let readings = match station
+            .rangefinder
+            .burst(p.shots.max(1), Duration::from_millis(100))
+        {
+            None => return Ok(None),
+            Some(r) => r.map_err(RoleError::rangefinder)?,
         };
-        let outside = range_mm - beam.internal_path_mm;
-        let noise = FusionNoise {
-            pixel_sigma_px: 0.25,
-            range_sigma_mm: (1.0 + 0.0005 * range_mm) / (values.len() as f64).sqrt(),
-        };
-        let fused = (
-            fuse_exact(&cal.camera, &t, outside, &beam.origin, noise),
-            fuse_paper(&cal.camera, &t, outside, noise),
-        );
-        let (Ok(exact), Ok(paper)) = fused else {
-            self.next_target(n);
-            return Ok(None);
-        };
-        let z = exact.point_in_cam.z;
-        let plausible = crate::devices::RANGE_WINDOW_MM.contains(&range_mm)
-            && (z - depth_hint[i]).abs() <= p.plausible_fraction * depth_hint[i];
-        if plausible {
-            self.fixes[i] = Some(FiducialFix {
-                index: i,
-                pixel: t,
-                range_mm,
-                beam,
-                outside_mm: outside,
-                outside_sigma_mm: noise.range_sigma_mm,
-                exact,
-                paper,
-                lock_frames,
-                at,
-            });
-            self.depth[i] = Some(z);
+        self.ranging = false;
+        let fix = self.fix_from(&readings, frame, t, codes, depth_hint[i], cal);
+        if let Some(fix) = fix {
+            self.fixes[i] = Some(fix);
+            self.depth[i] = Some(fix.exact.point_in_cam.z);
         }
         self.next_target(n);
         // The next fiducial's open-loop move now, not a frame later.
@@ -366,6 +283,127 @@ impl YlgsLoop {
             return Ok(Some(done));
         }
         Ok(None)
+    }
+
+    /// Sizes the cycle for `n` fiducials and drops fixes older than the
+    /// loop's memory (they belong to another pose).
+    fn prepare_cycle(&mut self, frame: &Frame, n: usize) {
+        if self.fixes.len() != n {
+            self.fixes = vec![None; n];
+            self.depth = vec![None; n];
+            self.target %= n;
+        }
+        for f in &mut self.fixes {
+            if f.is_some_and(|f| frame.timestamp.saturating_sub(f.at) > p_max_age(&self.params)) {
+                *f = None;
+            }
+        }
+    }
+
+    /// Finds the spot near the target and corrects the codes; true once
+    /// the spot has been settled on the target for enough frames.
+    #[allow(clippy::too_many_arguments)]
+    fn track(
+        &mut self,
+        station: &mut Station,
+        frame: &Frame,
+        t: Point2<f64>,
+        depth: f64,
+        codes: GalvoCodes,
+        n: usize,
+        cal: &CalibrationSet,
+    ) -> Result<bool, RoleError> {
+        let p = self.params;
+        let img = &frame.image;
+        let side = self.detector.roi_side(p.roi_px);
+        let roi = Roi::centered(t, side, img.width, img.height);
+        let spot = self
+            .detector
+            .detect_roi(img, roi)
+            .first()
+            .map(|d| d.center());
+        self.state.spot = spot;
+        let Some(s) = spot else {
+            self.good = 0;
+            return Ok(false);
+        };
+        let err = s - t;
+        if err.norm() < p.settle_px {
+            self.good += 1;
+            self.integral = [0.0; 2];
+            return Ok(self.good >= p.settle_frames);
+        }
+        self.good = 0;
+        let (Some(ct), Some(cs)) = (
+            codes_at(&cal.galvo, cal, &t, depth),
+            codes_at(&cal.galvo, cal, &s, depth),
+        ) else {
+            self.next_target(n);
+            return Ok(false);
+        };
+        let delta = [
+            f64::from(ct.x) - f64::from(cs.x),
+            f64::from(ct.y) - f64::from(cs.y),
+        ];
+        self.integral[0] += delta[0];
+        self.integral[1] += delta[1];
+        let step = |c: u16, k: usize| {
+            (f64::from(c) + p.kp * delta[k] + p.ki * self.integral[k])
+                .round()
+                .clamp(0.0, 65535.0) as u16
+        };
+        let next = GalvoCodes {
+            x: step(codes.x, 0),
+            y: step(codes.y, 1),
+        };
+        self.command(station, next, frame.seq)?;
+        self.state.locked = false;
+        Ok(false)
+    }
+
+    /// The fiducial's fix from a settled spot's range burst: the median
+    /// corrected range fused with the target pixel; `None` when too few
+    /// readings came back or the depth is implausible (another surface).
+    fn fix_from(
+        &self,
+        readings: &[RangeReading],
+        frame: &Frame,
+        t: Point2<f64>,
+        codes: GalvoCodes,
+        depth_hint: f64,
+        cal: &CalibrationSet,
+    ) -> Option<FiducialFix> {
+        let p = self.params;
+        let at = readings.last().map_or(frame.timestamp, |r| r.timestamp);
+        let mut values: Vec<f64> = readings.iter().filter_map(|r| r.distance_mm).collect();
+        if values.len() * 2 < p.shots.max(1) {
+            return None;
+        }
+        values.sort_by(f64::total_cmp);
+        let range_mm = cal.range.correct(values[values.len() / 2]);
+        let beam = cal.galvo.beam_in_cam(codes).ok()?;
+        let outside = range_mm - beam.internal_path_mm;
+        let noise = FusionNoise {
+            pixel_sigma_px: 0.25,
+            range_sigma_mm: (1.0 + 0.0005 * range_mm) / (values.len() as f64).sqrt(),
+        };
+        let exact = fuse_exact(&cal.camera, &t, outside, &beam.origin, noise).ok()?;
+        let paper = fuse_paper(&cal.camera, &t, outside, noise).ok()?;
+        let z = exact.point_in_cam.z;
+        let plausible = crate::devices::RANGE_WINDOW_MM.contains(&range_mm)
+            && (z - depth_hint).abs() <= p.plausible_fraction * depth_hint;
+        plausible.then_some(FiducialFix {
+            index: self.target,
+            pixel: t,
+            range_mm,
+            beam,
+            outside_mm: outside,
+            outside_sigma_mm: noise.range_sigma_mm,
+            exact,
+            paper,
+            lock_frames: self.frames,
+            at,
+        })
     }
 
     /// Drops the fixes of the cycle in progress (the torch moved: they no

@@ -8,9 +8,10 @@ use std::time::{Duration, Instant};
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use crate::config::StationConfig;
 use crate::devices::Image;
 use crate::sim::SimWorld;
-use crate::station::{self, StationConfig};
+use crate::station;
 use crate::vision::aruco::ArucoDetector;
 use crate::vision::classic::ClassicDetector;
 use crate::vision::color::{self, ColorParams};
@@ -80,10 +81,10 @@ pub fn run(
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
     layout_stages(runs, &mut details)?;
     engine_stage(&config, runs, &mut details)?;
-    for condition in crate::station::Condition::ALL {
+    for condition in crate::config::Condition::ALL {
         let mut c = config.clone();
         c.sim.condition = condition;
-        let opened = station::open(c)?;
+        let opened = station::open(c).map_err(|e| e.to_string())?;
         let mut camera = opened.station.camera;
         let mut err = None;
         let timing = time_stage(5, runs, || {
@@ -94,7 +95,7 @@ pub fn run(
         if let Some(e) = err {
             return Err(e.to_string());
         }
-        let name = if condition == crate::station::Condition::Lab {
+        let name = if condition == crate::config::Condition::Lab {
             "sim_frame_ms".to_owned()
         } else {
             format!("sim_frame_{}_ms", condition.name())
@@ -130,7 +131,7 @@ fn engine_stage(
     runs: usize,
     details: &mut BTreeMap<String, StageTiming>,
 ) -> Result<(), String> {
-    let opened = station::open(config.clone())?;
+    let opened = station::open(config.clone()).map_err(|e| e.to_string())?;
     let control = opened
         .control
         .ok_or("the engine bench needs the simulated station")?;

@@ -13,9 +13,10 @@ use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
 use crate::calibration::set::CalibrationSet;
+use crate::config::{Condition, StationConfig};
 use crate::engine::pipeline::{Pipeline, Scheme};
 use crate::geometry::metrics::ErrorStats;
-use crate::station::{self, Condition, StationConfig};
+use crate::station;
 
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,7 +118,7 @@ pub fn run(
     let mut c = config.clone();
     c.sim.realtime = false;
     c.sim.seed = params.seed;
-    let opened = station::open(c.clone())?;
+    let opened = station::open(c.clone()).map_err(|e| e.to_string())?;
     let (Some(truth), Some(control)) = (opened.truth, opened.control) else {
         return Err("evaluation needs the simulated station (it compares with its truth)".into());
     };

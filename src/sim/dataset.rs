@@ -11,7 +11,7 @@ use rand_pcg::Pcg64;
 use serde::Serialize;
 
 use super::world::SimWorld;
-use crate::station::{Condition, StationConfig};
+use crate::config::{Condition, StationConfig};
 use crate::vision::{composite, image_io};
 
 /// Images rendered from one world (same plate) before a new one is built.

@@ -129,6 +129,7 @@ impl Galvo for SimGalvo {
 pub struct SimRangefinder {
     pub(crate) world: Shared,
     pub(crate) continuous: bool,
+    pub(crate) last: Option<RangeReading>,
 }
 
 impl Rangefinder for SimRangefinder {
@@ -137,7 +138,9 @@ impl Rangefinder for SimRangefinder {
     }
 
     fn single_shot(&mut self, _timeout: Duration) -> Result<RangeReading, DeviceError> {
-        Ok(lock(&self.world, "sim rangefinder")?.measure_range())
+        let r = lock(&self.world, "sim rangefinder")?.measure_range();
+        self.last = Some(r);
+        Ok(r)
     }
 
     fn set_continuous(&mut self, on: bool) -> Result<(), DeviceError> {
@@ -153,5 +156,9 @@ impl Rangefinder for SimRangefinder {
             });
         }
         self.single_shot(timeout)
+    }
+
+    fn latest_reading(&self) -> Option<RangeReading> {
+        self.last
     }
 }

@@ -19,8 +19,8 @@ pub use devices::{SimCamera, SimGalvo, SimRangefinder};
 pub use truth::{GroundTruth, SimControl, TruthSnapshot};
 pub use world::SimWorld;
 
+use crate::config::StationConfig;
 use crate::devices::GalvoLimits;
-use crate::station::StationConfig;
 
 /// A simulated rig: one world shared by its devices and its truth handles.
 pub struct SimRig {
@@ -76,8 +76,10 @@ impl SimRig {
             SimRangefinder {
                 world: self.world,
                 continuous: false,
+                last: None,
             },
         )
     }
 }
 pub mod dataset;
+pub mod emulate;

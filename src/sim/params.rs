@@ -6,9 +6,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
+use crate::config::StationConfig;
 use crate::geometry::dynamics::SecondOrder;
 use crate::geometry::{CameraModel, GalvoCodeMap, GalvoModel};
-use crate::station::StationConfig;
 
 /// The true physical parameters of a simulated station.
 #[derive(Debug, Clone, PartialEq)]

@@ -5,8 +5,8 @@
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 use super::markers::{MarkerBits, marker_bits};
+use crate::config::TorchConfig;
 use crate::layout::Layout;
-use crate::station::TorchConfig;
 
 /// Surface materials; the renderer maps them to colours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -293,13 +293,13 @@ pub struct Plate {
     /// Width of the bright chamfer around each hole, mm.
     pub rim_mm: f64,
     /// A chessboard calibration target instead of the tube sheet.
-    pub board: Option<crate::station::ChessboardConfig>,
+    pub board: Option<crate::config::ChessboardConfig>,
 }
 
 impl Plate {
     /// Material of the chessboard target: squares centred on W's origin, a
     /// one-square white margin, nothing beyond.
-    fn board_material(b: &crate::station::ChessboardConfig, q: &Point2<f64>) -> Option<Material> {
+    fn board_material(b: &crate::config::ChessboardConfig, q: &Point2<f64>) -> Option<Material> {
         let s = b.square_mm;
         let (nx, ny) = (f64::from(b.cols + 1), f64::from(b.rows + 1));
         let (u, v) = (q.x / s + nx / 2.0, q.y / s + ny / 2.0);
@@ -436,7 +436,7 @@ impl SceneView<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::station::StationConfig;
+    use crate::config::StationConfig;
 
     fn torch() -> TorchModel {
         let drawing = StationConfig::default_sim().unwrap().torch;

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Point2, Point3};
 use super::devices::Shared;
 use super::params::TrueParameters;
 use super::world::BeamTruth;
-use crate::station::Condition;
+use crate::config::Condition;
 
 /// The truth at one instant.
 #[derive(Debug, Clone, PartialEq)]

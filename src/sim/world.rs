@@ -13,10 +13,10 @@ use super::params::TrueParameters;
 use super::render::{Blob, FrameInputs, Haze, Renderer, SensorFormat, SpotLook};
 use super::scene::{Hit, Plate, SceneView, TorchModel};
 use super::trajectory::{TorchState, Trajectory};
+use crate::config::{Condition, RangeNoise, StationConfig};
 use crate::devices::{Frame, GalvoState, Image, RANGE_WINDOW_MM, RangeReading, RangeStatus};
 use crate::geometry::dynamics::{AxisState, DiscreteSecondOrder};
 use crate::geometry::{BeamRay, GalvoCodes, MirrorAngles};
-use crate::station::{Condition, RangeNoise, StationConfig};
 
 /// Integration step of the galvo dynamics.
 const GALVO_STEP: Duration = Duration::from_micros(10);

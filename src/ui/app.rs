@@ -17,9 +17,8 @@ use super::overlays::Overlays;
 use super::settings_panel::{SettingsAction, SettingsPanel};
 use super::status::StationInfo;
 use super::wizard::Wizard;
-use crate::calibration::jobs::SimTechnician;
+use crate::config::StationConfig;
 use crate::engine::{self, Command, EngineHandle};
-use crate::station::{self, StationConfig};
 
 /// The side panel's pages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -180,30 +179,11 @@ impl YlgsApp {
         self
     }
 
-    /// Stops the station and starts it again with `config`.
-    fn restart(&mut self, config: StationConfig, repaint: Box<dyn Fn() + Send>) {
-        // Dropping the handle stops and joins the engine thread.
-        self.engine = None;
-        self.problem = None;
+    /// Asks the engine to reopen the station with `config` (the engine
+    /// owns the devices; the window never opens them).
+    fn restart(&mut self, config: StationConfig) {
         self.config = Some(config.clone());
-        let sim_config = config.clone();
-        match station::open(config) {
-            Ok(opened) => {
-                let sim = opened.control.map(|control| SimTechnician {
-                    control,
-                    config: sim_config,
-                });
-                match engine::start(opened.station, sim, repaint) {
-                    Ok(e) => {
-                        self.engine = Some(e);
-                        self.events
-                            .push("station restarted with the new settings".into());
-                    }
-                    Err(e) => self.problem = Some(format!("engine thread: {e}")),
-                }
-            }
-            Err(e) => self.problem = Some(e),
-        }
+        self.send(Command::Restart(Box::new(config)));
     }
 
     /// Gives back the engine (tests, shutdown).
@@ -267,15 +247,17 @@ impl YlgsApp {
             egui::Theme::Light
         });
         if let Some(s) = &snap {
-            let calibration: Vec<String> = self.info.calibration.iter().map(|p| p.line()).collect();
             egui::Panel::bottom("status_bar").show(ui, |ui| {
-                super::status_bar::show(ui, s, &calibration);
+                super::status_bar::show(ui, s);
             });
+            if s.calibration.is_uncalibrated() {
+                egui::Panel::top("calibration_banner").show(ui, |ui| {
+                    super::status_bar::calibration_banner(ui, s);
+                });
+            }
             if let Some(t) = &s.tip {
-                self.plot.record(
-                    s.frame.timestamp.as_secs_f64(),
-                    t.covariance.trace().max(0.0).sqrt(),
-                );
+                self.plot
+                    .record(s.clock.as_secs_f64(), t.covariance.trace().max(0.0).sqrt());
             }
         }
         egui::Panel::right("side")
@@ -368,8 +350,7 @@ impl YlgsApp {
                 if let Some(SettingsAction::Apply(c)) =
                     self.settings_panel.show(ui, self.config.as_ref())
                 {
-                    let ctx = ui.ctx().clone();
-                    self.restart(*c, Box::new(move || ctx.request_repaint()));
+                    self.restart(*c);
                 }
             }
             Tab::Devices => {
@@ -422,24 +403,14 @@ pub fn run_native(
                 .storage
                 .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
                 .unwrap_or_default();
-            let sim_config = config.clone();
             let kept = config.clone();
-            let app = match station::open(config) {
-                Ok(opened) => {
-                    let sim = opened.control.map(|control| SimTechnician {
-                        control,
-                        config: sim_config,
-                    });
-                    match engine::start(
-                        opened.station,
-                        sim,
-                        Box::new(move || ctx.request_repaint()),
-                    ) {
-                        Ok(e) => YlgsApp::with_engine(info, e, depth),
-                        Err(e) => YlgsApp::with_problem(info, format!("engine thread: {e}")),
-                    }
-                }
-                Err(e) => YlgsApp::with_problem(info, e),
+            let app = match engine::launch(
+                config,
+                std::path::PathBuf::from("calib"),
+                Box::new(move || ctx.request_repaint()),
+            ) {
+                Ok(e) => YlgsApp::with_engine(info, e, depth),
+                Err(e) => YlgsApp::with_problem(info, e.to_string()),
             };
             Ok(Box::new(
                 app.with_config(kept)

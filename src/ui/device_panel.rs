@@ -11,13 +11,25 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
         .num_columns(2)
         .striped(true)
         .show(ui, |ui| {
+            for d in &snap.devices {
+                ui.label(d.role.name());
+                let text = match d.state.reason() {
+                    Some(r) => format!("{} · {} · {r}", d.name, super::status_bar::state_text(d)),
+                    None => format!("{} · {}", d.name, super::status_bar::state_text(d)),
+                };
+                ui.colored_label(super::status_bar::state_color(&d.state), text);
+                ui.end_row();
+            }
             ui.label("Camera");
-            ui.label(format!(
-                "frame {} · {:.1} s · {:.0} fps",
-                snap.frame.seq,
-                snap.frame.timestamp.as_secs_f64(),
-                snap.fps
-            ));
+            match &snap.frame {
+                Some(f) => ui.label(format!(
+                    "frame {} · {:.1} s · {:.0} fps",
+                    f.seq,
+                    f.timestamp.as_secs_f64(),
+                    snap.fps
+                )),
+                None => ui.colored_label(egui::Color32::LIGHT_RED, "no frame yet"),
+            };
             ui.end_row();
             ui.label("Galvo");
             match &snap.galvo {
@@ -45,7 +57,7 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             ui.label(format!("{:.2} ms", snap.frame_ms));
             ui.end_row();
         });
-    for h in &snap.health {
+    for h in &snap.notes {
         ui.colored_label(egui::Color32::LIGHT_RED, h);
     }
     ui.separator();

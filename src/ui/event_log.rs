@@ -31,7 +31,24 @@ pub fn describe(e: &Event) -> String {
         Event::WeldUnattributed { at_s, reason } => {
             format!("{at_s:8.2} s  weld NOT attributed: {reason}")
         }
-        Event::DeviceLost { device, message } => format!("device lost: {device}: {message}"),
+        Event::DeviceLost {
+            device,
+            name,
+            message,
+        } => format!("{device} lost ({name}): {message}"),
+        Event::Calibration {
+            uncalibrated,
+            problems,
+        } => {
+            if uncalibrated.is_empty() {
+                "calibration in force: every calibration from its file".to_owned()
+            } else {
+                format!("calibration in force: {}", problems.join("; "))
+            }
+        }
+        Event::Alarm { change, alarm } => format!("alarm {change:?}: {}", alarm.message),
+        Event::StationRestarted { station } => format!("station {station} restarted"),
+        Event::RestartFailed { reason } => format!("station restart refused: {reason}"),
         Event::DeviceBack { device } => format!("device back: {device}"),
         Event::CalibrationProgress {
             job,

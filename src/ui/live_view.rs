@@ -24,8 +24,9 @@ impl LiveView {
         snap: &Snapshot,
         overlays: &Overlays,
     ) -> Option<Point2<f64>> {
-        let img = &snap.frame.image;
-        if self.shown_seq != Some(snap.frame.seq) {
+        let frame = snap.frame.as_ref()?;
+        let img = &frame.image;
+        if self.shown_seq != Some(frame.seq) {
             self.rgb.clear();
             self.rgb.reserve(img.data.len());
             for px in img.data.chunks_exact(3) {
@@ -42,7 +43,7 @@ impl LiveView {
                     ))
                 }
             }
-            self.shown_seq = Some(snap.frame.seq);
+            self.shown_seq = Some(frame.seq);
         }
         let texture = self.texture.as_ref()?;
         let avail = ui.available_size();
@@ -52,12 +53,32 @@ impl LiveView {
         } else {
             egui::vec2(avail.x, avail.x / aspect)
         };
+        // A stale frame is greyed and says since when.
+        let tint = if snap.frame_fresh || is_recent(snap) {
+            egui::Color32::WHITE
+        } else {
+            egui::Color32::from_gray(90)
+        };
         let response = ui.add(
             egui::Image::new(texture)
                 .fit_to_exact_size(size)
+                .tint(tint)
                 .sense(egui::Sense::click()),
         );
         overlays.paint(ui.painter(), response.rect, snap);
+        if tint != egui::Color32::WHITE {
+            let since = snap
+                .frame_received
+                .map(super::status_bar::clock_time)
+                .unwrap_or_default();
+            ui.painter().text(
+                response.rect.center(),
+                egui::Align2::CENTER_CENTER,
+                format!("NO NEW FRAME since {since}"),
+                egui::FontId::proportional(36.0),
+                egui::Color32::from_rgb(255, 90, 80),
+            );
+        }
         if response.clicked()
             && let Some(pos) = response.interact_pointer_pos()
         {
@@ -68,4 +89,11 @@ impl LiveView {
         }
         None
     }
+}
+
+/// The frame is less than half a second old (a heartbeat between frames).
+fn is_recent(snap: &Snapshot) -> bool {
+    snap.frame_received
+        .and_then(|t| t.elapsed().ok())
+        .is_some_and(|d| d < std::time::Duration::from_millis(500))
 }

@@ -46,7 +46,10 @@ impl Overlays {
 
     /// Draws the overlays of `snap` over the picture shown in `rect`.
     pub fn paint(&self, painter: &Painter, rect: Rect, snap: &Snapshot) {
-        let img = &snap.frame.image;
+        let Some(frame) = &snap.frame else {
+            return;
+        };
+        let img = &frame.image;
         let sx = rect.width() / img.width.max(1) as f32;
         let sy = rect.height() / img.height.max(1) as f32;
         let at = |x: f64, y: f64| -> Pos2 {

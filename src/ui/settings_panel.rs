@@ -2,8 +2,8 @@
 //! with ports and protocols), applied by restarting the station; and the
 //! window's own settings (theme, overlays — kept by eframe).
 
+use crate::config::{DeviceKind, StationConfig};
 use crate::devices::protocol::RangeProtocol;
-use crate::station::{DeviceKind, StationConfig};
 
 /// What the page asks the app to do.
 #[derive(Debug, Clone, PartialEq)]

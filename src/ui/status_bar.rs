@@ -1,26 +1,52 @@
-//! The status bar: each device (connected / lost), camera rate, engine
-//! time per stage, the scheme in force, the calibration in force and its
-//! age, and the arc indicator.
+//! The status bar: each device role's typed state (connected, simulated,
+//! reconnecting or lost since a time), camera rate, engine time per stage,
+//! the scheme in force, the arc indicator, and the calibrations in force
+//! (the engine's, so current after a Save).
 
-use crate::engine::Snapshot;
+use crate::calibration::set::Fallback;
+use crate::engine::{DeviceState, DeviceStatus, Snapshot};
 
-/// Draws the bar for `snap` (and the calibration lines of the build info).
-pub fn show(ui: &mut egui::Ui, snap: &Snapshot, calibration: &[String]) {
+/// Green for a device that answers, amber while reconnecting, red when lost.
+pub fn state_color(state: &DeviceState) -> egui::Color32 {
+    match state {
+        DeviceState::Simulated | DeviceState::Connected => egui::Color32::from_rgb(80, 200, 120),
+        DeviceState::Reconnecting { .. } => egui::Color32::from_rgb(250, 170, 40),
+        DeviceState::Lost { .. } => egui::Color32::from_rgb(240, 80, 70),
+    }
+}
+
+/// A wall-clock time as local HH:MM:SS (UTC when the offset is unknown).
+pub fn clock_time(t: std::time::SystemTime) -> String {
+    let s = t
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!("{:02}:{:02}:{:02}", (s / 3600) % 24, (s / 60) % 60, s % 60)
+}
+
+/// One role's state in words ("camera LOST since 14:03:05: …").
+pub fn state_text(d: &DeviceStatus) -> String {
+    let role = d.role.name();
+    match &d.state {
+        DeviceState::Simulated => format!("{role} simulated"),
+        DeviceState::Connected => format!("{role} connected"),
+        DeviceState::Reconnecting { since, .. } => {
+            format!("{role} RECONNECTING since {}", clock_time(*since))
+        }
+        DeviceState::Lost { since, .. } => format!("{role} LOST since {}", clock_time(*since)),
+    }
+}
+
+/// Draws the bar for `snap`.
+pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
     ui.horizontal_wrapped(|ui| {
-        let lost = |name: &str| snap.health.iter().any(|h| h.starts_with(name));
-        for (role, ok) in [
-            ("camera", true),
-            ("galvo", snap.galvo.is_some() && !lost("galvo")),
-            ("rangefinder", snap.range.is_some()),
-        ] {
-            let color = if ok {
-                egui::Color32::from_rgb(80, 200, 120)
-            } else {
-                egui::Color32::from_rgb(240, 80, 70)
-            };
+        for d in &snap.devices {
             let (r, _) = ui.allocate_exact_size(egui::Vec2::splat(10.0), egui::Sense::hover());
-            ui.painter().circle_filled(r.center(), 5.0, color);
-            ui.label(format!("{role} {}", if ok { "connected" } else { "LOST" }));
+            ui.painter()
+                .circle_filled(r.center(), 5.0, state_color(&d.state));
+            let label = ui.label(state_text(d));
+            if let Some(reason) = d.state.reason() {
+                label.on_hover_text(format!("{}: {reason}", d.name));
+            }
         }
         ui.separator();
         ui.label(format!("{:.0} fps", snap.fps));
@@ -37,7 +63,7 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot, calibration: &[String]) {
         ));
         ui.separator();
         ui.label(format!("scheme {}", snap.scheme.name()));
-        ui.label(&snap.spot_detector);
+        ui.label(format!("spot detector {}", snap.spot_detector));
         ui.separator();
         let arc = if snap.arc_on {
             egui::RichText::new(" ARC ON ")
@@ -49,12 +75,46 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot, calibration: &[String]) {
         };
         ui.label(arc);
     });
-    if !calibration.is_empty() {
-        ui.horizontal_wrapped(|ui| {
-            ui.label("Calibration:");
-            for c in calibration {
-                ui.small(c);
+    ui.horizontal_wrapped(|ui| {
+        ui.label("Calibration:");
+        for c in &snap.calibration.lines {
+            ui.small(c);
+        }
+    });
+}
+
+/// The red banner of a station not on its own calibration files, naming
+/// each file, the reason and what is used instead; nothing when calibrated.
+pub fn calibration_banner(ui: &mut egui::Ui, snap: &Snapshot) {
+    let gaps = &snap.calibration.uncalibrated;
+    if gaps.is_empty() {
+        return;
+    }
+    egui::Frame::new()
+        .fill(egui::Color32::from_rgb(180, 30, 30))
+        .inner_margin(6.0)
+        .show(ui, |ui| {
+            ui.set_width(ui.available_width());
+            ui.label(
+                egui::RichText::new("UNCALIBRATED — welds are recorded as unverified")
+                    .strong()
+                    .size(18.0)
+                    .color(egui::Color32::WHITE),
+            );
+            for g in gaps {
+                let instead = match &g.fallback {
+                    Fallback::Nominal => "nominal values in use".to_owned(),
+                    Fallback::Backup(p) => format!("the previous {} in use", p.display()),
+                };
+                ui.label(
+                    egui::RichText::new(format!(
+                        "{}: {} — {}; {instead}",
+                        g.name,
+                        g.file.display(),
+                        g.reason
+                    ))
+                    .color(egui::Color32::WHITE),
+                );
             }
         });
-    }
 }

@@ -8,7 +8,7 @@ use opencv::prelude::*;
 use serde::Serialize;
 
 use super::image_io::to_mat;
-use crate::devices::Image;
+use crate::frame::Image;
 use crate::geometry::CameraModel;
 
 /// Dictionary names OpenCV 4.6 predefines, in its enum order.

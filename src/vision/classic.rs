@@ -9,7 +9,7 @@
 use nalgebra::Point2;
 
 use super::spot::{Roi, SpotDetection, refine_centroid};
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// Tunable gates of the classic detector.
 #[derive(Debug, Clone, Copy, PartialEq)]

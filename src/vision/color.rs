@@ -7,7 +7,7 @@ use opencv::prelude::*;
 use serde::Serialize;
 
 use super::image_io::to_mat;
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// An HSV range on OpenCV's scale (H 0–180, S and V 0–255).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

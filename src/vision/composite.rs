@@ -10,7 +10,7 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::image_io::{self, ImageIoError, from_mat, to_mat};
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// Real photographs shipped by Debian's opencv-doc package.
 pub const OPENCV_DOC_DATA: &str = "/usr/share/doc/opencv-doc/examples/data";

@@ -15,7 +15,7 @@
 
 use nalgebra::{Matrix2, Point2, Vector2};
 
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// The encoding gamma of the camera's 8-bit output (sRGB-like UVC cameras).
 pub const CAMERA_GAMMA: f64 = 2.2;

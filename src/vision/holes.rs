@@ -8,7 +8,7 @@ use opencv::core::{Mat, Point, RotatedRect, Vector};
 use opencv::prelude::*;
 
 use super::image_io;
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// One detected hole.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

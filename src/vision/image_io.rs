@@ -6,7 +6,7 @@ use std::path::Path;
 use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// An image file could not be read or written.
 #[derive(Debug, thiserror::Error)]

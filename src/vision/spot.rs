@@ -4,7 +4,7 @@
 use nalgebra::Point2;
 use serde::Serialize;
 
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// One detected spot: centre (refined, px), box size, confidence 0–1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

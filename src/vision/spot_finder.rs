@@ -7,18 +7,9 @@ use std::path::{Path, PathBuf};
 use super::classic::ClassicDetector;
 use super::spot::{Roi, SpotDetection};
 use super::yolo::{YoloDetector, YoloParams};
-use crate::devices::Image;
+use crate::frame::Image;
 
-/// Which detector to use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SpotChoice {
-    /// YOLO when it can be loaded, else classic.
-    #[default]
-    Auto,
-    Yolo,
-    Classic,
-}
+pub use crate::config::SpotChoice;
 
 /// The shipped model: `DEFAULT_SPOT_MODEL` under the working directory, else
 /// beside the executable's project (`target/<profile>/ylgs` → the root).

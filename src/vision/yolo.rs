@@ -12,7 +12,7 @@ use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
 
 use super::spot::{Roi, SpotDetection, nms, refine_centroid};
-use crate::devices::Image;
+use crate::frame::Image;
 
 /// Why the YOLO detector cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

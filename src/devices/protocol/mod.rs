@@ -49,33 +49,9 @@ pub trait Decoder: Send {
     fn rejected(&self) -> usize;
 }
 
-/// The rangefinder protocols we speak.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RangeProtocol {
-    Benewake,
-    Jrt,
-    Ascii,
-}
+pub use crate::config::RangeProtocol;
 
 impl RangeProtocol {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "benewake" => Some(Self::Benewake),
-            "jrt" => Some(Self::Jrt),
-            "ascii" => Some(Self::Ascii),
-            _ => None,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Benewake => "benewake",
-            Self::Jrt => "jrt",
-            Self::Ascii => "ascii",
-        }
-    }
-
     /// A decoder for this protocol (Benewake in its default cm mode).
     pub fn decoder(self) -> Box<dyn Decoder> {
         match self {

@@ -14,10 +14,10 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use serialport::{SerialPort, TTYPort};
 
-use super::protocol::{RangeProtocol, ascii, benewake, galvo_bridge, jrt};
-use super::{Galvo, RangeStatus, Rangefinder};
+use crate::config::StationConfig;
+use crate::devices::protocol::{RangeProtocol, ascii, benewake, galvo_bridge, jrt};
+use crate::devices::{Galvo, RangeStatus, Rangefinder};
 use crate::geometry::GalvoCodes;
-use crate::station::StationConfig;
 
 /// Faults to inject, each a probability per frame (or line).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -81,10 +81,10 @@ pub fn open_pty(link: Option<&PathBuf>) -> Result<Pty, String> {
 
 /// The simulator behind an emulator (built before the port is announced:
 /// rendering its background takes a moment).
-pub fn simulator() -> Result<crate::sim::SimRig, String> {
+pub fn simulator() -> Result<super::SimRig, String> {
     let mut c = StationConfig::default_sim().map_err(|e| e.to_string())?;
     c.sim.realtime = false;
-    crate::sim::SimRig::new(&c)
+    super::SimRig::new(&c)
 }
 
 /// The bytes of one reading in `protocol`, and the distance the host must
@@ -133,7 +133,7 @@ fn break_checksum(protocol: RangeProtocol, f: &mut [u8]) {
 /// Benewake streams at `rate_hz`; JRT and ASCII answer single-shot and
 /// continuous commands. Prints nothing: the caller reports `pty.path`.
 pub fn run_rangefinder(
-    rig: crate::sim::SimRig,
+    rig: super::SimRig,
     protocol: RangeProtocol,
     faults: &Faults,
     options: &EmulatorOptions,
@@ -250,7 +250,7 @@ pub fn run_rangefinder(
 /// Runs the galvo bridge emulator until `stop` (or the hang-up fault):
 /// each request line answered from the simulator's galvo (its dynamics).
 pub fn run_galvo(
-    rig: crate::sim::SimRig,
+    rig: super::SimRig,
     faults: &Faults,
     pty: &mut Pty,
     stop: &AtomicBool,

@@ -1,0 +1,222 @@
+//! The engine's commands: aiming, scheme and layout changes, alarms
+//! acknowledged, a station restart (the only place devices are reopened
+//! while running), and calibration jobs with Save/Discard.
+
+use crossbeam_channel::{Receiver, TryRecvError};
+use nalgebra::Point3;
+
+use super::book::HoleBook;
+use super::calibrate;
+use super::core::{Engine, device_board};
+use super::pipeline::Pipeline;
+use super::{AlarmChange, Command, Event};
+use crate::calibration::jobs::{self, Job, SimTechnician};
+use crate::calibration::set::CalibrationSet;
+use crate::config::StationConfig;
+
+impl Engine {
+    /// Handles the commands waiting; false when the engine must stop.
+    pub(super) fn handle_commands(
+        &mut self,
+        commands: &Receiver<Command>,
+        notes: &mut Vec<String>,
+    ) -> bool {
+        let mut deferred = std::mem::take(&mut self.deferred).into_iter();
+        loop {
+            let next = match deferred.next() {
+                Some(c) => Ok(c),
+                None => commands.try_recv(),
+            };
+            match next {
+                Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
+                Ok(c) => self.handle(c, notes),
+                Err(TryRecvError::Empty) => return true,
+            }
+        }
+    }
+
+    fn handle(&mut self, command: Command, notes: &mut Vec<String>) {
+        match command {
+            Command::Stop => {}
+            Command::Calibrate(job) => self.job = Some(job),
+            Command::Continue | Command::CancelCalibration => {}
+            Command::SaveCalibration { force } => self.save_calibration(force),
+            Command::DiscardCalibration => self.finished = None,
+            Command::LoadLayout(layout) => {
+                self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
+            }
+            Command::SelectScheme(s) => {
+                self.scheme = s;
+                self.pipeline.run_loop = s.uses_laser();
+                self.pipeline.reset();
+                self.history.clear();
+            }
+            Command::AcknowledgeAlarms => {
+                for alarm in self.alarms.acknowledge_all() {
+                    self.emit(Event::Alarm {
+                        change: AlarmChange::Acknowledged,
+                        alarm,
+                    });
+                }
+            }
+            Command::Restart(config) => self.restart(*config),
+            Command::AimCodes(c) => {
+                self.pipeline.run_loop = false;
+                if let Err(e) = self.station.galvo.command(c) {
+                    notes.push(e.to_string());
+                }
+            }
+            Command::AimAtPixel { pixel, depth_mm } => {
+                self.pipeline.run_loop = false;
+                let cal = &self.pipeline.cal;
+                let codes = cal
+                    .camera
+                    .pixel_to_ray(&pixel)
+                    .map(|r| Point3::from(r.into_inner() * (depth_mm / r.z)))
+                    .and_then(|p| cal.galvo.codes_for_target_in_cam(&p));
+                match codes {
+                    Ok(c) => {
+                        if let Err(e) = self.station.galvo.command(c) {
+                            notes.push(e.to_string());
+                        }
+                    }
+                    Err(e) => notes.push(format!("cannot aim there: {e}")),
+                }
+            }
+        }
+    }
+
+    /// Closes the devices and opens the station again with `config`; on
+    /// failure the station runs on as before and says why.
+    fn restart(&mut self, config: StationConfig) {
+        let cal = CalibrationSet::load(&self.calib_dir, &config);
+        let pipeline = match Pipeline::new(&config, cal) {
+            Ok(p) => p,
+            Err(reason) => {
+                self.emit(Event::RestartFailed { reason });
+                return;
+            }
+        };
+        // The old devices close first: a real port cannot be opened twice.
+        let opened = match crate::station::open(config.clone()) {
+            Ok(o) => o,
+            Err(e) => {
+                self.emit(Event::RestartFailed {
+                    reason: e.to_string(),
+                });
+                return;
+            }
+        };
+        self.station = opened.station;
+        self.sim_technician = opened
+            .control
+            .map(|control| SimTechnician { control, config });
+        self.pipeline = pipeline;
+        self.pipeline.run_loop = self.scheme.uses_laser();
+        self.devices = device_board(&self.station);
+        self.history.clear();
+        self.emit(Event::StationRestarted {
+            station: self.station.config.name.clone(),
+        });
+        self.announce_calibration();
+    }
+
+    /// Runs a calibration job on the engine's devices (tracking paused).
+    pub(super) fn run_job(&mut self, job: &Job, commands: &Receiver<Command>) {
+        let desk = calibrate::Desk {
+            job: job.name(),
+            commands,
+            events: &self.events,
+            deferred: Default::default(),
+            cancelled: Default::default(),
+        };
+        let config = self.station.config.clone();
+        if let Some(s) = &self.sim_technician {
+            // The simulated welder steps back while the technician works.
+            s.control.set_torch_hidden(true);
+        }
+        let result = {
+            let mut tech = calibrate::WizardTechnician {
+                desk: &desk,
+                sim: self.sim_technician.as_mut(),
+            };
+            jobs::run(
+                job,
+                &mut self.station,
+                &config,
+                &self.pipeline.cal,
+                &mut tech,
+                &mut |stage, i, n| desk.progress(stage, i, n),
+            )
+        };
+        if let Some(s) = &self.sim_technician {
+            s.control.set_static_torch(None);
+            s.control.set_torch_hidden(false);
+            if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
+                tracing::error!("simulator: the plate could not go back: {e}");
+            }
+        }
+        self.deferred = desk.deferred.into_inner();
+        self.pipeline.reset();
+        match result {
+            Ok(r) => {
+                self.emit(Event::CalibrationFinished {
+                    job: job.name(),
+                    pass: r.pass,
+                    threshold: r.threshold,
+                    summary: r.summary.clone(),
+                });
+                self.finished = Some((job.name(), r));
+            }
+            Err(reason) => self.emit(Event::CalibrationFailed {
+                job: job.name(),
+                reason,
+            }),
+        }
+    }
+
+    /// Writes the finished job's result and puts it in force.
+    fn save_calibration(&mut self, force: bool) {
+        let Some((job, r)) = self.finished.take() else {
+            return;
+        };
+        if !r.pass && !force {
+            self.emit(Event::CalibrationFailed {
+                job,
+                reason: format!(
+                    "the result fails its threshold ({}); nothing was saved",
+                    r.threshold
+                ),
+            });
+            self.finished = Some((job, r));
+            return;
+        }
+        let path = self.calib_dir.join(r.calibration.file_name());
+        let written = std::fs::create_dir_all(&self.calib_dir)
+            .map_err(|e| format!("cannot create {}: {e}", self.calib_dir.display()))
+            .and_then(|()| r.calibration.write(&path).map_err(|e| e.to_string()));
+        if let Err(reason) = written {
+            self.emit(Event::CalibrationFailed { job, reason });
+            return;
+        }
+        let cal = CalibrationSet::load(&self.calib_dir, &self.station.config);
+        match Pipeline::new(&self.station.config, cal) {
+            Ok(mut p) => {
+                p.run_loop = self.scheme.uses_laser();
+                self.pipeline = p;
+                self.emit(Event::CalibrationSaved {
+                    job,
+                    path: path.display().to_string(),
+                });
+                self.announce_calibration();
+            }
+            Err(reason) => self.emit(Event::CalibrationFailed {
+                job,
+                reason: format!(
+                    "saved to {}, but it cannot be used: {reason}",
+                    path.display()
+                ),
+            }),
+        }
+    }
+}

@@ -1,0 +1,456 @@
+//! The engine's state on its thread and its loop: commands, a frame (or a
+//! heartbeat when none comes), device health, alarms, the snapshot.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+use arc_swap::ArcSwapOption;
+use crossbeam_channel::{Receiver, Sender};
+
+use super::alarms::{AlarmBoard, AlarmKind};
+use super::arc::ArcEdge;
+use super::book::{HoleBook, HoleUnderTip, tolerance_mm};
+use super::health::{DeviceBoard, DeviceRole, RoleError, Transition};
+use super::pipeline::{Estimate, FrameOutput, Pipeline, Scheme};
+use super::ylgs::LoopState;
+use super::{Command, EngineSetup, Event, Snapshot};
+use crate::calibration::jobs::{Job, JobResult, SimTechnician};
+use crate::config::DeviceKind;
+use crate::devices::{DeviceError, Frame};
+use crate::layout::journal::Journal;
+use crate::station::Station;
+
+/// How long the camera is waited for before a heartbeat snapshot.
+const FRAME_WAIT: Duration = Duration::from_millis(100);
+/// The spot missing this long while the loop aims is an alarm.
+const SPOT_LOST_AFTER: Duration = Duration::from_secs(1);
+/// Estimates kept for weld attribution.
+const HISTORY: usize = 300;
+
+/// What a frame gave the snapshot; kept for the heartbeats that follow.
+#[derive(Debug, Clone, Default)]
+pub(super) struct FrameView {
+    pub frame: Option<Frame>,
+    pub received: Option<SystemTime>,
+    pub at: Option<Instant>,
+    pub tip: Option<Estimate>,
+    pub candidate: Option<HoleUnderTip>,
+    pub stickers: Option<Vec<nalgebra::Point2<f64>>>,
+    pub tags: Vec<crate::vision::aruco::ArucoMarker>,
+    pub loop_state: Option<LoopState>,
+    pub arc_on: bool,
+    pub timings: Vec<(&'static str, f64)>,
+    pub frame_ms: f64,
+}
+
+/// The engine's state on its thread.
+pub(super) struct Engine {
+    pub station: Station,
+    pub pipeline: Pipeline,
+    pub scheme: Scheme,
+    pub holes: Option<HoleBook>,
+    pub journal: Option<Journal>,
+    pub events: Sender<Event>,
+    /// Recent estimates of the active scheme, for weld attribution.
+    pub history: VecDeque<Estimate>,
+    pub last_welded: Option<String>,
+    pub welded: usize,
+    pub devices: DeviceBoard,
+    pub alarms: AlarmBoard,
+    pub calib_dir: PathBuf,
+    pub sim_technician: Option<SimTechnician>,
+    /// A job asked for, run after the commands of this frame.
+    pub job: Option<Job>,
+    /// A finished job's result awaiting Save or Discard.
+    pub finished: Option<(&'static str, JobResult)>,
+    /// Commands that arrived during a job, handled after it.
+    pub deferred: Vec<Command>,
+    /// Snapshots published.
+    seq: u64,
+    /// Frame arrival times over the last second.
+    arrivals: VecDeque<Instant>,
+    view: FrameView,
+    started: Instant,
+    /// When the loop last saw the spot (or stopped needing it).
+    spot_seen: Instant,
+}
+
+/// The devices' names and whether each role is simulated.
+pub(super) fn device_board(station: &Station) -> DeviceBoard {
+    let d = &station.config.devices;
+    DeviceBoard::new([
+        (
+            DeviceRole::Camera,
+            station.camera.name().to_owned(),
+            d.camera == DeviceKind::Sim,
+        ),
+        (
+            DeviceRole::Galvo,
+            station.galvo.name().to_owned(),
+            d.galvo == DeviceKind::Sim,
+        ),
+        (
+            DeviceRole::Rangefinder,
+            station.rangefinder.name().to_owned(),
+            d.rangefinder == DeviceKind::Sim,
+        ),
+    ])
+}
+
+impl Engine {
+    pub fn new(station: Station, setup: EngineSetup, events: Sender<Event>) -> Self {
+        let mut pipeline = setup.pipeline;
+        pipeline.run_loop = setup.scheme.uses_laser();
+        let records = setup.journal.as_ref().map(|j| j.records());
+        let welded = records.as_ref().map_or(0, |r| r.len());
+        let last_welded = records
+            .as_ref()
+            .and_then(|r| r.last().map(|r| r.hole_id.clone()));
+        Self {
+            devices: device_board(&station),
+            station,
+            pipeline,
+            scheme: setup.scheme,
+            holes: setup
+                .layout
+                .map(|l| HoleBook::new(l, setup.journal.as_ref())),
+            journal: setup.journal,
+            events,
+            history: VecDeque::new(),
+            last_welded,
+            welded,
+            alarms: AlarmBoard::default(),
+            calib_dir: setup.calib_dir,
+            sim_technician: setup.sim_technician,
+            job: None,
+            finished: None,
+            deferred: Vec::new(),
+            seq: 0,
+            arrivals: VecDeque::new(),
+            view: FrameView::default(),
+            started: Instant::now(),
+            spot_seen: Instant::now(),
+        }
+    }
+
+    pub fn emit(&self, e: Event) {
+        let _ = self.events.send(e);
+    }
+
+    /// The calibrations in force, as an event (first at start).
+    pub fn announce_calibration(&mut self) {
+        let st = self.pipeline.cal.status();
+        let problems = st
+            .uncalibrated
+            .iter()
+            .map(|g| format!("{}: {}", g.name, g.reason))
+            .collect();
+        self.emit(Event::Calibration {
+            uncalibrated: st.uncalibrated.iter().map(|g| g.name).collect(),
+            problems,
+        });
+        let names: Vec<&str> = st.uncalibrated.iter().map(|g| g.name).collect();
+        self.hold_alarm(
+            AlarmKind::Uncalibrated,
+            !names.is_empty(),
+            format!(
+                "uncalibrated: {} not from its own file; welds are unverified",
+                names.join(", ")
+            ),
+        );
+    }
+
+    /// Holds a condition alarm on or off, with an event when it changes.
+    pub fn hold_alarm(&mut self, kind: AlarmKind, active: bool, message: String) {
+        if let Some((alarm, change)) = self
+            .alarms
+            .hold(kind, active, || message, SystemTime::now())
+        {
+            self.emit(Event::Alarm { change, alarm });
+        }
+    }
+
+    /// Raises an occurrence alarm.
+    pub fn occur_alarm(&mut self, kind: AlarmKind, message: String) {
+        let alarm = self.alarms.occur(kind, message, SystemTime::now());
+        self.emit(Event::Alarm {
+            change: super::AlarmChange::Raised,
+            alarm,
+        });
+    }
+
+    /// Records one call's outcome for a role, with events and alarms.
+    pub fn observe(&mut self, role: DeviceRole, outcome: Result<(), &DeviceError>) {
+        match self.devices.observe(role, outcome, SystemTime::now()) {
+            Some(Transition::Lost { role, reason }) => {
+                let name = self
+                    .devices
+                    .statuses()
+                    .iter()
+                    .find(|d| d.role == role)
+                    .map(|d| d.name.clone())
+                    .unwrap_or_default();
+                self.emit(Event::DeviceLost {
+                    device: role.name(),
+                    name,
+                    message: reason.clone(),
+                });
+                self.hold_alarm(
+                    AlarmKind::DeviceLost {
+                        device: role.name(),
+                    },
+                    true,
+                    format!("{} lost: {reason}", role.name()),
+                );
+            }
+            Some(Transition::Back { role }) => {
+                self.emit(Event::DeviceBack {
+                    device: role.name(),
+                });
+                self.hold_alarm(
+                    AlarmKind::DeviceLost {
+                        device: role.name(),
+                    },
+                    false,
+                    String::new(),
+                );
+            }
+            None => {}
+        }
+    }
+
+    pub fn run(
+        &mut self,
+        out: &ArcSwapOption<Snapshot>,
+        commands: &Receiver<Command>,
+        stop: &AtomicBool,
+        repaint: &dyn Fn(),
+    ) {
+        self.announce_calibration();
+        let mut last_publish: Option<Instant> = None;
+        while !stop.load(Ordering::Relaxed) {
+            let mut notes = Vec::new();
+            if !self.handle_commands(commands, &mut notes) {
+                return;
+            }
+            if let Some(job) = self.job.take() {
+                self.run_job(&job, commands);
+                continue;
+            }
+            let asked = Instant::now();
+            let fresh = match self.station.camera.next_frame(FRAME_WAIT) {
+                Ok(frame) => {
+                    self.observe(DeviceRole::Camera, Ok(()));
+                    self.on_frame(frame, &mut notes);
+                    true
+                }
+                Err(e) => {
+                    if !matches!(e, DeviceError::Timeout { .. }) {
+                        self.observe(DeviceRole::Camera, Err(&e));
+                    }
+                    false
+                }
+            };
+            self.poll_devices(None);
+            let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
+            if fresh || due {
+                out.store(Some(Arc::new(self.snapshot(fresh, notes))));
+                last_publish = Some(Instant::now());
+                repaint();
+            }
+            if !fresh {
+                // A camera that fails at once must not spin the loop.
+                let spent = asked.elapsed();
+                if spent < Duration::from_millis(20) {
+                    std::thread::sleep(Duration::from_millis(20) - spent);
+                }
+            }
+        }
+    }
+
+    /// Galvo and rangefinder health: their newest state without waiting,
+    /// and the error the pipeline met on this frame, if any.
+    fn poll_devices(&mut self, failed: Option<&RoleError>) {
+        let galvo = self.station.galvo.latest_state();
+        let galvo_outcome = match (failed, &galvo) {
+            (Some(f), _) if f.role == DeviceRole::Galvo => Err(f.error.clone()),
+            (_, Err(e)) => Err(e.clone()),
+            _ => Ok(()),
+        };
+        self.observe(DeviceRole::Galvo, galvo_outcome.as_ref().map(|_| ()));
+        let range_outcome = match (failed, self.station.rangefinder.current_fault()) {
+            (Some(f), _) if f.role == DeviceRole::Rangefinder => Err(f.error.clone()),
+            (_, Some(e)) => Err(e),
+            _ => Ok(()),
+        };
+        self.observe(DeviceRole::Rangefinder, range_outcome.as_ref().map(|_| ()));
+    }
+
+    /// One camera frame through the pipeline, attribution and alarms.
+    fn on_frame(&mut self, frame: Frame, notes: &mut Vec<String>) {
+        let t0 = Instant::now();
+        let output = match self.pipeline.process(&mut self.station, &frame) {
+            Ok(o) => Some(o),
+            Err(e) => {
+                notes.push(e.to_string());
+                self.poll_devices(Some(&e));
+                None
+            }
+        };
+        let now = Instant::now();
+        self.arrivals.push_back(now);
+        while self
+            .arrivals
+            .front()
+            .is_some_and(|t| now - *t > Duration::from_secs(1))
+        {
+            self.arrivals.pop_front();
+        }
+        let mut view = FrameView {
+            frame: Some(frame),
+            received: Some(SystemTime::now()),
+            at: Some(now),
+            ..FrameView::default()
+        };
+        if let Some(o) = output {
+            self.fold_output(o, &mut view);
+        }
+        view.candidate = view.tip.and_then(|t| self.hole_under(&t));
+        self.check_frame_alarms(&view);
+        view.frame_ms = t0.elapsed().as_secs_f64() * 1000.0;
+        self.view = view;
+    }
+
+    /// The tip in force and attribution history from a frame's output.
+    fn fold_output(&mut self, o: FrameOutput, view: &mut FrameView) {
+        let mut tip = o.filtered.iter().find(|e| e.scheme == self.scheme).copied();
+        // For attribution: the active scheme's estimate when it was
+        // updated on this frame, else the best camera-only one of this
+        // frame (a hole is 19 mm across; ArUco's few mm do).
+        let fresh = |s: Scheme| o.updated.contains(&s);
+        let best = [self.scheme, Scheme::Fused, Scheme::Aruco, Scheme::Color]
+            .into_iter()
+            .find(|s| fresh(*s))
+            .and_then(|s| o.filtered.iter().find(|e| e.scheme == s).copied());
+        // The operator sees the freshest estimate in force.
+        if best.is_some() {
+            tip = best;
+        }
+        if let Some(t) = best {
+            self.history.push_back(t);
+            while self.history.len() > HISTORY {
+                self.history.pop_front();
+            }
+        }
+        match o.arc {
+            ArcEdge::Started(at) => self.on_arc_start(at),
+            ArcEdge::Stopped(at) => self.emit(Event::ArcStop {
+                at_s: at.as_secs_f64(),
+            }),
+            ArcEdge::None => {}
+        }
+        view.tip = tip;
+        view.stickers = o.stickers;
+        view.tags = o.tags;
+        view.loop_state = Some(o.loop_state);
+        view.arc_on = o.arc_on;
+        view.timings = o.timings;
+    }
+
+    /// The spot-lost and σ alarms, from this frame.
+    fn check_frame_alarms(&mut self, view: &FrameView) {
+        let aiming = self.pipeline.run_loop && view.loop_state.is_some_and(|l| l.target.is_some());
+        let spot = view.loop_state.is_some_and(|l| l.spot.is_some());
+        if spot || !aiming {
+            self.spot_seen = Instant::now();
+        }
+        let lost_for = self.spot_seen.elapsed();
+        self.hold_alarm(
+            AlarmKind::SpotLost,
+            lost_for > SPOT_LOST_AFTER,
+            format!("laser spot not found for {:.1} s", lost_for.as_secs_f64()),
+        );
+        let over = match (&view.candidate, view.tip, &self.holes) {
+            (Some(c), Some(t), Some(book)) if view.arc_on => book.hole(c.index).and_then(|h| {
+                let sigma = t.covariance.trace().max(0.0).sqrt();
+                let tol = tolerance_mm(h);
+                (sigma > tol).then(|| (h.id.clone(), sigma, tol))
+            }),
+            _ => None,
+        };
+        let message = over
+            .as_ref()
+            .map(|(id, s, t)| format!("σ {s:.1} mm above hole {id}'s tolerance {t:.1} mm"))
+            .unwrap_or_default();
+        self.hold_alarm(AlarmKind::SigmaAboveTolerance, over.is_some(), message);
+    }
+
+    /// The station clock now: the newest frame's time, or when frames
+    /// stopped, that plus the wall time since (the engine's run time when
+    /// none came).
+    fn clock(&self, fresh: bool) -> Duration {
+        match (&self.view.frame, self.view.at) {
+            (Some(f), _) if fresh => f.timestamp,
+            (Some(f), Some(at)) => f.timestamp + at.elapsed(),
+            _ => self.started.elapsed(),
+        }
+    }
+
+    fn snapshot(&mut self, fresh: bool, notes: Vec<String>) -> Snapshot {
+        self.seq = self.seq.wrapping_add(1);
+        let v = &self.view;
+        let cal = &self.pipeline.cal;
+        let cam = &cal.camera;
+        let tip_pixel = v.tip.and_then(|t| {
+            let px = cam.project(&t.tip_in_cam).ok()?;
+            let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
+            Some((px, cov))
+        });
+        let tip_in_plate = v
+            .tip
+            .map(|t| cal.cam_from_plate.inverse_transform_point(&t.tip_in_cam));
+        Snapshot {
+            seq: self.seq,
+            clock: self.clock(fresh),
+            frame: v.frame.clone(),
+            frame_fresh: fresh,
+            frame_received: v.received,
+            range: self.station.rangefinder.latest_reading(),
+            galvo: self.station.galvo.latest_state().ok(),
+            devices: self.devices.statuses().to_vec(),
+            calibration: cal.status(),
+            alarms: self.alarms.alarms().to_vec(),
+            fps: self.arrivals.len() as f64,
+            frame_ms: v.frame_ms,
+            timings: v.timings.clone(),
+            notes,
+            station_name: self.station.config.name.clone(),
+            spot_detector: self.pipeline.spot_detector(),
+            scheme: self.scheme,
+            tip: v.tip,
+            tip_in_plate,
+            stickers: v.stickers.clone(),
+            tags: v.tags.clone(),
+            loop_state: v.loop_state.unwrap_or(LoopState {
+                target: None,
+                spot: None,
+                codes: None,
+                locked: false,
+            }),
+            arc_on: v.arc_on,
+            candidate_hole: v.candidate.as_ref().map(|c| c.id.clone()),
+            candidate: v.candidate.clone(),
+            last_welded: self.last_welded.clone(),
+            welded: self.welded,
+            total_holes: self.holes.as_ref().map_or(0, |b| b.layout.holes.len()),
+            holes: self
+                .holes
+                .as_ref()
+                .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
+            tip_pixel,
+        }
+    }
+}
