@@ -8,7 +8,7 @@ use clap::Args;
 use super::progress::Progress;
 use super::{print_json_or, station_config};
 use crate::eval::tables;
-use crate::station::Condition;
+use crate::config::Condition;
 
 /// `ylgs eval`.
 #[derive(Debug, Args)]

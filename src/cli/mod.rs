@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use crate::station::StationConfig;
+use crate::config::StationConfig;
 
 mod bench;
 mod calibrate;

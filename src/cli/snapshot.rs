@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use super::progress::Progress;
-use crate::station::Condition;
+use crate::config::Condition;
 
 /// `ylgs snapshot`.
 #[derive(Debug, Args)]

@@ -10,9 +10,10 @@ use std::time::{Duration, Instant};
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use crate::config::StationConfig;
 use crate::devices::Image;
 use crate::sim::SimWorld;
-use crate::station::{self, StationConfig};
+use crate::station;
 use crate::vision::aruco::ArucoDetector;
 use crate::vision::classic::ClassicDetector;
 use crate::vision::color::{self, ColorParams};
@@ -96,18 +97,18 @@ pub fn run(
     config.sim.realtime = false;
     let mut details = BTreeMap::new();
     let mut notes = Vec::new();
-    let groups = 3 + crate::station::Condition::ALL.len();
+    let groups = 3 + crate::config::Condition::ALL.len();
     progress("detectors", 0, groups);
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
     progress("layout", 1, groups);
     layout_stages(runs, &mut details)?;
     progress("engine frame", 2, groups);
     engine_stage(&config, runs, &mut details)?;
-    for (i, condition) in crate::station::Condition::ALL.into_iter().enumerate() {
+    for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
         progress(&format!("sim frame, {}", condition.name()), 3 + i, groups);
         let mut c = config.clone();
         c.sim.condition = condition;
-        let opened = station::open(c)?;
+        let opened = station::open(c).map_err(|e| e.to_string())?;
         let mut camera = opened.station.camera;
         let mut err = None;
         let timing = time_stage(5, runs, || {
@@ -118,7 +119,7 @@ pub fn run(
         if let Some(e) = err {
             return Err(e.to_string());
         }
-        let name = if condition == crate::station::Condition::Lab {
+        let name = if condition == crate::config::Condition::Lab {
             "sim_frame_ms".to_owned()
         } else {
             format!("sim_frame_{}_ms", condition.name())
@@ -150,7 +151,7 @@ fn engine_stage(
     runs: usize,
     details: &mut BTreeMap<String, StageTiming>,
 ) -> Result<(), String> {
-    let opened = station::open(config.clone())?;
+    let opened = station::open(config.clone()).map_err(|e| e.to_string())?;
     let control = opened
         .control
         .ok_or("the engine bench needs the simulated station")?;
