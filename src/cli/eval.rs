@@ -7,8 +7,8 @@ use clap::Args;
 
 use super::progress::Progress;
 use super::{print_json_or, station_config};
-use crate::eval::tables;
 use crate::config::Condition;
+use crate::eval::tables;
 
 /// `ylgs eval`.
 #[derive(Debug, Args)]

@@ -206,4 +206,3 @@ fn tip_line(s: &crate::engine::Snapshot, t: f64) -> serde_json::Value {
         "alarms": s.alarms.len(),
     })
 }
-
