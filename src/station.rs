@@ -33,7 +33,7 @@ pub enum StationError {
     Devices(&'static str),
     /// The simulator could not be built from the station file.
     #[error("simulator: {0}")]
-    Sim(String),
+    Sim(#[from] crate::sim::SimError),
     /// A device's I/O thread could not be started.
     #[error("cannot start the {role} thread: {source}")]
     Thread {

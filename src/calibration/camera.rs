@@ -274,7 +274,8 @@ pub fn sim_views(
             rng.random_range(-reach..reach),
             rng.random_range(-0.6 * reach..0.6 * reach),
         ];
-        let mut w = crate::sim::SimWorld::new(&c).map_err(CameraCalError::Input)?;
+        let mut w =
+            crate::sim::SimWorld::new(&c).map_err(|e| CameraCalError::Input(e.to_string()))?;
         w.torch_hidden = true;
         w.laser_on = false;
         let frame = w.render_next_frame();

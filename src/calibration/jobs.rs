@@ -622,7 +622,9 @@ pub struct SimTechnician {
 
 impl Technician for SimTechnician {
     fn place_plate(&mut self, distance_mm: f64) -> Result<(), String> {
-        self.control.place_plate(distance_mm)
+        self.control
+            .place_plate(distance_mm)
+            .map_err(|e| e.to_string())
     }
 
     fn clear_plate(&mut self) -> Result<(), String> {
@@ -638,6 +640,7 @@ impl Technician for SimTechnician {
     ) -> Result<(), String> {
         self.control
             .hold_tip_on_plate(&Point2::new(hole.x_mm, hole.y_mm), attitude)
+            .map_err(|e| e.to_string())
     }
 
     fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, String>> {

@@ -115,7 +115,7 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<Vec<(f64, f64)>,
         let mut c = base.clone();
         c.sim.realtime = false;
         c.plate.distance_mm = f64::from(distance);
-        let mut w = crate::sim::SimWorld::new(&c)?;
+        let mut w = crate::sim::SimWorld::new(&c).map_err(|e| e.to_string())?;
         w.torch_hidden = true;
         for k in 0..12 {
             // Between holes of the first ring (pitch 45 mm): bare metal.

@@ -92,8 +92,10 @@ impl Engine {
         let cal = CalibrationSet::load(&self.calib_dir, &config);
         let pipeline = match Pipeline::new(&config, cal) {
             Ok(p) => p,
-            Err(reason) => {
-                self.emit(Event::RestartFailed { reason });
+            Err(e) => {
+                self.emit(Event::RestartFailed {
+                    reason: e.to_string(),
+                });
                 return;
             }
         };
@@ -210,12 +212,9 @@ impl Engine {
                 });
                 self.announce_calibration();
             }
-            Err(reason) => self.emit(Event::CalibrationFailed {
+            Err(e) => self.emit(Event::CalibrationFailed {
                 job,
-                reason: format!(
-                    "saved to {}, but it cannot be used: {reason}",
-                    path.display()
-                ),
+                reason: format!("saved to {}, but it cannot be used: {e}", path.display()),
             }),
         }
     }

@@ -297,8 +297,8 @@ pub enum EngineError {
     #[error(transparent)]
     Station(#[from] StationError),
     /// The detectors could not be set up.
-    #[error("{0}")]
-    Pipeline(String),
+    #[error(transparent)]
+    Pipeline(#[from] pipeline::PipelineError),
     /// The engine thread could not start.
     #[error("cannot start the engine thread: {0}")]
     Thread(#[from] std::io::Error),
@@ -396,7 +396,7 @@ fn start_in(
 ) -> Result<EngineHandle, EngineError> {
     let cal = CalibrationSet::load(&calib_dir, &station.config);
     let layout = Some(station.config.plate.layout.build());
-    let pipeline = Pipeline::new(&station.config, cal).map_err(EngineError::Pipeline)?;
+    let pipeline = Pipeline::new(&station.config, cal)?;
     start_with(
         station,
         EngineSetup {

@@ -177,10 +177,33 @@ fn pnp(
     (pose.translation.vector.z > 0.0).then_some(pose)
 }
 
+/// The pipeline could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The tool calibration's fiducials cannot be fitted to the drawing.
+    #[error("the tool calibration's fiducials do not fit the torch drawing: {0}")]
+    ToolFit(String),
+    /// The tool calibration belongs to another torch.
+    #[error(
+        "the tool calibration's fiducials are {rms_mm:.1} mm RMS from the torch drawing in the station file: is this the right torch?"
+    )]
+    WrongTorch {
+        /// RMS distance between the calibrated and the drawn fiducials, mm.
+        rms_mm: f64,
+    },
+    /// The ArUco detector could not be made for the torch's dictionary.
+    #[error("ArUco detector: {0}")]
+    Aruco(#[from] crate::vision::aruco::ArucoError),
+    /// The spot detector asked for cannot be loaded.
+    #[error(transparent)]
+    Spot(#[from] crate::vision::spot_finder::SpotFinderError),
+}
+
 impl Pipeline {
-    pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, String> {
+    /// The pipeline of a station with the calibrations `cal` in force.
+    pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, PipelineError> {
         let geom = TorchGeometry::new(&config.torch, &cal)?;
-        let aruco = ArucoDetector::new(&geom.dictionary).map_err(|e| e.to_string())?;
+        let aruco = ArucoDetector::new(&geom.dictionary)?;
         let spot = SpotFinder::new(
             config.vision.spot_detector,
             config.vision.spot_model.as_deref(),

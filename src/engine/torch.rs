@@ -5,6 +5,7 @@
 
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
+use super::pipeline::PipelineError;
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::TorchConfig;
@@ -49,19 +50,14 @@ fn drawn_in_view_order(config: &TorchConfig) -> Vec<Point3<f64>> {
 
 impl TorchGeometry {
     /// From the calibrations in force and the face drawing.
-    pub fn new(config: &TorchConfig, cal: &CalibrationSet) -> Result<Self, String> {
+    pub fn new(config: &TorchConfig, cal: &CalibrationSet) -> Result<Self, PipelineError> {
         let drawn = drawn_in_view_order(config);
         let (f_from_face, fiducials, calibrated) = match &cal.fiducials_in_torch {
             Some(f) if f.len() == drawn.len() => {
-                let fit = fit_rigid(&drawn, f).map_err(|e| {
-                    format!("the tool calibration's fiducials do not fit the torch drawing: {e}")
-                })?;
+                let fit =
+                    fit_rigid(&drawn, f).map_err(|e| PipelineError::ToolFit(e.to_string()))?;
                 if fit.rms_mm > 3.0 {
-                    return Err(format!(
-                        "the tool calibration's fiducials are {:.1} mm RMS from the torch drawing \
-                         in the station file: is this the right torch?",
-                        fit.rms_mm
-                    ));
+                    return Err(PipelineError::WrongTorch { rms_mm: fit.rms_mm });
                 }
                 // The drawing carried into F: exactly planar (as the face
                 // is), within the calibration's noise of the measured layout.

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use super::EvalError;
 use crate::config::StationConfig;
 use crate::devices::Image;
 use crate::sim::SimWorld;
@@ -74,7 +75,7 @@ pub fn run(
     mut config: StationConfig,
     runs: usize,
     peer: Option<&Path>,
-) -> Result<BenchReport, String> {
+) -> Result<BenchReport, EvalError> {
     config.sim.realtime = false;
     let mut details = BTreeMap::new();
     let mut notes = Vec::new();
@@ -84,7 +85,7 @@ pub fn run(
     for condition in crate::config::Condition::ALL {
         let mut c = config.clone();
         c.sim.condition = condition;
-        let opened = station::open(c).map_err(|e| e.to_string())?;
+        let opened = station::open(c)?;
         let mut camera = opened.station.camera;
         let mut err = None;
         let timing = time_stage(5, runs, || {
@@ -93,7 +94,7 @@ pub fn run(
             }
         });
         if let Some(e) = err {
-            return Err(e.to_string());
+            return Err(e.into());
         }
         let name = if condition == crate::config::Condition::Lab {
             "sim_frame_ms".to_owned()
@@ -130,25 +131,20 @@ fn engine_stage(
     config: &StationConfig,
     runs: usize,
     details: &mut BTreeMap<String, StageTiming>,
-) -> Result<(), String> {
-    let opened = station::open(config.clone()).map_err(|e| e.to_string())?;
+) -> Result<(), EvalError> {
+    let opened = station::open(config.clone())?;
     let control = opened
         .control
-        .ok_or("the engine bench needs the simulated station")?;
+        .ok_or(EvalError::NotSimulated("the engine bench"))?;
     let mut st = opened.station;
     control.hold_tip_on_plate(&Point2::new(0.0, 0.0), [0.05, -0.05, 0.1])?;
     let cal = crate::calibration::set::CalibrationSet::load(Path::new("calib"), config);
     let mut pipeline = crate::engine::pipeline::Pipeline::new(config, cal)?;
     let mut ms = Vec::new();
     for i in 0..runs.max(1) + 5 {
-        let frame = st
-            .camera
-            .next_frame(Duration::from_secs(5))
-            .map_err(|e| e.to_string())?;
+        let frame = st.camera.next_frame(Duration::from_secs(5))?;
         let t = Instant::now();
-        pipeline
-            .process(&mut st, &frame)
-            .map_err(|e| e.to_string())?;
+        pipeline.process(&mut st, &frame)?;
         if i >= 5 {
             ms.push(t.elapsed().as_secs_f64() * 1000.0);
         }
@@ -167,24 +163,20 @@ fn engine_stage(
 
 /// A 1280×720 simulated frame with the torch in view and the spot on the
 /// torch face, plus the true spot pixel.
-fn vision_frame(config: &StationConfig) -> Result<(Image, Point2<f64>), String> {
+fn vision_frame(config: &StationConfig) -> Result<(Image, Point2<f64>), EvalError> {
     let mut world = SimWorld::new(config)?;
     world.advance_to(Duration::from_secs_f64(0.9));
     let face = Point3::new(30.0, -10.0, 0.0);
     let target = world
         .torch_point_in_cam(&face)
-        .ok_or("no torch in the scene")?;
-    let codes = world
-        .truth
-        .galvo
-        .codes_for_target_in_cam(&target)
-        .map_err(|e| e.to_string())?;
+        .ok_or(EvalError::Scene("no torch in the scene"))?;
+    let codes = world.truth.galvo.codes_for_target_in_cam(&target)?;
     world.command_galvo(codes);
     world.advance_to(world.clock() + Duration::from_millis(3));
     let truth = world
         .beam_truth()
         .and_then(|b| b.spot_pixel)
-        .ok_or("the spot is not visible")?;
+        .ok_or(EvalError::Scene("the spot is not visible"))?;
     let frame = world.render_next_frame();
     Ok(((*frame.image).clone(), truth))
 }
@@ -195,7 +187,7 @@ fn vision_stages(
     peer: Option<&Path>,
     details: &mut BTreeMap<String, StageTiming>,
     notes: &mut Vec<String>,
-) -> Result<(), String> {
+) -> Result<(), EvalError> {
     let (img, spot) = vision_frame(config)?;
     let classic = ClassicDetector::default();
     let roi = Roi::centered(
@@ -281,9 +273,16 @@ fn python_peer(
     img: &Image,
     roi: Roi,
     runs: usize,
-) -> Result<StageTiming, String> {
+) -> Result<StageTiming, EvalError> {
+    let peer = |reason: String| EvalError::Peer {
+        python: python.to_path_buf(),
+        reason,
+    };
     let frame = std::env::temp_dir().join(format!("ylgs-peer-{}.raw", std::process::id()));
-    std::fs::write(&frame, &img.data).map_err(|e| format!("{}: {e}", frame.display()))?;
+    std::fs::write(&frame, &img.data).map_err(|source| EvalError::Io {
+        path: frame.clone(),
+        source,
+    })?;
     let out = std::process::Command::new(python)
         .arg("scripts/ort_peer.py")
         .arg(model)
@@ -291,15 +290,16 @@ fn python_peer(
         .args([img.width, img.height, roi.x0, roi.y0, roi.size].map(|v| v.to_string()))
         .arg(runs.to_string())
         .output()
-        .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
+        .map_err(|e| peer(format!("cannot run it: {e}")))?;
     let _ = std::fs::remove_file(&frame);
     if !out.status.success() {
-        return Err(String::from_utf8_lossy(&out.stderr).trim().to_owned());
+        return Err(peer(String::from_utf8_lossy(&out.stderr).trim().to_owned()));
     }
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| e.to_string())?;
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| peer(e.to_string()))?;
     let median_ms = v["median_ms"]
         .as_f64()
-        .ok_or("no median_ms in the peer's output")?;
+        .ok_or_else(|| peer("no median_ms in its output".into()))?;
     Ok(StageTiming {
         median_ms,
         p90_ms: f64::NAN,
@@ -308,11 +308,17 @@ fn python_peer(
 }
 
 /// Import + index of a 100 000-hole layout file, and one hole match.
-fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Result<(), String> {
+fn layout_stages(
+    runs: usize,
+    details: &mut BTreeMap<String, StageTiming>,
+) -> Result<(), EvalError> {
     use crate::layout::{csv_io, generate, index};
     let layout = generate::triangular_pitch(4200.0, 25.0, 19.0);
     let path = std::env::temp_dir().join(format!("ylgs-bench-100k-{}.csv", std::process::id()));
-    csv_io::write_layout(&path, &layout).map_err(|e| format!("{}: {e}", path.display()))?;
+    csv_io::write_layout(&path, &layout).map_err(|e| EvalError::Layout {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
     let mut err = None;
     details.insert(
         "layout_import_100k_ms".into(),
@@ -324,8 +330,8 @@ fn layout_stages(runs: usize, details: &mut BTreeMap<String, StageTiming>) -> Re
         }),
     );
     let _ = std::fs::remove_file(&path);
-    if let Some(e) = err {
-        return Err(e);
+    if let Some(reason) = err {
+        return Err(EvalError::Layout { path, reason });
     }
     let idx = index::HoleIndex::new(&layout);
     let params = index::MatchParams::default();

@@ -12,6 +12,7 @@ use nalgebra::{Point2, Point3};
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
+use super::EvalError;
 use crate::calibration::set::CalibrationSet;
 use crate::config::{Condition, StationConfig};
 use crate::engine::pipeline::{Pipeline, Scheme};
@@ -114,13 +115,13 @@ pub fn run(
     cal: &CalibrationSet,
     params: &EvalParams,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<EvalReport, String> {
+) -> Result<EvalReport, EvalError> {
     let mut c = config.clone();
     c.sim.realtime = false;
     c.sim.seed = params.seed;
-    let opened = station::open(c.clone()).map_err(|e| e.to_string())?;
+    let opened = station::open(c.clone())?;
     let (Some(truth), Some(control)) = (opened.truth, opened.control) else {
-        return Err("evaluation needs the simulated station (it compares with its truth)".into());
+        return Err(EvalError::NotSimulated("evaluation"));
     };
     let mut st = opened.station;
     let mut pipeline = Pipeline::new(&c, cal.clone())?;
@@ -144,18 +145,13 @@ pub fn run(
                     control.hold_tip_on_plate(&Point2::new(x, y), rpy)?;
                     pipeline.reset();
                     for _ in 0..params.hold_frames {
-                        let frame = st
-                            .camera
-                            .next_frame(Duration::from_secs(2))
-                            .map_err(|e| e.to_string())?;
-                        pipeline
-                            .process(&mut st, &frame)
-                            .map_err(|e| e.to_string())?;
+                        let frame = st.camera.next_frame(Duration::from_secs(2))?;
+                        pipeline.process(&mut st, &frame)?;
                     }
                     let tip = truth
                         .snapshot()
                         .and_then(|s| s.tip_in_cam)
-                        .ok_or("the simulator lost the torch")?;
+                        .ok_or(EvalError::Scene("the simulator lost the torch"))?;
                     for scheme in Scheme::ALL {
                         trials.push(Trial {
                             scheme: scheme.name(),

@@ -76,7 +76,7 @@ fn random_world(
     c.plate.distance_mm = rng.random_range(900.0..1500.0);
     c.plate.tilt_deg = [rng.random_range(-18.0..18.0), rng.random_range(-18.0..18.0)];
     c.plate.offset_mm = [rng.random_range(-80.0..80.0), rng.random_range(-40.0..90.0)];
-    SimWorld::new(&c).map_err(DatasetError::Sim)
+    SimWorld::new(&c).map_err(|e| DatasetError::Sim(e.to_string()))
 }
 
 /// What to write.

@@ -58,19 +58,52 @@ pub struct Pty {
     pub path: PathBuf,
 }
 
+/// An emulator could not start or run.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    /// No pseudo-terminal could be opened.
+    #[error("cannot open a pseudo-terminal: {0}")]
+    Pty(#[from] serialport::Error),
+    /// The pseudo-terminal has no device name.
+    #[error("the pseudo-terminal has no device name")]
+    Unnamed,
+    /// The `--link` symlink could not be made.
+    #[error("cannot link {} to {}: {source}", .link.display(), .target.display())]
+    Link {
+        /// The link asked for.
+        link: PathBuf,
+        /// The pseudo-terminal.
+        target: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A file (the readings log) could not be written.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The simulator behind it failed.
+    #[error(transparent)]
+    Sim(#[from] super::SimError),
+    /// The simulated device failed.
+    #[error(transparent)]
+    Device(#[from] crate::devices::DeviceError),
+}
+
 /// Opens a pseudo-terminal and, if asked, points `link` at it.
-pub fn open_pty(link: Option<&PathBuf>) -> Result<Pty, String> {
-    let (master, slave) =
-        TTYPort::pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
-    let path = PathBuf::from(
-        slave
-            .name()
-            .ok_or("the pseudo-terminal has no device name")?,
-    );
+pub fn open_pty(link: Option<&PathBuf>) -> Result<Pty, EmulatorError> {
+    let (master, slave) = TTYPort::pair()?;
+    let path = PathBuf::from(slave.name().ok_or(EmulatorError::Unnamed)?);
     if let Some(l) = link {
         let _ = std::fs::remove_file(l);
-        std::os::unix::fs::symlink(&path, l)
-            .map_err(|e| format!("cannot link {} to {}: {e}", l.display(), path.display()))?;
+        std::os::unix::fs::symlink(&path, l).map_err(|source| EmulatorError::Link {
+            link: l.clone(),
+            target: path.clone(),
+            source,
+        })?;
     }
     Ok(Pty {
         master,
@@ -81,10 +114,10 @@ pub fn open_pty(link: Option<&PathBuf>) -> Result<Pty, String> {
 
 /// The simulator behind an emulator (built before the port is announced:
 /// rendering its background takes a moment).
-pub fn simulator() -> Result<super::SimRig, String> {
-    let mut c = StationConfig::default_sim().map_err(|e| e.to_string())?;
+pub fn simulator() -> Result<super::SimRig, EmulatorError> {
+    let mut c = StationConfig::default_sim().map_err(super::SimError::from)?;
     c.sim.realtime = false;
-    super::SimRig::new(&c)
+    Ok(super::SimRig::new(&c)?)
 }
 
 /// The bytes of one reading in `protocol`, and the distance the host must
@@ -139,12 +172,15 @@ pub fn run_rangefinder(
     options: &EmulatorOptions,
     pty: &mut Pty,
     stop: &AtomicBool,
-) -> Result<(), String> {
+) -> Result<(), EmulatorError> {
     let (_camera, _galvo, mut range) = rig.into_devices();
     let mut rng = Pcg64::seed_from_u64(faults.seed);
     let mut log = match &options.log {
         Some(p) => Some(
-            std::fs::File::create(p).map_err(|e| format!("cannot create {}: {e}", p.display()))?,
+            std::fs::File::create(p).map_err(|source| EmulatorError::Io {
+                path: p.clone(),
+                source,
+            })?,
         ),
         None => None,
     };
@@ -154,8 +190,7 @@ pub fn run_rangefinder(
     let mut inbox = Vec::new();
     let mut count = 0u64;
     let port = &mut pty.master;
-    port.set_timeout(Duration::from_millis(2))
-        .map_err(|e| e.to_string())?;
+    port.set_timeout(Duration::from_millis(2))?;
     while !stop.load(Ordering::Relaxed) {
         if faults.hangup_after.is_some_and(|h| started.elapsed() >= h) {
             return Ok(());
@@ -198,9 +233,7 @@ pub fn run_rangefinder(
             std::thread::sleep(period);
         }
         for _ in 0..shots {
-            let mut r = range
-                .single_shot(Duration::from_millis(100))
-                .map_err(|e| e.to_string())?;
+            let mut r = range.single_shot(Duration::from_millis(100))?;
             if options.ramp {
                 r.distance_mm = Some(500.0 + (count % 2000) as f64 * 10.0);
                 r.strength = 1000;
@@ -238,7 +271,10 @@ pub fn run_rangefinder(
             // log does not have yet.
             if valid && let (Some(f), Some(d)) = (log.as_mut(), truth) {
                 let line = serde_json::json!({"distance_mm": d, "strength": r.strength});
-                writeln!(f, "{line}").map_err(|e| e.to_string())?;
+                writeln!(f, "{line}").map_err(|source| EmulatorError::Io {
+                    path: options.log.clone().unwrap_or_default(),
+                    source,
+                })?;
             }
             // Nobody listening: the reading is lost.
             let _ = write_fully(port, &out, stop);
@@ -254,14 +290,13 @@ pub fn run_galvo(
     faults: &Faults,
     pty: &mut Pty,
     stop: &AtomicBool,
-) -> Result<(), String> {
+) -> Result<(), EmulatorError> {
     use galvo_bridge::{Reply, Request};
     let (_camera, mut galvo, _range) = rig.into_devices();
     let started = Instant::now();
     let mut inbox = Vec::new();
     let port = &mut pty.master;
-    port.set_timeout(Duration::from_millis(5))
-        .map_err(|e| e.to_string())?;
+    port.set_timeout(Duration::from_millis(5))?;
     let mut rng = Pcg64::seed_from_u64(faults.seed);
     while !stop.load(Ordering::Relaxed) {
         if faults.hangup_after.is_some_and(|h| started.elapsed() >= h) {

@@ -5,12 +5,11 @@ pub use crate::vision::aruco::MarkerBits;
 
 /// The bits of marker `id` of one of OpenCV's predefined dictionaries, by
 /// name (`DICT_6X6_250`).
-pub fn marker_bits(dictionary: &str, id: i32) -> Result<MarkerBits, String> {
-    crate::vision::aruco::marker_bits(dictionary, id).map_err(|e| match e {
-        crate::vision::aruco::ArucoError::OpenCv(e) => {
-            format!("{dictionary} has no marker {id} ({e})")
-        }
-        e => e.to_string(),
+pub fn marker_bits(dictionary: &str, id: i32) -> Result<MarkerBits, super::SimError> {
+    crate::vision::aruco::marker_bits(dictionary, id).map_err(|e| super::SimError::Marker {
+        dictionary: dictionary.to_owned(),
+        id,
+        reason: e.to_string(),
     })
 }
 

@@ -22,6 +22,33 @@ pub use world::SimWorld;
 use crate::config::StationConfig;
 use crate::devices::GalvoLimits;
 
+/// The simulator could not do what was asked.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A torch tag names a marker its dictionary does not have.
+    #[error("torch tag {id}: {dictionary} has no marker {id} ({reason})")]
+    Marker {
+        /// The dictionary's name.
+        dictionary: String,
+        /// The marker id.
+        id: i32,
+        /// OpenCV's reason.
+        reason: String,
+    },
+    /// A plate distance outside the simulated room.
+    #[error("plate distance: expected 100–10 000 mm, found {found_mm}")]
+    PlateDistance {
+        /// The distance asked for, mm.
+        found_mm: f64,
+    },
+    /// Another thread panicked while it held the simulated world.
+    #[error("the simulated world is poisoned (a simulator thread failed)")]
+    Poisoned,
+    /// The built-in station file does not parse.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+}
+
 /// A simulated rig: one world shared by its devices and its truth handles.
 pub struct SimRig {
     world: devices::Shared,
@@ -32,7 +59,7 @@ pub struct SimRig {
 
 impl SimRig {
     /// Builds the rig of a station configuration.
-    pub fn new(config: &StationConfig) -> Result<Self, String> {
+    pub fn new(config: &StationConfig) -> Result<Self, SimError> {
         let world = SimWorld::new(config)?;
         let nominal = config.galvo.model();
         let limits = GalvoLimits {

@@ -105,20 +105,19 @@ impl TorchModel {
     /// stickers and tags on a 130 × 80 mm face, a white label under the
     /// tags with one module of quiet zone around them; the nozzle ends at
     /// `tip` (the true tool offset) below and behind the face.
-    pub fn from_drawing(drawing: &TorchConfig, tip: Point3<f64>) -> Result<Self, String> {
+    pub fn from_drawing(drawing: &TorchConfig, tip: Point3<f64>) -> Result<Self, super::SimError> {
         let tags = drawing
             .tags
             .iter()
             .map(|t| {
-                let bits = marker_bits(&drawing.aruco_dictionary, t.id)
-                    .map_err(|e| format!("torch tag {}: {e}", t.id))?;
+                let bits = marker_bits(&drawing.aruco_dictionary, t.id)?;
                 Ok(TagPlacement {
                     bits,
                     center: Point2::new(t.center_mm[0], t.center_mm[1]),
                     side_mm: t.side_mm,
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, super::SimError>>()?;
         let label_half_mm = tags.iter().fold([0.0f64; 2], |acc, t| {
             let reach = t.side_mm / 2.0 + t.side_mm / t.bits.side() as f64;
             [

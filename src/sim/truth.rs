@@ -81,11 +81,8 @@ impl SimControl {
     }
 
     /// Moves the plate to another nominal distance along the optical axis.
-    pub fn place_plate(&self, distance_mm: f64) -> Result<(), String> {
-        let mut w = self
-            .world
-            .lock()
-            .map_err(|_| "the simulated world is poisoned".to_owned())?;
+    pub fn place_plate(&self, distance_mm: f64) -> Result<(), super::SimError> {
+        let mut w = self.world.lock().map_err(|_| super::SimError::Poisoned)?;
         w.place_plate(distance_mm)
     }
 
@@ -128,11 +125,8 @@ impl SimControl {
         &self,
         point_in_plate: &Point2<f64>,
         extra_rpy: [f64; 3],
-    ) -> Result<(), String> {
-        let mut w = self
-            .world
-            .lock()
-            .map_err(|_| "the simulated world is poisoned".to_owned())?;
+    ) -> Result<(), super::SimError> {
+        let mut w = self.world.lock().map_err(|_| super::SimError::Poisoned)?;
         let tip = w.plate.cam_from_plate.transform_point(&Point3::new(
             point_in_plate.x,
             point_in_plate.y,

@@ -80,7 +80,7 @@ fn glints(plate: &Plate, seed: u64) -> Vec<(Point3<f64>, f64)> {
 
 impl SimWorld {
     /// Builds the world of a station configuration.
-    pub fn new(config: &StationConfig) -> Result<Self, String> {
+    pub fn new(config: &StationConfig) -> Result<Self, super::SimError> {
         let truth = TrueParameters::from_config(config);
         let plate = Plate {
             cam_from_plate: truth.cam_from_plate,
@@ -131,11 +131,11 @@ impl SimWorld {
     /// Moves the plate along the optical axis to a new nominal distance
     /// (the technician carrying the tube sheet or target to another place);
     /// its true pose keeps the same hidden departure from nominal.
-    pub fn place_plate(&mut self, distance_mm: f64) -> Result<(), String> {
+    pub fn place_plate(&mut self, distance_mm: f64) -> Result<(), super::SimError> {
         if !(100.0..=10_000.0).contains(&distance_mm) {
-            return Err(format!(
-                "plate distance: expected 100–10 000 mm, found {distance_mm}"
-            ));
+            return Err(super::SimError::PlateDistance {
+                found_mm: distance_mm,
+            });
         }
         self.config.plate.distance_mm = distance_mm;
         let pose = TrueParameters::from_config(&self.config).cam_from_plate;

@@ -26,6 +26,17 @@ pub fn default_model_path() -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// The spot detector asked for cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpotFinderError {
+    /// `yolo` was asked for and there is no model.
+    #[error("spot detector yolo: {0}")]
+    NoModel(String),
+    /// `yolo` was asked for and the model does not load.
+    #[error("spot detector yolo: {0}")]
+    Yolo(String),
+}
+
 /// A spot detector for tracking ROIs.
 pub enum SpotFinder {
     Yolo {
@@ -52,7 +63,7 @@ impl SpotFinder {
     /// The detector for `choice`; `model` overrides the shipped model.
     /// `Yolo` that cannot load is an error; `Auto` falls back to classic
     /// and says why.
-    pub fn new(choice: SpotChoice, model: Option<&Path>) -> Result<Self, String> {
+    pub fn new(choice: SpotChoice, model: Option<&Path>) -> Result<Self, SpotFinderError> {
         if choice == SpotChoice::Classic {
             return Ok(Self::classic(None));
         }
@@ -61,7 +72,7 @@ impl SpotFinder {
             None => {
                 let why = format!("no trained model at {}", super::DEFAULT_SPOT_MODEL);
                 return match choice {
-                    SpotChoice::Yolo => Err(why),
+                    SpotChoice::Yolo => Err(SpotFinderError::NoModel(why)),
                     _ => Ok(Self::classic(Some(why))),
                 };
             }
@@ -74,7 +85,7 @@ impl SpotFinder {
                 classic: ClassicDetector::default(),
             }),
             Err(e) if choice == SpotChoice::Auto => Ok(Self::classic(Some(e.to_string()))),
-            Err(e) => Err(e.to_string()),
+            Err(e) => Err(SpotFinderError::Yolo(e.to_string())),
         }
     }
 
@@ -152,7 +163,7 @@ mod tests {
         assert_eq!(c.describe(), "spot detector: classic");
         let missing = Path::new("/nonexistent/spot.onnx");
         let err = SpotFinder::new(SpotChoice::Yolo, Some(missing)).unwrap_err();
-        assert!(err.contains("/nonexistent/spot.onnx"), "{err}");
+        assert!(err.to_string().contains("/nonexistent/spot.onnx"), "{err}");
         let auto = SpotFinder::new(SpotChoice::Auto, Some(missing)).unwrap();
         assert!(!auto.is_yolo());
         assert!(
