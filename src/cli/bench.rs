@@ -35,8 +35,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         args.runs.max(50),
         args.peer.as_deref(),
         &mut |stage, i, n| progress.update(stage, i, n),
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     drop(progress);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

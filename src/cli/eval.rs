@@ -87,8 +87,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut bar = Progress::new("eval");
     let report = tables::run(&config, &cal, &params, &mut |i, n| {
         bar.update("trials", i, n);
-    })
-    .map_err(anyhow::Error::msg)?;
+    })?;
     drop(bar);
     eprintln!(
         "eval: the closed loop's spot detector: {}",

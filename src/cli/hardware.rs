@@ -222,16 +222,16 @@ impl Drop for LinkGuard {
 /// Opens the pseudo-terminal (and its link), prints its path and runs `body`.
 fn serve(
     run: &EmulatorRunArgs,
-    body: impl FnOnce(&mut emulate::Pty, &AtomicBool) -> Result<(), String>,
+    body: impl FnOnce(&mut emulate::Pty, &AtomicBool) -> Result<(), emulate::EmulatorError>,
 ) -> anyhow::Result<()> {
     let stop = stopper(run.seconds)?;
-    let mut pty = emulate::open_pty(run.link.as_ref()).map_err(anyhow::Error::msg)?;
+    let mut pty = emulate::open_pty(run.link.as_ref())?;
     let _guard = LinkGuard {
         link: run.link.clone(),
         pty: pty.path.clone(),
     };
     println!("{}", pty.path.display());
-    body(&mut pty, &stop).map_err(anyhow::Error::msg)
+    Ok(body(&mut pty, &stop)?)
 }
 
 /// Runs one emulator.
@@ -246,7 +246,7 @@ pub fn emulate(what: EmulateCommand) -> anyhow::Result<()> {
             faults,
         } => {
             let faults = faults.faults()?;
-            let rig = emulate::simulator().map_err(anyhow::Error::msg)?;
+            let rig = emulate::simulator()?;
             let options = EmulatorOptions {
                 link: run.link.clone(),
                 log,
@@ -259,7 +259,7 @@ pub fn emulate(what: EmulateCommand) -> anyhow::Result<()> {
         }
         EmulateCommand::Galvo { run, faults } => {
             let faults = faults.faults()?;
-            let rig = emulate::simulator().map_err(anyhow::Error::msg)?;
+            let rig = emulate::simulator()?;
             serve(&run, |pty, stop| {
                 emulate::run_galvo(rig, &faults, pty, stop)
             })
@@ -366,7 +366,7 @@ fn probe_galvo(
     to: crate::geometry::GalvoCodes,
     json: bool,
 ) -> anyhow::Result<()> {
-    let config = crate::config::StationConfig::default_sim().map_err(anyhow::Error::msg)?;
+    let config = crate::config::StationConfig::default_sim()?;
     let limits = crate::devices::GalvoLimits {
         max_mechanical_rad: config.galvo.max_mechanical_deg.to_radians(),
         x_map: config.galvo.model().x_map,

@@ -46,7 +46,7 @@ pub fn run(args: SnapshotArgs) -> anyhow::Result<()> {
         anyhow::bail!("--time: expected 0–3600 s, found {time}");
     }
     let progress = Progress::spinner("snapshot", "rendering");
-    let mut world = crate::sim::SimWorld::new(&config).map_err(anyhow::Error::msg)?;
+    let mut world = crate::sim::SimWorld::new(&config)?;
     world.advance_to(std::time::Duration::from_secs_f64(time));
     let frame = world.render_next_frame();
     drop(progress);
