@@ -82,7 +82,7 @@ fn full_calibration_recovers_the_hidden_truth() {
         &nominal,
         &[900.0, 1200.0, 1500.0],
         &RasterPlan::default(),
-        &mut |d| control.place_plate(d),
+        &mut |d| control.place_plate(d).map_err(|e| e.to_string()),
         &mut |_, _, _| {},
     )
     .unwrap();
@@ -183,7 +183,11 @@ fn full_calibration_recovers_the_hidden_truth() {
         config.plate.distance_mm,
         attitudes.len(),
         4,
-        &mut |i| control.hold_tip_on_plate(&spot, attitudes[i]),
+        &mut |i| {
+            control
+                .hold_tip_on_plate(&spot, attitudes[i])
+                .map_err(|e| e.to_string())
+        },
         &mut |_, _| {},
     )
     .unwrap();

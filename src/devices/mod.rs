@@ -3,6 +3,7 @@
 //! implementation (`sim`) and a real driver (`camera`, `serial`).
 
 pub mod camera;
+pub mod fake;
 pub mod protocol;
 pub mod serial;
 pub mod worker;
