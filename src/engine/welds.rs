@@ -119,3 +119,154 @@ impl Engine {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+
+    use nalgebra::{Matrix3, Point3};
+
+    use super::*;
+    use crate::calibration::set::CalibrationSet;
+    use crate::config::{SpotChoice, StationConfig};
+    use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
+    use crate::engine::pipeline::{Pipeline, Scheme};
+    use crate::engine::{AlarmKind, EngineSetup};
+    use crate::layout::{Hole, Layout};
+    use crate::station::Station;
+
+    fn hole(id: &str, x_mm: f64, sequence: usize) -> Hole {
+        Hole {
+            id: id.into(),
+            x_mm,
+            y_mm: 0.0,
+            diameter_mm: 19.0,
+            sequence,
+            row: None,
+            col: None,
+        }
+    }
+
+    /// An engine on scripted fakes with holes A (x 0), B (x 25) and C, D
+    /// 21 mm apart (x 100, 121: a tip between them is ambiguous).
+    fn engine() -> (Engine, crossbeam_channel::Receiver<Event>) {
+        let mut config = StationConfig::default_sim().unwrap();
+        config.vision.spot_detector = SpotChoice::Classic;
+        let (galvo, _) = FakeGalvo::accepting();
+        let station = Station {
+            camera: Box::new(FakeCamera {
+                script: VecDeque::new(),
+                resolution: (1280, 720),
+            }),
+            galvo: Box::new(galvo),
+            rangefinder: Box::new(FakeRangefinder::constant(1200.0)),
+            config: config.clone(),
+        };
+        let cal = CalibrationSet::nominal(&config);
+        let layout = Layout {
+            name: "test".into(),
+            holes: vec![
+                hole("A", 0.0, 0),
+                hole("B", 25.0, 1),
+                hole("C", 100.0, 2),
+                hole("D", 121.0, 3),
+            ],
+        };
+        let setup = EngineSetup {
+            pipeline: Pipeline::new(&config, cal).unwrap(),
+            scheme: Scheme::Ylgs,
+            layout: Some(layout),
+            journal: None,
+            calib_dir: std::env::temp_dir().join("ylgs-no-calib"),
+            sim_technician: None,
+        };
+        let (tx, rx) = crossbeam_channel::unbounded();
+        (Engine::new(station, setup, tx), rx)
+    }
+
+    fn estimate_at(e: &Engine, x_mm: f64, at_ms: u64) -> Estimate {
+        let tip = e
+            .pipeline
+            .cal
+            .cam_from_plate
+            .transform_point(&Point3::new(x_mm, 0.0, 0.0));
+        Estimate {
+            scheme: Scheme::Ylgs,
+            tip_in_cam: tip,
+            covariance: Matrix3::identity() * 0.25,
+            at: Duration::from_millis(at_ms),
+        }
+    }
+
+    fn events(rx: &crossbeam_channel::Receiver<Event>) -> Vec<Event> {
+        rx.try_iter().collect()
+    }
+
+    #[test]
+    fn a_fresh_estimate_names_its_hole_and_the_station_is_unverified() {
+        let (mut e, rx) = engine();
+        e.history.push_back(estimate_at(&e, 25.4, 1000));
+        e.on_arc_start(Duration::from_millis(1100));
+        let ev = events(&rx);
+        assert!(
+            ev.iter().any(|x| matches!(x, Event::WeldRecorded { hole, hole_index: 1, unverified: true, .. } if hole == "B")),
+            "{ev:?}"
+        );
+        assert_eq!(e.welded, 1);
+    }
+
+    #[test]
+    fn a_stale_or_missing_estimate_is_not_attributed() {
+        let (mut e, rx) = engine();
+        e.on_arc_start(Duration::from_millis(500));
+        e.history.push_back(estimate_at(&e, 0.0, 1000));
+        // Older than the attribution window: it may be the previous hole.
+        e.on_arc_start(Duration::from_millis(2500));
+        // Taken in the glare of the arc itself.
+        e.on_arc_start(Duration::from_millis(1010));
+        let unattributed = events(&rx)
+            .into_iter()
+            .filter(|x| matches!(x, Event::WeldUnattributed { .. }))
+            .count();
+        assert_eq!(unattributed, 3);
+        assert_eq!(e.welded, 0);
+    }
+
+    #[test]
+    fn an_ambiguous_tip_raises_an_alarm_and_records_nothing() {
+        let (mut e, rx) = engine();
+        e.history.push_back(estimate_at(&e, 110.5, 1000));
+        e.on_arc_start(Duration::from_millis(1100));
+        let ev = events(&rx);
+        assert!(
+            ev.iter()
+                .any(|x| matches!(x, Event::WeldUnattributed { .. })),
+            "{ev:?}"
+        );
+        assert!(
+            e.alarms
+                .alarms()
+                .iter()
+                .any(|a| a.kind == AlarmKind::AmbiguousHole),
+            "{:?}",
+            e.alarms.alarms()
+        );
+        assert_eq!(e.welded, 0);
+    }
+
+    #[test]
+    fn a_second_weld_of_a_hole_is_recorded_and_raises_an_alarm() {
+        let (mut e, rx) = engine();
+        e.history.push_back(estimate_at(&e, 0.2, 1000));
+        e.on_arc_start(Duration::from_millis(1100));
+        e.history.push_back(estimate_at(&e, -0.3, 3000));
+        e.on_arc_start(Duration::from_millis(3100));
+        assert_eq!(e.welded, 2);
+        let again = e
+            .alarms
+            .alarms()
+            .iter()
+            .any(|a| a.kind == AlarmKind::SecondWeld { hole: "A".into() });
+        assert!(again, "{:?} {:?}", e.alarms.alarms(), events(&rx));
+    }
+}
