@@ -106,6 +106,14 @@ pub struct FrameOutput {
     pub timings: Vec<(&'static str, f64)>,
 }
 
+/// What scheme I found: every blue blob, the stickers in the torch frame's
+/// order (all seen), and the colour pose.
+type ColourStage = (
+    Vec<Point2<f64>>,
+    Option<Vec<Point2<f64>>>,
+    Option<Isometry3<f64>>,
+);
+
 /// The per-frame processing and its state.
 pub struct Pipeline {
     pub cal: CalibrationSet,
@@ -403,11 +411,7 @@ impl Pipeline {
         &mut self,
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
-    ) -> (
-        Vec<Point2<f64>>,
-        Option<Vec<Point2<f64>>>,
-        Option<Isometry3<f64>>,
-    ) {
+    ) -> ColourStage {
         let n = self.geom.fiducials.len();
         let detect_colour = |img: &Image, off: (u32, u32)| -> Vec<Point2<f64>> {
             color::detect(img, &self.color)
