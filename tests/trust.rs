@@ -96,7 +96,13 @@ fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
 
 fn copy_calibrations(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
-    for f in ["camera.yaml", "range.toml", "galvo.toml", "tool.toml", "plate.toml"] {
+    for f in [
+        "camera.yaml",
+        "range.toml",
+        "galvo.toml",
+        "tool.toml",
+        "plate.toml",
+    ] {
         let src = from.join(f);
         if src.exists() {
             std::fs::copy(&src, to.join(f)).unwrap();
@@ -126,7 +132,10 @@ fn a_corrupt_galvo_calibration_is_named_first_and_its_welds_are_unverified() {
         .filter_map(Value::as_str)
         .collect();
     assert!(names.contains(&"galvo"), "{first}");
-    assert!(first["problems"].to_string().contains("galvo.toml"), "{first}");
+    assert!(
+        first["problems"].to_string().contains("galvo.toml"),
+        "{first}"
+    );
     let welds: Vec<&Value> = lines
         .iter()
         .map(|(_, v)| v)
