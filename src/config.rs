@@ -21,17 +21,30 @@ pub const DEFAULT_STATION: &str = "calib/sim-station.toml";
 /// A station configuration could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The station file could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
+        /// The station file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The station file is not valid TOML for a station.
     #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    Parse {
+        /// The station file.
+        path: PathBuf,
+        /// The parser's message (line and column included).
+        message: String,
+    },
+    /// A field holds a value the station cannot use.
     #[error("{path}: field `{field}`: {message}")]
     Invalid {
+        /// The station file.
         path: PathBuf,
+        /// The field, as written in the file (`camera.fps`).
         field: &'static str,
+        /// What is wrong and what was expected.
         message: String,
     },
 }
@@ -40,6 +53,7 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum DeviceKind {
+    /// The simulator's device for this role.
     #[default]
     Sim,
     /// A serial device (rangefinder or galvo bridge) on `*_port`.
@@ -52,25 +66,32 @@ pub enum DeviceKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct DevicesConfig {
+    /// What drives the camera.
     pub camera: DeviceKind,
+    /// What drives the galvo.
     pub galvo: DeviceKind,
+    /// What drives the rangefinder.
     pub rangefinder: DeviceKind,
     /// OpenCV camera: `0`, `/dev/video2`, a video file or a URL, and the
     /// FOURCC to ask for (`MJPG` for 1280×720 at 30–60 Hz over USB 2).
     #[serde(default)]
     pub camera_source: Option<String>,
+    /// OpenCV camera: the FOURCC to ask for (`MJPG`); the device's default when absent.
     #[serde(default)]
     pub camera_fourcc: Option<String>,
     /// Serial rangefinder: port, protocol and baud rate.
     #[serde(default)]
     pub rangefinder_port: Option<PathBuf>,
+    /// Serial rangefinder: the protocol it speaks.
     #[serde(default)]
     pub rangefinder_protocol: Option<RangeProtocol>,
+    /// Serial rangefinder: baud rate (default 115 200).
     #[serde(default = "default_baud")]
     pub rangefinder_baud: u32,
     /// Serial galvo bridge: port and baud rate.
     #[serde(default)]
     pub galvo_port: Option<PathBuf>,
+    /// Serial galvo bridge: baud rate (default 115 200).
     #[serde(default = "default_baud")]
     pub galvo_baud: u32,
 }
@@ -83,20 +104,30 @@ fn default_baud() -> u32 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraConfig {
+    /// Image width, px.
     pub width: u32,
+    /// Image height, px.
     pub height: u32,
+    /// Frame rate, Hz.
     pub fps: f64,
+    /// Focal length along x, px.
     pub fx: f64,
+    /// Focal length along y, px.
     pub fy: f64,
+    /// Principal point x, px.
     pub cx: f64,
+    /// Principal point y, px.
     pub cy: f64,
     /// k1 k2 p1 p2 k3
     pub dist: [f64; 5],
+    /// Exposure time, ms.
     pub exposure_ms: f64,
+    /// Sensor gain, dB.
     pub gain_db: f64,
 }
 
 impl CameraConfig {
+    /// The nominal camera model (intrinsics and distortion).
     pub fn model(&self) -> CameraModel {
         CameraModel {
             fx: self.fx,
@@ -118,17 +149,23 @@ pub struct GalvoConfig {
     pub translation_mm: [f64; 3],
     /// Rotation of the galvo frame, roll-pitch-yaw about x, y, z, degrees.
     pub rotation_deg: [f64; 3],
+    /// Distance between the x and y mirrors along the beam, mm.
     pub mirror_separation_mm: f64,
+    /// Mechanical half-range of each mirror, degrees.
     pub max_mechanical_deg: f64,
+    /// Time constant of a mirror's step response, µs.
     pub tau_us: f64,
+    /// Damping ratio of a mirror's step response.
     pub zeta: f64,
 }
 
 impl GalvoConfig {
+    /// The galvo frame's pose in the camera frame (`cam_from_galvo`).
     pub fn cam_from_galvo(&self) -> Isometry3<f64> {
         crate::geometry::pose_from_mm_deg(self.translation_mm, self.rotation_deg)
     }
 
+    /// The nominal galvo model: mount, mirror geometry and symmetric code maps.
     pub fn model(&self) -> GalvoModel {
         let map = GalvoCodeMap::symmetric(self.max_mechanical_deg.to_radians());
         GalvoModel {
@@ -142,6 +179,7 @@ impl GalvoConfig {
         }
     }
 
+    /// The mirrors' second-order step response (unit gain).
     pub fn dynamics(&self) -> SecondOrder {
         SecondOrder {
             gain: 1.0,
@@ -168,7 +206,9 @@ pub enum RangeNoise {
 pub struct RangefinderConfig {
     /// Calibration `D_true = k·D_meas + b`.
     pub k: f64,
+    /// Calibration offset `b`, mm.
     pub b_mm: f64,
+    /// Noise profile of the simulated rangefinder.
     pub noise: RangeNoise,
     /// Time one measurement takes, ms.
     pub measure_ms: f64,
@@ -187,6 +227,7 @@ pub struct TorchConfig {
     /// The ArUco tags on the face.
     #[serde(default = "default_tags")]
     pub tags: Vec<TagConfig>,
+    /// OpenCV ArUco dictionary of the tags (`DICT_6X6_250`).
     #[serde(default = "default_dictionary")]
     pub aruco_dictionary: String,
 }
@@ -195,6 +236,7 @@ pub struct TorchConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TagConfig {
+    /// ArUco marker id.
     pub id: i32,
     /// Centre on the face, mm.
     pub center_mm: [f64; 2],
@@ -229,24 +271,37 @@ fn default_dictionary() -> String {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum LayoutConfig {
+    /// Concentric rings of holes around the centre.
     Rings {
+        /// Number of rings.
         rings: usize,
+        /// Radial pitch between rings, mm.
         pitch_mm: f64,
+        /// Hole diameter, mm.
         diameter_mm: f64,
     },
+    /// A square pitch grid within a disc.
     Square {
+        /// Radius of the disc the holes lie in, mm.
         radius_mm: f64,
+        /// Centre-to-centre pitch, mm.
         pitch_mm: f64,
+        /// Hole diameter, mm.
         diameter_mm: f64,
     },
+    /// A triangular (60°) pitch grid within a disc.
     Triangular {
+        /// Radius of the disc the holes lie in, mm.
         radius_mm: f64,
+        /// Centre-to-centre pitch, mm.
         pitch_mm: f64,
+        /// Hole diameter, mm.
         diameter_mm: f64,
     },
 }
 
 impl LayoutConfig {
+    /// The hole layout these settings generate.
     pub fn build(&self) -> Layout {
         match *self {
             LayoutConfig::Rings {
@@ -280,6 +335,7 @@ pub struct PlateConfig {
     pub tilt_deg: [f64; 2],
     /// Radius of the plate disc, mm.
     pub radius_mm: f64,
+    /// The hole layout on the plate.
     pub layout: LayoutConfig,
     /// Show a chessboard target instead of the tube sheet (camera calibration).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -290,8 +346,11 @@ pub struct PlateConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ChessboardConfig {
+    /// Inner corners along a row.
     pub cols: i32,
+    /// Inner corners along a column.
     pub rows: i32,
+    /// Side of one square, mm.
     pub square_mm: f64,
 }
 
@@ -326,6 +385,7 @@ pub enum Condition {
 }
 
 impl Condition {
+    /// Every condition, in the order the evaluation reports them.
     pub const ALL: [Condition; 4] = [
         Condition::Lab,
         Condition::Flashlight,
@@ -333,6 +393,7 @@ impl Condition {
         Condition::Fume,
     ];
 
+    /// The condition's name in files and on the command line (`lab`, `arc`, …).
     pub fn name(self) -> &'static str {
         match self {
             Condition::Lab => "lab",
@@ -352,7 +413,9 @@ impl Condition {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimConfig {
+    /// Seed of the simulator's random numbers.
     pub seed: u64,
+    /// The scene condition.
     pub condition: Condition,
     /// Pace frames at the camera rate (the GUI); off for tests and benchmarks.
     pub realtime: bool,
@@ -382,16 +445,26 @@ fn default_mjpg_quality() -> u8 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StationConfig {
+    /// Schema version of the file (see [`SCHEMA_VERSION`]).
     pub schema_version: u32,
+    /// The station's name, shown in the window and the journal.
     pub name: String,
+    /// What drives each device role.
     #[serde(default)]
     pub devices: DevicesConfig,
+    /// Nominal camera intrinsics and capture settings.
     pub camera: CameraConfig,
+    /// Nominal galvo mount, geometry and dynamics.
     pub galvo: GalvoConfig,
+    /// Nominal rangefinder calibration.
     pub rangefinder: RangefinderConfig,
+    /// Nominal torch tool calibration.
     pub torch: TorchConfig,
+    /// Nominal plate pose and layout.
     pub plate: PlateConfig,
+    /// Simulator settings.
     pub sim: SimConfig,
+    /// The detectors' settings.
     #[serde(default)]
     pub vision: VisionConfig,
 }

@@ -20,6 +20,7 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> std::io::Result<()> {
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
+        // Best-effort cleanup; the rename's error is the one returned.
+        std::fs::remove_file(&tmp).ok();
     })
 }

@@ -146,14 +146,29 @@ impl OpenCvCamera {
                 if let [a, b, cc, d] = c[..]
                     && let Ok(code) = videoio::VideoWriter::fourcc(a, b, cc, d)
                 {
-                    let _ = cap.set(videoio::CAP_PROP_FOURCC, f64::from(code));
+                    set_or_log(
+                        &mut cap,
+                        videoio::CAP_PROP_FOURCC,
+                        f64::from(code),
+                        "fourcc",
+                    );
                 }
             }
-            let _ = cap.set(videoio::CAP_PROP_FRAME_WIDTH, f64::from(s.width));
-            let _ = cap.set(videoio::CAP_PROP_FRAME_HEIGHT, f64::from(s.height));
-            let _ = cap.set(videoio::CAP_PROP_FPS, s.fps);
+            set_or_log(
+                &mut cap,
+                videoio::CAP_PROP_FRAME_WIDTH,
+                f64::from(s.width),
+                "width",
+            );
+            set_or_log(
+                &mut cap,
+                videoio::CAP_PROP_FRAME_HEIGHT,
+                f64::from(s.height),
+                "height",
+            );
+            set_or_log(&mut cap, videoio::CAP_PROP_FPS, s.fps, "frame rate");
             Self::apply_exposure(&mut cap, s.exposure);
-            let _ = cap.set(videoio::CAP_PROP_GAIN, s.gain_db);
+            set_or_log(&mut cap, videoio::CAP_PROP_GAIN, s.gain_db, "gain");
         }
         self.cap = Some(cap);
         self.retry_wait = Duration::from_millis(200);
@@ -163,10 +178,12 @@ impl OpenCvCamera {
     /// Manual exposure (V4L2: auto-exposure mode 1 = manual, exposure in
     /// units of 100 µs).
     fn apply_exposure(cap: &mut VideoCapture, exposure: Duration) {
-        let _ = cap.set(videoio::CAP_PROP_AUTO_EXPOSURE, 1.0);
-        let _ = cap.set(
+        set_or_log(cap, videoio::CAP_PROP_AUTO_EXPOSURE, 1.0, "manual exposure");
+        set_or_log(
+            cap,
             videoio::CAP_PROP_EXPOSURE,
             exposure.as_secs_f64() * 10_000.0,
+            "exposure",
         );
     }
 
@@ -224,7 +241,7 @@ impl Camera for OpenCvCamera {
         let mut ok = cap.read(&mut self.mat).unwrap_or(false);
         if !ok && self.file_period.is_some() {
             // The end of the file: play it again.
-            let _ = cap.set(videoio::CAP_PROP_POS_FRAMES, 0.0);
+            set_or_log(cap, videoio::CAP_PROP_POS_FRAMES, 0.0, "rewind");
             ok = cap.read(&mut self.mat).unwrap_or(false);
         }
         if !ok || self.mat.empty() {
@@ -263,8 +280,18 @@ impl Camera for OpenCvCamera {
     fn set_gain_db(&mut self, gain_db: f64) -> Result<(), DeviceError> {
         self.settings.gain_db = gain_db;
         if let Some(cap) = self.cap.as_mut() {
-            let _ = cap.set(videoio::CAP_PROP_GAIN, gain_db);
+            set_or_log(cap, videoio::CAP_PROP_GAIN, gain_db, "gain");
         }
         Ok(())
+    }
+}
+/// Sets a capture property that a device may refuse: a refusal is logged at
+/// debug level (what the device does is what it does), an OpenCV error as a
+/// warning; neither stops the camera.
+fn set_or_log(cap: &mut VideoCapture, property: i32, value: f64, what: &str) {
+    match cap.set(property, value) {
+        Ok(true) => {}
+        Ok(false) => tracing::debug!("camera: the device refused the {what} setting ({value})"),
+        Err(e) => tracing::warn!("camera: setting the {what} to {value} failed: {e}"),
     }
 }

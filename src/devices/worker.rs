@@ -140,15 +140,18 @@ fn range_worker(
             Ok(RangeRequest::Single(t, reply)) => {
                 let r = rf.single_shot(t);
                 note(shared, &r);
-                let _ = reply.send(r);
+                // The caller may have given up waiting: its reply is dropped.
+                reply.send(r).ok();
             }
             Ok(RangeRequest::Next(t, reply)) => {
                 let r = rf.next_reading(t);
                 note(shared, &r);
-                let _ = reply.send(r);
+                // The caller may have given up waiting: its reply is dropped.
+                reply.send(r).ok();
             }
             Ok(RangeRequest::Continuous(on, reply)) => {
-                let _ = reply.send(rf.set_continuous(on));
+                // The caller may have given up waiting: its reply is dropped.
+                reply.send(rf.set_continuous(on)).ok();
             }
             Ok(RangeRequest::Burst(n, t, reply)) => {
                 let mut out = Vec::with_capacity(n);
@@ -164,7 +167,8 @@ fn range_worker(
                         }
                     }
                 }
-                let _ = reply.send(result.map(|()| out));
+                // The caller may have given up waiting: its reply is dropped.
+                reply.send(result.map(|()| out)).ok();
             }
             Err(RecvTimeoutError::Timeout) => {
                 let r = rf.single_shot(RANGE_IDLE_POLL);
@@ -236,8 +240,10 @@ impl Rangefinder for ThreadedRangefinder {
 impl Drop for ThreadedRangefinder {
     fn drop(&mut self) {
         self.requests = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::warn!("the rangefinder worker thread panicked");
         }
     }
 }
@@ -304,7 +310,8 @@ fn galvo_worker(
             Ok(GalvoRequest::State(reply)) => {
                 let r = galvo.state();
                 note(shared, &r);
-                let _ = reply.send(r);
+                // The caller may have given up waiting: its reply is dropped.
+                reply.send(r).ok();
             }
             Err(RecvTimeoutError::Timeout) => {
                 let r = galvo.state();
@@ -357,8 +364,10 @@ impl Galvo for ThreadedGalvo {
 impl Drop for ThreadedGalvo {
     fn drop(&mut self) {
         self.requests = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::warn!("the galvo worker thread panicked");
         }
     }
 }

@@ -30,7 +30,8 @@ pub const CANCELLED: &str = "cancelled by the technician; nothing was changed";
 
 impl Desk<'_> {
     fn emit(&self, e: Event) {
-        let _ = self.events.send(e);
+        // Nobody listening (the window closed) is not an error.
+        self.events.send(e).ok();
     }
 
     /// Takes the commands waiting; notes a Cancel (or Stop).

@@ -137,7 +137,8 @@ impl Engine {
     }
 
     pub fn emit(&self, e: Event) {
-        let _ = self.events.send(e);
+        // Nobody listening (the window closed) is not an error.
+        self.events.send(e).ok();
     }
 
     /// The calibrations in force, as an event (first at start).

@@ -338,7 +338,8 @@ impl EngineHandle {
 
     /// Sends a command; a stopped engine ignores it.
     pub fn send(&self, c: Command) {
-        let _ = self.commands.send(c);
+        // A stopped engine has dropped its receiver.
+        self.commands.send(c).ok();
     }
 
     /// A sender for commands, for the pages of a UI.
@@ -355,9 +356,12 @@ impl EngineHandle {
 impl Drop for EngineHandle {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
-        let _ = self.commands.send(Command::Stop);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+        // The engine may have stopped already (the flag stops it otherwise).
+        self.commands.send(Command::Stop).ok();
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::warn!("the engine thread panicked");
         }
     }
 }

@@ -199,6 +199,15 @@ pub enum PipelineError {
     Spot(#[from] crate::vision::spot_finder::SpotFinderError),
 }
 
+/// What the colour stage found: every blue blob seen (px), the stickers
+/// matched in the torch frame's order (px), and the colour pose
+/// (`cam_from_torch`).
+type ColourStage = (
+    Vec<Point2<f64>>,
+    Option<Vec<Point2<f64>>>,
+    Option<Isometry3<f64>>,
+);
+
 impl Pipeline {
     /// The pipeline of a station with the calibrations `cal` in force.
     pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, PipelineError> {
@@ -392,11 +401,7 @@ impl Pipeline {
         &mut self,
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
-    ) -> (
-        Vec<Point2<f64>>,
-        Option<Vec<Point2<f64>>>,
-        Option<Isometry3<f64>>,
-    ) {
+    ) -> ColourStage {
         let n = self.geom.fiducials.len();
         let detect_colour = |img: &Image, off: (u32, u32)| -> Vec<Point2<f64>> {
             color::detect(img, &self.color)

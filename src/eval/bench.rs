@@ -291,7 +291,8 @@ fn python_peer(
         .arg(runs.to_string())
         .output()
         .map_err(|e| peer(format!("cannot run it: {e}")))?;
-    let _ = std::fs::remove_file(&frame);
+    // Best-effort cleanup of a temporary file.
+    std::fs::remove_file(&frame).ok();
     if !out.status.success() {
         return Err(peer(String::from_utf8_lossy(&out.stderr).trim().to_owned()));
     }
@@ -329,7 +330,8 @@ fn layout_stages(
             Err(e) => err = Some(e.to_string()),
         }),
     );
-    let _ = std::fs::remove_file(&path);
+    // Best-effort cleanup of a temporary file.
+    std::fs::remove_file(&path).ok();
     if let Some(reason) = err {
         return Err(EvalError::Layout { path, reason });
     }

@@ -129,235 +129,195 @@ fn line_of_offset_bytes(b: &[u8], offset: usize) -> usize {
         .count()
 }
 
-/// Parses layout CSV text; on success returns the layout and its warnings,
-/// otherwise every error found.
-pub fn parse_layout(
-    text: &str,
-    name: &str,
-) -> Result<(Layout, Vec<LayoutIssue>), Vec<LayoutIssue>> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let issue = |line: usize, column: Option<usize>, message: String| LayoutIssue {
+/// The layout columns found in the header: column index (0-based) to field
+/// and unit factor to millimetres.
+type Columns = HashMap<usize, (Field, f64)>;
+
+/// One accepted hole row: the hole, its 1-based line and its `sequence`
+/// value when the file has one.
+type HoleRow = (Hole, usize, Option<i64>);
+
+/// The values read from one data row, before the hole is built.
+#[derive(Default)]
+struct RowValues {
+    id: Option<String>,
+    x: Option<f64>,
+    y: Option<f64>,
+    diameter: Option<f64>,
+    row: Option<i64>,
+    col: Option<i64>,
+    sequence: Option<i64>,
+}
+
+fn issue(line: usize, column: Option<usize>, message: String) -> LayoutIssue {
+    LayoutIssue {
         line,
         column,
         message,
-    };
-    // The header: the first line that is neither blank nor a comment.
-    let Some((header_idx, header_line)) = text
-        .lines()
-        .enumerate()
-        .find(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
-    else {
-        return Err(vec![issue(
-            1,
-            None,
-            "the layout is empty: no header and no holes".into(),
-        )]);
-    };
-    let header_no = header_idx + 1;
-    let delimiter = [b',', b';', b'\t']
+    }
+}
+
+/// The 1-based column of a field, if the header has it.
+fn column_of(columns: &Columns, field: Field) -> Option<usize> {
+    columns
+        .iter()
+        .find(|(_, (f, _))| *f == field)
+        .map(|(i, _)| i + 1)
+}
+
+/// The delimiter of a header line: whichever of `,` `;` and tab it has most.
+fn sniff_delimiter(header_line: &str) -> u8 {
+    [b',', b';', b'\t']
         .into_iter()
         .max_by_key(|d| header_line.bytes().filter(|b| b == d).count())
-        .unwrap_or(b',');
-    let mut reader = csv::ReaderBuilder::new()
-        .delimiter(delimiter)
-        .comment(Some(b'#'))
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
-    let mut errors = Vec::new();
-    let mut columns: HashMap<usize, (Field, f64)> = HashMap::new();
-    let mut holes: Vec<(Hole, usize, Option<i64>)> = Vec::new();
-    let mut seen: HashMap<String, usize> = HashMap::new();
-    let mut header_done = false;
-    let mut header_len = 0;
-    let mut record = csv::StringRecord::new();
-    loop {
-        match reader.read_record(&mut record) {
-            Ok(false) => break,
-            Ok(true) => {}
-            Err(e) => {
-                let line = e.position().map_or(0, |p| p.line() as usize);
-                errors.push(issue(line, None, format!("unreadable CSV: {e}")));
-                continue;
-            }
-        }
-        let line = record.position().map_or(0, |p| p.line() as usize);
-        if record.iter().all(str::is_empty) {
-            continue;
-        }
-        if !header_done {
-            header_done = true;
-            header_len = record.len();
-            for (i, h) in record.iter().enumerate() {
-                match parse_header(h) {
-                    Ok(Some((f, factor))) => {
-                        if let Some((prev, _)) = columns.iter().find(|(_, (pf, _))| *pf == f) {
-                            errors.push(issue(
-                                line,
-                                Some(i + 1),
-                                format!("column {h:?} repeats column {}", prev + 1),
-                            ));
-                        } else {
-                            columns.insert(i, (f, factor));
-                        }
-                    }
-                    Ok(None) => {}
-                    Err(m) => errors.push(issue(line, Some(i + 1), m)),
-                }
-            }
-            for (f, n) in [(Field::X, "x"), (Field::Y, "y")] {
-                if !columns.values().any(|(cf, _)| *cf == f) {
-                    errors.push(issue(header_no, None, format!("no {n} column in the header (expected a column named {n}, {n}_mm or {n} [in])")));
-                }
-            }
-            if !errors.is_empty() {
-                return Err(errors);
-            }
-            continue;
-        }
-        if record.len() != header_len {
-            errors.push(issue(
-                line,
-                None,
-                format!("{} fields, but the header has {header_len}", record.len()),
-            ));
-            continue;
-        }
-        let mut id: Option<String> = None;
-        let (mut x, mut y, mut dia, mut row, mut col, mut seq) =
-            (None, None, None, None, None, None);
-        let mut bad = false;
-        for (i, value) in record.iter().enumerate() {
-            let Some(&(field, factor)) = columns.get(&i) else {
-                continue;
-            };
-            let number = |v: &str| -> Result<f64, String> {
-                let n: f64 = v
-                    .parse()
-                    .map_err(|_| format!("expected a number, found {v:?}"))?;
-                if n.is_finite() {
-                    Ok(n * factor)
+        .unwrap_or(b',')
+}
+
+/// Reads the header record into columns; a repeated or badly-unitted
+/// column, or a missing x or y column, is pushed onto `errors`.
+fn read_header(
+    record: &csv::StringRecord,
+    line: usize,
+    header_no: usize,
+    errors: &mut Vec<LayoutIssue>,
+) -> Columns {
+    let mut columns = Columns::new();
+    for (i, h) in record.iter().enumerate() {
+        match parse_header(h) {
+            Ok(Some((f, factor))) => {
+                if let Some(prev) = column_of(&columns, f) {
+                    errors.push(issue(
+                        line,
+                        Some(i + 1),
+                        format!("column {h:?} repeats column {prev}"),
+                    ));
                 } else {
-                    Err(format!("expected a finite number, found {v:?}"))
+                    columns.insert(i, (f, factor));
                 }
-            };
-            let whole = |v: &str| -> Result<i64, String> {
-                v.parse()
-                    .map_err(|_| format!("expected a whole number, found {v:?}"))
-            };
-            let res: Result<(), String> = match field {
-                Field::Id => {
-                    if value.is_empty() {
-                        Err("the hole id is empty".into())
-                    } else {
-                        id = Some(value.to_owned());
-                        Ok(())
-                    }
-                }
-                Field::X => number(value).map(|v| x = Some(v)),
-                Field::Y => number(value).map(|v| y = Some(v)),
-                Field::Diameter if value.is_empty() => Ok(()),
-                Field::Diameter => number(value).and_then(|v| {
-                    if v > 0.0 {
-                        dia = Some(v);
-                        Ok(())
-                    } else {
-                        Err(format!("expected a positive diameter, found {value:?}"))
-                    }
-                }),
-                Field::Row if value.is_empty() => Ok(()),
-                Field::Row => whole(value).map(|v| row = Some(v)),
-                Field::Col if value.is_empty() => Ok(()),
-                Field::Col => whole(value).map(|v| col = Some(v)),
-                Field::Sequence => whole(value).map(|v| seq = Some(v)),
-            };
-            if let Err(m) = res {
-                let name = match field {
-                    Field::Id => "id",
-                    Field::X => "x",
-                    Field::Y => "y",
-                    Field::Diameter => "diameter",
-                    Field::Row => "row",
-                    Field::Col => "col",
-                    Field::Sequence => "sequence",
-                };
-                errors.push(issue(line, Some(i + 1), format!("{name}: {m}")));
-                bad = true;
+            }
+            Ok(None) => {}
+            Err(m) => errors.push(issue(line, Some(i + 1), m)),
+        }
+    }
+    for (f, n) in [(Field::X, "x"), (Field::Y, "y")] {
+        if column_of(&columns, f).is_none() {
+            errors.push(issue(
+                header_no,
+                None,
+                format!(
+                    "no {n} column in the header (expected a column named {n}, {n}_mm or {n} [in])"
+                ),
+            ));
+        }
+    }
+    columns
+}
+
+/// The name of a field in error messages.
+fn field_name(field: Field) -> &'static str {
+    match field {
+        Field::Id => "id",
+        Field::X => "x",
+        Field::Y => "y",
+        Field::Diameter => "diameter",
+        Field::Row => "row",
+        Field::Col => "col",
+        Field::Sequence => "sequence",
+    }
+}
+
+/// Reads one cell into `values`; the problem with it, if any.
+fn read_cell(field: Field, factor: f64, value: &str, values: &mut RowValues) -> Option<String> {
+    let number = |v: &str| -> Result<f64, String> {
+        let n: f64 = v
+            .parse()
+            .map_err(|_| format!("expected a number, found {v:?}"))?;
+        if n.is_finite() {
+            Ok(n * factor)
+        } else {
+            Err(format!("expected a finite number, found {v:?}"))
+        }
+    };
+    let whole = |v: &str| -> Result<i64, String> {
+        v.parse()
+            .map_err(|_| format!("expected a whole number, found {v:?}"))
+    };
+    let res = match field {
+        Field::Id => {
+            if value.is_empty() {
+                Err("the hole id is empty".into())
+            } else {
+                values.id = Some(value.to_owned());
+                Ok(())
             }
         }
-        if bad {
-            continue;
-        }
-        let (Some(x), Some(y)) = (x, y) else {
+        Field::X => number(value).map(|v| values.x = Some(v)),
+        Field::Y => number(value).map(|v| values.y = Some(v)),
+        Field::Diameter if value.is_empty() => Ok(()),
+        Field::Diameter => number(value).and_then(|v| {
+            if v > 0.0 {
+                values.diameter = Some(v);
+                Ok(())
+            } else {
+                Err(format!("expected a positive diameter, found {value:?}"))
+            }
+        }),
+        Field::Row if value.is_empty() => Ok(()),
+        Field::Row => whole(value).map(|v| values.row = Some(v)),
+        Field::Col if value.is_empty() => Ok(()),
+        Field::Col => whole(value).map(|v| values.col = Some(v)),
+        Field::Sequence => whole(value).map(|v| values.sequence = Some(v)),
+    };
+    res.err()
+}
+
+/// Reads one data row; `None` (with every bad cell pushed onto `errors`)
+/// when any cell is bad.
+fn read_row(
+    record: &csv::StringRecord,
+    line: usize,
+    columns: &Columns,
+    errors: &mut Vec<LayoutIssue>,
+) -> Option<RowValues> {
+    let mut values = RowValues::default();
+    let mut bad = false;
+    for (i, value) in record.iter().enumerate() {
+        let Some(&(field, factor)) = columns.get(&i) else {
             continue;
         };
-        let id = id.unwrap_or_else(|| (holes.len() + 1).to_string());
-        if let Some(first) = seen.get(&id) {
-            let c = columns
-                .iter()
-                .find(|(_, (f, _))| *f == Field::Id)
-                .map(|(i, _)| i + 1);
+        if let Some(m) = read_cell(field, factor, value, &mut values) {
+            let name = field_name(field);
+            errors.push(issue(line, Some(i + 1), format!("{name}: {m}")));
+            bad = true;
+        }
+    }
+    (!bad).then_some(values)
+}
+
+/// Pushes an error for every hole whose `sequence` repeats an earlier one.
+fn check_sequences(holes: &[HoleRow], columns: &Columns, errors: &mut Vec<LayoutIssue>) {
+    let mut by_seq: HashMap<i64, usize> = HashMap::new();
+    for (_, line, seq) in holes {
+        if let Some(s) = seq
+            && let Some(first) = by_seq.insert(*s, *line)
+        {
             errors.push(issue(
-                line,
-                c,
-                format!("duplicate hole id {id:?} (first on line {first})"),
+                *line,
+                column_of(columns, Field::Sequence),
+                format!("sequence {s} repeats line {first}"),
             ));
-            continue;
-        }
-        seen.insert(id.clone(), line);
-        holes.push((
-            Hole {
-                id,
-                x_mm: x,
-                y_mm: y,
-                diameter_mm: dia.unwrap_or(0.0),
-                sequence: 0,
-                row,
-                col,
-            },
-            line,
-            seq,
-        ));
-    }
-    if !header_done {
-        return Err(vec![issue(
-            header_no,
-            None,
-            "the layout is empty: no header".into(),
-        )]);
-    }
-    if holes.is_empty() && errors.is_empty() {
-        errors.push(issue(
-            header_no,
-            None,
-            "the layout is empty: a header but no holes".into(),
-        ));
-    }
-    // Sequence: given (unique) or file order.
-    let has_seq = columns.values().any(|(f, _)| *f == Field::Sequence);
-    if has_seq {
-        let mut by_seq: HashMap<i64, usize> = HashMap::new();
-        for (_, line, seq) in &holes {
-            if let Some(s) = seq
-                && let Some(first) = by_seq.insert(*s, *line)
-            {
-                let c = columns
-                    .iter()
-                    .find(|(_, (f, _))| *f == Field::Sequence)
-                    .map(|(i, _)| i + 1);
-                errors.push(issue(
-                    *line,
-                    c,
-                    format!("sequence {s} repeats line {first}"),
-                ));
-            }
         }
     }
-    if !errors.is_empty() {
-        errors.sort_by_key(|e| (e.line, e.column));
-        return Err(errors);
-    }
+}
+
+/// The layout from checked rows (in `sequence` order when the file has
+/// one, else file order) and its warnings.
+fn build_layout(
+    name: &str,
+    mut holes: Vec<HoleRow>,
+    has_seq: bool,
+    header_no: usize,
+) -> (Layout, Vec<LayoutIssue>) {
     if has_seq {
         holes.sort_by_key(|(_, _, s)| s.unwrap_or(i64::MAX));
     }
@@ -380,7 +340,122 @@ pub fn parse_layout(
             ),
         );
     }
-    Ok((layout, warnings))
+    (layout, warnings)
+}
+
+/// Parses layout CSV text; on success returns the layout and its warnings,
+/// otherwise every error found.
+pub fn parse_layout(
+    text: &str,
+    name: &str,
+) -> Result<(Layout, Vec<LayoutIssue>), Vec<LayoutIssue>> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    // The header: the first line that is neither blank nor a comment.
+    let Some((header_idx, header_line)) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+    else {
+        return Err(vec![issue(
+            1,
+            None,
+            "the layout is empty: no header and no holes".into(),
+        )]);
+    };
+    let header_no = header_idx + 1;
+    let mut reader = csv::ReaderBuilder::new()
+        .delimiter(sniff_delimiter(header_line))
+        .comment(Some(b'#'))
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let mut errors = Vec::new();
+    let mut header: Option<(Columns, usize)> = None;
+    let mut holes: Vec<HoleRow> = Vec::new();
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                let line = e.position().map_or(0, |p| p.line() as usize);
+                errors.push(issue(line, None, format!("unreadable CSV: {e}")));
+                continue;
+            }
+        }
+        let line = record.position().map_or(0, |p| p.line() as usize);
+        if record.iter().all(str::is_empty) {
+            continue;
+        }
+        let Some((columns, header_len)) = &header else {
+            let columns = read_header(&record, line, header_no, &mut errors);
+            if !errors.is_empty() {
+                return Err(errors);
+            }
+            header = Some((columns, record.len()));
+            continue;
+        };
+        if record.len() != *header_len {
+            errors.push(issue(
+                line,
+                None,
+                format!("{} fields, but the header has {header_len}", record.len()),
+            ));
+            continue;
+        }
+        let Some(values) = read_row(&record, line, columns, &mut errors) else {
+            continue;
+        };
+        let (Some(x), Some(y)) = (values.x, values.y) else {
+            continue;
+        };
+        let id = values.id.unwrap_or_else(|| (holes.len() + 1).to_string());
+        if let Some(first) = seen.get(&id) {
+            errors.push(issue(
+                line,
+                column_of(columns, Field::Id),
+                format!("duplicate hole id {id:?} (first on line {first})"),
+            ));
+            continue;
+        }
+        seen.insert(id.clone(), line);
+        let hole = Hole {
+            id,
+            x_mm: x,
+            y_mm: y,
+            diameter_mm: values.diameter.unwrap_or(0.0),
+            sequence: 0,
+            row: values.row,
+            col: values.col,
+        };
+        holes.push((hole, line, values.sequence));
+    }
+    let Some((columns, _)) = header else {
+        return Err(vec![issue(
+            header_no,
+            None,
+            "the layout is empty: no header".into(),
+        )]);
+    };
+    if holes.is_empty() && errors.is_empty() {
+        errors.push(issue(
+            header_no,
+            None,
+            "the layout is empty: a header but no holes".into(),
+        ));
+    }
+    // Sequence: given (unique) or file order.
+    let has_seq = column_of(&columns, Field::Sequence).is_some();
+    if has_seq {
+        check_sequences(&holes, &columns, &mut errors);
+    }
+    if !errors.is_empty() {
+        errors.sort_by_key(|e| (e.line, e.column));
+        return Err(errors);
+    }
+    Ok(build_layout(name, holes, has_seq, header_no))
 }
 
 /// Warnings for holes whose centres are closer than their mean diameter.

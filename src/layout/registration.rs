@@ -98,6 +98,168 @@ fn prior_distance(pose: &Isometry2<f64>, prior: Option<&Isometry2<f64>>) -> f64 
     })
 }
 
+impl Candidate {
+    /// Whether this candidate beats `best`: more inliers, then (with a
+    /// prior) nearer the prior, then a lower cost.
+    fn beats(&self, best: Option<&Self>, has_prior: bool) -> bool {
+        let Some(c) = best else {
+            return true;
+        };
+        self.inliers > c.inliers
+            || (self.inliers == c.inliers
+                && has_prior
+                && self.prior_distance < c.prior_distance - 1e-6)
+            || (self.inliers == c.inliers
+                && (!has_prior || (self.prior_distance - c.prior_distance).abs() <= 1e-6)
+                && self.cost < c.cost)
+    }
+}
+
+/// The layout hole `i` as a point in the plate frame, mm.
+fn hole_point(layout: &Layout, i: usize) -> Point2<f64> {
+    Point2::new(layout.holes[i].x_mm, layout.holes[i].y_mm)
+}
+
+/// The inliers of a pose (measured centres within `tol` of a hole) and
+/// their summed squared distance, mm².
+fn score(
+    pose: &Isometry2<f64>,
+    index: &HoleIndex,
+    measured: &[Point2<f64>],
+    tol: f64,
+) -> (usize, f64) {
+    let inv = pose.inverse();
+    let (mut inliers, mut cost) = (0, 0.0);
+    for m in measured {
+        let q = inv * m;
+        if let (Some((_, d)), _) = index.nearest_two(q.x, q.y)
+            && d <= tol
+        {
+            inliers += 1;
+            cost += d * d;
+        }
+    }
+    (inliers, cost)
+}
+
+/// RANSAC over point pairs: the best pose seeded by the longest measured
+/// baselines against every layout pair of the same length.
+fn seed_pose(
+    layout: &Layout,
+    index: &HoleIndex,
+    measured: &[Point2<f64>],
+    params: &RegistrationParams,
+) -> Option<Candidate> {
+    let n = measured.len();
+    let tol = params.tolerance_mm;
+    // Seed pairs: the longest measured baselines.
+    let mut pairs: Vec<(usize, usize, f64)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .map(|(i, j)| (i, j, (measured[i] - measured[j]).norm()))
+        .collect();
+    // No two holes lie farther apart than the layout's diameter.
+    let span = 2.0 * layout.extent_radius_mm() + tol;
+    pairs.retain(|p| p.2 <= span);
+    pairs.sort_by(|a, b| b.2.total_cmp(&a.2));
+    let mut best: Option<Candidate> = None;
+    for &(i, j, d) in pairs.iter().take(params.seed_pairs.max(1)) {
+        for a in 0..layout.holes.len() {
+            let pa = hole_point(layout, a);
+            for (b, dist) in index.within(pa.x, pa.y, d + tol) {
+                if b == a || (dist - d).abs() > tol {
+                    continue;
+                }
+                let pose = rigid_from_pair(pa, hole_point(layout, b), measured[i], measured[j]);
+                let (inliers, cost) = score(&pose, index, measured, tol);
+                if inliers < 3 {
+                    continue;
+                }
+                let candidate = Candidate {
+                    pose,
+                    inliers,
+                    cost,
+                    prior_distance: prior_distance(&pose, params.prior.as_ref()),
+                };
+                if candidate.beats(best.as_ref(), params.prior.is_some()) {
+                    best = Some(candidate);
+                }
+            }
+        }
+    }
+    best
+}
+
+/// The holes a point may be assigned to: the three nearest within 4 `tol`
+/// of each point (in layout coordinates), padded with far holes so that
+/// every point can be assigned (then rejected).
+fn candidate_holes(
+    layout: &Layout,
+    index: &HoleIndex,
+    local: &[Point2<f64>],
+    tol: f64,
+) -> Vec<usize> {
+    let n = local.len();
+    let mut cols: Vec<usize> = local
+        .iter()
+        .flat_map(|q| {
+            let mut near = index.within(q.x, q.y, 4.0 * tol);
+            near.sort_by(|a, b| a.1.total_cmp(&b.1));
+            near.into_iter().take(3).map(|(h, _)| h)
+        })
+        .collect();
+    cols.sort_unstable();
+    cols.dedup();
+    if cols.len() < n {
+        let missing = n - cols.len();
+        let extra: Vec<usize> = (0..layout.holes.len())
+            .filter(|h| !cols.contains(h))
+            .take(missing)
+            .collect();
+        cols.extend(extra);
+    }
+    cols
+}
+
+/// One assignment step: (measured index, hole index) for every point whose
+/// Kuhn–Munkres hole lies within `tol` under `pose`.
+fn assign(
+    layout: &Layout,
+    index: &HoleIndex,
+    measured: &[Point2<f64>],
+    pose: &Isometry2<f64>,
+    tol: f64,
+) -> Result<Vec<(usize, usize)>, RegistrationError> {
+    let inv = pose.inverse();
+    let local: Vec<Point2<f64>> = measured.iter().map(|m| inv * m).collect();
+    let cols = candidate_holes(layout, index, &local, tol);
+    let big = (1e6 * tol * tol) as i64;
+    let rows: Vec<Vec<i64>> = local
+        .iter()
+        .map(|q| {
+            cols.iter()
+                .map(|&h| {
+                    let d = (hole_point(layout, h) - q).norm();
+                    if d <= 4.0 * tol {
+                        (d * d * 1e4) as i64
+                    } else {
+                        big
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let Ok(weights) = Matrix::from_rows(rows) else {
+        return Err(RegistrationError::NoFit(tol));
+    };
+    let (_, assignment) = kuhn_munkres_min(&weights);
+    Ok(assignment
+        .iter()
+        .enumerate()
+        .map(|(m, &c)| (m, cols[c]))
+        .filter(|&(m, h)| (hole_point(layout, h) - local[m]).norm() <= tol)
+        .collect())
+}
+
 /// Registers the layout to measured centres (in any planar frame, mm).
 pub fn register(
     layout: &Layout,
@@ -113,132 +275,27 @@ pub fn register(
         return Err(RegistrationError::LayoutTooSmall);
     }
     let tol = params.tolerance_mm;
-    let hole = |i: usize| Point2::new(layout.holes[i].x_mm, layout.holes[i].y_mm);
-    // Seed pairs: the longest measured baselines.
-    let mut pairs: Vec<(usize, usize, f64)> = (0..n)
-        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-        .map(|(i, j)| (i, j, (measured[i] - measured[j]).norm()))
-        .collect();
-    // No two holes lie farther apart than the layout's diameter.
-    let span = 2.0 * layout.extent_radius_mm() + tol;
-    pairs.retain(|p| p.2 <= span);
-    pairs.sort_by(|a, b| b.2.total_cmp(&a.2));
-    let score = |pose: &Isometry2<f64>| -> (usize, f64) {
-        let inv = pose.inverse();
-        let (mut inliers, mut cost) = (0, 0.0);
-        for m in measured {
-            let q = inv * m;
-            if let (Some((_, d)), _) = index.nearest_two(q.x, q.y)
-                && d <= tol
-            {
-                inliers += 1;
-                cost += d * d;
-            }
-        }
-        (inliers, cost)
-    };
-    let mut best: Option<Candidate> = None;
-    for &(i, j, d) in pairs.iter().take(params.seed_pairs.max(1)) {
-        for a in 0..layout.holes.len() {
-            let pa = hole(a);
-            for (b, dist) in index.within(pa.x, pa.y, d + tol) {
-                if b == a || (dist - d).abs() > tol {
-                    continue;
-                }
-                let pose = rigid_from_pair(pa, hole(b), measured[i], measured[j]);
-                let (inliers, cost) = score(&pose);
-                if inliers < 3 {
-                    continue;
-                }
-                let pd = prior_distance(&pose, params.prior.as_ref());
-                let better = match &best {
-                    None => true,
-                    Some(c) => {
-                        inliers > c.inliers
-                            || (inliers == c.inliers
-                                && params.prior.is_some()
-                                && pd < c.prior_distance - 1e-6)
-                            || (inliers == c.inliers
-                                && (params.prior.is_none()
-                                    || (pd - c.prior_distance).abs() <= 1e-6)
-                                && cost < c.cost)
-                    }
-                };
-                if better {
-                    best = Some(Candidate {
-                        pose,
-                        inliers,
-                        cost,
-                        prior_distance: pd,
-                    });
-                }
-            }
-        }
-    }
-    let Some(best) = best else {
+    let Some(best) = seed_pose(layout, index, measured, &params) else {
         return Err(RegistrationError::NoFit(tol));
     };
     // Assignment (Kuhn–Munkres) over each point's nearby holes, then refine.
     let mut pose = best.pose;
     let mut assigned: Vec<(usize, usize)> = Vec::new();
     for _ in 0..3 {
-        let inv = pose.inverse();
-        let local: Vec<Point2<f64>> = measured.iter().map(|m| inv * m).collect();
-        let mut cols: Vec<usize> = local
-            .iter()
-            .flat_map(|q| {
-                let mut near = index.within(q.x, q.y, 4.0 * tol);
-                near.sort_by(|a, b| a.1.total_cmp(&b.1));
-                near.into_iter().take(3).map(|(h, _)| h)
-            })
-            .collect();
-        cols.sort_unstable();
-        cols.dedup();
-        if cols.len() < n {
-            // Pad with far holes so every point can be assigned (then rejected).
-            let missing = n - cols.len();
-            let extra: Vec<usize> = (0..layout.holes.len())
-                .filter(|h| !cols.contains(h))
-                .take(missing)
-                .collect();
-            cols.extend(extra);
-        }
-        let big = (1e6 * tol * tol) as i64;
-        let rows: Vec<Vec<i64>> = local
-            .iter()
-            .map(|q| {
-                cols.iter()
-                    .map(|&h| {
-                        let d = (hole(h) - q).norm();
-                        if d <= 4.0 * tol {
-                            (d * d * 1e4) as i64
-                        } else {
-                            big
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
-        let Ok(weights) = Matrix::from_rows(rows) else {
-            return Err(RegistrationError::NoFit(tol));
-        };
-        let (_, assignment) = kuhn_munkres_min(&weights);
-        assigned = assignment
-            .iter()
-            .enumerate()
-            .map(|(m, &c)| (m, cols[c]))
-            .filter(|&(m, h)| (hole(h) - local[m]).norm() <= tol)
-            .collect();
+        assigned = assign(layout, index, measured, &pose, tol)?;
         if assigned.len() < 3 {
             return Err(RegistrationError::NoFit(tol));
         }
-        let from: Vec<Point2<f64>> = assigned.iter().map(|&(_, h)| hole(h)).collect();
+        let from: Vec<Point2<f64>> = assigned
+            .iter()
+            .map(|&(_, h)| hole_point(layout, h))
+            .collect();
         let to: Vec<Point2<f64>> = assigned.iter().map(|&(m, _)| measured[m]).collect();
         pose = fit_rigid_2d(&from, &to).ok_or(RegistrationError::NoFit(tol))?;
     }
     let residuals_mm: Vec<f64> = assigned
         .iter()
-        .map(|&(m, h)| (pose * hole(h) - measured[m]).norm())
+        .map(|&(m, h)| (pose * hole_point(layout, h) - measured[m]).norm())
         .collect();
     let rms_mm =
         (residuals_mm.iter().map(|r| r * r).sum::<f64>() / residuals_mm.len() as f64).sqrt();

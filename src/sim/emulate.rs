@@ -98,7 +98,9 @@ pub fn open_pty(link: Option<&PathBuf>) -> Result<Pty, EmulatorError> {
     let (master, slave) = TTYPort::pair()?;
     let path = PathBuf::from(slave.name().ok_or(EmulatorError::Unnamed)?);
     if let Some(l) = link {
-        let _ = std::fs::remove_file(l);
+        // A stale link from an earlier run, if any; any other problem
+        // shows in the symlink below.
+        std::fs::remove_file(l).ok();
         std::os::unix::fs::symlink(&path, l).map_err(|source| EmulatorError::Link {
             link: l.clone(),
             target: path.clone(),
@@ -378,7 +380,9 @@ pub fn run_galvo(
             if rng.random::<f64>() < faults.bad_checksum {
                 break_checksum(RangeProtocol::Ascii, &mut text);
             }
-            let _ = port.write_all(&text);
+            if let Err(e) = port.write_all(&text) {
+                tracing::warn!("galvo bridge emulator: a reply was not sent ({e})");
+            }
         }
     }
     Ok(())
