@@ -32,15 +32,18 @@ impl Default for ArcParams {
 /// What the trigger saw on a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ArcEdge {
+    /// No edge on this frame.
     None,
     /// The arc struck; the time is that of the first bright frame.
     Started(Duration),
+    /// The arc went out; the time is that of the first dark frame.
     Stopped(Duration),
 }
 
 /// The trigger's state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArcTrigger {
+    /// The trigger's settings.
     pub params: ArcParams,
     baseline: Option<f64>,
     on: bool,
@@ -50,6 +53,7 @@ pub struct ArcTrigger {
 }
 
 impl ArcTrigger {
+    /// A trigger with no baseline yet and the arc off.
     pub fn new(params: ArcParams) -> Self {
         Self {
             params,
@@ -61,6 +65,7 @@ impl ArcTrigger {
         }
     }
 
+    /// Whether the arc burns now.
     pub fn is_on(&self) -> bool {
         self.on
     }

@@ -18,10 +18,15 @@ use crate::layout::Hole;
 /// (Continue, Cancel; anything else waits until the job is over) and the
 /// event channel.
 pub struct Desk<'a> {
+    /// The job's name in its progress and prompt events.
     pub job: &'static str,
+    /// The engine's commands.
     pub commands: &'a Receiver<Command>,
+    /// The engine's events (progress, prompts).
     pub events: &'a Sender<Event>,
+    /// Commands that arrived during the job, for after it.
     pub deferred: RefCell<Vec<Command>>,
+    /// Whether the technician cancelled the job.
     pub cancelled: Cell<bool>,
 }
 
@@ -103,7 +108,9 @@ impl Desk<'_> {
 /// The technician of a job run by the engine: the simulator's scenario
 /// when the station is simulated, otherwise the person at the wizard.
 pub struct WizardTechnician<'a, 'd> {
+    /// The job's channels.
     pub desk: &'a Desk<'d>,
+    /// The simulator's scenario when the station is simulated.
     pub sim: Option<&'a mut SimTechnician>,
 }
 

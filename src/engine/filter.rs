@@ -25,6 +25,7 @@ pub struct TipFilter {
 }
 
 impl TipFilter {
+    /// A filter with no track yet, acceleration noise density `accel_mm_s2` (mm/s²).
     pub fn new(accel_mm_s2: f64) -> Self {
         Self {
             state: None,
@@ -36,6 +37,7 @@ impl TipFilter {
         }
     }
 
+    /// Forgets the track; the next measurement starts a new one.
     pub fn reset(&mut self) {
         self.state = None;
         self.refused = 0;

@@ -29,14 +29,20 @@ use crate::vision::spot_finder::SpotFinder;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scheme {
+    /// Scheme I: the blue stickers and a PnP pose.
     Color,
+    /// Scheme II: the ArUco tags and a PnP pose.
     Aruco,
+    /// Scheme III (YLGS): the laser-ranged fiducials, pose from pixels and ranges together.
     Ylgs,
+    /// YLGS with the paper's formula: the rigid fit of the paper's fused points.
     YlgsPaperFormula,
+    /// The ArUco pose rescaled to the ranged depths.
     Fused,
 }
 
 impl Scheme {
+    /// Every scheme, in table order.
     pub const ALL: [Scheme; 5] = [
         Scheme::Color,
         Scheme::Aruco,
@@ -45,6 +51,7 @@ impl Scheme {
         Scheme::Fused,
     ];
 
+    /// The scheme's name on the command line and in reports (`ylgs_paper_formula`).
     pub fn name(self) -> &'static str {
         match self {
             Scheme::Color => "color",
@@ -55,6 +62,7 @@ impl Scheme {
         }
     }
 
+    /// The scheme of a name from [`Scheme::name`].
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|x| x.name() == s)
     }
@@ -75,9 +83,13 @@ impl Scheme {
 /// One scheme's tip estimate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
+    /// The scheme that made it.
     pub scheme: Scheme,
+    /// The filtered nozzle tip, camera frame, mm.
     pub tip_in_cam: Point3<f64>,
+    /// Its covariance, camera frame, mm².
     pub covariance: Matrix3<f64>,
+    /// Capture time of the frame it follows, station clock (zero outside a frame).
     pub at: std::time::Duration,
 }
 
@@ -86,7 +98,9 @@ pub struct Estimate {
 pub struct FrameOutput {
     /// Sticker pixels in frame order, when all were seen.
     pub stickers: Option<Vec<Point2<f64>>>,
+    /// The ArUco tags seen on this frame.
     pub tags: Vec<ArucoMarker>,
+    /// The galvo loop's state after this frame.
     pub loop_state: LoopState,
     /// Fixes of a YLGS cycle finished on this frame.
     pub fixes: Option<Vec<FiducialFix>>,
@@ -94,7 +108,9 @@ pub struct FrameOutput {
     pub filtered: Vec<Estimate>,
     /// Schemes whose filter took a measurement on this frame.
     pub updated: Vec<Scheme>,
+    /// An arc edge found on this frame (struck or stopped).
     pub arc: ArcEdge,
+    /// Whether the arc burns on this frame.
     pub arc_on: bool,
     /// Stage timings, ms.
     pub timings: Vec<(&'static str, f64)>,
@@ -102,7 +118,9 @@ pub struct FrameOutput {
 
 /// The per-frame processing and its state.
 pub struct Pipeline {
+    /// The calibrations in use.
     pub cal: CalibrationSet,
+    /// The torch geometry (fiducials and tip, torch frame) from the calibrations.
     pub geom: TorchGeometry,
     color: ColorParams,
     aruco: ArucoDetector,

@@ -15,7 +15,9 @@ use crate::geometry::torch::fit_rigid;
 /// One tag: id and its corners in F, in the order ArUco reports them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagGeometry {
+    /// ArUco marker id.
     pub id: i32,
+    /// Corners in F, mm.
     pub corners: [Point3<f64>; 4],
 }
 
@@ -25,10 +27,13 @@ pub struct TorchGeometry {
     /// Sticker centres in F, in the tool calibration's order: the face
     /// drawing fitted onto the calibrated layout.
     pub fiducials: Vec<Point3<f64>>,
+    /// The nozzle tip in F, mm.
     pub tip: Point3<f64>,
+    /// The ArUco tags on the face.
     pub tags: Vec<TagGeometry>,
     /// The fiducial face (stickers and tags lie on it), in F.
     pub face: FaceInBody,
+    /// OpenCV ArUco dictionary of the tags (`DICT_6X6_250`).
     pub dictionary: String,
     /// Whether fiducials and tip come from a tool calibration.
     pub calibrated: bool,

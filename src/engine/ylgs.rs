@@ -26,7 +26,9 @@ pub struct LoopParams {
     pub settle_px: f64,
     /// …for this many consecutive frames.
     pub settle_frames: u32,
+    /// Proportional gain on the code error (target codes minus spot codes).
     pub kp: f64,
+    /// Integral gain on the summed code error.
     pub ki: f64,
     /// Side of the square the spot is searched in, px.
     pub roi_px: u32,
@@ -67,34 +69,45 @@ impl Default for LoopParams {
 /// One fiducial measured: its pixel, the range and the fused points.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FiducialFix {
+    /// Which fiducial (index into the torch geometry's fiducials).
     pub index: usize,
+    /// The fiducial's pixel the spot was steered to, px.
     pub pixel: Point2<f64>,
     /// Corrected optical path, mm.
     pub range_mm: f64,
-    /// The beam as the calibrated galvo model has it, and the path outside
-    /// the head along it (mm) with its standard deviation.
+    /// The beam as the calibrated galvo model has it, camera frame.
     pub beam: BeamRay,
+    /// The path outside the head along the beam, mm.
     pub outside_mm: f64,
+    /// Standard deviation of `outside_mm`, mm.
     pub outside_sigma_mm: f64,
+    /// The point fused exactly (beam origin off the camera centre), camera frame.
     pub exact: Fused,
+    /// The point fused with the paper's formula, camera frame.
     pub paper: Fused,
     /// Frames from the first move to the settled spot.
     pub lock_frames: u32,
+    /// Time of the last range reading of the burst, station clock.
     pub at: Duration,
 }
 
 /// What the loop is doing, for the snapshot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopState {
+    /// The pixel the spot is steered to, px.
     pub target: Option<Point2<f64>>,
+    /// Where the spot was found on the last frame, px.
     pub spot: Option<Point2<f64>>,
+    /// The galvo codes last commanded.
     pub codes: Option<GalvoCodes>,
+    /// Whether the spot is settled on the target.
     pub locked: bool,
 }
 
 /// The loop.
 #[derive(Debug)]
 pub struct YlgsLoop {
+    /// The loop's settings.
     pub params: LoopParams,
     detector: SpotFinder,
     target: usize,
@@ -126,6 +139,7 @@ fn codes_at(
 }
 
 impl YlgsLoop {
+    /// A loop at the first fiducial, with no codes commanded yet.
     pub fn new(params: LoopParams, detector: SpotFinder) -> Self {
         Self {
             params,
@@ -159,6 +173,7 @@ impl YlgsLoop {
         &self.detector
     }
 
+    /// What the loop is doing now, for the snapshot.
     pub fn state(&self) -> LoopState {
         self.state
     }

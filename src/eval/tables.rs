@@ -22,9 +22,13 @@ use crate::station;
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalParams {
+    /// Repetitions per condition, distance and position.
     pub reps: usize,
+    /// Seed of the simulator and of the torch poses.
     pub seed: u64,
+    /// The scene conditions to run.
     pub conditions: Vec<Condition>,
+    /// Plate distances along the optical axis, m (the paper's groups: 0.9–1.5).
     pub distances_m: Vec<f64>,
     /// Frames the torch is held still for.
     pub hold_frames: usize,
@@ -48,11 +52,17 @@ impl Default for EvalParams {
 /// One trial's outcome for one scheme.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Trial {
+    /// The scheme's name (`color`, `aruco`, `ylgs`, …).
     pub scheme: &'static str,
+    /// The scene condition's name.
     pub condition: &'static str,
+    /// Plate distance of the trial's group, m.
     pub distance_m: f64,
+    /// Where the torch was held: `left`, `centre` or `right`.
     pub position: &'static str,
+    /// Repetition number, from 0.
     pub rep: usize,
+    /// The true nozzle tip in the camera frame (`tip_in_cam`), mm.
     pub truth_mm: [f64; 3],
     /// `None` when the scheme produced no estimate.
     pub estimate_mm: Option<[f64; 3]>,
@@ -61,11 +71,17 @@ pub struct Trial {
 /// One distance group of one scheme.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Group {
+    /// Plate distance of the group, m.
     pub distance_m: f64,
+    /// The paper's RMSE over the three axes, mm.
     pub rmse_mm: f64,
+    /// The paper's MAE over the three axes, mm.
     pub mae_mm: f64,
+    /// Largest 3D Euclidean error, mm.
     pub max_mm: f64,
+    /// Mean 3D Euclidean error, mm.
     pub mean_euclidean_mm: f64,
+    /// Trials with an estimate.
     pub n: usize,
     /// Trials without an estimate.
     pub failures: usize,
@@ -74,9 +90,13 @@ pub struct Group {
 /// One scheme's table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SchemeTable {
+    /// Per distance group, nearest first.
     pub groups: Vec<Group>,
+    /// RMSE averaged over the distance groups, mm.
     pub avg_rmse_mm: f64,
+    /// MAE averaged over the distance groups, mm.
     pub avg_mae_mm: f64,
+    /// Mean Euclidean error averaged over the distance groups, mm.
     pub avg_euclidean_mm: f64,
     /// Per condition, over all its distance groups.
     pub by_condition: BTreeMap<&'static str, ConditionSummary>,
@@ -85,22 +105,33 @@ pub struct SchemeTable {
 /// One scheme under one condition, all distance groups pooled.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ConditionSummary {
+    /// The paper's RMSE over the three axes, mm.
     pub rmse_mm: f64,
+    /// The paper's MAE over the three axes, mm.
     pub mae_mm: f64,
+    /// Largest 3D Euclidean error, mm.
     pub max_mm: f64,
+    /// Trials with an estimate.
     pub n: usize,
+    /// Trials without an estimate.
     pub failures: usize,
 }
 
 /// The whole evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalReport {
+    /// Each scheme's table, by scheme name.
     pub schemes: BTreeMap<&'static str, SchemeTable>,
+    /// Every trial (not serialised: the tables summarise them).
     #[serde(skip)]
     pub trials: Vec<Trial>,
+    /// Repetitions per condition, distance and position.
     pub reps: usize,
+    /// Seed the evaluation ran with.
     pub seed: u64,
+    /// The conditions that ran, by name.
     pub conditions: Vec<&'static str>,
+    /// Frames the torch was held still for in each trial.
     pub hold_frames: usize,
     /// The closed loop's spot detector, in one line (YOLO or the classic
     /// fall-back, with the reason).

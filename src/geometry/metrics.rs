@@ -21,6 +21,7 @@ pub struct ErrorStats {
     pub max_mm: f64,
     /// Mean 3D Euclidean error.
     pub mean_euclidean_mm: f64,
+    /// Number of pairs.
     pub n: usize,
 }
 

@@ -11,14 +11,23 @@ use crate::layout::Layout;
 /// Surface materials; the renderer maps them to colours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Material {
+    /// The tube sheet's face.
     Plate,
+    /// The bright chamfer around a hole.
     HoleRim,
+    /// The dark inside of a hole.
     Hole,
+    /// The torch body.
     Body,
+    /// The white label behind the tags.
     Label,
+    /// A black module of an ArUco tag.
     TagBlack,
+    /// A white module of an ArUco tag.
     TagWhite,
+    /// A blue sticker on the fiducial face.
     Sticker,
+    /// The brass nozzle.
     Nozzle,
 }
 
@@ -63,9 +72,11 @@ impl Material {
 pub struct Hit {
     /// Distance along the (unit) ray, mm.
     pub t: f64,
+    /// The hit point, camera frame, mm.
     pub point: Point3<f64>,
     /// Unit surface normal, facing the ray's origin side.
     pub normal: Vector3<f64>,
+    /// The material hit.
     pub material: Material,
     /// Plate coordinates of a plate hit (for textures).
     pub plate_xy: Option<Point2<f64>>,
@@ -74,6 +85,7 @@ pub struct Hit {
 /// A square ArUco tag on the torch face.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagPlacement {
+    /// The marker's bit pattern (from its dictionary and id).
     pub bits: MarkerBits,
     /// Centre on the face (torch x, y), mm.
     pub center: Point2<f64>,
@@ -90,13 +102,17 @@ pub struct TorchModel {
     pub body_half_mm: Vector3<f64>,
     /// Centres of the blue stickers on the face, mm.
     pub stickers: Vec<Point2<f64>>,
+    /// Radius of each sticker, mm.
     pub sticker_radius_mm: f64,
+    /// The ArUco tags on the face.
     pub tags: Vec<TagPlacement>,
     /// White label behind the tags: half sizes (x, y), mm.
     pub label_half_mm: [f64; 2],
     /// Nozzle axis from the body to the tip, torch frame, and its radius.
     pub nozzle_start: Point3<f64>,
+    /// The nozzle tip, torch frame, mm.
     pub tip: Point3<f64>,
+    /// Radius of the nozzle, mm.
     pub nozzle_radius_mm: f64,
 }
 
@@ -286,8 +302,11 @@ impl TorchModel {
 /// with the layout's holes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plate {
+    /// Pose of the plate frame W in the camera frame.
     pub cam_from_plate: Isometry3<f64>,
+    /// Radius of the plate disc, mm.
     pub radius_mm: f64,
+    /// The holes (plate frame, mm).
     pub layout: Layout,
     /// Width of the bright chamfer around each hole, mm.
     pub rim_mm: f64,
@@ -368,7 +387,9 @@ impl Plate {
 /// Plate plus a torch at a pose.
 #[derive(Debug, Clone, Copy)]
 pub struct SceneView<'a> {
+    /// The plate.
     pub plate: &'a Plate,
+    /// The torch model (drawn at `cam_from_torch`).
     pub torch: &'a TorchModel,
     /// `None` when no torch is in the scene.
     pub cam_from_torch: Option<Isometry3<f64>>,
