@@ -48,12 +48,17 @@ impl CameraSource {
 /// Capture settings asked of the device (it may not honour all).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaptureSettings {
+    /// Image width, px.
     pub width: u32,
+    /// Image height, px.
     pub height: u32,
+    /// Frame rate, Hz.
     pub fps: f64,
     /// e.g. `MJPG`; `None` keeps the device's.
     pub fourcc: Option<String>,
+    /// Exposure time.
     pub exposure: Duration,
+    /// Analogue gain, dB.
     pub gain_db: f64,
 }
 

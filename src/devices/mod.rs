@@ -16,18 +16,38 @@ use crate::geometry::{GalvoCodeMap, GalvoCodes, MirrorAngles};
 /// Why a device call failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DeviceError {
+    /// The device is gone (unplugged, port closed, capture failed).
     #[error("{device} is disconnected")]
-    Disconnected { device: String },
+    Disconnected {
+        /// The device's name.
+        device: String,
+    },
+    /// The device did not answer in time.
     #[error("{device} did not answer within {timeout:?}")]
-    Timeout { device: String, timeout: Duration },
+    Timeout {
+        /// The device's name.
+        device: String,
+        /// How long the call waited.
+        timeout: Duration,
+    },
+    /// A command asked for more than the device can do.
     #[error("{device}: {what} is out of range ({detail})")]
     OutOfRange {
+        /// The device's name.
         device: String,
+        /// What was out of range ("galvo angle").
         what: &'static str,
+        /// The value and the range it should be in.
         detail: String,
     },
+    /// Any other failure the device or its driver reported.
     #[error("{device}: {message}")]
-    Failed { device: String, message: String },
+    Failed {
+        /// The device's name.
+        device: String,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 /// A camera.
@@ -38,10 +58,13 @@ pub trait Camera: Send {
     fn resolution(&self) -> (u32, u32);
     /// Waits for the next frame, at most `timeout`.
     fn next_frame(&mut self, timeout: Duration) -> Result<Frame, DeviceError>;
+    /// Exposure time.
     fn exposure(&self) -> Duration;
+    /// Sets the exposure time (the device may round it).
     fn set_exposure(&mut self, exposure: Duration) -> Result<(), DeviceError>;
     /// Analogue gain, dB.
     fn gain_db(&self) -> f64;
+    /// Sets the analogue gain, dB.
     fn set_gain_db(&mut self, gain_db: f64) -> Result<(), DeviceError>;
 }
 
@@ -50,8 +73,9 @@ pub trait Camera: Send {
 pub struct GalvoLimits {
     /// Largest mechanical angle each way, per axis, rad.
     pub max_mechanical_rad: f64,
-    /// The nominal maps used to convert angle commands to codes.
+    /// The nominal map of the x axis, used to convert angle commands to codes.
     pub x_map: GalvoCodeMap,
+    /// The nominal map of the y axis.
     pub y_map: GalvoCodeMap,
 }
 
@@ -68,7 +92,9 @@ pub struct GalvoState {
 
 /// A dual-axis galvanometer scanner.
 pub trait Galvo: Send {
+    /// A name for messages ("sim galvo", "/dev/ttyUSB1").
     fn name(&self) -> &str;
+    /// Mechanical limits and nominal code maps.
     fn limits(&self) -> GalvoLimits;
     /// Commands both axes.
     fn command(&mut self, codes: GalvoCodes) -> Result<(), DeviceError>;
@@ -104,6 +130,7 @@ pub trait Galvo: Send {
 /// Status of one range reading.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum RangeStatus {
+    /// A valid distance.
     Ok,
     /// Return too weak to measure.
     WeakSignal,
@@ -122,6 +149,7 @@ pub struct RangeReading {
     pub distance_mm: Option<f64>,
     /// Signal strength in device units (0–65535).
     pub strength: u16,
+    /// Whether the reading is valid, and why not.
     pub status: RangeStatus,
     /// Measurement time on the station clock.
     pub timestamp: Duration,
@@ -132,6 +160,7 @@ pub const RANGE_WINDOW_MM: std::ops::RangeInclusive<f64> = 100.0..=10_000.0;
 
 /// A laser rangefinder.
 pub trait Rangefinder: Send {
+    /// A name for messages ("sim rangefinder", "/dev/ttyUSB0").
     fn name(&self) -> &str;
     /// Takes one measurement now.
     fn single_shot(&mut self, timeout: Duration) -> Result<RangeReading, DeviceError>;

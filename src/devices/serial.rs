@@ -129,6 +129,7 @@ pub struct SerialRangefinder {
 }
 
 impl SerialRangefinder {
+    /// A rangefinder speaking `protocol` on the port at `path`, `baud` baud; the port opens on first use.
     pub fn new(path: PathBuf, baud: u32, protocol: RangeProtocol) -> Self {
         Self {
             link: Link::new(format!("{} rangefinder", protocol.name()), path, baud),
@@ -231,14 +232,16 @@ pub struct SerialGalvo {
     limits: GalvoLimits,
     seq: u16,
     inbox: Vec<u8>,
-    /// Answer timeout per try and tries per request.
+    /// Answer timeout per try.
     pub timeout: Duration,
+    /// Tries per request before it fails.
     pub tries: usize,
     /// Replies refused (bad checksum, malformed, stale sequence).
     pub rejected: usize,
 }
 
 impl SerialGalvo {
+    /// The galvo bridge on the port at `path`, `baud` baud; the port opens on first use.
     pub fn new(path: PathBuf, baud: u32, limits: GalvoLimits) -> Self {
         Self {
             link: Link::new("galvo bridge".into(), path, baud),

@@ -25,10 +25,18 @@ pub fn seal(body: &str) -> String {
 /// Why a line was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum LineError {
+    /// The line has no `*HH` checksum.
     #[error("no `*HH` checksum")]
     NoChecksum,
+    /// The checksum does not match the body.
     #[error("checksum {found} where {expected:02X} was expected")]
-    BadChecksum { found: String, expected: u8 },
+    BadChecksum {
+        /// The checksum as written on the line.
+        found: String,
+        /// The XOR of the body's bytes.
+        expected: u8,
+    },
+    /// The line is not ASCII text.
     #[error("not ASCII text")]
     NotText,
 }

@@ -15,13 +15,17 @@
 use super::{Decoder, RangeFrame, Rejects};
 use crate::devices::RangeStatus;
 
+/// The header byte; every frame starts with it twice.
 pub const HEADER: u8 = 0x59;
+/// Length of one output frame, bytes.
 pub const FRAME_LEN: usize = 9;
 
 /// The distance unit of the output frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Unit {
+    /// Distances in centimetres (the factory default).
     Cm,
+    /// Distances in millimetres.
     Mm,
 }
 
@@ -126,6 +130,7 @@ pub struct Parser {
 }
 
 impl Parser {
+    /// A decoder for frames in `unit`.
     pub fn new(unit: Unit) -> Self {
         Self {
             unit,

@@ -10,7 +10,12 @@ use super::ascii::{LineError, open, seal};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Request {
     /// Move to the 16-bit codes.
-    Set { x: u16, y: u16 },
+    Set {
+        /// The x mirror's code.
+        x: u16,
+        /// The y mirror's code.
+        y: u16,
+    },
     /// Report the applied position.
     Query,
     /// Report the protocol version and the output stage.
@@ -22,25 +27,36 @@ pub enum Request {
 pub enum Reply {
     /// `Set` accepted: the codes latched, at the bridge's clock (µs).
     Ok {
+        /// The x code latched.
         x: u16,
+        /// The y code latched.
         y: u16,
+        /// When they latched, bridge clock, µs.
         t_us: u64,
     },
     /// The applied position; `settled` once the amplifier reports in
     /// position (or the settle time has passed).
     Position {
+        /// The x code applied.
         x: u16,
+        /// The y code applied.
         y: u16,
+        /// Whether the amplifier is in position.
         settled: bool,
     },
+    /// The protocol version and the output stage.
     Version {
+        /// Protocol version (1).
         protocol: u32,
+        /// The output stage, free text (`xy2-100`, `analog-10v`).
         output: String,
     },
     /// Refused: 1 syntax, 2 checksum, 3 out of range, 4 amplifier fault,
     /// 5 watchdog (no command for too long: the beam was parked).
     Error {
+        /// 1 syntax, 2 checksum, 3 out of range, 4 amplifier fault, 5 watchdog.
         code: u32,
+        /// The bridge's explanation.
         text: String,
     },
 }
@@ -48,12 +64,15 @@ pub enum Reply {
 /// A line the protocol cannot use.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum BridgeError {
+    /// The line's frame or checksum is wrong.
     #[error(transparent)]
     Line(#[from] LineError),
+    /// The line is sealed correctly but its content is not a message.
     #[error("malformed line {0:?}")]
     Malformed(String),
 }
 
+/// A request line with sequence number `seq`, sealed (`*HH` and newline).
 pub fn encode_request(seq: u16, r: &Request) -> String {
     match r {
         Request::Set { x, y } => seal(&format!("{seq} G {x} {y}")),
@@ -62,6 +81,7 @@ pub fn encode_request(seq: u16, r: &Request) -> String {
     }
 }
 
+/// A reply line with sequence number `seq`, sealed (`*HH` and newline).
 pub fn encode_reply(seq: u16, r: &Reply) -> String {
     match r {
         Reply::Ok { x, y, t_us } => seal(&format!("{seq} OK {x} {y} {t_us}")),
@@ -78,6 +98,7 @@ fn num<T: std::str::FromStr>(s: Option<&str>, line: &str) -> Result<T, BridgeErr
         .ok_or_else(|| BridgeError::Malformed(line.to_owned()))
 }
 
+/// The sequence number and request of a line, checksum checked.
 pub fn decode_request(line: &[u8]) -> Result<(u16, Request), BridgeError> {
     let body = open(line)?;
     let mut p = body.split(' ');
@@ -97,6 +118,7 @@ pub fn decode_request(line: &[u8]) -> Result<(u16, Request), BridgeError> {
     Ok((seq, r))
 }
 
+/// The sequence number and reply of a line, checksum checked.
 pub fn decode_reply(line: &[u8]) -> Result<(u16, Reply), BridgeError> {
     let body = open(line)?;
     let mut p = body.splitn(3, ' ');

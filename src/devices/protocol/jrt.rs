@@ -10,7 +10,9 @@
 use super::{Decoder, RangeFrame, Rejects};
 use crate::devices::RangeStatus;
 
+/// The first byte of a command or result frame.
 pub const HEADER: u8 = 0xAA;
+/// The first byte of an error frame.
 pub const ERROR_HEADER: u8 = 0xEE;
 /// A result or error frame: header, address, register (2), count (2),
 /// payload (6 or 2), checksum.
@@ -71,7 +73,9 @@ pub fn encode_error(code: u16) -> Vec<u8> {
 /// Which command a host frame is, for the emulator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HostCommand {
+    /// One measurement.
     SingleShot,
+    /// Continuous measurement.
     Continuous,
 }
 

@@ -15,13 +15,16 @@ use serde::Serialize;
 pub struct RangeFrame {
     /// `None` when the device marks the reading invalid.
     pub distance_mm: Option<f64>,
+    /// Signal strength in device units.
     pub strength: u16,
+    /// Whether the reading is valid, and why not.
     pub status: crate::devices::RangeStatus,
 }
 
 /// Counts what a decoder throws away: each run of skipped bytes once.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Rejects {
+    /// Runs of bytes skipped so far.
     pub count: usize,
     skipping: bool,
 }
