@@ -20,15 +20,21 @@ const IMAGES_PER_WORLD: usize = 8;
 /// A dataset could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// An option is out of range or a folder unusable; the message names the option.
     #[error("{0}")]
     Argument(String),
+    /// A file or folder could not be written.
     #[error("cannot write {path}: {source}")]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// An image could not be encoded or written.
     #[error(transparent)]
     Image(#[from] image_io::ImageIoError),
+    /// The simulator could not build a world.
     #[error("simulator: {0}")]
     Sim(String),
 }
@@ -36,10 +42,15 @@ pub enum DatasetError {
 /// What was written.
 #[derive(Debug, Clone, Serialize)]
 pub struct DatasetSummary {
+    /// The dataset folder, absolute.
     pub out: String,
+    /// Images written.
     pub images: usize,
+    /// Of `images`, in the training split.
     pub train: usize,
+    /// Of `images`, in the validation split.
     pub val: usize,
+    /// Of `images`, with a laser spot (and a label).
     pub with_spot: usize,
     /// Of `images`, how many are real-photo composites.
     pub composites: usize,
@@ -82,10 +93,13 @@ fn random_world(
 /// What to write.
 #[derive(Debug, Clone)]
 pub struct DatasetOptions {
+    /// Images to write.
     pub n: usize,
+    /// Seed of the random scenes.
     pub seed: u64,
     /// Square crop side, px.
     pub size: u32,
+    /// Fraction of the images in the validation split (0 ≤ f < 1).
     pub val_fraction: f64,
     /// Fraction of the images that are real photographs with spots, glare
     /// and glints composited in (so a model does not learn the simulator's

@@ -30,9 +30,11 @@ pub struct Faults {
     pub truncate: f64,
     /// A pause of `stall_ms` before the frame.
     pub stall: f64,
+    /// Length of a stall, ms.
     pub stall_ms: u64,
     /// Close the port (hang up) after this long.
     pub hangup_after: Option<Duration>,
+    /// Seed of the fault draws.
     pub seed: u64,
 }
 
@@ -52,9 +54,11 @@ pub struct EmulatorOptions {
 /// A pseudo-terminal pair: the emulator keeps the master; the slave's path
 /// is what a driver opens.
 pub struct Pty {
+    /// The master side the emulator reads and writes.
     pub master: TTYPort,
     /// Held open so the master does not see a hang-up before a driver opens it.
     _slave: TTYPort,
+    /// The slave's path, which a driver opens.
     pub path: PathBuf,
 }
 

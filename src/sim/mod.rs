@@ -75,12 +75,14 @@ impl SimRig {
         })
     }
 
+    /// A read-only handle on the simulator's truth (evaluation, tests).
     pub fn ground_truth(&self) -> GroundTruth {
         GroundTruth {
             world: self.world.clone(),
         }
     }
 
+    /// A handle that steers the scenario (torch pose, condition, plate).
     pub fn control(&self) -> SimControl {
         SimControl {
             world: self.world.clone(),

@@ -13,16 +13,21 @@ use crate::geometry::{CameraModel, GalvoCodeMap, GalvoModel};
 /// The true physical parameters of a simulated station.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrueParameters {
+    /// The true camera intrinsics and distortion.
     pub camera: CameraModel,
+    /// The true galvo mount, mirror geometry and code maps.
     pub galvo: GalvoModel,
+    /// The true mirror step response.
     pub galvo_dynamics: SecondOrder,
     /// Largest mechanical angle the mirrors can reach, rad.
     pub galvo_max_mechanical_rad: f64,
     /// Rangefinder bias: `reading = (D_true − b)/k` before noise.
     pub range_k: f64,
+    /// Rangefinder offset `b`, mm.
     pub range_b_mm: f64,
     /// True nozzle tip in the torch frame.
     pub tip_in_torch: Point3<f64>,
+    /// The true plate pose (plate frame W in the camera frame).
     pub cam_from_plate: Isometry3<f64>,
 }
 

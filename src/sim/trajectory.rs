@@ -9,10 +9,13 @@ use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vecto
 
 use super::scene::{Plate, TorchModel};
 
-/// Phase durations of one hole, seconds.
+/// The phases of one hole's cycle: moving to the hole (lifted), seconds.
 pub const MOVE_S: f64 = 1.6;
+/// Settling at the hole before the arc, seconds.
 pub const SETTLE_S: f64 = 0.5;
+/// Welding (arc on), seconds.
 pub const WELD_S: f64 = 2.0;
+/// Lifting off after the weld, seconds.
 pub const LIFT_S: f64 = 0.3;
 /// One hole's cycle, seconds.
 pub const CYCLE_S: f64 = MOVE_S + SETTLE_S + WELD_S + LIFT_S;
@@ -22,7 +25,9 @@ pub const STANDOFF_MM: f64 = 3.0;
 /// The torch state at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorchState {
+    /// The torch pose (torch frame in the camera frame).
     pub cam_from_torch: Isometry3<f64>,
+    /// Whether the arc burns.
     pub arc_on: bool,
     /// Index into the layout of the hole being welded (arc on) or approached.
     pub hole_index: usize,
@@ -76,6 +81,7 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
+    /// A path over the holes in layout order; the seed sets the hand's wobble.
     pub fn new(seed: u64) -> Self {
         Self { seed }
     }

@@ -11,12 +11,17 @@ use crate::config::Condition;
 /// The truth at one instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TruthSnapshot {
+    /// Simulation clock time.
     pub time: std::time::Duration,
+    /// The torch pose, when a torch is in the scene.
     pub cam_from_torch: Option<Isometry3<f64>>,
+    /// The true nozzle tip, camera frame, mm.
     pub tip_in_cam: Option<Point3<f64>>,
+    /// Whether the arc burns.
     pub arc_on: bool,
     /// The hole being welded (arc on), by id.
     pub welding_hole: Option<String>,
+    /// Where the beam lands.
     pub beam: Option<BeamTruth>,
     /// True pixels of the four sticker centres (camera sees them or not).
     pub sticker_pixels: Vec<Option<Point2<f64>>>,
@@ -86,22 +91,27 @@ impl SimControl {
         w.place_plate(distance_mm)
     }
 
+    /// Takes the torch out of the scene, or puts it back.
     pub fn set_torch_hidden(&self, hidden: bool) {
         self.with(|w| w.torch_hidden = hidden);
     }
 
+    /// Sets the scene condition.
     pub fn set_condition(&self, c: Condition) {
         self.with(|w| w.condition = c);
     }
 
+    /// Forces the arc on or off; `None` follows the trajectory.
     pub fn force_arc(&self, on: Option<bool>) {
         self.with(|w| w.arc_forced = on);
     }
 
+    /// Switches the laser on or off.
     pub fn set_laser(&self, on: bool) {
         self.with(|w| w.laser_on = on);
     }
 
+    /// Switches sensor noise on or off.
     pub fn set_noise(&self, on: bool) {
         self.with(|w| w.noise = on);
     }

@@ -26,7 +26,9 @@ const REFERENCE_EXPOSURE_MS: f64 = 4.0;
 /// Where the beam lands now, for ground truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BeamTruth {
+    /// The true beam leaving the head, camera frame.
     pub beam_in_cam: BeamRay,
+    /// The first surface the beam hits, if any.
     pub hit: Option<Hit>,
     /// True optical path the rangefinder measures (inside the head + outside), mm.
     pub optical_path_mm: Option<f64>,
@@ -36,16 +38,23 @@ pub struct BeamTruth {
 
 /// The state of the simulated world.
 pub struct SimWorld {
+    /// The station file the world was built from.
     pub config: StationConfig,
+    /// The hidden true parameters.
     pub truth: TrueParameters,
+    /// The plate, at its true pose.
     pub plate: Plate,
+    /// The torch model with its true tip.
     pub torch: TorchModel,
     trajectory: Trajectory,
+    /// The scene condition the renderer draws.
     pub condition: Condition,
     renderer: Renderer,
     clock: Duration,
     frame_seq: u64,
+    /// The camera's exposure time.
     pub exposure: Duration,
+    /// The camera's analogue gain, dB.
     pub gain_db: f64,
     galvo_cmd: GalvoCodes,
     galvo_axes: [AxisState; 2],
@@ -57,7 +66,9 @@ pub struct SimWorld {
     pub torch_hidden: bool,
     /// Forces the arc on or off regardless of the trajectory.
     pub arc_forced: Option<bool>,
+    /// Whether the laser is on (the spot is drawn and ranges return).
     pub laser_on: bool,
+    /// Whether sensor noise is on (shot, read and range noise).
     pub noise: bool,
     glints: Vec<(Point3<f64>, f64)>,
 }
@@ -151,10 +162,12 @@ impl SimWorld {
         Ok(())
     }
 
+    /// The simulation clock (since the world started).
     pub fn clock(&self) -> Duration {
         self.clock
     }
 
+    /// The camera's frame period.
     pub fn frame_period(&self) -> Duration {
         Duration::from_secs_f64(1.0 / self.config.camera.fps)
     }
@@ -189,10 +202,12 @@ impl SimWorld {
         self.clock = t;
     }
 
+    /// Commands the galvo; the mirrors follow through their dynamics as the clock advances.
     pub fn command_galvo(&mut self, codes: GalvoCodes) {
         self.galvo_cmd = codes;
     }
 
+    /// The commanded codes, the mirrors' position and whether they are settled.
     pub fn galvo_state(&self) -> GalvoState {
         let [x, y] = self.galvo_axes;
         let settled = (x.position - f64::from(self.galvo_cmd.x)).abs() < 1.0
