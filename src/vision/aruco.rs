@@ -39,8 +39,10 @@ pub const DICTIONARIES: [&str; 21] = [
 /// Why ArUco detection failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ArucoError {
+    /// The station names a dictionary OpenCV does not have.
     #[error("unknown ArUco dictionary {0:?}; expected one of {list}", list = DICTIONARIES.join(", "))]
     UnknownDictionary(String),
+    /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
 }
@@ -49,8 +51,11 @@ pub enum ArucoError {
 /// bottom-right, bottom-left of the marker), px.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ArucoMarker {
+    /// Marker id in its dictionary.
     pub id: i32,
+    /// Centre (mean of the corners), px.
     pub center: [f64; 2],
+    /// The four corners in OpenCV order, px.
     pub corners: [[f64; 2]; 4],
 }
 
@@ -58,7 +63,9 @@ pub struct ArucoMarker {
 /// is true for white.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MarkerBits {
+    /// Marker id in its dictionary.
     pub id: i32,
+    /// `cells[row][col]`, true for white, border included.
     pub cells: Vec<Vec<bool>>,
 }
 

@@ -20,8 +20,9 @@ pub struct ClassicParams {
     pub min_tophat: f64,
     /// Half size of the background box, px.
     pub box_radius: u32,
-    /// Core area range, px.
+    /// Smallest core area, px.
     pub min_area: usize,
+    /// Largest core area, px.
     pub max_area: usize,
     /// Required red excess of the halo ring over the outer ring (0–255 units).
     pub min_halo: f64,
@@ -43,6 +44,7 @@ impl Default for ClassicParams {
 /// The classic detector.
 #[derive(Debug, Clone, Default)]
 pub struct ClassicDetector {
+    /// The detector's settings.
     pub params: ClassicParams,
 }
 

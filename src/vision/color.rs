@@ -12,7 +12,9 @@ use crate::frame::Image;
 /// An HSV range on OpenCV's scale (H 0–180, S and V 0–255).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct HsvRange {
+    /// Lower bound (H, S, V), inclusive.
     pub lo: [u8; 3],
+    /// Upper bound (H, S, V), inclusive.
     pub hi: [u8; 3],
 }
 
@@ -55,16 +57,22 @@ impl HsvRange {
 /// One colour marker: centroid (px) and area (px²).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ColorMarker {
+    /// Centroid x, px.
     pub x: f64,
+    /// Centroid y, px.
     pub y: f64,
+    /// Area, px².
     pub area: f64,
 }
 
 /// Detector settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ColorParams {
+    /// The colour of a marker pixel.
     pub range: HsvRange,
+    /// Smallest blob area kept, px².
     pub min_area: f64,
+    /// Largest blob area kept, px².
     pub max_area: f64,
 }
 

@@ -34,15 +34,19 @@ pub const BACKGROUNDS: [&str; 12] = [
 /// What was drawn into a composite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CompositeTruth {
+    /// The spot's centre, px, when one was drawn.
     pub spot: Option<Point2<f64>>,
     /// σ of the spot's red halo, px (0 without a spot).
     pub halo_sigma_px: f64,
+    /// Centres of the blue sticker discs drawn, px.
     pub stickers: Vec<Point2<f64>>,
 }
 
 /// A linear-light canvas.
 pub struct Canvas {
+    /// Width, px.
     pub width: usize,
+    /// Height, px.
     pub height: usize,
     /// Linear RGB per pixel.
     pub rgb: Vec<[f32; 3]>,
@@ -75,6 +79,7 @@ impl Canvas {
         img
     }
 
+    /// Multiplies every pixel's light by `f` (exposure).
     pub fn scale(&mut self, f: f32) {
         for p in &mut self.rgb {
             *p = p.map(|v| v * f);
@@ -164,10 +169,15 @@ pub fn jpeg(img: &Image, quality: i32) -> opencv::Result<Image> {
 /// Options of one composite.
 #[derive(Debug, Clone, Copy)]
 pub struct CompositeSpec {
+    /// Whether to draw a laser spot.
     pub with_spot: bool,
+    /// How many blue sticker discs to draw.
     pub stickers: usize,
+    /// Whether to add one or two broad glare blooms.
     pub glare: bool,
+    /// How many pinpoint specular glints to add.
     pub glints: usize,
+    /// Whether to add fume haze (lower contrast).
     pub haze: bool,
 }
 

@@ -13,13 +13,16 @@ use crate::frame::Image;
 /// One detected hole.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct HoleBlob {
+    /// Centre of the fitted ellipse, px.
     pub center: [f64; 2],
-    /// Ellipse axes (full lengths), px.
+    /// Major axis of the ellipse (full length), px.
     pub major_px: f64,
+    /// Minor axis of the ellipse (full length), px.
     pub minor_px: f64,
 }
 
 impl HoleBlob {
+    /// The centre as a point, px.
     pub fn center(&self) -> Point2<f64> {
         Point2::new(self.center[0], self.center[1])
     }
@@ -28,8 +31,9 @@ impl HoleBlob {
 /// Size gates of the detector.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HoleParams {
-    /// Expected range of the hole's major axis, px.
+    /// Smallest major axis of a hole, px.
     pub min_diameter_px: f64,
+    /// Largest major axis of a hole, px.
     pub max_diameter_px: f64,
     /// Largest major/minor ratio (a hole seen at up to ~60° is 2:1).
     pub max_elongation: f64,

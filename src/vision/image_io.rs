@@ -11,10 +11,22 @@ use crate::frame::Image;
 /// An image file could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum ImageIoError {
+    /// The file could not be read or decoded.
     #[error("cannot read image {path}: {reason}")]
-    Read { path: String, reason: String },
+    Read {
+        /// The image file.
+        path: String,
+        /// Why (OpenCV's or the file system's words).
+        reason: String,
+    },
+    /// The file could not be encoded or written.
     #[error("cannot write image {path}: {reason}")]
-    Write { path: String, reason: String },
+    Write {
+        /// The image file.
+        path: String,
+        /// Why (OpenCV's or the file system's words).
+        reason: String,
+    },
 }
 
 /// Wraps our BGR image as an OpenCV matrix (copying).

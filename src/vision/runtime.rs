@@ -11,14 +11,22 @@ pub const ORT_LIBRARY_NAME: &str = "libonnxruntime.so.1.31.1";
 /// Why ONNX Runtime is not available.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RuntimeError {
+    /// `ORT_DYLIB_PATH` names a file that does not exist.
     #[error("ORT_DYLIB_PATH names {0}, which does not exist")]
     EnvPathMissing(PathBuf),
+    /// No library in any of the places searched.
     #[error(
         "no {ORT_LIBRARY_NAME} found (set ORT_DYLIB_PATH, put it next to the executable, or run `make`)"
     )]
     NotFound,
+    /// The library was found but would not load.
     #[error("loading {path} failed: {reason}")]
-    LoadFailed { path: PathBuf, reason: String },
+    LoadFailed {
+        /// The library file.
+        path: PathBuf,
+        /// The loader's message.
+        reason: String,
+    },
 }
 
 /// Where to look for the library, in order.

@@ -9,14 +9,20 @@ use crate::frame::Image;
 /// One detected spot: centre (refined, px), box size, confidence 0–1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SpotDetection {
+    /// Centre x, px.
     pub x: f64,
+    /// Centre y, px.
     pub y: f64,
+    /// Box width, px.
     pub w: f64,
+    /// Box height, px.
     pub h: f64,
+    /// Confidence, 0–1.
     pub score: f64,
 }
 
 impl SpotDetection {
+    /// The centre as a point, px.
     pub fn center(&self) -> Point2<f64> {
         Point2::new(self.x, self.y)
     }
@@ -25,8 +31,11 @@ impl SpotDetection {
 /// A square region of an image: top-left corner and side, px.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Roi {
+    /// Left column, px.
     pub x0: u32,
+    /// Top row, px.
     pub y0: u32,
+    /// Side, px.
     pub size: u32,
 }
 

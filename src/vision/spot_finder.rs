@@ -39,14 +39,20 @@ pub enum SpotFinderError {
 
 /// A spot detector for tracking ROIs.
 pub enum SpotFinder {
+    /// The YOLO model, with the classic detector as a fall-back per inference.
     Yolo {
+        /// The loaded model.
         detector: Box<YoloDetector>,
+        /// The model file.
         model: PathBuf,
         /// Failed inferences so far (each fell back to classic).
         failures: u64,
+        /// The fall-back detector.
         classic: ClassicDetector,
     },
+    /// The classic detector only.
     Classic {
+        /// The detector.
         detector: ClassicDetector,
         /// Why YOLO is not in use (`None`: classic was asked for).
         reason: Option<String>,
@@ -114,6 +120,7 @@ impl SpotFinder {
         }
     }
 
+    /// Whether the YOLO model is in use.
     pub fn is_yolo(&self) -> bool {
         matches!(self, Self::Yolo { .. })
     }

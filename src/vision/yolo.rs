@@ -17,15 +17,22 @@ use crate::frame::Image;
 /// Why the YOLO detector cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum YoloError {
+    /// ONNX Runtime or the model could not be loaded.
     #[error("YOLO unavailable: {0}")]
     Unavailable(String),
+    /// The model's input or output tensor is not a YOLO detection head's.
     #[error("model {path}: {what} has shape {actual:?}, expected {expected}")]
     Shape {
+        /// The model file.
         path: String,
+        /// Which tensor (`input` or `output`).
         what: &'static str,
+        /// The shape expected.
         expected: &'static str,
+        /// The shape found.
         actual: Vec<i64>,
     },
+    /// Running the model failed.
     #[error("YOLO inference failed: {0}")]
     Inference(String),
 }
@@ -33,10 +40,13 @@ pub enum YoloError {
 /// Detector settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct YoloParams {
+    /// Smallest confidence kept, 0–1.
     pub confidence: f32,
+    /// Non-maximum suppression: boxes overlapping a better one by more than this IoU are dropped.
     pub iou: f64,
     /// Keep only this class (the laser is class 0); `None` keeps all.
     pub class: Option<usize>,
+    /// ONNX Runtime intra-op threads.
     pub threads: usize,
 }
 
@@ -57,7 +67,9 @@ pub struct YoloDetector {
     input_name: String,
     /// Model input height and width, px.
     pub input_hw: (usize, usize),
+    /// Classes the model detects.
     pub classes: usize,
+    /// The detector's settings.
     pub params: YoloParams,
     buf: Vec<f32>,
 }
