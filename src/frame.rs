@@ -7,7 +7,9 @@ use std::time::Duration;
 /// An 8-bit BGR image (OpenCV's channel order), row-major, no padding.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Image {
+    /// Width, px.
     pub width: u32,
+    /// Height, px.
     pub height: u32,
     /// `width * height * 3` bytes, B G R per pixel.
     pub data: Vec<u8>,
@@ -66,5 +68,6 @@ pub struct Frame {
     pub seq: u64,
     /// Capture time on the station clock (since the station started).
     pub timestamp: Duration,
+    /// The image, shared (the snapshot and the pipeline hold the same one).
     pub image: Arc<Image>,
 }

@@ -11,17 +11,24 @@ use crate::sim::{self, GroundTruth, SimControl};
 
 /// The devices of one station.
 pub struct Station {
+    /// The station file the devices were opened from.
     pub config: StationConfig,
+    /// The camera.
     pub camera: Box<dyn Camera>,
+    /// The galvo scanner.
     pub galvo: Box<dyn Galvo>,
+    /// The rangefinder.
     pub rangefinder: Box<dyn Rangefinder>,
 }
 
 /// An opened station: its devices and, for a simulated one, the
 /// ground-truth and scenario handles (never given to the engine).
 pub struct OpenedStation {
+    /// The devices.
     pub station: Station,
+    /// The simulator's truth, for a simulated station.
     pub truth: Option<GroundTruth>,
+    /// The simulator's scenario control, for a simulated station.
     pub control: Option<SimControl>,
 }
 

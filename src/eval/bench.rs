@@ -22,8 +22,11 @@ use crate::vision::yolo::{YoloDetector, YoloParams};
 /// One stage's timing.
 #[derive(Debug, Clone, Serialize)]
 pub struct StageTiming {
+    /// Median time of one run, ms.
     pub median_ms: f64,
+    /// 90th percentile, ms.
     pub p90_ms: f64,
+    /// Runs timed.
     pub runs: usize,
 }
 
@@ -32,8 +35,11 @@ pub struct StageTiming {
 pub struct BenchReport {
     /// Median per stage, ms (the stable contract).
     pub stages: BTreeMap<String, f64>,
+    /// Per stage: median, 90th percentile and runs.
     pub details: BTreeMap<String, StageTiming>,
+    /// OS, architecture and thread count of the machine that ran it.
     pub machine: String,
+    /// Stages skipped or substituted, and why.
     pub notes: Vec<String>,
 }
 

@@ -10,13 +10,19 @@ use super::{GeometryError, Result, ensure_finite};
 /// OpenCV's five distortion coefficients, and the image size.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CameraModel {
+    /// Focal length along x, px.
     pub fx: f64,
+    /// Focal length along y, px.
     pub fy: f64,
+    /// Principal point x, px.
     pub cx: f64,
+    /// Principal point y, px.
     pub cy: f64,
     /// OpenCV order: k1, k2, p1, p2, k3.
     pub dist: [f64; 5],
+    /// Image width, px.
     pub width: u32,
+    /// Image height, px.
     pub height: u32,
 }
 

@@ -12,8 +12,11 @@ use super::{GeometryError, Result, ensure_finite};
 /// Continuous second-order system with gain K, time constant τ and damping ζ.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SecondOrder {
+    /// Static gain K.
     pub gain: f64,
+    /// Time constant τ, s.
     pub tau_s: f64,
+    /// Damping ratio ζ.
     pub zeta: f64,
 }
 
@@ -132,7 +135,9 @@ impl DiscreteSecondOrder {
 /// Position and velocity of one axis.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisState {
+    /// Position, in the input's units (codes for a galvo axis).
     pub position: f64,
+    /// Velocity, input units per second.
     pub velocity: f64,
 }
 

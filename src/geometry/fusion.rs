@@ -10,7 +10,9 @@ use super::{GeometryError, Result, ensure_finite};
 /// A fused 3D point in the camera frame with its first-order covariance (mm²).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fused {
+    /// The fused point, camera frame, mm.
     pub point_in_cam: Point3<f64>,
+    /// Its covariance, camera frame, mm².
     pub covariance: Matrix3<f64>,
 }
 

@@ -14,7 +14,9 @@ use super::{GeometryError, Result, ensure_finite};
 /// Mechanical mirror angles, radians.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct MirrorAngles {
+    /// X mirror angle, rad.
     pub x_rad: f64,
+    /// Y mirror angle, rad.
     pub y_rad: f64,
 }
 
@@ -24,6 +26,7 @@ pub struct MirrorAngles {
 pub struct BeamRay {
     /// Where the beam leaves the Y mirror.
     pub origin: Point3<f64>,
+    /// Unit direction of the beam.
     pub direction: Unit<Vector3<f64>>,
     /// Path length from the X mirror to the exit point, mm: the part of the
     /// rangefinder's path inside the head that varies with the X angle.
@@ -103,7 +106,9 @@ impl GalvoGeometry {
 /// A pair of 16-bit galvo command codes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct GalvoCodes {
+    /// X axis code.
     pub x: u16,
+    /// Y axis code.
     pub y: u16,
 }
 
@@ -116,9 +121,13 @@ impl GalvoCodes {
 /// the head's pose in the camera frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GalvoModel {
+    /// Pose of the scan head's frame in the camera frame.
     pub cam_from_galvo: Isometry3<f64>,
+    /// Mirror separation and axis skew.
     pub geometry: GalvoGeometry,
+    /// The x axis's code-to-angle map.
     pub x_map: GalvoCodeMap,
+    /// The y axis's code-to-angle map.
     pub y_map: GalvoCodeMap,
 }
 

@@ -27,12 +27,18 @@ pub use torch::{RigidFit, TorchFrame};
 pub enum GeometryError {
     /// An input held NaN or infinity.
     #[error("{what} is not a finite number")]
-    NonFinite { what: &'static str },
+    NonFinite {
+        /// The input, in words.
+        what: &'static str,
+    },
     /// Fewer inputs than the computation needs.
     #[error("{what} needs at least {needed} points, got {got}")]
     TooFewPoints {
+        /// The computation, in words.
         what: &'static str,
+        /// Points it needs.
         needed: usize,
+        /// Points it was given.
         got: usize,
     },
     /// The configuration does not determine the answer (collinear points, …).
@@ -47,7 +53,9 @@ pub enum GeometryError {
     /// An iterative solver did not reach its tolerance.
     #[error("{what} did not converge after {iterations} iterations")]
     NotConverged {
+        /// The solver, in words.
         what: &'static str,
+        /// Iterations it ran.
         iterations: usize,
     },
 }

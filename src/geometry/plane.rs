@@ -11,14 +11,18 @@ use super::{GeometryError, Result, ensure_finite};
 /// 2D coordinates (y = normal × x).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
+    /// A point on the plane, mm.
     pub origin: Point3<f64>,
+    /// Unit normal.
     pub normal: Unit<Vector3<f64>>,
+    /// Unit in-plane x axis (perpendicular to the normal).
     pub x_axis: Unit<Vector3<f64>>,
 }
 
 /// A plane fit and its quality.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlaneFit {
+    /// The fitted plane.
     pub plane: Plane,
     /// RMS of the points' distances to the plane, mm.
     pub rms_mm: f64,

@@ -16,7 +16,9 @@ use super::{GeometryError, Result, ensure_finite};
 /// was seen, as an undistorted normalized image point (`x/z`, `y/z`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PixelObservation {
+    /// The fiducial in the body frame, mm.
     pub point_in_body: Point3<f64>,
+    /// Where it was seen: undistorted normalized image point (`x/z`, `y/z`).
     pub normalized: Vector2<f64>,
     /// Standard deviation of each coordinate, normalized units (px / f).
     pub sigma: f64,
@@ -25,23 +27,29 @@ pub struct PixelObservation {
 /// A range measured along a beam that hit the body's face plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RangeObservation {
+    /// Where the beam leaves the scan head, camera frame, mm.
     pub beam_origin_in_cam: Point3<f64>,
+    /// Unit beam direction, camera frame.
     pub beam_dir_in_cam: Unit<Vector3<f64>>,
     /// Distance from the beam origin to the face, mm.
     pub range_mm: f64,
+    /// Standard deviation of the range, mm.
     pub sigma_mm: f64,
 }
 
 /// The body's face: a plane in the body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaceInBody {
+    /// A point on the face, body frame, mm.
     pub point: Point3<f64>,
+    /// Unit face normal, body frame.
     pub normal: Unit<Vector3<f64>>,
 }
 
 /// A fitted pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseFit {
+    /// The body frame's pose in the camera frame.
     pub cam_from_body: Isometry3<f64>,
     /// Covariance of (rotation vector about the camera axes, rad;
     /// translation, mm), perturbations applied on the left.

@@ -14,16 +14,22 @@ use super::{Hole, Layout};
 /// is absent when the problem concerns a whole line or the file).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LayoutIssue {
+    /// 1-based line (0 when the file could not be read).
     pub line: usize,
+    /// 1-based column, when the problem is in one field.
     pub column: Option<usize>,
+    /// What is wrong and what was expected.
     pub message: String,
 }
 
 /// The outcome of reading a layout file.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LayoutCheck {
+    /// Holes read (0 when the file has errors).
     pub holes: usize,
+    /// Problems that stop the import.
     pub errors: Vec<LayoutIssue>,
+    /// Problems the import goes on with (overlapping holes, no diameters).
     pub warnings: Vec<LayoutIssue>,
 }
 
@@ -31,7 +37,9 @@ pub struct LayoutCheck {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{path}: {}", first_issue(.errors))]
 pub struct LayoutError {
+    /// The layout file.
     pub path: String,
+    /// Every error found.
     pub errors: Vec<LayoutIssue>,
 }
 

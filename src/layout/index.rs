@@ -75,19 +75,26 @@ impl Default for MatchParams {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MatchOutcome {
+    /// The nearest hole is within its gate and clearly nearer than the next.
     Matched,
+    /// The nearest hole is farther than its radius plus the tolerance.
     OutsideGate,
+    /// The two nearest holes are within the ambiguity margin of each other.
     Ambiguous,
+    /// The layout has no holes.
     EmptyLayout,
 }
 
 /// The result of matching one point.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HoleMatch {
+    /// Matched, outside the gate, ambiguous or no layout.
     pub outcome: MatchOutcome,
     /// Index into the layout of the nearest hole.
     pub nearest: Option<usize>,
+    /// Distance to the nearest hole's centre, mm (infinite without one).
     pub distance_mm: f64,
+    /// Distance to the second-nearest hole's centre, mm (infinite without one).
     pub second_distance_mm: f64,
     /// 1 at the hole centre, falling to 0 at the gate or when ambiguous.
     pub confidence: f64,

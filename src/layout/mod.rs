@@ -13,15 +13,20 @@ use serde::{Deserialize, Serialize};
 /// One hole of a tube sheet, plate coordinates (mm, plate frame W).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Hole {
+    /// The hole's id as the layout file gives it (`A12`, `37`).
     pub id: String,
+    /// Centre x, plate frame, mm.
     pub x_mm: f64,
+    /// Centre y, plate frame, mm.
     pub y_mm: f64,
     /// Hole diameter, mm (0 when the layout gives none).
     pub diameter_mm: f64,
     /// Position in the prescribed welding sequence (0-based).
     pub sequence: usize,
+    /// Row number, when the layout gives one.
     #[serde(default)]
     pub row: Option<i64>,
+    /// Column number, when the layout gives one.
     #[serde(default)]
     pub col: Option<i64>,
 }
@@ -29,7 +34,9 @@ pub struct Hole {
 /// A tube-sheet layout: its holes in welding-sequence order.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Layout {
+    /// The layout's name (the file's stem, or the generator's).
     pub name: String,
+    /// The holes, in welding-sequence order.
     pub holes: Vec<Hole>,
 }
 

@@ -40,17 +40,22 @@ pub struct Registration {
     pub pairs: Vec<(usize, usize)>,
     /// Residual of each pair, mm.
     pub residuals_mm: Vec<f64>,
+    /// RMS of the residuals, mm.
     pub rms_mm: f64,
+    /// Largest residual, mm.
     pub max_mm: f64,
 }
 
 /// Why registration failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RegistrationError {
+    /// Fewer than three measured centres.
     #[error("plate registration needs at least 3 measured holes, got {0}")]
     TooFewPoints(usize),
+    /// More measured centres than the layout has holes.
     #[error("the layout has fewer holes than points measured")]
     LayoutTooSmall,
+    /// No pose puts three or more measured centres within the tolerance of a hole.
     #[error("no placement of the layout fits 3 or more measured holes within {0} mm")]
     NoFit(f64),
 }
