@@ -25,17 +25,18 @@ use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
 use crate::vision::spot_finder::SpotFinder;
 
-/// The localization schemes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+/// The localization schemes (their command-line names are `name()`'s).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum Scheme {
-    /// Scheme I: the blue stickers and a PnP pose.
+    /// I: colour stickers, PnP.
     Color,
-    /// Scheme II: the ArUco tags and a PnP pose.
+    /// II: ArUco tags, PnP.
     Aruco,
-    /// Scheme III (YLGS): the laser-ranged fiducials, pose from pixels and ranges together.
+    /// III: the closed galvo loop, pose from fiducial pixels and ranges.
     Ylgs,
-    /// YLGS with the paper's formula: the rigid fit of the paper's fused points.
+    /// III as the paper does it: its range formula and a rigid fit.
     YlgsPaperFormula,
     /// The ArUco pose rescaled to the ranged depths.
     Fused,
@@ -115,6 +116,14 @@ pub struct FrameOutput {
     /// Stage timings, ms.
     pub timings: Vec<(&'static str, f64)>,
 }
+
+/// What scheme I found: every blue blob, the stickers in the torch frame's
+/// order (all seen), and the colour pose.
+type ColourStage = (
+    Vec<Point2<f64>>,
+    Option<Vec<Point2<f64>>>,
+    Option<Isometry3<f64>>,
+);
 
 /// The per-frame processing and its state.
 pub struct Pipeline {
@@ -217,15 +226,6 @@ pub enum PipelineError {
     Spot(#[from] crate::vision::spot_finder::SpotFinderError),
 }
 
-/// What the colour stage found: every blue blob seen (px), the stickers
-/// matched in the torch frame's order (px), and the colour pose
-/// (`cam_from_torch`).
-type ColourStage = (
-    Vec<Point2<f64>>,
-    Option<Vec<Point2<f64>>>,
-    Option<Isometry3<f64>>,
-);
-
 impl Pipeline {
     /// The pipeline of a station with the calibrations `cal` in force.
     pub fn new(config: &StationConfig, cal: CalibrationSet) -> Result<Self, PipelineError> {
@@ -254,6 +254,11 @@ impl Pipeline {
     /// Which spot detector the closed loop uses, in one line.
     pub fn spot_detector(&self) -> String {
         self.ylgs.detector().describe()
+    }
+
+    /// The closed loop's spot detector, without the words "spot detector".
+    pub fn spot_detector_name(&self) -> String {
+        self.ylgs.detector().name()
     }
 
     /// Forgets the tracked state (a new static pose, a scheme change).
