@@ -109,11 +109,11 @@ fn load_one<T>(path: &Path, read: impl Fn(&Path) -> Result<T, CalibFileError>) -
             match bak.exists().then(|| read(&bak)) {
                 Some(Ok(v)) => Loaded {
                     value: Some((v, bak)),
-                    problem: Some(format!("{e}")),
+                    problem: Some(format!("{e}; using the previous calibration")),
                 },
                 _ => Loaded {
                     value: None,
-                    problem: Some(format!("{e}")),
+                    problem: Some(format!("{e}; using nominal values")),
                 },
             }
         }

@@ -3,7 +3,6 @@
 //! the scheme in force, the arc indicator, and the calibrations in force
 //! (the engine's, so current after a Save).
 
-use crate::calibration::set::Fallback;
 use crate::engine::{DeviceState, DeviceStatus, Snapshot};
 
 /// Green for a device that answers, amber while reconnecting, red when lost.
@@ -102,19 +101,8 @@ pub fn calibration_banner(ui: &mut egui::Ui, snap: &Snapshot) {
                     .color(egui::Color32::WHITE),
             );
             for g in gaps {
-                let instead = match &g.fallback {
-                    Fallback::Nominal => "nominal values in use".to_owned(),
-                    Fallback::Backup(p) => format!("the previous {} in use", p.display()),
-                };
-                ui.label(
-                    egui::RichText::new(format!(
-                        "{}: {} — {}; {instead}",
-                        g.name,
-                        g.file.display(),
-                        g.reason
-                    ))
-                    .color(egui::Color32::WHITE),
-                );
+                let line = format!("{}: {} — {}", g.name, g.file.display(), g.reason);
+                ui.label(egui::RichText::new(line).color(egui::Color32::WHITE));
             }
         });
 }
