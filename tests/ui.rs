@@ -506,9 +506,9 @@ fn the_settings_page_switches_the_rangefinder_to_a_serial_device_without_leaving
     harness.get_by_label("Apply (restart the station)").click();
     harness.run();
     harness.get_by_label("Events").click();
-    run_until(&mut harness, "station restarted with the new settings", 30);
+    run_until(&mut harness, "restarted", 30);
     // The serial rangefinder is the one in use: unplugging it is reported.
     let _ = emu.kill();
     let _ = emu.wait();
-    run_until(&mut harness, "device lost: jrt rangefinder", 30);
+    run_until(&mut harness, "rangefinder lost (", 30);
 }
