@@ -76,6 +76,10 @@ pub(super) struct Engine {
     started: Instant,
     /// When the loop last saw the spot (or stopped needing it).
     spot_seen: Instant,
+    /// The calibrations in force, as last announced (not rebuilt per frame).
+    pub calibration: crate::calibration::set::CalibrationStatus,
+    /// The galvo state read by the last health poll.
+    galvo_state: Option<crate::devices::GalvoState>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -103,6 +107,7 @@ pub(super) fn device_board(station: &Station) -> DeviceBoard {
 impl Engine {
     pub fn new(station: Station, setup: EngineSetup, events: Sender<Event>) -> Self {
         let mut pipeline = setup.pipeline;
+        let calibration = pipeline.cal.status();
         pipeline.run_loop = setup.scheme.uses_laser();
         let records = setup.journal.as_ref().map(|j| j.records());
         let welded = records.as_ref().map_or(0, |r| r.len());
@@ -133,6 +138,8 @@ impl Engine {
             view: FrameView::default(),
             started: Instant::now(),
             spot_seen: Instant::now(),
+            calibration,
+            galvo_state: None,
         }
     }
 
@@ -144,6 +151,7 @@ impl Engine {
     /// The calibrations in force, as an event (first at start).
     pub fn announce_calibration(&mut self) {
         let st = self.pipeline.cal.status();
+        self.calibration = st.clone();
         let problems = st
             .uncalibrated
             .iter()
@@ -276,6 +284,7 @@ impl Engine {
     /// and the error the pipeline met on this frame, if any.
     fn poll_devices(&mut self, failed: Option<&RoleError>) {
         let galvo = self.station.galvo.latest_state();
+        self.galvo_state = galvo.as_ref().ok().copied();
         let galvo_outcome = match (failed, &galvo) {
             (Some(f), _) if f.role == DeviceRole::Galvo => Err(f.error.clone()),
             (_, Err(e)) => Err(e.clone()),
@@ -420,9 +429,9 @@ impl Engine {
             frame_fresh: fresh,
             frame_received: v.received,
             range: self.station.rangefinder.latest_reading(),
-            galvo: self.station.galvo.latest_state().ok(),
+            galvo: self.galvo_state,
             devices: self.devices.statuses().to_vec(),
-            calibration: cal.status(),
+            calibration: self.calibration.clone(),
             alarms: self.alarms.alarms().to_vec(),
             fps: self.arrivals.len() as f64,
             frame_ms: v.frame_ms,

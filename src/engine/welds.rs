@@ -72,7 +72,7 @@ impl Engine {
             }
         };
         let sigma = est.covariance.trace().max(0.0).sqrt();
-        let unverified = self.pipeline.cal.status().is_uncalibrated();
+        let unverified = self.calibration.is_uncalibrated();
         if let Some(j) = self.journal.as_mut() {
             let record = WeldRecord {
                 hole_id: hole.id.clone(),
