@@ -2,7 +2,7 @@
 //! rendered, what the rangefinder returns, how the galvo moves, determinism
 //! and the effect of each condition.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::time::Duration;
 

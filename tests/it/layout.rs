@@ -1,7 +1,7 @@
 //! Layout files, the `ylgs layout` commands, and the weld journal surviving
 //! a process killed mid-record.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -9,11 +9,11 @@ use std::process::{Command, Stdio};
 
 use ylgs::layout::journal::{Journal, WeldRecord};
 
-mod common;
-use common::{run_ok, ylgs};
+use crate::support;
+use support::{run_ok, ylgs};
 
 fn tmp(name: &str) -> PathBuf {
-    common::tmp("layout-test", name)
+    support::tmp("layout-test", name)
 }
 
 fn check(text: &[u8]) -> (bool, serde_json::Value) {

@@ -3,9 +3,9 @@
 //! in the venv `scripts/setup.sh test` makes) against `ylgs run` on the
 //! simulated station, and `ylgs plant` over two stations at once.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-mod common;
+
+use crate::support;
 
 use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
@@ -14,7 +14,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::{tmp, ylgs};
+use support::{tmp, ylgs};
 use serde_json::Value;
 
 /// The tests here each run engines in real time: one at a time.
@@ -29,7 +29,7 @@ fn free_port() -> u16 {
 }
 
 fn python() -> PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".cache/plant-venv/bin/python");
+    let p = support::repo(".cache/plant-venv/bin/python");
     assert!(
         p.is_file(),
         "{} is missing: run scripts/setup.sh test",
@@ -40,7 +40,7 @@ fn python() -> PathBuf {
 
 fn clients() -> Command {
     let mut c = Command::new(python());
-    c.arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/plant_clients.py"));
+    c.arg(support::repo("tests/plant_clients.py"));
     c
 }
 
@@ -180,27 +180,6 @@ impl Drop for Collector {
     }
 }
 
-/// `ylgs run --headless --json` in real time with its stdout read line by line.
-fn spawn_run(args: &[&str]) -> (Child, std::sync::mpsc::Receiver<Value>) {
-    let mut child = ylgs()
-        .args(["run", "--headless", "--json"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if let Ok(v) = serde_json::from_str::<Value>(&line) {
-                tx.send(v).ok();
-            }
-        }
-    });
-    (child, rx)
-}
-
 fn modbus_probe(port: u16, extra: &[&str]) -> Value {
     let out = clients()
         .args(["modbus", &port.to_string()])
@@ -305,7 +284,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let mut broker = Broker::new(&dir);
     let sub = Collector::start(&dir, broker.port, "ylgs/s1/#", "plant-outage-sub");
     let modbus = free_port();
-    let (run, lines) = spawn_run(&[
+    let run = support::spawn_run(&[
         "--seconds",
         "24",
         "--journal",
@@ -318,13 +297,13 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let mut seen = Seen::default();
     let (mut probe, mut outage) = (None, (None, None));
     let started = Instant::now();
-    while let Ok(v) = lines.recv_timeout(Duration::from_secs(30)) {
+    while let Some(v) = run.next(Duration::from_secs(30)) {
         seen.take(v);
         if probe.is_none() && seen.welds.len() >= 2 {
             std::thread::sleep(Duration::from_millis(400));
             let before = seen.welds.clone();
             let p = modbus_probe(modbus, &[]);
-            while let Ok(v) = lines.try_recv() {
+            while let Ok((_, v)) = run.lines.try_recv() {
                 seen.take(v);
             }
             probe = Some((p, before, seen.welds.len()));
@@ -342,7 +321,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
             "the run hangs"
         );
     }
-    let out = run.wait_with_output().unwrap();
+    let out = run.child.wait_with_output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -441,7 +420,7 @@ fn the_plant_view_lists_two_stations_with_their_welds() {
         args.extend([j.display().to_string(), "--mqtt".into(), url(s)]);
         args.extend(extra);
         let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        runs.push(spawn_run(&refs));
+        runs.push(support::spawn_run(&refs));
     }
     // The cell's PLC sets the job on station 2 once it runs.
     let t = Instant::now();
@@ -473,8 +452,8 @@ fn the_plant_view_lists_two_stations_with_their_welds() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for (mut child, _) in runs {
-        child.wait().ok();
+    for mut r in runs {
+        r.child.wait().ok();
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let summary: Value = text
@@ -603,7 +582,7 @@ fn a_refusing_broker_keeps_the_welds_until_it_accepts_over_tls() {
         &station,
         format!(
             "{}\n[plant]\nmqtt = \"mqtts://127.0.0.1:{}/ylgs/tls\"\nca_file = \"{}\"\n",
-            include_str!("../calib/sim-station.toml"),
+            include_str!("../../calib/sim-station.toml"),
             broker.port,
             ca.display()
         ),

@@ -2,7 +2,7 @@
 //! in `calib/` to the simulator's hidden truth: camera → rangefinder →
 //! galvo → plate → tool, each procedure driving the station's devices.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use nalgebra::UnitQuaternion;
 use ylgs::calibration::galvo::{self, RasterPlan};
@@ -303,7 +303,7 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
     assert!(paper_err < 0.5, "paper-method tip off by {paper_err} mm");
 }
 
-mod common;
+use crate::support;
 
 /// The technician's chain through the command line (`ylgs calibrate …`).
 /// The technician's chain through the command line, into one calibration
@@ -311,38 +311,30 @@ mod common;
 /// to its `.bak` and says why.
 #[test]
 fn every_calibration_runs_from_the_cli_and_is_in_force() {
-    let dir = common::tmp("calib-chain", "calib");
-    std::fs::remove_dir_all(&dir).ok();
-    let d = dir.to_str().unwrap();
-    for step in common::CHAIN {
-        let v = common::run_json(common::ylgs().arg("calibrate").args(step).args([
-            "--calib-dir",
-            d,
-            "--save",
-            "--json",
-        ]));
+    let station = support::calibrated_station();
+    for (step, v) in &station.steps {
         assert_eq!(v["pass"], true, "{step:?}: {v}");
         assert!(v["saved"].as_str().is_some(), "{step:?}: {v}");
     }
-    for f in [
-        "camera.yaml",
-        "range.toml",
-        "galvo.toml",
-        "plate.toml",
-        "tool.toml",
-    ] {
-        assert!(dir.join(f).is_file(), "{f} missing");
+    for f in support::CHAIN_FILES {
+        assert!(station.dir.join(f).is_file(), "{f} missing");
     }
-    let info = common::run_json(common::ylgs().args(["info", "--json", "--calib-dir", d]));
+    let shared = station.dir_str();
+    let info = support::run_json(support::ylgs().args(["info", "--json", "--calib-dir", shared]));
     let cal = info["calibration"].as_array().unwrap();
     assert_eq!(cal.len(), 5);
+    // The files are as old as the shared chain (made earlier in this run).
+    let made_s = station.done.elapsed().as_secs();
     for c in cal {
         assert!(c["file"].as_str().is_some(), "{c}");
-        assert!(c["age_s"].as_u64().unwrap() < 600, "{c}");
+        assert!(c["age_s"].as_u64().unwrap() <= made_s + 120, "{c}");
         assert!(c["problem"].is_null(), "{c}");
     }
+    // What follows changes files: on a copy of the shared station.
+    let dir = station.copy("calib-chain");
+    let d = dir.to_str().unwrap();
     // Save the galvo again (the first becomes .bak), then corrupt the new one.
-    common::run_ok(common::ylgs().args([
+    support::run_ok(support::ylgs().args([
         "calibrate",
         "galvo",
         "--grid",
@@ -357,7 +349,7 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
         "schema_version = 1\nrms_px = \"x\"\n",
     )
     .unwrap();
-    let info = common::run_json(common::ylgs().args(["info", "--json", "--calib-dir", d]));
+    let info = support::run_json(support::ylgs().args(["info", "--json", "--calib-dir", d]));
     let galvo = &info["calibration"][2];
     assert_eq!(galvo["name"], "galvo");
     assert!(
@@ -371,13 +363,13 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
     );
     // A failing result is not saved over a good one.
     let before = std::fs::read(dir.join("range.toml")).unwrap();
-    let bad_pairs = common::tmp("calib-chain", "pairs.csv");
+    let bad_pairs = support::tmp("calib-chain", "pairs.csv");
     std::fs::write(
         &bad_pairs,
         "reference_mm,reading_mm\n1000,1000\n1500,1480\n2000,2100\n2500,2400\n",
     )
     .unwrap();
-    let out = common::ylgs()
+    let out = support::ylgs()
         .args(["calibrate", "range", "--calib-dir", d, "--save", "--pairs"])
         .arg(&bad_pairs)
         .output()
@@ -389,20 +381,10 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
 }
 
 /// The engine on the calibrated simulated station: `ylgs eval` (a reduced
-/// grid) and a headless welding run. One test, so the calibration chain
-/// runs once.
+/// grid) and a headless welding run, on the shared calibrated station.
 #[test]
 fn calibrated_engine_evaluates_and_names_the_welded_holes() {
-    let dir = common::tmp("engine", "calib");
-    std::fs::remove_dir_all(&dir).ok();
-    let d = dir.to_str().unwrap();
-    for step in common::CHAIN {
-        common::run_ok(common::ylgs().arg("calibrate").args(step).args([
-            "--calib-dir",
-            d,
-            "--save",
-        ]));
-    }
+    let d = support::calibrated_station().dir_str();
     check_lab_eval(d);
     check_field_eval(d);
     check_headless_welds(d);
@@ -412,7 +394,7 @@ fn calibrated_engine_evaluates_and_names_the_welded_holes() {
 /// in the loop, and the exact fusion beating the paper's formula, ArUco and
 /// the colour stickers.
 fn check_lab_eval(d: &str) {
-    let v = common::run_json(common::ylgs().args([
+    let v = support::run_json(support::ylgs().args([
         "eval",
         "--reps",
         "1",
@@ -458,7 +440,7 @@ fn check_lab_eval(d: &str) {
 /// Under arc glare and fume (the paper's field conditions) the colour
 /// thresholds lose the stickers; the coded tags and the laser do not.
 fn check_field_eval(d: &str) {
-    let field = common::run_json(common::ylgs().args([
+    let field = support::run_json(support::ylgs().args([
         "eval",
         "--reps",
         "1",
@@ -497,10 +479,10 @@ fn check_field_eval(d: &str) {
 
 /// A headless welding run: every weld named, and named right.
 fn check_headless_welds(d: &str) {
-    let journal = common::tmp("engine", "welds.jsonl");
+    let journal = support::tmp("engine", "welds.jsonl");
     std::fs::remove_file(&journal).ok();
-    let out = common::run_ok(
-        common::ylgs()
+    let out = support::run_ok(
+        support::ylgs()
             .args([
                 "run",
                 "--headless",
@@ -570,7 +552,7 @@ fn simulated_chessboard_views_are_found_on_any_station() {
 /// Fewer than 10 usable views are refused, naming how many and why.
 #[test]
 fn fewer_than_ten_simulated_views_are_refused() {
-    let out = common::ylgs()
+    let out = support::ylgs()
         .args([
             "calibrate",
             "camera",

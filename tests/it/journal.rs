@@ -5,18 +5,14 @@
 //! back (every welded hole, the counts) and `pdftoppm` renders with the
 //! hole map in the states' colours; a journal of another layout is refused.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-mod common;
+
+use crate::support;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{run_ok, tmp, ylgs};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use support::{run_ok, tmp, ylgs};
 
 /// SHA-256 of a file by coreutils' `sha256sum`.
 fn sha256sum(p: &Path) -> String {
@@ -86,7 +82,7 @@ fn pixels_near(rgb: &[u8], c: [u8; 3]) -> usize {
 
 #[test]
 fn a_run_journal_verifies_tampering_is_named_and_the_report_reads_back() {
-    let layout = root().join("layouts/mock-plate.csv");
+    let layout = support::repo("layouts/mock-plate.csv");
     let layout_sha = sha256sum(&layout);
     let (journal, welds, text) = run_and_read_journal(&layout, &layout_sha);
     let tampered = verify_and_tamper(&journal, &text);
@@ -311,7 +307,7 @@ fn check_csv_and_unverified(layout: &Path, journal: &Path, tampered: &Path) {
 /// A journal of another layout is refused by both report commands, naming
 /// both files and both hashes.
 fn check_other_layout_refused(layout_sha: &str, journal: &Path) {
-    let other = root().join("layouts/hx-1000.csv");
+    let other = support::repo("layouts/hx-1000.csv");
     let out = ylgs()
         .arg("report")
         .arg("--layout")
@@ -365,7 +361,7 @@ fn a_version_1_journal_is_read_and_reported_unchained() {
         ylgs()
             .arg("report")
             .arg("--layout")
-            .arg(root().join("layouts/mock-plate.csv"))
+            .arg(support::repo("layouts/mock-plate.csv"))
             .arg("--journal")
             .arg(&j)
             .arg("--out")

@@ -2,9 +2,9 @@
 //! with every fault; the probe CLI; a device unplugged and plugged back
 //! while the engine runs.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-mod common;
+
+use crate::support;
 
 use std::io::BufRead;
 use std::process::{Child, Stdio};
@@ -16,7 +16,7 @@ use ylgs::devices::{Galvo, Rangefinder};
 
 /// Starts `ylgs emulate …` and returns it with the pty path it printed.
 fn emulator(args: &[&str]) -> (Child, String) {
-    let mut child = common::ylgs()
+    let mut child = support::ylgs()
         .arg("emulate")
         .args(args)
         .stdout(Stdio::piped())
@@ -87,9 +87,9 @@ fn check_against_log(got: &[f64], sent: &[f64]) -> f64 {
 
 #[test]
 fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
-    let log = common::tmp("serial", "benewake-sent.jsonl");
+    let log = support::tmp("serial", "benewake-sent.jsonl");
     let (mut emu, port) = faulty_rangefinder("benewake", &log);
-    let v = common::run_json(common::ylgs().args([
+    let v = support::run_json(support::ylgs().args([
         "probe",
         "rangefinder",
         "--port",
@@ -123,7 +123,7 @@ fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
 #[test]
 fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
     for protocol in ["jrt", "ascii"] {
-        let log = common::tmp("serial", &format!("{protocol}-sent.jsonl"));
+        let log = support::tmp("serial", &format!("{protocol}-sent.jsonl"));
         let (mut emu, port) = faulty_rangefinder(protocol, &log);
         let mut rf = SerialRangefinder::new(
             port.into(),
@@ -186,7 +186,7 @@ fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums(
     }
     assert!(g.rejected > 0, "the emulator's broken replies were noticed");
     drop(g); // a serial port is opened by one program at a time
-    let v = common::run_json(common::ylgs().args([
+    let v = support::run_json(support::ylgs().args([
         "probe", "galvo", "--port", &port, "--x", "31000", "--y", "33000", "--json",
     ]));
     assert_eq!(v["applied"], serde_json::json!([31000, 33000]));
@@ -197,7 +197,7 @@ fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums(
 
 #[test]
 fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
-    let link = common::tmp("serial", "rangefinder-link");
+    let link = support::tmp("serial", "rangefinder-link");
     let l = link.to_str().unwrap().to_owned();
     // A JRT-style rangefinder plugged in behind the link.
     let plug_in = || {
@@ -278,7 +278,7 @@ fn a_video_file_plays_as_a_camera_at_its_own_rate_and_loops() {
     use opencv::prelude::*;
     use ylgs::devices::Camera;
     use ylgs::devices::camera::{CameraSource, CaptureSettings, OpenCvCamera};
-    let path = common::tmp("camera", "clip.avi");
+    let path = support::tmp("camera", "clip.avi");
     let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
     let mut w = opencv::videoio::VideoWriter::new_def(
         path.to_str().unwrap(),

@@ -3,9 +3,9 @@
 //! publishing; a corrupt calibration is named in the first JSON line and
 //! every weld it records is unverified.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-mod common;
+
+use crate::support;
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -14,28 +14,21 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-const STATION: &str = include_str!("../calib/sim-station.toml");
+const STATION: &str = include_str!("../../calib/sim-station.toml");
 
 /// Runs `ylgs run --headless --json` with `args`; every stdout line with the
 /// wall time it arrived (since the first line), and the exit status.
 fn headless(args: &[&str]) -> (Vec<(Duration, Value)>, std::process::ExitStatus) {
-    let mut child = common::ylgs()
-        .args(["run", "--headless", "--json"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let out = child.stdout.take().unwrap();
-    let mut first: Option<Instant> = None;
-    let mut lines = Vec::new();
-    for line in BufReader::new(out).lines() {
-        let line = line.unwrap();
-        let t0 = *first.get_or_insert_with(Instant::now);
-        let v: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
-        lines.push((t0.elapsed(), v));
-    }
-    (lines, child.wait().unwrap())
+    let mut run = support::JsonLines::spawn(
+        support::ylgs()
+            .args(["run", "--headless", "--json"])
+            .args(args)
+            .stderr(Stdio::null()),
+    );
+    let lines: Vec<(Duration, Value)> = run.lines.iter().collect();
+    let t0 = lines.first().map_or(Duration::ZERO, |l| l.0);
+    let lines = lines.into_iter().map(|(t, v)| (t - t0, v)).collect();
+    (lines, run.child.wait().unwrap())
 }
 
 fn event(v: &Value) -> &str {
@@ -44,7 +37,7 @@ fn event(v: &Value) -> &str {
 
 #[test]
 fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
-    let station = common::tmp("trust-camera", "station.toml");
+    let station = support::tmp("trust-camera", "station.toml");
     std::fs::write(
         &station,
         STATION.replace(
@@ -53,7 +46,7 @@ fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
         ),
     )
     .unwrap();
-    let calib = common::tmp("trust-camera", "calib");
+    let calib = support::tmp("trust-camera", "calib");
     let (lines, status) = headless(&[
         "--seconds",
         "5",
@@ -114,7 +107,7 @@ fn copy_calibrations(from: &Path, to: &Path) {
 
 #[test]
 fn a_corrupt_galvo_calibration_is_named_first_and_its_welds_are_unverified() {
-    let calib = common::tmp("trust-galvo", "calib");
+    let calib = support::tmp("trust-galvo", "calib");
     copy_calibrations(Path::new("calib"), &calib);
     std::fs::write(calib.join("galvo.toml"), "schema_version = 1\n[mount\n").unwrap();
     let (lines, status) = headless(&[

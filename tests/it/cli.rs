@@ -1,16 +1,16 @@
 //! The `ylgs` binary's command line, run as a user would: help, progress,
 //! errors, the README's examples, the emulators' links.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-mod common;
+
+use crate::support;
 
 use std::io::BufRead;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{run_json, run_ok, tmp, ylgs};
+use support::{run_json, run_ok, tmp, ylgs};
 
 fn stderr_of(cmd: &mut Command) -> (bool, String) {
     let out = cmd.output().unwrap();

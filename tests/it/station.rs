@@ -1,7 +1,7 @@
 //! The simulated station through the device traits, and the dataset and
 //! bench commands as a user runs them.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::time::Duration;
 
@@ -10,8 +10,8 @@ use ylgs::devices::RangeStatus;
 use ylgs::geometry::GalvoCodes;
 use ylgs::station;
 
-mod common;
-use common::{run_ok, ylgs};
+use crate::support;
+use support::{run_ok, ylgs};
 
 #[test]
 fn devices_work_through_their_traits() {

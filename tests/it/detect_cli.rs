@@ -1,29 +1,16 @@
 //! `ylgs detect …` as scripts use it: the JSON contract and the errors.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::path::Path;
 use std::process::Command;
 
+use crate::support::{ylgs, ylgs_json};
 use ylgs::vision::composite::{self, CompositeSpec, OPENCV_DOC_DATA};
-
-fn ylgs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ylgs"))
-}
-
-fn json(args: &[&str]) -> serde_json::Value {
-    let out = ylgs().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
 
 #[test]
 fn detect_aruco_reports_ids_centres_and_corners() {
-    let v = json(&[
+    let v = ylgs_json(&[
         "detect",
         "aruco",
         "--image",
@@ -54,7 +41,7 @@ fn detect_spot_finds_a_composited_spot_with_both_detectors() {
     let path = std::env::temp_dir().join(format!("ylgs-spot-{}.png", std::process::id()));
     ylgs::vision::image_io::write_image(&path, &img).unwrap();
     let p = path.to_str().unwrap();
-    let v = json(&[
+    let v = ylgs_json(&[
         "detect",
         "spot",
         "--image",
@@ -74,7 +61,7 @@ fn detect_spot_finds_a_composited_spot_with_both_detectors() {
         env!("CARGO_MANIFEST_DIR"),
         "/assets/models/fixture-spot-320.onnx"
     );
-    let v = json(&[
+    let v = ylgs_json(&[
         "detect",
         "spot",
         "--image",
@@ -172,7 +159,7 @@ fn detect_color_finds_stickers_on_a_real_photo() {
     let (img, truth) = composite::compose(&bg, spec, 9).unwrap();
     let path = std::env::temp_dir().join(format!("ylgs-color-{}.png", std::process::id()));
     ylgs::vision::image_io::write_image(&path, &img).unwrap();
-    let v = json(&[
+    let v = ylgs_json(&[
         "detect",
         "color",
         "--image",

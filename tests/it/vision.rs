@@ -2,7 +2,7 @@
 //! own marker photo; laser spots and colour stickers composited onto real
 //! cluttered scenes with glare, glints, haze and JPEG noise.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::path::{Path, PathBuf};
 

@@ -2,7 +2,7 @@
 //! photographs against OpenCV's own published result, calibration files read
 //! and written through OpenCV's FileStorage, and the calibrate CLI.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use std::path::{Path, PathBuf};
 
@@ -14,10 +14,10 @@ fn left_images() -> Vec<PathBuf> {
     camera::list_images(&format!("{DATA}/left[0-9][0-9].jpg")).unwrap()
 }
 
-mod common;
+use crate::support;
 
 fn tmp(name: &str) -> PathBuf {
-    common::tmp("calib-test", name)
+    support::tmp("calib-test", name)
 }
 
 #[test]
@@ -120,8 +120,8 @@ fn ros_camera_info_is_read_and_corrupt_files_name_the_field() {
 #[test]
 fn calibrate_camera_cli_prints_the_json_contract() {
     let out_file = tmp("cli-camera.yml");
-    let v = common::run_json(
-        common::ylgs()
+    let v = support::run_json(
+        support::ylgs()
             .args([
                 "calibrate",
                 "camera",
@@ -165,7 +165,7 @@ fn calibrate_camera_cli_prints_the_json_contract() {
     );
     assert!(out_file.is_file());
     // Fewer than 10 usable views are refused, saying why.
-    let out = common::ylgs()
+    let out = support::ylgs()
         .args([
             "calibrate",
             "camera",
@@ -182,7 +182,7 @@ fn calibrate_camera_cli_prints_the_json_contract() {
         "ylgs: only 8 of 8 views of the 9×6 chessboard (inner corners, 25 mm squares) are usable, \
          and at least 10 are needed: take more views, over the whole picture"
     );
-    let out = common::ylgs()
+    let out = support::ylgs()
         .args(["calibrate", "camera", "--images", "/no/such/*.jpg"])
         .output()
         .unwrap();
@@ -190,7 +190,7 @@ fn calibrate_camera_cli_prints_the_json_contract() {
         String::from_utf8_lossy(&out.stderr).trim(),
         "ylgs: --images: no image files match \"/no/such/*.jpg\""
     );
-    let out = common::ylgs()
+    let out = support::ylgs()
         .args(["calibrate", "camera", "--images", DATA, "--board", "9by6"])
         .output()
         .unwrap();
@@ -203,12 +203,12 @@ fn calibrate_camera_cli_prints_the_json_contract() {
 #[test]
 fn intrinsics_std_agrees_with_pythons_opencv_on_the_same_views() {
     let Some(py) =
-        common::test_python("intrinsics_std_agrees_with_pythons_opencv_on_the_same_views")
+        support::test_python("intrinsics_std_agrees_with_pythons_opencv_on_the_same_views")
     else {
         return;
     };
     // left0*.jpg: 9 views, one an outlier (left02), so 8 are used.
-    let v = common::run_json(common::ylgs().args([
+    let v = support::run_json(support::ylgs().args([
         "calibrate",
         "camera",
         "--images",
@@ -229,8 +229,8 @@ fn intrinsics_std_agrees_with_pythons_opencv_on_the_same_views() {
         .map(|p| p["file"].as_str().unwrap())
         .collect();
     assert_eq!(used.len(), 8, "{v}");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools/opencv_calibrate.py");
-    let theirs = common::run_json(
+    let script = crate::support::repo("tests/tools/opencv_calibrate.py");
+    let theirs = support::run_json(
         std::process::Command::new(py)
             .arg(script)
             .args(["9x6", "25"])
@@ -255,16 +255,16 @@ fn intrinsics_std_agrees_with_pythons_opencv_on_the_same_views() {
 #[test]
 fn charuco_views_from_independent_code_recover_the_known_camera() {
     let Some(py) =
-        common::test_python("charuco_views_from_independent_code_recover_the_known_camera")
+        support::test_python("charuco_views_from_independent_code_recover_the_known_camera")
     else {
         return;
     };
     let dir = tmp("charuco-views");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools/charuco_views.py");
-    common::run_ok(std::process::Command::new(py).arg(script).arg(&dir));
+    let script = crate::support::repo("tests/tools/charuco_views.py");
+    support::run_ok(std::process::Command::new(py).arg(script).arg(&dir));
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("truth.json")).unwrap()).unwrap();
-    let v = common::run_json(common::ylgs().args([
+    let v = support::run_json(support::ylgs().args([
         "calibrate",
         "camera",
         "--images",
@@ -327,8 +327,8 @@ fn charuco_views_from_independent_code_recover_the_known_camera() {
 #[test]
 fn calibrate_range_cli_on_the_simulated_station() {
     let out_file = tmp("range.toml");
-    let out = common::run_ok(
-        common::ylgs()
+    let out = support::run_ok(
+        support::ylgs()
             .args(["calibrate", "range", "--json", "--out"])
             .arg(&out_file),
     );

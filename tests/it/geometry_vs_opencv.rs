@@ -1,7 +1,7 @@
 //! Known-answer tests: the geometry camera model against OpenCV's own
 //! `projectPoints` and `undistortPoints` on a strongly distorted camera.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use nalgebra::{Point2, Point3};
 use opencv::core::{self, Mat, Point2d, Point3d, TermCriteria, Vector};

@@ -1,12 +1,12 @@
 //! UI tests with egui_kittest: what the window shows.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use ylgs::ui::{StationInfo, YlgsApp};
 
-mod common;
+use crate::support;
 
 fn info() -> StationInfo {
     StationInfo {
@@ -236,12 +236,10 @@ fn the_error_plot_shows_a_loaded_evaluation_beside_the_paper() {
     harness.get_by_label_contains("1 evaluated scheme(s), solid; dashed: the paper's Tables 3–5");
 }
 
-/// Calibrates the simulated station into a fresh folder (the CLI chain).
+/// A private copy of the shared calibrated station (the CLI chain, made once
+/// per test run).
 fn calibrated_dir() -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("ylgs-ui-calib-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    common::calibrate_into(&dir);
-    dir
+    support::calibrated_station().copy("ui-weld")
 }
 
 #[test]
