@@ -30,6 +30,7 @@ pub struct RunArgs {
     /// (`{"event":"tip","at_s","tip_mm":[x,y,z] in the camera frame,"sigma_mm","hole",…}`),
     /// every engine event (`"event"` names it; welds on the simulator add `"truth_hole"`)
     /// and a last `{"event":"summary","seconds","welds","welds_matching_truth","plant"}`
+    /// with the laser loop's figures (`fix_latency_ms`, `fix_time_ms`, `fresh_share`, …)
     /// (default: the same objects as text after the station time).
     #[arg(long)]
     json: bool,
@@ -84,7 +85,7 @@ fn headless_run(
     calib_dir: &Path,
     plant_flags: &super::plant::PlantFlags,
 ) -> anyhow::Result<()> {
-    use crate::engine::{self, EngineSetup, Event, pipeline::Pipeline};
+    use crate::engine::{self, EngineSetup, pipeline::Pipeline};
     if !(seconds > 0.0 && seconds <= 86_400.0) {
         anyhow::bail!("--seconds: expected 0–86400, found {seconds}");
     }
@@ -131,27 +132,19 @@ fn headless_run(
     )?;
     let link = super::plant::start(&mut handle, plant_options)?;
     let mut next_tip = 0.0;
-    let (mut welds, mut right) = (0usize, 0usize);
+    let mut tally = WeldTally::default();
     let mut last_seq = (0u64, std::time::Instant::now());
+    let mut loop_stats = None;
     loop {
         let snap = handle.latest();
         let t = snap.as_ref().map_or(0.0, |s| s.clock.as_secs_f64());
         while let Ok(e) = handle.events().try_recv() {
             let mut v = serde_json::to_value(&e)?;
-            if let Event::WeldRecorded { hole, .. } = &e {
-                welds += 1;
-                let th = truth
-                    .as_ref()
-                    .and_then(|g| g.snapshot())
-                    .and_then(|s| s.welding_hole);
-                if th.as_deref() == Some(hole.as_str()) {
-                    right += 1;
-                }
-                v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
-            }
+            tally.on_event(&e, &mut v, truth.as_ref());
             emit_line(json, t, &v);
         }
         if let Some(s) = &snap {
+            loop_stats = Some(s.loop_stats);
             if s.seq != last_seq.0 {
                 last_seq = (s.seq, std::time::Instant::now());
             } else if last_seq.1.elapsed() > std::time::Duration::from_secs(5) {
@@ -169,13 +162,110 @@ fn headless_run(
     }
     drop(handle);
     let plant = link.map(|l| l.stop(std::time::Duration::from_secs(3)));
-    let summary = serde_json::json!({
-        "event": "summary", "seconds": seconds, "welds": welds,
-        "welds_matching_truth": if truth.is_some() { Some(right) } else { None },
+    let mut summary = serde_json::json!({
+        "event": "summary", "seconds": seconds, "welds": tally.welds,
+        "welds_matching_truth": if truth.is_some() { Some(tally.right) } else { None },
         "plant": plant,
     });
+    tally.add_to(&mut summary, truth.is_some());
+    if let Some(l) = loop_stats {
+        add_loop_stats(&mut summary, &l);
+    }
     println!("{summary}");
     Ok(())
+}
+
+/// The welds of a run, for its summary line.
+#[derive(Debug, Default)]
+struct WeldTally {
+    welds: usize,
+    right: usize,
+    unattributed: usize,
+    by_scheme: std::collections::BTreeMap<&'static str, usize>,
+    sigma_mm: Vec<f64>,
+    truth_error_mm: Vec<f64>,
+}
+
+impl WeldTally {
+    /// Counts a weld event; on the simulator, adds to its line the hole
+    /// being welded (`truth_hole`) and the estimate's distance from the
+    /// true tip at the estimate's time (`truth_error_mm`).
+    fn on_event(
+        &mut self,
+        e: &crate::engine::Event,
+        v: &mut serde_json::Value,
+        truth: Option<&crate::sim::GroundTruth>,
+    ) {
+        use crate::engine::Event;
+        match e {
+            Event::WeldRecorded {
+                hole,
+                tip_mm,
+                sigma_mm,
+                scheme,
+                estimate_at_s,
+                ..
+            } => {
+                self.welds += 1;
+                *self.by_scheme.entry(scheme).or_default() += 1;
+                self.sigma_mm.push(*sigma_mm);
+                let th = truth.and_then(|g| g.snapshot()).and_then(|s| s.welding_hole);
+                if th.as_deref() == Some(hole.as_str()) {
+                    self.right += 1;
+                }
+                v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
+                let at = std::time::Duration::from_secs_f64(estimate_at_s.max(0.0));
+                if let Some(true_tip) = truth.and_then(|g| g.tip_at(at)) {
+                    let err = (nalgebra::Point3::from(*tip_mm) - true_tip).norm();
+                    self.truth_error_mm.push(err);
+                    v["truth_error_mm"] = serde_json::Value::from(err);
+                }
+            }
+            Event::WeldUnattributed { .. } => self.unattributed += 1,
+            _ => {}
+        }
+    }
+
+    /// The welds' figures on the summary line.
+    fn add_to(&self, summary: &mut serde_json::Value, simulated: bool) {
+        let laser = ["ylgs", "fused"]
+            .iter()
+            .filter_map(|s| self.by_scheme.get(s))
+            .sum::<usize>();
+        summary["welds_unattributed"] = self.unattributed.into();
+        summary["welds_by_scheme"] = serde_json::json!(self.by_scheme);
+        summary["laser_weld_share"] = serde_json::json!(
+            (self.welds > 0).then(|| laser as f64 / self.welds as f64)
+        );
+        summary["weld_sigma_median_mm"] = serde_json::json!(median(&self.sigma_mm));
+        if simulated {
+            summary["truth_error_median_mm"] = serde_json::json!(median(&self.truth_error_mm));
+        }
+    }
+}
+
+/// The median of values (none when empty).
+fn median(v: &[f64]) -> Option<f64> {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
+    }
+}
+
+/// The laser loop's figures on the summary line.
+fn add_loop_stats(summary: &mut serde_json::Value, l: &crate::engine::stats::LoopSummary) {
+    summary["fix_latency_ms"] = serde_json::json!(l.fix_latency.median_ms);
+    summary["fix_latency_p90_ms"] = serde_json::json!(l.fix_latency.p90_ms);
+    summary["fix_latency_n"] = l.fix_latency.n.into();
+    summary["rests_without_fix"] = l.rests_without_fix.into();
+    summary["cycle_latency_ms"] = serde_json::json!(l.cycle_latency.median_ms);
+    summary["fix_time_ms"] = serde_json::json!(l.fix_time_ms);
+    summary["fixes"] = l.fixes.into();
+    summary["fresh_share"] = serde_json::json!(l.fresh_share);
 }
 
 /// Prints one JSON line (with the station time first in text mode).

@@ -30,9 +30,10 @@ impl Default for ArcParams {
 }
 
 /// What the trigger saw on a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ArcEdge {
     /// No edge on this frame.
+    #[default]
     None,
     /// The arc struck; the time is that of the first bright frame.
     Started(Duration),

@@ -51,12 +51,12 @@ pub enum NoHole {
         distance_mm: f64,
     },
     /// The tip is outside every hole's gate.
-    #[error("tip {distance_mm:.1} mm from the nearest hole ({outcome})")]
+    #[error("{reason}")]
     NotMatched {
         /// Distance to the nearest centre, mm.
         distance_mm: f64,
-        /// The matcher's outcome, in words.
-        outcome: String,
+        /// Why, as a sentence for the operator.
+        reason: String,
     },
 }
 
@@ -135,13 +135,8 @@ impl HoleBook {
 
     /// The hole under a point of the plate plane (plate frame, mm).
     pub fn hole_at(&self, x_mm: f64, y_mm: f64) -> Result<HoleUnderTip, NoHole> {
-        let m = match_hole(
-            &self.layout,
-            &self.index,
-            x_mm,
-            y_mm,
-            MatchParams::default(),
-        );
+        let params = MatchParams::default();
+        let m = match_hole(&self.layout, &self.index, x_mm, y_mm, params);
         match m.hole() {
             Some(i) => Ok(HoleUnderTip {
                 index: i,
@@ -153,8 +148,20 @@ impl HoleBook {
             }),
             None => Err(NoHole::NotMatched {
                 distance_mm: m.distance_mm,
-                outcome: format!("{:?}", m.outcome),
+                reason: self.why_not_matched(&m, params),
             }),
+        }
+    }
+
+    /// Why a match named no hole, in a sentence for the operator.
+    fn why_not_matched(&self, m: &crate::layout::index::HoleMatch, params: MatchParams) -> String {
+        let nearest = m.nearest.and_then(|i| self.layout.holes.get(i));
+        match (m.outcome, nearest) {
+            (MatchOutcome::EmptyLayout, _) | (_, None) => "the layout has no holes".to_owned(),
+            (_, Some(h)) => format!(
+                "tip {:.1} mm from the centre of hole {}, outside its gate (radius + {:.1} mm)",
+                m.distance_mm, h.id, params.tolerance_mm
+            ),
         }
     }
 

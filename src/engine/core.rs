@@ -86,6 +86,8 @@ pub(super) struct Engine {
     pub calibration: crate::calibration::set::CalibrationStatus,
     /// The galvo state read by the last health poll.
     galvo_state: Option<crate::devices::GalvoState>,
+    /// How the laser loop serves the job.
+    pub stats: super::stats::LoopStats,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -148,6 +150,7 @@ impl Engine {
             spot_seen: Instant::now(),
             calibration,
             galvo_state: None,
+            stats: super::stats::LoopStats::default(),
         }
     }
 
@@ -343,6 +346,9 @@ impl Engine {
         // For attribution and for the operator: every estimate of the
         // scheme in force and of the camera-only fall-backs updated on
         // this frame (a hole is 19 mm across; ArUco's few mm do).
+        if let Some(f) = &view.frame {
+            self.stats.on_frame(&o, f.timestamp);
+        }
         let fresh = |s: Scheme| o.updated.contains(&s);
         for s in [self.scheme, Scheme::Fused, Scheme::Aruco, Scheme::Color] {
             if fresh(s)
@@ -473,6 +479,7 @@ impl Engine {
                 .as_ref()
                 .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
             tip_pixel,
+            loop_stats: self.stats.summary(),
         }
     }
 }

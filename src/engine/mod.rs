@@ -16,8 +16,10 @@ mod core;
 pub mod evaluation;
 pub mod filter;
 pub mod health;
+pub mod motion;
 pub mod noise;
 pub mod pipeline;
+pub mod stats;
 pub mod torch;
 pub mod uncertainty;
 mod welds;
@@ -118,6 +120,8 @@ pub struct Snapshot {
     pub holes: Option<HoleMapState>,
     /// The tip in force seen in the image, and its 1σ pixel covariance.
     pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
+    /// How the laser loop serves the job so far.
+    pub loop_stats: stats::LoopSummary,
 }
 
 impl Snapshot {
@@ -172,6 +176,10 @@ pub enum Event {
         distance_mm: f64,
         /// The station ran on nominal calibration values.
         unverified: bool,
+        /// The capture time of the frame the estimate follows, station clock, s.
+        estimate_at_s: f64,
+        /// Which estimate named the hole, in words (also the journal's note).
+        named_by: String,
     },
     /// An arc struck but no hole could be named.
     WeldUnattributed {

@@ -15,7 +15,9 @@ use super::health::RoleError;
 use super::noise::NoiseModel;
 use super::torch::TorchGeometry;
 use super::uncertainty::{BodyPoint, Depends, SystematicModel, cycle_observations, pixel_pose};
-use super::ylgs::{FiducialFix, LoopParams, LoopState, YlgsLoop};
+use super::motion::{Motion, RestDetector};
+use super::stats::LaserMeasurement;
+use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
@@ -97,7 +99,7 @@ pub struct Estimate {
 }
 
 /// What one frame produced.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameOutput {
     /// Sticker pixels in frame order, when all were seen.
     pub stickers: Option<Vec<Point2<f64>>>,
@@ -117,6 +119,21 @@ pub struct FrameOutput {
     pub arc_on: bool,
     /// Stage timings, ms.
     pub timings: Vec<(&'static str, f64)>,
+    /// Where the time of a fix made on this frame went.
+    pub fix_timing: Option<FixTiming>,
+    /// The laser (YLGS) measurement the filter took on this frame.
+    pub laser: Option<LaserMeasurement>,
+    /// The torch's motion from the camera's pose track.
+    pub motion: Motion,
+    /// The torch was seen (its stickers matched or an ArUco pose found).
+    pub torch_in_view: bool,
+}
+
+impl FrameOutput {
+    /// A frame that produced nothing.
+    pub fn empty() -> Self {
+        Self::default()
+    }
 }
 
 /// What scheme I found: every blue blob, the stickers in the torch frame's
@@ -153,6 +170,10 @@ pub struct Pipeline {
     noise: NoiseModel,
     /// The calibrations' uncertainty, as directions to recompute along.
     systematic: SystematicModel,
+    /// Whether the torch rests, from its pixels.
+    rest: RestDetector,
+    /// The laser measurement taken on the frame in progress.
+    laser: Option<LaserMeasurement>,
 }
 /// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
 const MAX_RIGID_RMS_MM: f64 = 3.0;
@@ -275,6 +296,8 @@ impl Pipeline {
             updated: Vec::new(),
             noise,
             systematic,
+            rest: RestDetector::default(),
+            laser: None,
         })
     }
 
@@ -316,6 +339,7 @@ impl Pipeline {
         self.last_stickers = None;
         self.torch_box = None;
         self.last_targets = None;
+        self.rest.reset();
         for f in &mut self.filters {
             f.reset();
         }
@@ -423,6 +447,7 @@ impl Pipeline {
         frame: &Frame,
     ) -> Result<FrameOutput, RoleError> {
         self.updated.clear();
+        self.laser = None;
         let mut timings = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
@@ -441,6 +466,7 @@ impl Pipeline {
         lap("color", &mut timings);
         let (tags, aruco_pose) = self.aruco_stage(frame, cropped.as_ref(), &seen);
         lap("aruco", &mut timings);
+        let stickers_seen = stickers.is_some();
         let fixes = if self.run_loop {
             self.loop_stage(station, frame, stickers.clone(), aruco_pose.or(color_pose))?
         } else {
@@ -469,6 +495,10 @@ impl Pipeline {
             arc,
             arc_on,
             timings,
+            fix_timing: self.ylgs.take_fix_timing(),
+            laser: self.laser.take(),
+            motion: self.rest.motion(),
+            torch_in_view: stickers_seen || aruco_pose.is_some(),
         })
     }
 
@@ -600,6 +630,9 @@ impl Pipeline {
                 .map(|f| self.cal.camera.project(&pose.transform_point(f)).ok())
                 .collect()
         });
+        let skip = self.ylgs.lasered().map(|(k, _)| k);
+        self.rest
+            .observe(frame.timestamp, targets.as_deref(), skip);
         // The torch moved since the last frame: the cycle restarts.
         if let (Some(now), Some(before)) = (&targets, &self.last_targets)
             && now.len() == before.len()
@@ -651,6 +684,13 @@ impl Pipeline {
                 });
             let cov = MeasurementCovariance { random, systematic };
             self.feed(Scheme::Ylgs, frame, tip, &cov);
+            if self.updated.contains(&Scheme::Ylgs) {
+                self.laser = Some(LaserMeasurement {
+                    fixes: fixes.len(),
+                    complete: fixes.len() == self.geom.fiducials.len(),
+                    oldest_fix_at: fixes.iter().map(|f| f.at).min().unwrap_or(frame.timestamp),
+                });
+            }
         }
         if let Some(fit) = rigid_fit(|f| f.paper) {
             let tip = fit.measured_from_model.transform_point(&self.geom.tip);

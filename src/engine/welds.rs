@@ -111,10 +111,15 @@ impl Engine {
         };
         let sigma = est.covariance.trace().max(0.0).sqrt();
         let unverified = self.calibration.is_uncalibrated();
+        let named_by = format!(
+            "{} estimate {:.2} s before the arc start",
+            est.scheme.name(),
+            at.saturating_sub(est.at).as_secs_f64()
+        );
         if let Some(j) = self.journal.as_mut() {
             let t = est.tip_in_cam;
             let p = self.pipeline.cal.cam_from_plate.inverse_transform_point(&t);
-            let record = self.record.weld_record(WeldFacts {
+            let mut record = self.record.weld_record(WeldFacts {
                 hole_id: hole.id.clone(),
                 station_time: at,
                 layout: self.holes.as_ref().map(|b| b.layout.identity()),
@@ -127,6 +132,7 @@ impl Engine {
                 scheme: est.scheme.name().into(),
                 unverified,
             });
+            record.note = Some(format!("named by the {named_by}"));
             if let Err(e) = j.append(record) {
                 tracing::error!("{e}");
                 self.emit(Event::WeldUnattributed {
@@ -159,6 +165,8 @@ impl Engine {
             scheme: est.scheme.name(),
             distance_mm: hole.distance_mm,
             unverified,
+            estimate_at_s: est.at.as_secs_f64(),
+            named_by,
         });
     }
 }

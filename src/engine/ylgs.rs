@@ -66,6 +66,52 @@ impl Default for LoopParams {
     }
 }
 
+/// Where one fix's time went: the galvo's move (command to the first frame
+/// after it), the settle (that frame to the settled one), the range burst
+/// (the settled frame to the burst's last reading), all on the station
+/// clock; and the spot detector's compute time over the fix's frames.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FixTiming {
+    /// From the first command to the first frame processed after it.
+    pub galvo_move: Duration,
+    /// From that frame to the frame the spot was settled on.
+    pub settle: Duration,
+    /// The spot detector's compute time summed over the fix's frames.
+    pub spot_detect: Duration,
+    /// From the settled frame to the burst's last reading.
+    pub range_burst: Duration,
+}
+
+impl FixTiming {
+    /// Command to the last reading (the detector's time runs inside it).
+    pub fn total(&self) -> Duration {
+        self.galvo_move + self.settle + self.range_burst
+    }
+}
+
+/// The stamps of the fix in progress, for its [`FixTiming`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct FixClock {
+    commanded: Option<Duration>,
+    first_frame: Option<Duration>,
+    settled: Option<Duration>,
+    detect: Duration,
+}
+
+impl FixClock {
+    fn timing(&self, last_reading: Duration) -> FixTiming {
+        let commanded = self.commanded.unwrap_or(last_reading);
+        let first = self.first_frame.unwrap_or(commanded);
+        let settled = self.settled.unwrap_or(first);
+        FixTiming {
+            galvo_move: first.saturating_sub(commanded),
+            settle: settled.saturating_sub(first),
+            spot_detect: self.detect,
+            range_burst: last_reading.saturating_sub(settled),
+        }
+    }
+}
+
 /// One fiducial measured: its pixel, the range and the fused points.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FiducialFix {
@@ -93,10 +139,12 @@ pub struct FiducialFix {
     pub lock_frames: u32,
     /// Time of the last range reading of the burst, station clock.
     pub at: Duration,
+    /// Where the fix's time went.
+    pub timing: FixTiming,
 }
 
 /// What the loop is doing, for the snapshot.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LoopState {
     /// The pixel the spot is steered to, px.
     pub target: Option<Point2<f64>>,
@@ -131,6 +179,10 @@ pub struct YlgsLoop {
     ranging: bool,
     /// The noise figures the fixes are weighted with.
     noise: super::noise::NoiseModel,
+    /// The stamps of the fix in progress.
+    clock: FixClock,
+    /// The timing of a fix made on the frame in progress.
+    made: Option<FixTiming>,
 }
 
 fn codes_at(
@@ -167,7 +219,14 @@ impl YlgsLoop {
             },
             frozen: None,
             ranging: false,
+            clock: FixClock::default(),
+            made: None,
         }
+    }
+
+    /// The timing of a fix made on the last frame, if one was (taken once).
+    pub fn take_fix_timing(&mut self) -> Option<FixTiming> {
+        self.made.take()
     }
 
     /// The fiducial the spot is on (or heading to) and its clean pixel.
@@ -193,6 +252,7 @@ impl YlgsLoop {
         self.frozen = None;
         self.fixes.clear();
         self.depth.clear();
+        self.clock = FixClock::default();
         self.state = LoopState {
             target: None,
             spot: None,
@@ -205,9 +265,13 @@ impl YlgsLoop {
         &mut self,
         station: &mut Station,
         codes: GalvoCodes,
-        seq: u64,
+        frame: &Frame,
     ) -> Result<(), RoleError> {
+        let seq = frame.seq;
         station.galvo.command(codes).map_err(RoleError::galvo)?;
+        if self.clock.commanded.is_none() {
+            self.clock.commanded = Some(frame.timestamp);
+        }
         self.codes = Some(codes);
         self.commanded_seq = seq;
         self.state.codes = Some(codes);
@@ -222,6 +286,7 @@ impl YlgsLoop {
         self.good = 0;
         self.frames = 0;
         self.integral = [0.0; 2];
+        self.clock = FixClock::default();
     }
 
     /// One frame of the loop. `targets` are the fiducials' pixels (frame
@@ -255,7 +320,7 @@ impl YlgsLoop {
         let Some(codes) = self.codes else {
             // Calibrated open-loop first move.
             match codes_at(&cal.galvo, cal, &t, depth) {
-                Some(c) => self.command(station, c, frame.seq)?,
+                Some(c) => self.command(station, c, frame)?,
                 None => self.next_target(n),
             }
             self.state.locked = false;
@@ -265,6 +330,9 @@ impl YlgsLoop {
             return Ok(None);
         }
         self.frames += 1;
+        if self.clock.first_frame.is_none() {
+            self.clock.first_frame = Some(frame.timestamp);
+        }
         if self.frames > self.params.max_frames {
             station.rangefinder.cancel_burst();
             self.next_target(n);
@@ -275,6 +343,9 @@ impl YlgsLoop {
         }
         // Settled: range (the burst may take frames on a slow link; the aim
         // is held meanwhile), then fuse.
+        if self.clock.settled.is_none() {
+            self.clock.settled = Some(frame.timestamp);
+        }
         self.state.locked = true;
         self.ranging = true;
         let p = self.params;
@@ -288,6 +359,7 @@ impl YlgsLoop {
         self.ranging = false;
         let fix = self.fix_from(&readings, frame, t, codes, depth_hint[i], cal);
         if let Some(fix) = fix {
+            self.made = Some(fix.timing);
             self.fixes[i] = Some(fix);
             self.depth[i] = Some(fix.exact.point_in_cam.z);
         }
@@ -296,7 +368,7 @@ impl YlgsLoop {
         let j = self.target;
         let next_depth = self.depth[j].unwrap_or(depth_hint[j]);
         if let Some(c) = codes_at(&cal.galvo, cal, &targets[j], next_depth) {
-            self.command(station, c, frame.seq)?;
+            self.command(station, c, frame)?;
             self.frozen = Some((j, targets[j]));
         }
         if self.fixes.iter().all(Option::is_some) {
@@ -339,11 +411,13 @@ impl YlgsLoop {
         let img = &frame.image;
         let side = self.detector.roi_side(p.roi_px);
         let roi = Roi::centered(t, side, img.width, img.height);
+        let t0 = std::time::Instant::now();
         let spot = self
             .detector
             .detect_roi(img, roi)
             .first()
             .map(|d| d.center());
+        self.clock.detect += t0.elapsed();
         self.state.spot = spot;
         let Some(s) = spot else {
             self.good = 0;
@@ -378,7 +452,7 @@ impl YlgsLoop {
             x: step(codes.x, 0),
             y: step(codes.y, 1),
         };
-        self.command(station, next, frame.seq)?;
+        self.command(station, next, frame)?;
         self.state.locked = false;
         Ok(false)
     }
@@ -430,6 +504,7 @@ impl YlgsLoop {
             paper,
             lock_frames: self.frames,
             at,
+            timing: self.clock.timing(at),
         })
     }
 

@@ -370,6 +370,7 @@ pub fn fixture_snapshot() -> Snapshot {
             last_welded: Some(0),
         }),
         tip_pixel: None,
+        loop_stats: Default::default(),
     }
 }
 

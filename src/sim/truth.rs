@@ -39,6 +39,11 @@ impl GroundTruth {
         self.world.lock().ok().map(|w| w.truth.clone())
     }
 
+    /// The true nozzle tip at station time `t`, camera frame, mm.
+    pub fn tip_at(&self, t: std::time::Duration) -> Option<Point3<f64>> {
+        self.world.lock().ok()?.tip_in_cam_at(t)
+    }
+
     /// Everything true about the current instant.
     pub fn snapshot(&self) -> Option<TruthSnapshot> {
         let w = self.world.lock().ok()?;

@@ -520,6 +520,23 @@ impl SimWorld {
             .map(|s| s.cam_from_torch.transform_point(&self.torch.tip))
     }
 
+    /// The true tip at station time `t` (camera frame): the static pose
+    /// when one is set, the welder's path otherwise; `None` when hidden.
+    pub fn tip_in_cam_at(&self, t: Duration) -> Option<Point3<f64>> {
+        if self.torch_hidden {
+            return None;
+        }
+        let pose = match self.static_torch {
+            Some(pose) => pose,
+            None => {
+                self.trajectory
+                    .state_at(t, &self.torch, &self.plate)
+                    .cam_from_torch
+            }
+        };
+        Some(pose.transform_point(&self.torch.tip))
+    }
+
     /// True position of a torch-frame point in the camera frame.
     pub fn torch_point_in_cam(&self, p: &Point3<f64>) -> Option<Point3<f64>> {
         self.torch_state()

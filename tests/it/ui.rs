@@ -611,6 +611,7 @@ fn bare_snapshot() -> Snapshot {
         total_holes: 0,
         holes: None,
         tip_pixel: None,
+        loop_stats: Default::default(),
     }
 }
 

@@ -1,0 +1,237 @@
+//! How the laser loop serves the job, measured frame by frame: the fix
+//! latency (the torch comes to rest → the first laser estimate from fixes
+//! all taken since), the time per fix and where it goes, and the share of
+//! frames with the torch in view on which the laser estimate is fresh.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use serde::Serialize;
+
+use super::pipeline::FrameOutput;
+use super::ylgs::FixTiming;
+
+/// A laser estimate is fresh this long after its frame (the operator view
+/// greys it as held after that).
+pub const FRESH_FOR: Duration = Duration::from_millis(500);
+/// Samples kept per figure (the newest).
+const KEEP: usize = 4096;
+
+/// The laser (YLGS) measurement a frame's filter took.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaserMeasurement {
+    /// Fixes (ranged fiducials) in it.
+    pub fixes: usize,
+    /// Every fiducial ranged (a full cycle).
+    pub complete: bool,
+    /// The oldest fix's last reading, station clock.
+    pub oldest_fix_at: Duration,
+}
+
+/// Median, 90th percentile and count of a figure, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Spread {
+    /// Median, ms (none without samples).
+    pub median_ms: Option<f64>,
+    /// 90th percentile, ms.
+    pub p90_ms: Option<f64>,
+    /// Samples.
+    pub n: usize,
+}
+
+/// Medians of the parts of a fix, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct FixTimeMs {
+    /// Command to the first frame after it.
+    pub galvo_move: Option<f64>,
+    /// That frame to the settled one.
+    pub settle: Option<f64>,
+    /// The spot detector's compute time over the fix.
+    pub spot_detect: Option<f64>,
+    /// The range burst.
+    pub range_burst: Option<f64>,
+    /// Command to the last reading.
+    pub total: Option<f64>,
+}
+
+/// The loop's figures so far.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct LoopSummary {
+    /// The torch at rest → the first laser estimate (≥ 2 fixes, all since the rest).
+    pub fix_latency: Spread,
+    /// The torch at rest → the first full cycle since the rest.
+    pub cycle_latency: Spread,
+    /// Rests that ended with no laser estimate.
+    pub rests_without_fix: usize,
+    /// Time per fix.
+    pub fix_time_ms: FixTimeMs,
+    /// Fixes made.
+    pub fixes: usize,
+    /// Of the frames with the torch in view, the share with a fresh laser estimate.
+    pub fresh_share: Option<f64>,
+}
+
+/// One rest episode: since when, and whether it has had its estimates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rest {
+    since: Duration,
+    fixed: bool,
+    cycled: bool,
+}
+
+/// The running figures.
+#[derive(Debug, Clone, Default)]
+pub struct LoopStats {
+    rest: Option<Rest>,
+    fix_latency: VecDeque<Duration>,
+    cycle_latency: VecDeque<Duration>,
+    rests_without_fix: usize,
+    timings: VecDeque<FixTiming>,
+    fixes: usize,
+    last_laser: Option<Duration>,
+    in_view: u64,
+    fresh: u64,
+}
+
+fn push<T>(q: &mut VecDeque<T>, v: T) {
+    q.push_back(v);
+    while q.len() > KEEP {
+        q.pop_front();
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1000.0
+}
+
+/// The `q` quantile (0–1, nearest rank) of samples, ms.
+fn quantile(samples: impl Iterator<Item = Duration>, q: f64) -> Option<f64> {
+    let mut v: Vec<f64> = samples.map(ms).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    v.get(k).copied()
+}
+
+fn spread(q: &VecDeque<Duration>) -> Spread {
+    Spread {
+        median_ms: quantile(q.iter().copied(), 0.5),
+        p90_ms: quantile(q.iter().copied(), 0.9),
+        n: q.len(),
+    }
+}
+
+impl LoopStats {
+    /// Folds in one frame's output, captured at `at` (station clock).
+    pub fn on_frame(&mut self, o: &FrameOutput, at: Duration) {
+        if let Some(t) = o.fix_timing {
+            self.fixes += 1;
+            push(&mut self.timings, t);
+        }
+        let m = o.motion;
+        match (self.rest, m.still.then_some(m.rest_since).flatten()) {
+            (Some(r), Some(since)) if r.since == since => {}
+            (r, now) => {
+                if r.is_some_and(|r| !r.fixed) {
+                    self.rests_without_fix += 1;
+                }
+                self.rest = now.map(|since| Rest {
+                    since,
+                    fixed: false,
+                    cycled: false,
+                });
+            }
+        }
+        if let Some(l) = o.laser {
+            self.last_laser = Some(at);
+            if let Some(r) = self.rest.as_mut()
+                && l.oldest_fix_at >= r.since
+                && l.fixes >= 2
+            {
+                let latency = at.saturating_sub(r.since);
+                if !r.fixed {
+                    r.fixed = true;
+                    push(&mut self.fix_latency, latency);
+                }
+                if l.complete && !r.cycled {
+                    r.cycled = true;
+                    push(&mut self.cycle_latency, latency);
+                }
+            }
+        }
+        if o.torch_in_view {
+            self.in_view += 1;
+            if self.last_laser.is_some_and(|t| at.saturating_sub(t) <= FRESH_FOR) {
+                self.fresh += 1;
+            }
+        }
+    }
+
+    /// The figures so far.
+    pub fn summary(&self) -> LoopSummary {
+        let part = |f: fn(&FixTiming) -> Duration| quantile(self.timings.iter().map(f), 0.5);
+        LoopSummary {
+            fix_latency: spread(&self.fix_latency),
+            cycle_latency: spread(&self.cycle_latency),
+            rests_without_fix: self.rests_without_fix,
+            fix_time_ms: FixTimeMs {
+                galvo_move: part(|t| t.galvo_move),
+                settle: part(|t| t.settle),
+                spot_detect: part(|t| t.spot_detect),
+                range_burst: part(|t| t.range_burst),
+                total: part(FixTiming::total),
+            },
+            fixes: self.fixes,
+            fresh_share: (self.in_view > 0).then(|| self.fresh as f64 / self.in_view as f64),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::motion::Motion;
+
+    fn at(ms: u64) -> Duration {
+        Duration::from_millis(ms)
+    }
+
+    fn frame(still_since: Option<u64>, laser: Option<(usize, u64)>) -> FrameOutput {
+        let mut o = FrameOutput::empty();
+        o.torch_in_view = true;
+        o.motion = Motion {
+            still: still_since.is_some(),
+            rest_since: still_since.map(at),
+            ..Motion::default()
+        };
+        o.laser = laser.map(|(fixes, oldest)| LaserMeasurement {
+            fixes,
+            complete: fixes == 4,
+            oldest_fix_at: at(oldest),
+        });
+        o
+    }
+
+    #[test]
+    fn latency_counts_from_rest_to_the_first_estimate_of_fixes_since() {
+        let mut s = LoopStats::default();
+        s.on_frame(&frame(None, None), at(0));
+        s.on_frame(&frame(Some(100), None), at(133));
+        // Fixes from before the rest do not count.
+        s.on_frame(&frame(Some(100), Some((4, 90))), at(166));
+        s.on_frame(&frame(Some(100), Some((2, 120))), at(200));
+        s.on_frame(&frame(Some(100), Some((4, 110))), at(300));
+        // A rest that ends without an estimate is counted as such.
+        s.on_frame(&frame(None, None), at(400));
+        s.on_frame(&frame(Some(1000), None), at(1030));
+        s.on_frame(&frame(None, None), at(1300));
+        let m = s.summary();
+        assert_eq!(m.fix_latency.median_ms, Some(100.0));
+        assert_eq!(m.cycle_latency.median_ms, Some(200.0));
+        assert_eq!(m.rests_without_fix, 1);
+        // Fresh on the frames within 500 ms of a laser estimate.
+        assert_eq!(m.fresh_share, Some(4.0 / 8.0));
+    }
+}
