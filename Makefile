@@ -5,7 +5,7 @@ CARGO ?= cargo
 ORT_DYLIB_PATH := $(CURDIR)/.cache/onnxruntime/libonnxruntime.so.1.31.1
 export ORT_DYLIB_PATH
 
-.PHONY: all setup setup-test build run test screenshot bench clean model ablation
+.PHONY: all setup setup-test build run check test soak screenshot bench clean model ablation
 
 all: build
 
@@ -22,11 +22,36 @@ run: build
 	bash scripts/calibrate-sim.sh
 	./target/release/ylgs
 
-test: setup-test
+# The lint and doc gates, shared by `check` and `test`.
+define LINT
 	$(CARGO) fmt --check
 	$(CARGO) clippy --release --locked --all-targets -- -D warnings
 	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --release --locked --no-deps
+endef
+
+# The test loop builds incrementally (a one-line change recompiles seconds,
+# not minutes); `make build`/`run`/`bench` keep the fully optimized build.
+check test: export CARGO_INCREMENTAL = 1
+
+# Iterating: the gates, the unit tests and the quick integration tests (the
+# end-to-end ones are #[ignore]d). `make check TEST=plant` runs one area of
+# tests/it (a module path filter) with its end-to-end tests.
+check: setup-test
+	$(LINT)
+ifeq ($(TEST),)
 	$(CARGO) test --release --locked
+else
+	$(CARGO) test --release --locked --test it $(TEST) -- --include-ignored
+endif
+
+# Everything: what CI and the README run (docs/CONTRIBUTING.md).
+test: setup-test
+	$(LINT)
+	$(CARGO) test --release --locked -- --include-ignored
+
+# `make test` N times in a row (N=3), each failure printed.
+soak:
+	bash scripts/soak-tests.sh $(or $(N),3)
 
 # The README's screenshots (docs/*.png) on the calibrated simulated station.
 screenshot: build setup-test

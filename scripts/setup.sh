@@ -21,12 +21,13 @@ ort_lib="$cache/onnxruntime/libonnxruntime.so.$ort_version"
 #  xvfb, xauth, imagemagick             (test) headless window + screenshots
 #  poppler-utils                        (test) pdftotext/pdftoppm read and render the reports
 #  mosquitto                            (test) a real MQTT broker for the plant link
+#  mold                                 (test) a fast linker for the one test binary (scripts/link-fast.sh)
 #  python3-venv                         (test) the venvs of the independent OpenCV and plant clients
 packages=(pkg-config clang libclang-dev libopencv-dev libopencv-contrib-dev libudev-dev
   libvulkan1 mesa-vulkan-drivers libxkbcommon-x11-0 libx11-6 libxcursor1 libxrandr2 libxi6
   opencv-doc)
 if [ "$mode" = test ]; then
-  packages+=(xvfb xauth imagemagick poppler-utils mosquitto python3-venv)
+  packages+=(xvfb xauth imagemagick poppler-utils mosquitto python3-venv mold)
 fi
 
 missing=()

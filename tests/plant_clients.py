@@ -3,8 +3,9 @@ paho-mqtt for the MQTT link. Nothing here comes from the project's code.
 
   modbus PORT [--write-job N --write-scheme S]   one probe, a JSON object on stdout
   collect PORT TOPIC CLIENT_ID OUT STOP_FILE     persistent-session subscriber: one
-                                                 JSON line per message into OUT until
-                                                 STOP_FILE appears
+                                                 JSON line per message into OUT (and
+                                                 {"subscribed": true} at each SUBACK)
+                                                 until STOP_FILE appears
   retained PORT TOPIC                            the retained message of TOPIC, JSON
 """
 
@@ -93,6 +94,10 @@ def collect(port, topic, client_id, out_path, stop_file):
         client.subscribe(topic, qos=1)
         out.write(json.dumps({"connected": True, "session_present": bool(flags.session_present)}) + "\n")
 
+    def on_subscribe(client, userdata, mid, reason_code_list, properties):
+        # The subscription is in force from here on (SUBACK), not at CONNACK.
+        out.write(json.dumps({"subscribed": True}) + "\n")
+
     def on_message(client, userdata, msg):
         try:
             payload = json.loads(msg.payload)
@@ -101,6 +106,7 @@ def collect(port, topic, client_id, out_path, stop_file):
         out.write(json.dumps({"topic": msg.topic, "retain": bool(msg.retain), "payload": payload}) + "\n")
 
     c.on_connect = on_connect
+    c.on_subscribe = on_subscribe
     c.on_message = on_message
     secure(c)
     while True:

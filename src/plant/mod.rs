@@ -283,11 +283,15 @@ impl PlantLink {
                     if let (Some(l), Some(p)) = (listener, plc2) {
                         tokio::spawn(modbus::serve(l, p));
                     }
+                    // The link's clean stop (final status acknowledged,
+                    // DISCONNECT written, the broker's close) is awaited
+                    // here, inside `block_on`, with its own bounds.
                     match link {
                         Some(link) => link.run(status_rx, inbox_rx, stop_rx).await,
                         None => wait_stop(stop_rx).await,
                     }
                 });
+                // Only the sampler and the Modbus server are left to cut off.
                 runtime.shutdown_timeout(Duration::from_millis(200));
             })?;
         if let Some(a) = modbus_addr {
@@ -349,8 +353,12 @@ impl PlantLink {
     }
 
     /// Stops: sends what waits in the outbox for up to `drain` (what is
-    /// not acknowledged by then stays in the outbox for the next start),
-    /// publishes the station `offline` and closes the listeners.
+    /// not acknowledged by then stays in the outbox for the next start;
+    /// a broker away meanwhile is tried again until then), publishes the
+    /// station `offline` with its counts and waits for the broker's PUBACK
+    /// of it and for the DISCONNECT to be written (a few seconds more at
+    /// most, with a warning naming what did not happen), then closes the
+    /// listeners.
     pub fn stop(mut self, drain: Duration) -> PlantReport {
         self.shutdown(drain);
         self.report()

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use rumqttc::{AsyncClient, Event, MqttOptions, Outgoing, Packet, QoS};
+use rumqttc::{AsyncClient, ConnectionError, Event, MqttOptions, Outgoing, Packet, QoS};
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
@@ -31,6 +31,22 @@ const TICK: Duration = Duration::from_millis(200);
 const BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration::from_secs(2));
 /// Alarm messages kept while the broker is away.
 const ALARMS_KEPT: usize = 200;
+/// A clean stop waits this long for the broker's PUBACK of the final
+/// status (and for room to hand it to the client).
+const FINAL_ACK_WITHIN: Duration = Duration::from_secs(3);
+/// Then this long for DISCONNECT to be written and the broker to close
+/// the connection (which it does once it has dropped the will).
+const DISCONNECT_WITHIN: Duration = Duration::from_secs(2);
+/// The final status waits this long for a sample taken after the stop.
+const LAST_SAMPLE_WITHIN: Duration = Duration::from_secs(1);
+/// A connection attempt under way when the drain deadline passes may end
+/// for this long (a little over rumqttc's own 5 s connect timeout): a
+/// broker that has accepted its CONNECT holds its will, and dropping the
+/// connection then would fire it.
+const CONNECT_GRACE: Duration = Duration::from_secs(6);
+
+/// The session's events, as its poller task hands them over.
+type EventRx = mpsc::UnboundedReceiver<Result<Event, ConnectionError>>;
 
 /// What the engine's event tap gives the link.
 #[derive(Debug)]
@@ -79,6 +95,27 @@ enum End {
     Lost { had_connected: bool },
 }
 
+/// What a publish carries, to tell its PUBACK apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tag {
+    /// Nothing waits for its PUBACK (a periodic status, an alarm).
+    Untracked,
+    /// The outbox record of this sequence number.
+    Weld(u64),
+    /// A clean stop's final status.
+    Final,
+}
+
+/// How a wait on the session's events ended.
+enum Pumped {
+    /// What was waited for happened.
+    Done,
+    /// The connection ended first (why).
+    Closed(String),
+    /// The bound ran out first.
+    TimedOut,
+}
+
 /// What tells each publish's PUBACK apart: publishes are tagged in the
 /// order they were handed to this session's client, which is the order of
 /// its `Outgoing::Publish` events.
@@ -86,14 +123,21 @@ struct Session {
     client: AsyncClient,
     connected: bool,
     /// The tag of each publish handed over and not yet given a packet id.
-    fifo: VecDeque<Option<u64>>,
+    fifo: VecDeque<Tag>,
     /// A publish held back by a packet-id collision (rumqttc sends it once
     /// the id is free, with an `Outgoing::Publish` of that id).
-    parked: Option<(u16, Option<u64>)>,
+    parked: Option<(u16, Tag)>,
     by_pkid: HashMap<u16, u64>,
     in_flight: HashSet<u64>,
     last_status: Option<Instant>,
     last_key: Option<StationStatus>,
+    /// The packet id of the final status, once it was written.
+    final_pkid: Option<u16>,
+    /// The broker acknowledged the final status.
+    final_acked: bool,
+    /// A clean stop is under way: nothing more is handed to the client.
+    closing: bool,
+    /// rumqttc wrote (and flushed) the DISCONNECT.
     disconnect_sent: bool,
 }
 
@@ -108,6 +152,9 @@ impl Session {
             in_flight: HashSet::new(),
             last_status: None,
             last_key: None,
+            final_pkid: None,
+            final_acked: false,
+            closing: false,
             disconnect_sent: false,
         }
     }
@@ -120,7 +167,18 @@ impl Session {
             .try_publish(topic, QoS::AtLeastOnce, retain, payload)
             .is_ok();
         if ok {
-            self.fifo.push_back(tag);
+            self.fifo.push_back(tag.map_or(Tag::Untracked, Tag::Weld));
+        }
+        ok
+    }
+
+    /// Hands the final status (QoS 1, retained) to the client, waiting for
+    /// room in its request channel until `until`; false when there was none.
+    async fn publish_final(&mut self, topic: &str, payload: Vec<u8>, until: Instant) -> bool {
+        let send = self.client.publish(topic, QoS::AtLeastOnce, true, payload);
+        let ok = matches!(tokio::time::timeout_at(until, send).await, Ok(Ok(())));
+        if ok {
+            self.fifo.push_back(Tag::Final);
         }
         ok
     }
@@ -131,20 +189,33 @@ impl Session {
                 self.parked = None;
                 t
             }
-            _ => self.fifo.pop_front().flatten(),
+            _ => self.fifo.pop_front().unwrap_or(Tag::Untracked),
         };
-        if let Some(seq) = tag {
-            self.by_pkid.insert(pkid, seq);
+        match tag {
+            Tag::Weld(seq) => {
+                self.by_pkid.insert(pkid, seq);
+            }
+            Tag::Final => {
+                self.by_pkid.remove(&pkid);
+                self.final_pkid = Some(pkid);
+            }
+            Tag::Untracked => {}
         }
     }
 
     fn on_collision(&mut self, pkid: u16) {
-        let tag = self.fifo.pop_front().flatten();
+        let tag = self.fifo.pop_front().unwrap_or(Tag::Untracked);
         self.parked = Some((pkid, tag));
     }
 
-    /// The outbox record a PUBACK acknowledges, if any.
+    /// The outbox record a PUBACK acknowledges, if any (the final status's
+    /// PUBACK sets `final_acked`).
     fn on_puback(&mut self, pkid: u16) -> Option<u64> {
+        if self.final_pkid == Some(pkid) {
+            self.final_pkid = None;
+            self.final_acked = true;
+            return None;
+        }
         let seq = self.by_pkid.remove(&pkid)?;
         self.in_flight.remove(&seq);
         Some(seq)
@@ -204,6 +275,11 @@ impl Link {
             }
             if self.drain.is_some_and(|d| Instant::now() >= d) {
                 return;
+            }
+            // Stopping: try again soon, until the drain deadline, for a
+            // clean last status.
+            if self.drain.is_some() {
+                wait = BACKOFF.0;
             }
             let until = Instant::now() + wait;
             let until = self.drain.map_or(until, |d| d.min(until));
@@ -297,7 +373,7 @@ impl Link {
                     .is_some_and(|t| t.elapsed() >= 3 * super::SAMPLE_EVERY);
                 let drained = settled && self.outbox.is_empty() && self.alarms.is_empty();
                 if (s.connected && drained) || Instant::now() >= deadline {
-                    if s.connected {
+                    if s.connected || self.connect_late(&mut s, status, &mut ev_rx).await {
                         self.finish(&mut s, status, &mut ev_rx).await;
                     }
                     return End::Stopped;
@@ -368,8 +444,12 @@ impl Link {
         }
     }
 
-    /// Hands waiting welds (up to the window) and alarms to the client.
+    /// Hands waiting welds (up to the window) and alarms to the client
+    /// (nothing once a clean stop is under way).
     fn fill(&mut self, s: &mut Session) {
+        if s.closing {
+            return;
+        }
         let room = WINDOW.saturating_sub(s.in_flight.len());
         let next: Vec<Pending> = self
             .outbox
@@ -460,32 +540,177 @@ impl Link {
             .store(self.outbox.len(), Ordering::Relaxed);
     }
 
-    /// A clean stop: the last status as `offline`, retained, then
-    /// DISCONNECT (the broker drops the will).
-    async fn finish(
+    /// The drain deadline passed while this session was still connecting:
+    /// lets the attempt end (up to [`CONNECT_GRACE`]); true when it
+    /// connected, so that the stop is a clean one all the same.
+    async fn connect_late(
         &mut self,
         s: &mut Session,
         status: &watch::Receiver<Arc<StationStatus>>,
-        ev_rx: &mut mpsc::UnboundedReceiver<Result<Event, rumqttc::ConnectionError>>,
+        ev_rx: &mut EventRx,
+    ) -> bool {
+        let until = Instant::now() + CONNECT_GRACE;
+        match self.pump(s, status, ev_rx, until, |s| s.connected).await {
+            Pumped::Done => true,
+            Pumped::Closed(why) => {
+                self.lost(s, &why);
+                false
+            }
+            Pumped::TimedOut => {
+                tracing::warn!(
+                    "MQTT: stopping without a clean last status: not connected within \
+                     {CONNECT_GRACE:?} after the drain deadline"
+                );
+                false
+            }
+        }
+    }
+
+    /// Hands this session's events to [`Self::on_event`] until `done`
+    /// holds, the connection ends (an error or the poller's end: after a
+    /// DISCONNECT, the broker closing it is rumqttc's
+    /// `MqttState(ConnectionAborted)`) or `until` passes.
+    async fn pump(
+        &mut self,
+        s: &mut Session,
+        status: &watch::Receiver<Arc<StationStatus>>,
+        ev_rx: &mut EventRx,
+        until: Instant,
+        done: impl Fn(&Session) -> bool,
+    ) -> Pumped {
+        while !done(&*s) {
+            match tokio::time::timeout_at(until, ev_rx.recv()).await {
+                Ok(Some(Ok(ev))) => self.on_event(s, ev, status),
+                Ok(Some(Err(e))) => return Pumped::Closed(e.to_string()),
+                Ok(None) => return Pumped::Closed("its event loop ended".into()),
+                Err(_) => return Pumped::TimedOut,
+            }
+        }
+        Pumped::Done
+    }
+
+    /// A clean stop: the last status (`offline`, with the counts) retained
+    /// and acknowledged, then DISCONNECT written and the connection closed
+    /// by the broker, which drops the will. Every wait is bounded; a bound
+    /// that runs out is a warning naming what did not happen.
+    async fn finish(
+        &mut self,
+        s: &mut Session,
+        status: &mut watch::Receiver<Arc<StationStatus>>,
+        ev_rx: &mut EventRx,
     ) {
+        s.closing = true;
+        if self.final_status(s, status, ev_rx).await {
+            self.disconnect(s, status, ev_rx).await;
+        }
+        self.state.mqtt_connected.store(false, Ordering::Relaxed);
+    }
+
+    /// Publishes the last status from a sample taken after the stop and
+    /// waits for its PUBACK; false when the connection ended first.
+    async fn final_status(
+        &mut self,
+        s: &mut Session,
+        status: &mut watch::Receiver<Arc<StationStatus>>,
+        ev_rx: &mut EventRx,
+    ) -> bool {
+        let until = Instant::now() + FINAL_ACK_WITHIN;
+        // The engine has stopped: a sample sent from now on is its last.
+        drop(status.borrow_and_update());
+        if !matches!(
+            tokio::time::timeout(LAST_SAMPLE_WITHIN, status.changed()).await,
+            Ok(Ok(()))
+        ) {
+            tracing::warn!(
+                "MQTT: no status sample within {LAST_SAMPLE_WITHIN:?} of the stop; \
+                 the final status has the counts of the one before"
+            );
+        }
         let mut last = status.borrow().offline();
         last.outbox = self.outbox.len();
         last.station.clone_from(&self.station);
-        if let Ok(payload) = serde_json::to_vec(&last) {
-            s.publish(&self.topics.status, true, payload, None);
+        let payload = match serde_json::to_vec(&last) {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::warn!("MQTT: the final status cannot be encoded ({e}); not sent");
+                return true;
+            }
+        };
+        if !s.publish_final(&self.topics.status, payload, until).await {
+            tracing::warn!(
+                "MQTT: the final status found no room in the client's queue within \
+                 {FINAL_ACK_WITHIN:?}; the retained status lacks this run's last counts"
+            );
+            return true;
         }
-        if let Err(e) = s.client.try_disconnect() {
-            tracing::debug!("MQTT: the disconnect was not sent: {e}");
-        }
-        let deadline = Instant::now() + Duration::from_secs(1);
-        while !s.disconnect_sent {
-            match tokio::time::timeout_at(deadline, ev_rx.recv()).await {
-                Ok(Some(Ok(Event::Outgoing(Outgoing::Disconnect)))) => s.disconnect_sent = true,
-                Ok(Some(Ok(_))) => {}
-                _ => break,
+        match self.pump(s, status, ev_rx, until, |s| s.final_acked).await {
+            Pumped::Done => true,
+            Pumped::TimedOut => {
+                tracing::warn!(
+                    "MQTT: the broker did not acknowledge the final status within \
+                     {FINAL_ACK_WITHIN:?}; it may keep an older retained status"
+                );
+                true
+            }
+            Pumped::Closed(why) => {
+                tracing::warn!(
+                    "MQTT: the connection ended ({why}) before the broker acknowledged \
+                     the final status; the broker publishes the last will"
+                );
+                false
             }
         }
-        self.state.mqtt_connected.store(false, Ordering::Relaxed);
+    }
+
+    /// Sends DISCONNECT and waits until rumqttc has written it (its
+    /// `Outgoing::Disconnect` comes after the flush) and then until the
+    /// broker has closed the connection, all within [`DISCONNECT_WITHIN`].
+    async fn disconnect(
+        &mut self,
+        s: &mut Session,
+        status: &watch::Receiver<Arc<StationStatus>>,
+        ev_rx: &mut EventRx,
+    ) {
+        let until = Instant::now() + DISCONNECT_WITHIN;
+        if !matches!(
+            tokio::time::timeout_at(until, s.client.disconnect()).await,
+            Ok(Ok(()))
+        ) {
+            tracing::warn!(
+                "MQTT: the DISCONNECT found no room in the client's queue within \
+                 {DISCONNECT_WITHIN:?}; the broker publishes the last will"
+            );
+            return;
+        }
+        match self
+            .pump(s, status, ev_rx, until, |s| s.disconnect_sent)
+            .await
+        {
+            Pumped::Done => {}
+            Pumped::TimedOut => {
+                tracing::warn!(
+                    "MQTT: the DISCONNECT was not written within {DISCONNECT_WITHIN:?}; \
+                     the broker publishes the last will"
+                );
+                return;
+            }
+            Pumped::Closed(why) => {
+                tracing::warn!(
+                    "MQTT: the connection ended ({why}) before the DISCONNECT was \
+                     written; the broker publishes the last will"
+                );
+                return;
+            }
+        }
+        match self.pump(s, status, ev_rx, until, |_| false).await {
+            Pumped::Closed(why) => {
+                tracing::debug!("MQTT: disconnected cleanly (the broker closed: {why})");
+            }
+            Pumped::Done | Pumped::TimedOut => tracing::warn!(
+                "MQTT: the DISCONNECT was written but the broker did not close the \
+                 connection within {DISCONNECT_WITHIN:?}"
+            ),
+        }
     }
 }
 
@@ -525,5 +750,36 @@ mod tests {
         );
         assert_eq!(s.on_puback(2), None, "an ack is used once");
         assert!(s.in_flight.is_empty());
+    }
+
+    #[test]
+    fn the_final_status_is_told_apart_by_its_puback() {
+        let (client, _eventloop) = AsyncClient::new(MqttOptions::new("t", "localhost", 1), 16);
+        let mut s = Session::new(client);
+        assert!(s.publish("a/weld", false, b"1".to_vec(), Some(7)));
+        s.in_flight.insert(7);
+        // What `publish_final` records once the client took it.
+        s.fifo.push_back(Tag::Final);
+        s.on_outgoing_publish(1);
+        s.on_outgoing_publish(2);
+        assert_eq!(s.on_puback(2), None, "the final status is no weld");
+        assert!(s.final_acked);
+        assert_eq!(s.on_puback(1), Some(7));
+        assert!(s.in_flight.is_empty());
+    }
+
+    #[test]
+    fn a_final_status_held_by_a_collision_is_acked_once_sent() {
+        let (client, _eventloop) = AsyncClient::new(MqttOptions::new("t", "localhost", 1), 16);
+        let mut s = Session::new(client);
+        assert!(s.publish("a/weld", false, b"1".to_vec(), Some(7)));
+        s.fifo.push_back(Tag::Final);
+        s.on_outgoing_publish(3);
+        s.on_collision(3);
+        assert_eq!(s.on_puback(3), Some(7));
+        assert!(!s.final_acked, "not sent yet");
+        s.on_outgoing_publish(3);
+        assert_eq!(s.on_puback(3), None);
+        assert!(s.final_acked);
     }
 }

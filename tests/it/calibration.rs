@@ -2,8 +2,6 @@
 //! photographs against OpenCV's own published result, calibration files read
 //! and written through OpenCV's FileStorage, and the calibrate CLI.
 
-
-
 use std::path::{Path, PathBuf};
 
 use ylgs::calibration::{camera, files};
@@ -253,6 +251,7 @@ fn intrinsics_std_agrees_with_pythons_opencv_on_the_same_views() {
 /// ChArUco views rendered by independent code (Python's OpenCV draws the
 /// board; a known lens warps it; some views show part of the board).
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn charuco_views_from_independent_code_recover_the_known_camera() {
     let Some(py) =
         support::test_python("charuco_views_from_independent_code_recover_the_known_camera")
@@ -325,6 +324,7 @@ fn charuco_views_from_independent_code_recover_the_known_camera() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn calibrate_range_cli_on_the_simulated_station() {
     let out_file = tmp("range.toml");
     let out = support::run_ok(
@@ -348,6 +348,7 @@ fn calibrate_range_cli_on_the_simulated_station() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn camera_calibration_on_the_simulated_station_recovers_the_hidden_lens() {
     let config = ylgs::config::StationConfig::default_sim().unwrap();
     let truth = ylgs::sim::params::TrueParameters::from_config(&config).camera;

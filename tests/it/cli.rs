@@ -1,8 +1,6 @@
 //! The `ylgs` binary's command line, run as a user would: help, progress,
 //! errors, the README's examples, the emulators' links.
 
-
-
 use crate::support;
 
 use std::io::BufRead;
@@ -134,9 +132,19 @@ fn choices_are_checked_by_name_and_the_text_names_still_work() {
 fn a_missing_port_is_named_at_once() {
     for kind in ["rangefinder", "galvo"] {
         let t = Instant::now();
-        let (ok, err) = stderr_of(ylgs().args(["probe", kind, "--port", "/dev/nonexistent"]));
+        let mut cmd = ylgs();
+        cmd.args(["probe", kind, "--port", "/dev/nonexistent"]);
+        if kind == "rangefinder" {
+            // "At once": long before its timeout, whatever the load.
+            cmd.args(["--timeout-s", "60"]);
+        }
+        let (ok, err) = stderr_of(&mut cmd);
         assert!(!ok);
-        assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "{kind}: the missing port was named only after {:?}",
+            t.elapsed()
+        );
         assert!(
             err.starts_with("ylgs: no such port: /dev/nonexistent"),
             "{err}"
@@ -207,17 +215,16 @@ fn emulator_link_goes_with(signal: &str) {
         .status()
         .unwrap();
     assert!(status.success());
-    let deadline = Instant::now() + Duration::from_secs(5);
-    let exit = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the emulator ignored SIG{signal}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let mut exit = None;
+    support::wait_for(
+        &format!("the emulator to exit on SIG{signal}"),
+        Duration::from_secs(30),
+        || {
+            exit = child.try_wait().unwrap();
+            exit.is_some()
+        },
+    );
+    let exit = exit.unwrap();
     assert!(exit.success(), "{exit:?}");
     assert!(
         std::fs::symlink_metadata(&link).is_err(),

@@ -5,8 +5,6 @@
 //! back (every welded hole, the counts) and `pdftoppm` renders with the
 //! hole map in the states' colours; a journal of another layout is refused.
 
-
-
 use crate::support;
 
 use std::path::{Path, PathBuf};
@@ -81,6 +79,7 @@ fn pixels_near(rgb: &[u8], c: [u8; 3]) -> usize {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn a_run_journal_verifies_tampering_is_named_and_the_report_reads_back() {
     let layout = support::repo("layouts/mock-plate.csv");
     let layout_sha = sha256sum(&layout);

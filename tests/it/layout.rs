@@ -1,8 +1,6 @@
 //! Layout files, the `ylgs layout` commands, and the weld journal surviving
 //! a process killed mid-record.
 
-
-
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -185,7 +183,7 @@ fn every_fsynced_record_survives_a_kill_mid_record() {
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args([
             "--exact",
-            "journal_crash_child",
+            "layout::journal_crash_child",
             "--nocapture",
             "--test-threads=1",
         ])

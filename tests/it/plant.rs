@@ -3,19 +3,16 @@
 //! in the venv `scripts/setup.sh test` makes) against `ylgs run` on the
 //! simulated station, and `ylgs plant` over two stations at once.
 
-
-
 use crate::support;
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use support::{tmp, ylgs};
 use serde_json::Value;
+use support::{tmp, ylgs};
 
 /// The tests here each run engines in real time: one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -147,14 +144,13 @@ impl Collector {
             .spawn()
             .unwrap();
         let c = Self { out, stop, child };
-        let t = Instant::now();
-        while !c.lines().iter().any(|l| l.get("connected").is_some()) {
-            assert!(
-                t.elapsed() < Duration::from_secs(10),
-                "the subscriber did not connect"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        // Subscribed (SUBACK), not merely connected: a message published
+        // between the two would be missed.
+        support::wait_for(
+            &format!("the subscriber's SUBACK for {topic}"),
+            Duration::from_secs(30),
+            || c.lines().iter().any(|l| l.get("subscribed").is_some()),
+        );
         c
     }
 
@@ -275,6 +271,7 @@ fn check_modbus(probe: &Value, welds_before: &[Value], welds_after: usize) {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tmp("plant-outage", "x").parent().unwrap().to_path_buf();
@@ -284,9 +281,14 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let mut broker = Broker::new(&dir);
     let sub = Collector::start(&dir, broker.port, "ylgs/s1/#", "plant-outage-sub");
     let modbus = free_port();
+    // No calibration on purpose: the station raises its `uncalibrated`
+    // alarm at start, whatever calib/ holds.
+    let calib = dir.join("calib-none");
     let run = support::spawn_run(&[
         "--seconds",
         "24",
+        "--calib-dir",
+        calib.to_str().unwrap(),
         "--journal",
         journal.to_str().unwrap(),
         "--modbus",
@@ -374,8 +376,9 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
             .any(|m| m["topic"] == "ylgs/s1/status" && m["payload"]["state"] == "running")
     );
     assert!(
-        msgs.iter().any(|m| m["topic"] == "ylgs/s1/alarm"),
-        "alarms published"
+        msgs.iter()
+            .any(|m| m["topic"] == "ylgs/s1/alarm" && m["payload"]["kind"] == "uncalibrated"),
+        "the uncalibrated alarm published"
     );
     let retained = clients()
         .args(["retained", &broker.port.to_string(), "ylgs/s1/status"])
@@ -392,6 +395,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn the_plant_view_lists_two_stations_with_their_welds() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tmp("plant-two", "x").parent().unwrap().to_path_buf();
@@ -550,6 +554,7 @@ fn tls_files(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn a_refusing_broker_keeps_the_welds_until_it_accepts_over_tls() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tmp("plant-auth", "x").parent().unwrap().to_path_buf();
@@ -655,4 +660,103 @@ fn a_refusing_broker_keeps_the_welds_until_it_accepts_over_tls() {
         "the waiting welds, over TLS"
     );
     assert_eq!(accepted["plant"]["outbox"], 0, "{accepted}");
+}
+
+/// Busy loops (`sh -c 'while :; do :; done'`), one per core, until dropped.
+struct Busy(Vec<Child>);
+
+impl Busy {
+    fn every_core() -> Self {
+        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Self(
+            (0..n)
+                .map(|_| {
+                    Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .stdin(Stdio::null())
+                        .spawn()
+                        .unwrap()
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for Busy {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            c.kill().ok();
+            c.wait().ok();
+        }
+    }
+}
+
+/// The broker's retained message of `topic` (`null`: none within 5 s).
+fn retained(port: u16, topic: &str) -> Value {
+    let out = clients()
+        .args(["retained", &port.to_string(), topic])
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn a_station_stopped_on_a_busy_machine_leaves_its_counts_retained() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = support::tmp_dir("plant-busy");
+    let mut broker = Broker::new(&dir);
+    let url = format!("mqtt://127.0.0.1:{}/ylgs/busy", broker.port);
+    // Round 0: a plain stop. Round 1: the broker is away from second 3
+    // and comes back only with the run's last line, so that the stop finds
+    // the link disconnected and must reconnect within its drain (3 s).
+    // Busy loops load every core from second 4, through the stop.
+    const SECONDS: f64 = 6.0;
+    for round in 0..2 {
+        let journal = dir.join(format!("j{round}.jsonl"));
+        std::fs::remove_file(&journal).ok();
+        std::fs::remove_dir_all(dir.join(format!("j{round}.jsonl.outbox"))).ok();
+        let run = support::spawn_run(&[
+            "--seconds",
+            &SECONDS.to_string(),
+            "--journal",
+            journal.to_str().unwrap(),
+            "--mqtt",
+            &url,
+        ]);
+        let mut at_s = 0.0f64;
+        let mut outage = (false, false);
+        let mut busy = None;
+        while let Some(v) = run.next(Duration::from_secs(60)) {
+            at_s = at_s.max(v["at_s"].as_f64().unwrap_or(0.0));
+            if busy.is_none() && at_s >= SECONDS - 2.0 {
+                busy = Some(Busy::every_core());
+            }
+            if round == 1 && !outage.0 && at_s >= SECONDS - 3.0 {
+                broker.stop();
+                outage.0 = true;
+            }
+            if round == 1 && outage.0 && !outage.1 && at_s >= SECONDS - 0.6 {
+                broker.start();
+                outage.1 = true;
+            }
+        }
+        let out = run.child.wait_with_output().unwrap();
+        drop(busy);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "round {round}: {stderr}");
+        assert!(round == 0 || outage.1, "round {round} ended at {at_s} s");
+        assert!(
+            !stderr.contains("the broker publishes the last will"),
+            "round {round}: {stderr}"
+        );
+        let welds = journal_ids(&journal, "busy").len() as u64;
+        let r = retained(broker.port, "ylgs/busy/status");
+        assert_eq!(r["payload"]["state"], "offline", "round {round}: {r}");
+        assert_eq!(
+            r["payload"]["welds"].as_u64(),
+            Some(welds),
+            "round {round}: the retained status is the clean stop's (not the will): {r}"
+        );
+    }
 }

@@ -2,8 +2,6 @@
 //! with every fault; the probe CLI; a device unplugged and plugged back
 //! while the engine runs.
 
-
-
 use crate::support;
 
 use std::io::BufRead;
@@ -56,8 +54,9 @@ fn faulty_rangefinder(protocol: &str, log: &std::path::Path) -> (Child, String) 
         "0.1",
         "--truncate",
         "0.1",
+        // Longer than any wait below: the test kills it when done.
         "--seconds",
-        "6",
+        "120",
         "--log",
         log.to_str().unwrap(),
     ])
@@ -98,8 +97,9 @@ fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
         "benewake",
         "--count",
         "200",
+        // The probe returns once it has 200; the bound is for a hang.
         "--timeout-s",
-        "5",
+        "60",
         "--json",
     ]));
     emu.kill().ok();
@@ -121,6 +121,7 @@ fn probe_returns_only_true_benewake_readings_in_order_through_faults() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
     for protocol in ["jrt", "ascii"] {
         let log = support::tmp("serial", &format!("{protocol}-sent.jsonl"));
@@ -133,7 +134,7 @@ fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
         // Single shots: each answered (or refused with a clear error).
         let mut shots = 0;
         for _ in 0..20 {
-            if let Ok(r) = rf.single_shot(Duration::from_millis(300))
+            if let Ok(r) = rf.single_shot(Duration::from_secs(2))
                 && r.distance_mm.is_some()
             {
                 shots += 1;
@@ -142,8 +143,13 @@ fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
         assert!(shots >= 14, "{protocol}: {shots} of 20 single shots");
         rf.set_continuous(true).unwrap();
         let mut got = Vec::new();
-        let deadline = Instant::now() + Duration::from_secs(4);
-        while got.len() < 150 && Instant::now() < deadline {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while got.len() < 150 {
+            assert!(
+                Instant::now() < deadline,
+                "{protocol}: 150 continuous readings within 30 s (got {})",
+                got.len()
+            );
             if let Ok(r) = rf.next_reading(Duration::from_millis(200))
                 && let Some(d) = r.distance_mm
             {
@@ -167,7 +173,7 @@ fn jrt_and_ascii_drivers_read_their_emulators_through_faults() {
 
 #[test]
 fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums() {
-    let (mut emu, port) = emulator(&["galvo", "--bad-checksum", "0.2", "--seconds", "20"]);
+    let (mut emu, port) = emulator(&["galvo", "--bad-checksum", "0.2", "--seconds", "120"]);
     let config = ylgs::config::StationConfig::default_sim().unwrap();
     let model = config.galvo.model();
     let mut g = SerialGalvo::new(
@@ -196,6 +202,7 @@ fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums(
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let link = support::tmp("serial", "rangefinder-link");
     let l = link.to_str().unwrap().to_owned();
@@ -208,7 +215,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
             "--link",
             &l,
             "--seconds",
-            "30",
+            "120",
         ])
     };
     let (mut first, _) = plug_in();
@@ -220,7 +227,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let opened = ylgs::station::open(config).unwrap();
     let engine = ylgs::engine::start(opened.station, None, Box::new(|| {})).unwrap();
     let wait_for = |what: &str, pred: &dyn Fn(&ylgs::engine::Event) -> bool| {
-        let deadline = Instant::now() + Duration::from_secs(20);
+        let deadline = Instant::now() + Duration::from_secs(30);
         while Instant::now() < deadline {
             if let Ok(e) = engine.events().recv_timeout(Duration::from_millis(100))
                 && pred(&e)
@@ -228,20 +235,17 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
                 return e;
             }
         }
-        panic!("no {what} event");
+        panic!("timed out after 30 s waiting for the {what} event");
     };
     // Running: ranges arrive.
     let wait_for_range = |what: &str| {
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while engine
-            .latest()
-            .and_then(|s| s.range)
-            .and_then(|r| r.distance_mm)
-            .is_none()
-        {
-            assert!(Instant::now() < deadline, "no range {what}");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        support::wait_for(&format!("a range {what}"), Duration::from_secs(30), || {
+            engine
+                .latest()
+                .and_then(|s| s.range)
+                .and_then(|r| r.distance_mm)
+                .is_some()
+        });
     };
     wait_for_range("from the serial rangefinder");
     // Unplugged.

@@ -2,8 +2,6 @@
 //! in `calib/` to the simulator's hidden truth: camera → rangefinder →
 //! galvo → plate → tool, each procedure driving the station's devices.
 
-
-
 use nalgebra::UnitQuaternion;
 use ylgs::calibration::galvo::{self, RasterPlan};
 use ylgs::calibration::measure::Ranger;
@@ -63,6 +61,7 @@ struct Sim {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn full_calibration_recovers_the_hidden_truth() {
     let config = sim_config();
     let opened = station::open(config.clone()).unwrap();
@@ -310,6 +309,7 @@ use crate::support;
 /// folder, then what `ylgs info` says is in force; a corrupt file falls back
 /// to its `.bak` and says why.
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn every_calibration_runs_from_the_cli_and_is_in_force() {
     let station = support::calibrated_station();
     for (step, v) in &station.steps {
@@ -323,11 +323,11 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
     let info = support::run_json(support::ylgs().args(["info", "--json", "--calib-dir", shared]));
     let cal = info["calibration"].as_array().unwrap();
     assert_eq!(cal.len(), 5);
-    // The files are as old as the shared chain (made earlier in this run).
-    let made_s = station.done.elapsed().as_secs();
+    // No file is older than the shared chain (made earlier in this run).
+    let made_s = station.started.elapsed().as_secs() + 1;
     for c in cal {
         assert!(c["file"].as_str().is_some(), "{c}");
-        assert!(c["age_s"].as_u64().unwrap() <= made_s + 120, "{c}");
+        assert!(c["age_s"].as_u64().unwrap() <= made_s, "{c}");
         assert!(c["problem"].is_null(), "{c}");
     }
     // What follows changes files: on a copy of the shared station.
@@ -383,6 +383,7 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
 /// The engine on the calibrated simulated station: `ylgs eval` (a reduced
 /// grid) and a headless welding run, on the shared calibrated station.
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn calibrated_engine_evaluates_and_names_the_welded_holes() {
     let d = support::calibrated_station().dir_str();
     check_lab_eval(d);
@@ -527,6 +528,7 @@ fn check_headless_welds(d: &str) {
 /// developed on, at least 90 % of the views show the whole board and are
 /// found (the planner keeps it in the picture and not too oblique).
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn simulated_chessboard_views_are_found_on_any_station() {
     let board = camera::Board::parse("13x7", 40.0).unwrap();
     for seed in [17, 4242, 90_001] {
@@ -578,6 +580,7 @@ fn fewer_than_ten_simulated_views_are_refused() {
 /// `--sim` renders a ChArUco board too, some views running off the
 /// picture; they count, and the lens comes out near the hidden truth.
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn simulated_charuco_board_calibrates_with_partial_views() {
     let config = sim_config();
     let truth = ylgs::sim::params::TrueParameters::from_config(&config).camera;

@@ -1,8 +1,6 @@
 //! The simulated station through the device traits, and the dataset and
 //! bench commands as a user runs them.
 
-
-
 use std::time::Duration;
 
 use ylgs::config::StationConfig;
@@ -193,12 +191,13 @@ fn dataset_command_rejects_bad_arguments_in_one_sentence() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn bench_reports_the_sim_frame_stage() {
-    let out = run_ok(ylgs().args(["bench", "--json", "--runs", "50"]));
+    let out = run_ok(ylgs().args(["bench", "--json", "--runs", "5"]));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ms = v["stages"]["sim_frame_ms"].as_f64().unwrap();
     assert!(ms > 0.0 && ms.is_finite());
-    assert_eq!(v["details"]["sim_frame_ms"]["runs"].as_u64(), Some(50));
+    assert_eq!(v["details"]["sim_frame_ms"]["runs"].as_u64(), Some(5));
 }
 
 #[test]

@@ -162,8 +162,8 @@ pub struct CalibratedStation {
     pub dir: PathBuf,
     /// Each step's arguments and the JSON it printed.
     pub steps: Vec<(&'static [&'static str], Value)>,
-    /// When the chain ended (for the files' age).
-    pub done: Instant,
+    /// When the chain started: no file is older.
+    pub started: Instant,
 }
 
 impl CalibratedStation {
@@ -191,17 +191,25 @@ pub fn calibrated_station() -> &'static CalibratedStation {
     STATION.get_or_init(|| {
         let dir = tmp("calibrated-station", "calib");
         std::fs::remove_dir_all(&dir).ok();
+        let started = Instant::now();
         let steps = CHAIN
             .iter()
             .map(|&step| {
-                let v = run_json(ylgs().arg("calibrate").args(step).arg("--calib-dir").arg(&dir).args(["--save", "--json"]));
+                let v = run_json(
+                    ylgs()
+                        .arg("calibrate")
+                        .args(step)
+                        .arg("--calib-dir")
+                        .arg(&dir)
+                        .args(["--save", "--json"]),
+                );
                 (step, v)
             })
             .collect();
         CalibratedStation {
             dir,
             steps,
-            done: Instant::now(),
+            started,
         }
     })
 }

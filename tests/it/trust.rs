@@ -3,14 +3,11 @@
 //! publishing; a corrupt calibration is named in the first JSON line and
 //! every weld it records is unverified.
 
-
-
 use crate::support;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
 
@@ -36,6 +33,7 @@ fn event(v: &Value) -> &str {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
     let station = support::tmp("trust-camera", "station.toml");
     std::fs::write(
@@ -56,11 +54,22 @@ fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
         calib.to_str().unwrap(),
     ]);
     assert!(status.success(), "{status:?}");
-    let lost = lines
+    // Measured in the station's own time (`at_s`), not in when the lines
+    // reached this test: a loaded machine delays the pipe, not the engine.
+    let at_s = |v: &Value| v["at_s"].as_f64();
+    let k_lost = lines
         .iter()
-        .find(|(_, v)| event(v) == "device_lost" && v["device"] == "camera")
+        .position(|(_, v)| event(v) == "device_lost" && v["device"] == "camera")
         .unwrap_or_else(|| panic!("no device_lost for the camera: {lines:?}"));
-    assert!(lost.0 < Duration::from_secs(2), "lost after {:?}", lost.0);
+    let lost = &lines[k_lost];
+    let before = lines[..k_lost]
+        .iter()
+        .filter_map(|(_, v)| at_s(v))
+        .fold(0.0, f64::max);
+    assert!(
+        before < 2.0,
+        "the camera was said lost only after {before} s of the run"
+    );
     assert!(
         lost.1["message"]
             .as_str()
@@ -70,14 +79,18 @@ fn an_absent_camera_is_lost_at_once_and_the_engine_keeps_publishing() {
         lost.1
     );
     // A line at least once a second until the end.
-    let periodic: Vec<Duration> = lines
+    let periodic: Vec<f64> = lines
         .iter()
         .filter(|(_, v)| matches!(event(v), "tip" | "heartbeat"))
-        .map(|(t, _)| *t)
+        .filter_map(|(_, v)| at_s(v))
         .collect();
     assert!(periodic.len() >= 5, "{periodic:?}");
     for w in periodic.windows(2) {
-        assert!(w[1] - w[0] <= Duration::from_secs(1), "{periodic:?}");
+        assert!(
+            w[1] - w[0] <= 1.0,
+            "a gap of {} s between lines: {periodic:?}",
+            w[1] - w[0]
+        );
     }
     let heartbeat = lines
         .iter()
@@ -106,6 +119,7 @@ fn copy_calibrations(from: &Path, to: &Path) {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn a_corrupt_galvo_calibration_is_named_first_and_its_welds_are_unverified() {
     let calib = support::tmp("trust-galvo", "calib");
     copy_calibrations(Path::new("calib"), &calib);
@@ -113,7 +127,7 @@ fn a_corrupt_galvo_calibration_is_named_first_and_its_welds_are_unverified() {
     let (lines, status) = headless(&[
         "--fast",
         "--seconds",
-        "20",
+        "12",
         "--calib-dir",
         calib.to_str().unwrap(),
     ]);
@@ -136,7 +150,7 @@ fn a_corrupt_galvo_calibration_is_named_first_and_its_welds_are_unverified() {
         .map(|(_, v)| v)
         .filter(|v| event(v) == "weld_recorded")
         .collect();
-    assert!(!welds.is_empty(), "no weld in 20 s of station time");
+    assert!(!welds.is_empty(), "no weld in 12 s of station time");
     assert!(welds.iter().all(|w| w["unverified"] == true), "{welds:?}");
     assert!(
         lines

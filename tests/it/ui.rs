@@ -1,7 +1,5 @@
 //! UI tests with egui_kittest: what the window shows.
 
-
-
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use ylgs::ui::{StationInfo, YlgsApp};
@@ -46,13 +44,19 @@ fn sim_engine() -> ylgs::engine::EngineHandle {
 }
 
 fn wait_for_snapshot(e: &ylgs::engine::EngineHandle) {
-    for _ in 0..500 {
-        if e.latest().is_some() {
-            return;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    panic!("no snapshot from the engine");
+    support::wait_for("a snapshot from the engine", SECS_30, || {
+        e.latest().is_some()
+    });
+}
+
+/// How long a UI test waits for the engine to do what it was asked.
+const SECS_30: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// Waits for the engine to run `scheme`.
+fn wait_for_scheme(engine: &ylgs::engine::EngineHandle, scheme: ylgs::engine::pipeline::Scheme) {
+    support::wait_for(&format!("the engine to run {scheme:?}"), SECS_30, || {
+        engine.latest().is_some_and(|s| s.scheme == scheme)
+    });
 }
 
 #[test]
@@ -101,21 +105,24 @@ fn clicking_the_live_view_steers_the_galvo() {
         (i32::from(c.x) - i32::from(expected.x)).abs() <= 60
             && (i32::from(c.y) - i32::from(expected.y)).abs() <= 60
     };
-    for _ in 0..300 {
-        let now = engine.latest().unwrap().galvo.unwrap().commanded;
-        if near(now) {
-            // The click paused the tracking loop: the aim stays.
-            std::thread::sleep(std::time::Duration::from_millis(300));
-            let later = engine.latest().unwrap().galvo.unwrap().commanded;
-            assert_eq!(later, now, "the loop took the galvo back");
-            return;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    panic!(
-        "the galvo never aimed at the clicked pixel ({expected:?}); last {:?}",
-        engine.latest().unwrap().galvo.unwrap().commanded
+    let commanded = || engine.latest().unwrap().galvo.unwrap().commanded;
+    support::wait_for(
+        &format!("the galvo to aim at the clicked pixel ({expected:?})"),
+        SECS_30,
+        || near(commanded()),
     );
+    // The click paused the tracking loop: the aim stays while frames go by.
+    let now = commanded();
+    let seq = |e: &ylgs::engine::EngineHandle| {
+        e.latest()
+            .and_then(|s| s.frame.as_ref().map(|f| f.seq))
+            .unwrap_or(0)
+    };
+    let from = seq(&engine);
+    support::wait_for("ten more frames", SECS_30, || {
+        assert_eq!(commanded(), now, "the loop took the galvo back");
+        seq(&engine) >= from + 10
+    });
 }
 
 /// Types `path` into the layout page's field and presses Import.
@@ -148,13 +155,7 @@ fn switching_the_scheme_reaches_the_engine() {
         harness.run();
     }
     let engine = app.into_engine().unwrap();
-    for _ in 0..300 {
-        if engine.latest().unwrap().scheme == ylgs::engine::pipeline::Scheme::Aruco {
-            return;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    panic!("the engine never switched to ArUco");
+    wait_for_scheme(&engine, ylgs::engine::pipeline::Scheme::Aruco);
 }
 
 #[test]
@@ -243,6 +244,7 @@ fn calibrated_dir() -> std::path::PathBuf {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
     let dir = calibrated_dir();
     let mut config = ylgs::config::StationConfig::default_sim().unwrap();
@@ -361,6 +363,7 @@ fn run_until(harness: &mut Harness<'_>, text: &str, secs: u64) {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup() {
     let (dir, mut app) = calibration_page("wizard");
     let file = dir.join("range.toml");
@@ -445,6 +448,7 @@ fn the_hole_map_draws_each_state_in_its_colour() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_request() {
     let (dir, mut app) = calibration_page("camera");
     let mut harness = harness_for(&mut app);
@@ -843,7 +847,10 @@ fn a_corrupt_galvo_calibration_shows_the_red_banner_and_an_alarm_to_acknowledge(
     harness.get_by_label("Acknowledge").click();
     let started = std::time::Instant::now();
     while harness.query_all_by_label("acknowledged").count() == 0 {
-        assert!(started.elapsed() < std::time::Duration::from_secs(10));
+        assert!(
+            started.elapsed() < SECS_30,
+            "the alarm was not shown acknowledged within {SECS_30:?}"
+        );
         std::thread::sleep(std::time::Duration::from_millis(20));
         harness.run();
     }
@@ -879,16 +886,11 @@ fn function_keys_switch_pages_and_digits_switch_schemes() {
     }
     assert_eq!(app.settings.tab, ylgs::ui::Tab::Events);
     let engine = app.into_engine().unwrap();
-    for _ in 0..300 {
-        if engine.latest().unwrap().scheme == ylgs::engine::pipeline::Scheme::Aruco {
-            return;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-    panic!("key 2 never selected ArUco");
+    wait_for_scheme(&engine, ylgs::engine::pipeline::Scheme::Aruco);
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn run_evaluation_runs_on_the_engine_plots_ours_and_keeps_the_result() {
     let dir = std::env::temp_dir().join(format!("ylgs-ui-eval-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
