@@ -15,8 +15,12 @@ pub struct BenchArgs {
     /// "machine","notes"}` (every key ends in its unit).
     #[arg(long)]
     json: bool,
-    /// Timed runs per stage (after a warm-up; at least 50).
-    #[arg(long, default_value_t = 60)]
+    /// Timed runs per stage, after a warm-up. Two stages run fewer: the
+    /// 100 000-hole layout import a tenth as many (at least 5, at most
+    /// --runs) and the full-frame YOLO at most 60. Each stage's count is
+    /// printed beside it (`runs` in the JSON).
+    #[arg(long, default_value_t = 60,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     runs: usize,
     /// Station file (default: the built-in simulated station).
     #[arg(long)]
@@ -32,7 +36,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut progress = Progress::new("bench");
     let report = crate::eval::bench::run(
         config,
-        args.runs.max(50),
+        args.runs,
         args.peer.as_deref(),
         &mut |stage, i, n| progress.update(stage, i, n),
     )?;

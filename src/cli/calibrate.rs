@@ -40,6 +40,8 @@ pub struct SaveArgs {
     /// Save even when the result fails its quality threshold.
     #[arg(long)]
     force: bool,
+    /// Print the result as one JSON object (the fitted values, their σ,
+    /// `"pass"` and `"saved"`) instead of text.
     #[arg(long)]
     json: bool,
 }
@@ -94,10 +96,19 @@ pub struct CameraArgs {
 pub enum CalibrateCommand {
     /// Camera intrinsics from chessboard or ChArUco views:
     /// `{"fx","fy","cx","cy","dist","std","per_view","rms_px","views_used",…}`.
+    #[command(after_help = "Examples:\n  \
+        ylgs calibrate camera --images '/usr/share/doc/opencv-doc/examples/data/left[0-9]*.jpg' \
+        --board 9x6 --square-mm 25 --out left-camera.yaml --json\n  \
+        ylgs calibrate camera --sim --views 24 --board 13x7 --square-mm 40 --save")]
     Camera(CameraArgs),
     /// Rangefinder `Z = k·Z_meas + b`: from a CSV of `reference_mm,reading_mm`
     /// pairs, or measured on the simulated station against its reference.
+    #[command(after_help = "Examples:\n  \
+        ylgs calibrate range --save\n  \
+        ylgs calibrate range --pairs pairs.csv --out range.toml --json")]
     Range {
+        /// A CSV of `reference_mm,reading_mm` pairs measured at the station
+        /// (a header line and `#` comments allowed) instead of measuring.
         #[arg(long)]
         pairs: Option<PathBuf>,
         #[command(flatten)]
@@ -106,6 +117,8 @@ pub enum CalibrateCommand {
         save: SaveArgs,
     },
     /// Galvo beam model: raster with the plate at two or more distances, fit.
+    #[command(after_help = "Example:\n  \
+        ylgs calibrate galvo --distances 900,1200,1500 --grid 11x9 --save")]
     Galvo {
         /// Plate distances, mm, comma-separated.
         #[arg(long, default_value = "900,1200,1500")]
@@ -125,6 +138,7 @@ pub enum CalibrateCommand {
         save: SaveArgs,
     },
     /// Plate pose: ranged plane + detected holes registered to the layout.
+    #[command(after_help = "Example:\n  ylgs calibrate plate --save --json")]
     Plate {
         #[command(flatten)]
         station: StationArgs,
@@ -132,6 +146,9 @@ pub enum CalibrateCommand {
         save: SaveArgs,
     },
     /// Torch tool: the nozzle tip in the torch frame (pivot or the paper's method).
+    #[command(after_help = "Examples:\n  \
+        ylgs calibrate tool --save\n  \
+        ylgs calibrate tool --method paper --poses 8 --save")]
     Tool {
         /// pivot (the torch turned about its resting tip: solves for the tip)
         /// or paper (tip D known: the hole's centre from the plate calibration).

@@ -140,8 +140,10 @@ pub enum ProbeCommand {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 5.0)]
         timeout_s: f64,
-        /// Print `{"readings":[{"distance_mm","strength"}],"rejected","port","protocol"}`
-        /// (`rejected`: frames and garbage runs the decoder discarded) instead of text.
+        /// Print `{"readings":[{"distance_mm","strength"}],"rejected","bytes","looks_like",
+        /// "port","protocol"}` (`rejected`: frames and garbage runs the decoder discarded;
+        /// `looks_like`: the protocol the bytes parse as when none parsed as --protocol)
+        /// instead of text.
         #[arg(long)]
         json: bool,
     },
@@ -315,16 +317,23 @@ fn probe_rangefinder(
     json: bool,
 ) -> anyhow::Result<()> {
     let mut rf = SerialRangefinder::new(port.to_path_buf(), baud, protocol);
-    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+    let started = Instant::now();
+    let deadline = started + Duration::from_secs_f64(timeout_s);
     let mut readings = Vec::new();
+    let mut frames = 0usize;
     let mut problem = None;
     if protocol != RangeProtocol::Benewake {
         rf.set_continuous(true)
             .with_context(|| format!("cannot open {}", port.display()))?;
     }
     while readings.len() < count && Instant::now() < deadline {
+        // Plenty of bytes and not one frame: the wrong protocol or baud rate.
+        if frames == 0 && rf.bytes_received() >= UNPARSED_BYTES_ENOUGH {
+            break;
+        }
         match rf.next_reading(Duration::from_millis(200)) {
             Ok(r) => {
+                frames += 1;
                 if let Some(d) = r.distance_mm {
                     readings.push(serde_json::json!({"distance_mm": d, "strength": r.strength}));
                 }
@@ -336,9 +345,14 @@ fn probe_rangefinder(
             }
         }
     }
+    let looks_like = (frames == 0)
+        .then(|| crate::devices::protocol::sniff(rf.first_bytes()))
+        .flatten();
     let v = serde_json::json!({
         "readings": readings,
         "rejected": rf.rejected(),
+        "bytes": rf.bytes_received(),
+        "looks_like": looks_like.map(RangeProtocol::name),
         "port": port.display().to_string(),
         "protocol": protocol.name(),
     });
@@ -349,14 +363,64 @@ fn probe_rangefinder(
         println!("{} readings, {} rejected", readings.len(), rf.rejected());
     })?;
     if readings.len() < count {
+        let waited = started.elapsed().as_secs_f64();
         anyhow::bail!(
-            "{}: {} of {count} readings in {timeout_s} s{}",
-            port.display(),
-            readings.len(),
-            problem.map(|p| format!(" ({p})")).unwrap_or_default()
+            "{}",
+            short_of_readings(
+                port,
+                protocol,
+                &rf,
+                (readings.len(), count, frames),
+                waited,
+                looks_like,
+                problem
+            )
         );
     }
     Ok(())
+}
+
+/// Bytes after which a probe that has decoded no frame stops waiting.
+const UNPARSED_BYTES_ENOUGH: usize = 1024;
+
+/// Why a probe got fewer readings than asked, in one sentence: nothing
+/// arrived, bytes arrived that did not parse (and the protocol they look
+/// like), or too few readings.
+fn short_of_readings(
+    port: &Path,
+    protocol: RangeProtocol,
+    rf: &SerialRangefinder,
+    (got, count, frames): (usize, usize, usize),
+    waited_s: f64,
+    looks_like: Option<RangeProtocol>,
+    problem: Option<String>,
+) -> String {
+    let port = port.display();
+    let proto = protocol.name();
+    let cause = problem.map(|p| format!(" ({p})")).unwrap_or_default();
+    let bytes = rf.bytes_received();
+    if bytes == 0 {
+        return format!(
+            "{port}: no bytes arrived in {waited_s:.1} s{cause}; is the {proto} rangefinder \
+             powered, wired to this port and at this baud rate?"
+        );
+    }
+    if frames == 0 {
+        let hint = match looks_like {
+            Some(p) if p != protocol => format!(
+                "they look like {} frames (try --protocol {})",
+                p.name(),
+                p.name()
+            ),
+            _ => "they look like no protocol ylgs knows (benewake, jrt, ascii); \
+                  check the baud rate"
+                .to_owned(),
+        };
+        return format!(
+            "{port}: {bytes} bytes arrived in {waited_s:.1} s but none parsed as {proto} frames; {hint}"
+        );
+    }
+    format!("{port}: {got} of {count} readings in {waited_s:.1} s{cause}")
 }
 
 /// `ylgs probe galvo`: the bridge's version, a move to `to`, the applied codes.

@@ -34,7 +34,7 @@ pub struct VerifyArgs {
 #[derive(Debug, Args)]
 pub struct RecordArgs {
     /// Append welds to this journal (JSON Lines; `ylgs journal verify`,
-    /// `ylgs report` and `ylgs layout report` read it). One refused when it
+    /// `ylgs report` reads it). One refused when it
     /// holds welds of another layout.
     #[arg(long)]
     pub journal: Option<PathBuf>,
@@ -49,12 +49,17 @@ pub struct RecordArgs {
     pub operator: Option<String>,
 }
 
-/// A journal command failed with this exit code (the message is printed).
+/// A journal command failed with this exit code.
 #[derive(Debug, thiserror::Error)]
 #[error("{message}")]
 pub struct ExitWith {
+    /// The process's exit code.
     pub code: u8,
+    /// The failure in one sentence.
     pub message: String,
+    /// The command already printed `message` (on standard output), so the
+    /// error edge does not print it again on stderr.
+    pub printed: bool,
 }
 
 /// Runs `ylgs journal …`.
@@ -86,14 +91,17 @@ fn verify(file: &Path, json: bool) -> anyhow::Result<()> {
     }
     match report.status {
         ChainStatus::Verified | ChainStatus::Empty => Ok(()),
+        // The text form has printed the summary; the JSON form has not.
         ChainStatus::Broken => Err(ExitWith {
             code: 1,
             message: report.summary(&name),
+            printed: !json,
         }
         .into()),
         ChainStatus::Unchained => Err(ExitWith {
             code: 2,
             message: report.summary(&name),
+            printed: !json,
         }
         .into()),
     }

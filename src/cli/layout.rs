@@ -1,11 +1,12 @@
-//! `ylgs layout check|generate|report`: tube-sheet layouts and the weld report.
+//! `ylgs layout check|generate`: tube-sheet layouts (and `ylgs layout
+//! report`, an alias of `ylgs report`).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Subcommand;
 
-use crate::layout::{Layout, csv_io, generate, journal};
+use crate::layout::{Layout, csv_io, generate};
 
 /// `ylgs layout …`.
 #[derive(Debug, Subcommand)]
@@ -31,26 +32,10 @@ pub enum LayoutCommand {
         #[arg(long, global = true)]
         out: Option<PathBuf>,
     },
-    /// Export the weld report (CSV, one row per hole) from a weld journal.
-    /// Hole centres are in the plate frame (`hole_x_plate_mm`), the tips in
-    /// the camera frame (`last_tip_x_cam_mm`), as journaled.
-    #[command(
-        after_help = "Example (the journal of a run on the simulated station, whose plate \
-                            is the mock plate):\n  \
-                            ylgs run --headless --seconds 40 --json --journal welds.jsonl\n  \
-                            ylgs layout report --layout layouts/mock-plate.csv --journal welds.jsonl --out report.csv"
-    )]
-    Report {
-        /// The layout CSV the welds were made on.
-        #[arg(long)]
-        layout: PathBuf,
-        /// The weld journal (JSON Lines, from `ylgs run --journal` or the window).
-        #[arg(long)]
-        journal: PathBuf,
-        /// Output CSV (default: standard output).
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    /// The weld report: an alias of `ylgs report` (the same arguments and
+    /// output), kept for scripts written for it.
+    #[command(hide = true)]
+    Report(super::report::ReportArgs),
 }
 
 /// Layout generators.
@@ -116,16 +101,14 @@ pub fn run(what: LayoutCommand) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        LayoutCommand::Report {
-            layout,
-            journal,
-            out,
-        } => report(&layout, &journal, out.as_deref()),
+        LayoutCommand::Report(args) => super::report::run(args),
     }
 }
 
 /// `ylgs layout check`.
 fn check(file: &Path, json: bool) -> anyhow::Result<()> {
+    // A file that cannot be opened is one sentence, not a report of 0 holes.
+    std::fs::read(file).with_context(|| format!("cannot read the layout {}", file.display()))?;
     let report = csv_io::check(file);
     if json {
         println!("{}", serde_json::to_string(&report)?);
@@ -183,27 +166,4 @@ fn generated(kind: &GenerateKind) -> anyhow::Result<Layout> {
             }
         }
     })
-}
-
-/// `ylgs layout report`: the journal read (never changed) and checked
-/// against the layout's hash, as `ylgs report` does.
-fn report(layout: &Path, journal: &Path, out: Option<&Path>) -> anyhow::Result<()> {
-    let (l, _) = csv_io::read_layout(layout)?;
-    let (contents, chain) = crate::report::welds::read_checked(&l, journal)?;
-    for m in contents.replay_report().messages(journal) {
-        eprintln!("warning: {m}");
-    }
-    if chain.status == journal::ChainStatus::Broken || chain.unchained > 0 {
-        eprintln!(
-            "warning: UNVERIFIED: {}",
-            chain.summary(&journal.display().to_string())
-        );
-    }
-    let csv = contents.report_csv(&l)?;
-    match out {
-        Some(p) => crate::util::write_atomic(p, &csv)
-            .with_context(|| format!("cannot write {}", p.display()))?,
-        None => print!("{}", String::from_utf8_lossy(&csv)),
-    }
-    Ok(())
 }

@@ -3,10 +3,11 @@
 //! non-zero exit code. Each subcommand lives in its own file with its clap
 //! `Args` and a `run`.
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 use crate::config::StationConfig;
 
@@ -29,7 +30,16 @@ mod snapshot;
 
 /// YLGS — torch-tip localization station.
 #[derive(Debug, Parser)]
-#[command(name = "ylgs", version, about)]
+#[command(
+    name = "ylgs",
+    version,
+    about,
+    after_help = "Each command's --help lists its flags and shows an example.\n\n\
+                  Examples:\n  \
+                  ylgs                               # the operator window\n  \
+                  ylgs run --headless --seconds 10 --json   # the engine without a window\n  \
+                  ylgs info                          # what this build and machine provide"
+)]
 pub struct Cli {
     /// The subcommand; none opens the operator window.
     #[command(subcommand)]
@@ -50,12 +60,18 @@ pub enum Command {
     /// Write a YOLO-format laser-spot dataset rendered by the simulator.
     Dataset(dataset::DatasetArgs),
     /// Device emulators on a pseudo-terminal (for tests and bring-up).
+    #[command(
+        after_help = "Example:\n  ylgs emulate rangefinder --protocol benewake --link /tmp/rf &"
+    )]
     Emulate {
         /// Which emulator.
         #[command(subcommand)]
         what: hardware::EmulateCommand,
     },
     /// Probe a serial device.
+    #[command(
+        after_help = "Example:\n  ylgs probe rangefinder --port /tmp/rf --protocol benewake --count 20"
+    )]
     Probe {
         /// Which device.
         #[command(subcommand)]
@@ -64,12 +80,22 @@ pub enum Command {
     /// List serial ports and cameras.
     Devices(hardware::DevicesArgs),
     /// Calibrate the camera, rangefinder, galvo, torch tool or plate.
+    #[command(
+        after_help = "Examples (the five in order on the simulated station, as \
+                      scripts/calibrate-sim.sh runs them):\n  \
+                      ylgs calibrate camera --sim --views 24 --board 13x7 --square-mm 40 --save\n  \
+                      ylgs calibrate range --save\n  \
+                      ylgs calibrate galvo --save\n  \
+                      ylgs calibrate plate --save\n  \
+                      ylgs calibrate tool --save"
+    )]
     Calibrate {
         /// Which calibration.
         #[command(subcommand)]
         what: calibrate::CalibrateCommand,
     },
     /// Weld journals: verify the hash chain.
+    #[command(after_help = "Example:\n  ylgs journal verify welds.jsonl")]
     Journal {
         /// What to do with the journal.
         #[command(subcommand)]
@@ -77,13 +103,15 @@ pub enum Command {
     },
     /// The per-hole weld report of a journal against its layout (PDF or CSV).
     Report(report::ReportArgs),
-    /// Tube-sheet layouts: check, generate, weld report.
+    /// Tube-sheet layouts: check and generate (the weld report is `ylgs report`).
+    #[command(after_help = "Example:\n  ylgs layout check layouts/mock-plate.csv")]
     Layout {
         /// What to do with the layout.
         #[command(subcommand)]
         what: layout::LayoutCommand,
     },
     /// Run a detector on an image file.
+    #[command(after_help = "Example:\n  ylgs detect spot --image f.png --json")]
     Detect {
         /// Which detector.
         #[command(subcommand)]
@@ -108,17 +136,86 @@ fn station_config(path: Option<&Path>) -> anyhow::Result<StationConfig> {
 /// Entry point used by `main`.
 pub fn main() -> ExitCode {
     init_tracing();
-    let cli = Cli::parse();
+    let cli = parse_args(std::env::args_os());
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("ylgs: {}", one_sentence(&e));
-            match e.downcast_ref::<journal::ExitWith>() {
-                Some(x) => ExitCode::from(x.code),
-                None => ExitCode::FAILURE,
+        Err(e) => match e.downcast_ref::<journal::ExitWith>() {
+            Some(x) => {
+                if !x.printed {
+                    eprintln!("ylgs: {}", x.message);
+                }
+                ExitCode::from(x.code)
             }
+            None => {
+                eprintln!("ylgs: {}", one_sentence(&e));
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+/// Parses the command line, or prints clap's message and exits. A
+/// subcommand that does not exist is suggested another only when it is a
+/// likely typo of it (`ylgs repot`: `report`), not for a name merely alike
+/// (`ylgs replay` is not `plant`).
+fn parse_args<I, T>(args: I) -> Cli
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let mut cmd = Cli::command();
+    let parsed = cmd
+        .try_get_matches_from_mut(args)
+        .and_then(|mut m| Cli::from_arg_matches_mut(&mut m));
+    match parsed {
+        Ok(cli) => cli,
+        Err(e) => without_far_suggestion(e, &mut cmd).exit(),
+    }
+}
+
+/// `e` without its "a similar subcommand exists" tip when the suggestion is
+/// more than a typo away from what was typed.
+fn without_far_suggestion(e: clap::Error, cmd: &mut clap::Command) -> clap::Error {
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    if e.kind() != ErrorKind::InvalidSubcommand {
+        return e;
+    }
+    let typed = match e.get(ContextKind::InvalidSubcommand) {
+        Some(ContextValue::String(s)) => s.clone(),
+        _ => return e,
+    };
+    let near = match e.get(ContextKind::SuggestedSubcommand) {
+        Some(ContextValue::String(s)) => is_typo_of(&typed, s),
+        Some(ContextValue::Strings(v)) => v.iter().any(|s| is_typo_of(&typed, s)),
+        _ => return e,
+    };
+    if near {
+        return e;
+    }
+    let mut plain = clap::Error::new(ErrorKind::InvalidSubcommand).with_cmd(cmd);
+    plain.insert(ContextKind::InvalidSubcommand, ContextValue::String(typed));
+    if let Some(usage) = e.get(ContextKind::Usage) {
+        plain.insert(ContextKind::Usage, usage.clone());
+    }
+    plain
+}
+
+/// `typed` is at most two edits (or one per three letters) from `name`.
+fn is_typo_of(typed: &str, name: &str) -> bool {
+    let a: Vec<char> = typed.chars().collect();
+    let b: Vec<char> = name.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.iter().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let here = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(here + 1);
+            prev = here;
         }
     }
+    let distance = row[b.len()];
+    distance <= 2.min(b.len().max(a.len()) / 3).max(1)
 }
 
 /// The error and its causes joined by ": ", leaving out a cause whose text
@@ -143,8 +240,10 @@ fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,ylgs=info"));
     // A second initialisation (tests) is harmless: keep the first.
+    // Colour only on a terminal: a log redirected to a file stays plain text.
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(progress::log_writer)
         .try_init()
         .ok();
@@ -220,11 +319,7 @@ mod tests {
         cli.build();
         cli.clone().debug_assert();
         let mut problems = Vec::new();
-        // `ylgs calibrate` is the calibration suite's own (cli/calibrate.rs).
-        for s in cli
-            .get_subcommands()
-            .filter(|s| !matches!(s.get_name(), "calibrate" | "help"))
-        {
+        for s in cli.get_subcommands().filter(|s| s.get_name() != "help") {
             check(s, &format!("ylgs {}", s.get_name()), &mut problems);
         }
         assert!(problems.is_empty(), "{}", problems.join("\n"));

@@ -126,7 +126,13 @@ pub struct SerialRangefinder {
     pending: std::collections::VecDeque<RangeFrame>,
     continuous: bool,
     started: Instant,
+    received: usize,
+    sample: Vec<u8>,
 }
+
+/// How many of the first bytes a rangefinder sent are kept for
+/// [`SerialRangefinder::first_bytes`].
+const SAMPLE_BYTES: usize = 4096;
 
 impl SerialRangefinder {
     /// A rangefinder speaking `protocol` on the port at `path`, `baud` baud; the port opens on first use.
@@ -138,12 +144,26 @@ impl SerialRangefinder {
             pending: Default::default(),
             continuous: protocol == RangeProtocol::Benewake,
             started: Instant::now(),
+            received: 0,
+            sample: Vec::new(),
         }
     }
 
     /// Frames rejected by the decoder so far.
     pub fn rejected(&self) -> usize {
         self.decoder.rejected()
+    }
+
+    /// Bytes read from the port so far.
+    pub fn bytes_received(&self) -> usize {
+        self.received
+    }
+
+    /// The first bytes read from the port (up to 4 KiB), to tell which
+    /// protocol a device speaks when its frames do not parse
+    /// ([`crate::devices::protocol::sniff`]).
+    pub fn first_bytes(&self) -> &[u8] {
+        &self.sample
     }
 
     fn request_one(&mut self) -> Result<(), DeviceError> {
@@ -163,6 +183,9 @@ impl SerialRangefinder {
             }
             let mut buf = [0u8; 512];
             let n = self.link.read(&mut buf)?;
+            self.received += n;
+            let keep = n.min(SAMPLE_BYTES - self.sample.len().min(SAMPLE_BYTES));
+            self.sample.extend_from_slice(&buf[..keep]);
             self.pending.extend(self.decoder.push(&buf[..n]));
             if self.pending.is_empty() && Instant::now() >= deadline {
                 return Err(DeviceError::Timeout {

@@ -276,7 +276,8 @@ fn vision_stages(
             );
             details.insert(
                 "spot_yolo_full_ms".into(),
-                time_stage(3, runs.min(60), || {
+                // Over a second a run on a 2-core machine: one warm-up.
+                time_stage(1, runs.min(60), || {
                     std::hint::black_box(det.detect_full(&img).ok());
                 }),
             );
@@ -352,12 +353,16 @@ fn layout_stages(
     let mut err = None;
     details.insert(
         "layout_import_100k_ms".into(),
-        time_stage(1, (runs / 10).max(5), || match csv_io::read_layout(&path) {
-            Ok((l, _)) => {
-                std::hint::black_box(index::HoleIndex::new(&l));
-            }
-            Err(e) => err = Some(e.to_string()),
-        }),
+        time_stage(
+            1,
+            (runs / 10).max(5).min(runs),
+            || match csv_io::read_layout(&path) {
+                Ok((l, _)) => {
+                    std::hint::black_box(index::HoleIndex::new(&l));
+                }
+                Err(e) => err = Some(e.to_string()),
+            },
+        ),
     );
     // Best-effort cleanup of a temporary file.
     std::fs::remove_file(&path).ok();

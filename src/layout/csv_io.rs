@@ -47,6 +47,8 @@ fn first_issue(errors: &[LayoutIssue]) -> String {
     match errors.first() {
         Some(e) => match e.column {
             Some(c) => format!("line {}, column {}: {}", e.line, c, e.message),
+            // Line 0: the file itself (it could not be read).
+            None if e.line == 0 => e.message.clone(),
             None => format!("line {}: {}", e.line, e.message),
         },
         None => "unknown problem".to_owned(),

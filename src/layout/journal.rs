@@ -426,52 +426,6 @@ impl Contents {
         self.counts.get(hole_id).copied().unwrap_or(0)
     }
 
-    /// The weld report of `ylgs layout report` as CSV text: one row per hole
-    /// in sequence order. The column names say the frame: hole centres in
-    /// the plate frame (the layout's), the last tip in the camera frame (as
-    /// journaled).
-    pub fn report_csv(&self, layout: &Layout) -> Result<Vec<u8>, csv::Error> {
-        let mut w = csv::Writer::from_writer(Vec::new());
-        w.write_record([
-            "sequence",
-            "id",
-            "hole_x_plate_mm",
-            "hole_y_plate_mm",
-            "welds",
-            "first_weld_unix_s",
-            "last_tip_x_cam_mm",
-            "last_tip_y_cam_mm",
-            "last_tip_z_cam_mm",
-            "last_sigma_mm",
-            "scheme",
-        ])?;
-        let mut holes: Vec<_> = layout.holes.iter().collect();
-        holes.sort_by_key(|h| h.sequence);
-        for h in holes {
-            let mine: Vec<&WeldRecord> = self.welds.iter().filter(|r| r.hole_id == h.id).collect();
-            let first = mine
-                .first()
-                .and_then(|r| unix_s(&r.time))
-                .map_or(String::new(), |t| format!("{t:.3}"));
-            let last = mine.last();
-            let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.2}"));
-            w.write_record([
-                h.sequence.to_string(),
-                h.id.clone(),
-                format!("{:.3}", h.x_mm),
-                format!("{:.3}", h.y_mm),
-                mine.len().to_string(),
-                first,
-                f(last.map(|r| r.tip_in_cam_mm[0])),
-                f(last.map(|r| r.tip_in_cam_mm[1])),
-                f(last.map(|r| r.tip_in_cam_mm[2])),
-                f(last.map(|r| r.sigma_mm)),
-                last.map_or(String::new(), |r| r.scheme.clone()),
-            ])?;
-        }
-        w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
-    }
-
     /// The first weld record written against another layout than `layout`
     /// (its line and the layout it names). Version-1 records name none and
     /// are not counted.

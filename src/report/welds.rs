@@ -167,6 +167,9 @@ pub struct WeldReport {
     pub verified: bool,
     /// Why the report is not verified, one sentence each.
     pub unverified_because: Vec<String>,
+    /// What reading the journal found and set aside (a line torn by a power
+    /// cut, kept in a `.torn-…` file), one sentence each.
+    pub journal_notes: Vec<String>,
     /// The thresholds used.
     pub params: ReportParams,
     /// How many holes are in each state.
@@ -231,16 +234,6 @@ pub enum ReportError {
     Pdf(#[from] pdf::PdfError),
 }
 
-/// Reads a journal (without changing it) and verifies its chain, refusing
-/// it when it holds welds of another layout than `layout`.
-pub fn read_checked(
-    layout: &Layout,
-    journal: &Path,
-) -> Result<(Contents, ChainReport), ReportError> {
-    let (contents, _, chain) = read_with_bytes(layout, journal)?;
-    Ok((contents, chain))
-}
-
 fn read_with_bytes(
     layout: &Layout,
     journal: &Path,
@@ -274,6 +267,7 @@ pub fn build(
     let name = journal.display().to_string();
     let mut report = analyse(layout, contents.records(), params);
     report.unverified_because = unverified_because(&chain, contents.records(), &name);
+    report.journal_notes = contents.replay_report().messages(journal);
     report.verified = report.unverified_because.is_empty();
     report.chain = chain;
     report.journal = FileIdentity::of_bytes(name, &bytes);
@@ -348,6 +342,7 @@ pub fn analyse(layout: &Layout, records: &[WeldRecord], params: ReportParams) ->
         chain: verify_bytes(b""),
         verified: true,
         unverified_because: Vec::new(),
+        journal_notes: Vec::new(),
         params,
         counts,
         holes,
@@ -463,7 +458,35 @@ pub fn summary_line(c: &Counts) -> String {
     s
 }
 
+/// Why the suspect holes are suspect, in one sentence (`None` when none is):
+/// how many have σ above the tolerance and how many are off centre.
+pub fn suspect_summary(r: &WeldReport) -> Option<String> {
+    let suspect = || r.holes.iter().filter(|h| h.state == HoleState::Suspect);
+    let sigma = suspect()
+        .filter(|h| h.sigma_mm.is_some_and(|s| s > r.params.tolerance_mm))
+        .count();
+    let far = suspect()
+        .filter(|h| h.distance_mm.is_some_and(|d| d > r.params.far_mm))
+        .count();
+    let mut parts = Vec::new();
+    if sigma > 0 {
+        parts.push(format!(
+            "{sigma} with the tip's σ above the {} mm tolerance (the hole is not certain)",
+            r.params.tolerance_mm
+        ));
+    }
+    if far > 0 {
+        parts.push(format!(
+            "{far} welded more than {} mm from the hole's centre",
+            r.params.far_mm
+        ));
+    }
+    (!parts.is_empty()).then(|| format!("Suspect: {}.", parts.join("; ")))
+}
+
 const MARGIN: f32 = 40.0;
+/// Text about suspect holes (darker than their map colour, to be read).
+const SUSPECT_TEXT: Color = Color(175, 105, 0);
 /// Where the identity block's values start (continuation lines).
 const IDENT: &str = "             ";
 
@@ -542,6 +565,12 @@ fn header(flow: &mut Flow<'_>, r: &WeldReport) {
     }
     flow.gap(6.0);
     flow.line(11.0, Typeface::Sans, &summary_line(&r.counts));
+    if let Some(why) = suspect_summary(r) {
+        flow.paragraph(9.0, Typeface::Sans, SUSPECT_TEXT, &why, "    ");
+    }
+    for note in &r.journal_notes {
+        flow.paragraph(8.0, Typeface::Sans, Color::BLACK, note, "    ");
+    }
     legend(flow, r);
 }
 
@@ -658,7 +687,7 @@ fn table(doc: &mut Document, r: &WeldReport) {
             let color = match h.state {
                 HoleState::Welded | HoleState::Missing => Color::BLACK,
                 HoleState::WeldedTwice => HoleState::WeldedTwice.color(),
-                HoleState::Suspect => Color(175, 105, 0),
+                HoleState::Suspect => SUSPECT_TEXT,
             };
             let row = cols([
                 &h.sequence.to_string(),

@@ -298,6 +298,9 @@ pub fn run_galvo(
     stop: &AtomicBool,
 ) -> Result<(), EmulatorError> {
     use galvo_bridge::{Reply, Request};
+    // No camera renders frames here, so the world's clock follows the wall
+    // clock: the mirrors move and settle as a real bridge's would.
+    let clock = rig.control();
     let (_camera, mut galvo, _range) = rig.into_devices();
     let started = Instant::now();
     let mut inbox = Vec::new();
@@ -308,6 +311,7 @@ pub fn run_galvo(
         if faults.hangup_after.is_some_and(|h| started.elapsed() >= h) {
             return Ok(());
         }
+        clock.advance_to(started.elapsed());
         let mut buf = [0u8; 256];
         let n = match port.read(&mut buf) {
             Ok(n) => n,

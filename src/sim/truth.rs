@@ -91,6 +91,13 @@ impl SimControl {
         w.place_plate(distance_mm)
     }
 
+    /// Advances the simulation clock to `t` (since the world started),
+    /// integrating the galvo's dynamics; an earlier `t` changes nothing. A
+    /// device emulator with no camera frames keeps the world's time so.
+    pub fn advance_to(&self, t: std::time::Duration) {
+        self.with(|w| w.advance_to(t));
+    }
+
     /// Takes the torch out of the scene, or puts it back.
     pub fn set_torch_hidden(&self, hidden: bool) {
         self.with(|w| w.torch_hidden = hidden);

@@ -2,8 +2,6 @@
 //! photographs against OpenCV's own published result, calibration files read
 //! and written through OpenCV's FileStorage, and the calibrate CLI.
 
-
-
 use std::path::{Path, PathBuf};
 
 use ylgs::calibration::{camera, files};

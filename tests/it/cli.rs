@@ -1,8 +1,6 @@
 //! The `ylgs` binary's command line, run as a user would: help, progress,
 //! errors, the README's examples, the emulators' links.
 
-
-
 use crate::support;
 
 use std::io::BufRead;
@@ -301,15 +299,17 @@ fn eval_json_names_the_detector_once_and_reports_progress() {
     assert!(err.contains("eval: trials: 3/3"), "{err}");
 }
 
-#[test]
-fn the_weld_report_names_the_frame_of_each_column() {
-    let csv = tmp("cli", "plate.csv");
+/// A journal of one weld of hole "1" (σ `sigma_mm`) on a one-ring layout
+/// generated into the folder of `tag`: (layout, journal).
+fn one_weld(tag: &str, sigma_mm: f64) -> (std::path::PathBuf, std::path::PathBuf) {
+    let csv = tmp(tag, "plate.csv");
     run_ok(
         ylgs()
             .args(["layout", "generate", "rings", "--rings", "1", "--out"])
             .arg(&csv),
     );
-    let journal = tmp("cli", "welds.jsonl");
+    let (layout, _) = ylgs::layout::csv_io::read_layout(&csv).unwrap();
+    let journal = tmp(tag, "welds.jsonl");
     std::fs::remove_file(&journal).ok();
     let (mut j, _) = ylgs::layout::journal::Journal::open(&journal).unwrap();
     j.append(ylgs::layout::journal::WeldRecord {
@@ -318,34 +318,232 @@ fn the_weld_report_names_the_frame_of_each_column() {
         station_time_s: None,
         job: None,
         operator: None,
-        layout: None,
+        layout: Some(layout.identity()),
         station: None,
         calibrations: Vec::new(),
         tip_in_plate_mm: None,
         tip_in_cam_mm: [10.0, -5.0, 1200.0],
-        distance_mm: None,
-        sigma_mm: 0.8,
-        scheme: "ylgs".into(),
+        distance_mm: Some(0.4),
+        sigma_mm,
+        scheme: "aruco".into(),
         unverified: false,
         recording: None,
         note: None,
     })
     .unwrap();
-    drop(j);
+    (csv, journal)
+}
+
+#[test]
+fn one_weld_report_with_its_documented_columns_and_an_alias() {
+    let (layout, journal) = one_weld("cli-report", 0.8);
+    let csv = tmp("cli-report", "report.csv");
     let out = run_ok(
         ylgs()
+            .arg("report")
+            .arg("--layout")
+            .arg(&layout)
+            .arg("--journal")
+            .arg(&journal)
+            .arg("--out")
+            .arg(&csv),
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("7 holes: 1 welded, 6 missing"), "{said}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    let columns = "sequence,id,x_mm,y_mm,diameter_mm,state,welds,first_weld,last_weld,\
+                   distance_mm,sigma_mm,scheme,why";
+    assert_eq!(header, columns);
+    assert!(
+        text.lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("0,1,0.000,0.000,19.000,welded,1,"),
+        "{text}"
+    );
+    // Every column is documented.
+    let doc = std::fs::read_to_string(support::repo("docs/protocols/report.md")).unwrap();
+    for c in columns.split(',') {
+        assert!(
+            doc.contains(&format!("`{c}`")),
+            "{c} is not in docs/protocols/report.md"
+        );
+    }
+    // `ylgs layout report` is the same command: the same CSV (on stdout
+    // without --out), and it is not listed beside `check` and `generate`.
+    let alias = run_ok(
+        ylgs()
             .args(["layout", "report", "--layout"])
-            .arg(&csv)
+            .arg(&layout)
             .arg("--journal")
             .arg(&journal),
     );
-    let text = String::from_utf8(out.stdout).unwrap();
-    let header = text.lines().next().unwrap();
-    assert_eq!(
-        header,
-        "sequence,id,hole_x_plate_mm,hole_y_plate_mm,welds,first_weld_unix_s,\
-         last_tip_x_cam_mm,last_tip_y_cam_mm,last_tip_z_cam_mm,last_sigma_mm,scheme"
+    assert_eq!(String::from_utf8_lossy(&alias.stdout), text);
+    let help = run_ok(ylgs().args(["layout", "--help"]));
+    assert!(!String::from_utf8_lossy(&help.stdout).contains("report  "));
+}
+
+#[test]
+fn the_pdf_says_why_a_hole_is_suspect_as_the_csv_does() {
+    let (layout, journal) = one_weld("cli-suspect", 2.5);
+    let csv = tmp("cli-suspect", "report.csv");
+    let pdf = tmp("cli-suspect", "report.pdf");
+    for out in [&csv, &pdf] {
+        let said = run_ok(
+            ylgs()
+                .arg("report")
+                .arg("--layout")
+                .arg(&layout)
+                .arg("--journal")
+                .arg(&journal)
+                .arg("--out")
+                .arg(out),
+        );
+        let said = String::from_utf8_lossy(&said.stdout);
+        assert!(
+            said.contains("Suspect: 1 with the tip's σ above the 2 mm tolerance"),
+            "{said}"
+        );
+    }
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        rows.lines().nth(1).unwrap().ends_with(
+            ",suspect,1,2025-12-06T05:46:40.000Z,2025-12-06T05:46:40.000Z,0.40,2.50,aruco,σ 2.50 mm"
+        ),
+        "{rows}"
     );
-    assert!(text.contains(",10.00,-5.00,1200.00,0.80,ylgs"), "{text}");
-    assert!(text.contains(",1,1765000000.000,"), "{text}");
+    let text = run_ok(Command::new("pdftotext").arg("-layout").arg(&pdf).arg("-"));
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("Suspect: 1 with the tip"), "{text}");
+    let row = text
+        .lines()
+        .find(|l| l.contains("suspect") && l.contains("aruco"))
+        .unwrap_or_else(|| panic!("no suspect row in {text}"));
+    assert!(row.contains("σ 2.50 mm"), "{row}");
+}
+
+#[test]
+fn a_layout_that_cannot_be_read_is_one_sentence() {
+    let out = ylgs()
+        .args(["layout", "check", "nope.csv"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&out.stderr).trim(),
+        "ylgs: cannot read the layout nope.csv: No such file or directory (os error 2)"
+    );
+    // Where a command reads the layout, the same cause without "line 0".
+    let (ok, err) =
+        stderr_of(ylgs().args(["report", "--layout", "nope.csv", "--journal", "j.jsonl"]));
+    assert!(!ok);
+    assert_eq!(
+        err.trim(),
+        "ylgs: nope.csv: cannot read the file: No such file or directory (os error 2)"
+    );
+}
+
+#[test]
+fn info_names_a_calibration_folder_that_is_not_there() {
+    let (ok, err) = stderr_of(ylgs().args(["info", "--calib-dir", "/does/not/exist"]));
+    assert!(!ok);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("ylgs: calibration folder /does/not/exist does not exist"),
+        "{err}"
+    );
+    // The default folder missing (a fresh clone): said, and info goes on.
+    let empty = support::tmp_dir("cli-no-calib");
+    let out = run_ok(ylgs().arg("info").current_dir(&empty));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("warning: calibration folder calib does not exist"),
+        "{err}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Calibration in force"));
+}
+
+#[test]
+fn a_subcommand_that_does_not_exist_is_suggested_only_a_near_one() {
+    let (ok, err) = stderr_of(ylgs().arg("replay"));
+    assert!(!ok);
+    assert!(err.contains("unrecognized subcommand 'replay'"), "{err}");
+    assert!(!err.contains("plant") && !err.contains("similar"), "{err}");
+    let (ok, err) = stderr_of(ylgs().arg("repot"));
+    assert!(!ok);
+    assert!(
+        err.contains("a similar subcommand exists: 'report'"),
+        "{err}"
+    );
+    let (ok, err) = stderr_of(ylgs().args(["layout", "chek"]));
+    assert!(!ok);
+    assert!(err.contains("'check'"), "{err}");
+}
+
+#[test]
+fn log_lines_have_no_colour_codes_when_stderr_is_a_file() {
+    // No broker on port 9: the plant view warns that it retries, then
+    // fails saying so.
+    let (ok, err) = stderr_of(ylgs().args([
+        "plant",
+        "--mqtt",
+        "mqtt://127.0.0.1:9/ylgs/+",
+        "--seconds",
+        "1.5",
+    ]));
+    assert!(!ok, "{err}");
+    assert!(err.contains(" WARN ylgs::plant"), "{err}");
+    assert!(!err.contains('\u{1b}'), "{err:?}");
+}
+
+#[test]
+fn journal_verify_says_a_broken_chain_once() {
+    let (_, journal) = one_weld("cli-verify", 0.8);
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let tampered = tmp("cli-verify", "tampered.jsonl");
+    std::fs::write(&tampered, text.replacen("aruco", "color", 1)).unwrap();
+    let out = ylgs()
+        .args(["journal", "verify"])
+        .arg(&tampered)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(all.matches("chain broken at line 1").count(), 1, "{all}");
+    // --json: the report on stdout, the sentence once on stderr.
+    let out = ylgs()
+        .args(["journal", "verify", "--json"])
+        .arg(&tampered)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap();
+}
+
+#[test]
+fn bench_honours_runs_and_says_each_stage_count() {
+    let v = run_json(ylgs().args(["bench", "--runs", "3", "--json"]));
+    let details = v["details"].as_object().unwrap();
+    assert!(details.len() >= 8, "{v}");
+    for (stage, d) in details {
+        if stage.starts_with("peer_") {
+            continue;
+        }
+        assert_eq!(d["runs"], 3, "{stage}: {d}");
+    }
+    let (ok, err) = stderr_of(ylgs().args(["bench", "--runs", "0"]));
+    assert!(!ok);
+    assert!(err.contains("--runs"), "{err}");
 }

@@ -1,9 +1,6 @@
 //! `ylgs detect …` as scripts use it: the JSON contract and the errors.
 
-
-
 use std::path::Path;
-use std::process::Command;
 
 use crate::support::{ylgs, ylgs_json};
 use ylgs::vision::composite::{self, CompositeSpec, OPENCV_DOC_DATA};

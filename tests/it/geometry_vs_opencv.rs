@@ -1,8 +1,6 @@
 //! Known-answer tests: the geometry camera model against OpenCV's own
 //! `projectPoints` and `undistortPoints` on a strongly distorted camera.
 
-
-
 use nalgebra::{Point2, Point3};
 use opencv::core::{self, Mat, Point2d, Point3d, TermCriteria, Vector};
 use ylgs::geometry::CameraModel;

@@ -5,8 +5,6 @@
 //! back (every welded hole, the counts) and `pdftoppm` renders with the
 //! hole map in the states' colours; a journal of another layout is refused.
 
-
-
 use crate::support;
 
 use std::path::{Path, PathBuf};

@@ -1,8 +1,6 @@
 //! Layout files, the `ylgs layout` commands, and the weld journal surviving
 //! a process killed mid-record.
 
-
-
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

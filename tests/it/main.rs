@@ -16,6 +16,7 @@ mod calibration;
 mod cli;
 mod detect_cli;
 mod geometry_vs_opencv;
+mod help;
 mod journal;
 mod layout;
 mod plant;

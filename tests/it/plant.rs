@@ -3,19 +3,16 @@
 //! in the venv `scripts/setup.sh test` makes) against `ylgs run` on the
 //! simulated station, and `ylgs plant` over two stations at once.
 
-
-
 use crate::support;
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use support::{tmp, ylgs};
 use serde_json::Value;
+use support::{tmp, ylgs};
 
 /// The tests here each run engines in real time: one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());

@@ -2,8 +2,6 @@
 //! with every fault; the probe CLI; a device unplugged and plugged back
 //! while the engine runs.
 
-
-
 use crate::support;
 
 use std::io::BufRead;
@@ -191,6 +189,75 @@ fn the_galvo_driver_moves_the_emulated_bridge_and_retries_through_bad_checksums(
     ]));
     assert_eq!(v["applied"], serde_json::json!([31000, 33000]));
     assert!(v["version"].as_str().unwrap().contains("protocol 1"));
+    emu.kill().ok();
+    emu.wait().ok();
+}
+
+#[test]
+fn a_galvo_move_settles_and_a_repeated_move_is_settled() {
+    let (mut emu, port) = emulator(&["galvo", "--seconds", "20"]);
+    let probe = |x: &str, y: &str| {
+        support::run_json(support::ylgs().args([
+            "probe", "galvo", "--port", &port, "--x", x, "--y", y, "--json",
+        ]))
+    };
+    let first = probe("31000", "33000");
+    assert_eq!(first["settled"], true, "{first}");
+    let again = probe("31000", "33000");
+    assert_eq!(again["settled"], true, "{again}");
+    assert_eq!(again["applied"], serde_json::json!([31000, 33000]));
+    emu.kill().ok();
+    emu.wait().ok();
+}
+
+#[test]
+fn a_probe_in_the_wrong_protocol_says_bytes_came_and_which_protocol_they_look_like() {
+    let (mut emu, port) = emulator(&["rangefinder", "--protocol", "benewake", "--seconds", "20"]);
+    let t = Instant::now();
+    let out = support::ylgs()
+        .args([
+            "probe",
+            "rangefinder",
+            "--port",
+            &port,
+            "--protocol",
+            "jrt",
+            "--count",
+            "5",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    // It stops once plenty of bytes did not parse, not at the 5 s timeout.
+    assert!(t.elapsed() < Duration::from_secs(4), "{:?}", t.elapsed());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = err.trim();
+    assert_eq!(line.lines().count(), 1, "{err}");
+    assert!(line.starts_with(&format!("ylgs: {port}: ")), "{err}");
+    assert!(line.contains("bytes arrived"), "{err}");
+    assert!(line.contains("none parsed as jrt frames"), "{err}");
+    assert!(
+        line.contains("they look like benewake frames (try --protocol benewake)"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(
+        &support::ylgs()
+            .args([
+                "probe",
+                "rangefinder",
+                "--port",
+                &port,
+                "--protocol",
+                "ascii",
+                "--json",
+            ])
+            .output()
+            .unwrap()
+            .stdout,
+    )
+    .unwrap();
+    assert_eq!(v["looks_like"], "benewake", "{v}");
+    assert!(v["bytes"].as_u64().unwrap() > 0, "{v}");
     emu.kill().ok();
     emu.wait().ok();
 }

@@ -2,8 +2,6 @@
 //! rendered, what the rangefinder returns, how the galvo moves, determinism
 //! and the effect of each condition.
 
-
-
 use std::time::Duration;
 
 use nalgebra::{Point2, Point3, Vector3};

@@ -2,8 +2,6 @@
 //! in `calib/` to the simulator's hidden truth: camera → rangefinder →
 //! galvo → plate → tool, each procedure driving the station's devices.
 
-
-
 use nalgebra::UnitQuaternion;
 use ylgs::calibration::galvo::{self, RasterPlan};
 use ylgs::calibration::measure::Ranger;

@@ -1,8 +1,6 @@
 //! The simulated station through the device traits, and the dataset and
 //! bench commands as a user runs them.
 
-
-
 use std::time::Duration;
 
 use ylgs::config::StationConfig;

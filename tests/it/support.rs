@@ -194,7 +194,14 @@ pub fn calibrated_station() -> &'static CalibratedStation {
         let steps = CHAIN
             .iter()
             .map(|&step| {
-                let v = run_json(ylgs().arg("calibrate").args(step).arg("--calib-dir").arg(&dir).args(["--save", "--json"]));
+                let v = run_json(
+                    ylgs()
+                        .arg("calibrate")
+                        .args(step)
+                        .arg("--calib-dir")
+                        .arg(&dir)
+                        .args(["--save", "--json"]),
+                );
                 (step, v)
             })
             .collect();

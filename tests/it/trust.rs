@@ -3,14 +3,11 @@
 //! publishing; a corrupt calibration is named in the first JSON line and
 //! every weld it records is unverified.
 
-
-
 use crate::support;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
 

@@ -1,7 +1,5 @@
 //! UI tests with egui_kittest: what the window shows.
 
-
-
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use ylgs::ui::{StationInfo, YlgsApp};

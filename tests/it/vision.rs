@@ -2,8 +2,6 @@
 //! own marker photo; laser spots and colour stickers composited onto real
 //! cluttered scenes with glare, glints, haze and JPEG noise.
 
-
-
 use std::path::{Path, PathBuf};
 
 use nalgebra::Point2;

@@ -64,3 +64,44 @@ impl RangeProtocol {
         }
     }
 }
+
+/// The protocol `bytes` look like: the one whose decoder reads the most
+/// frames from them, at least two; `None` when no decoder reads two.
+pub fn sniff(bytes: &[u8]) -> Option<RangeProtocol> {
+    [
+        RangeProtocol::Benewake,
+        RangeProtocol::Jrt,
+        RangeProtocol::Ascii,
+    ]
+    .into_iter()
+    .map(|p| (p, p.decoder().push(bytes).len()))
+    .filter(|&(_, frames)| frames >= 2)
+    .max_by_key(|&(_, frames)| frames)
+    .map(|(p, _)| p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sniff_names_the_protocol_a_stream_speaks() {
+        let benewake: Vec<u8> = (0..20)
+            .flat_map(|i| benewake::encode(100 + i, 900, benewake::temperature_raw(35.0)))
+            .collect();
+        assert_eq!(sniff(&benewake), Some(RangeProtocol::Benewake));
+        let jrt: Vec<u8> = (0..20)
+            .flat_map(|i| jrt::encode_result(1000 + i, 900))
+            .collect();
+        assert_eq!(sniff(&jrt), Some(RangeProtocol::Jrt));
+        let ascii: String = (0..20)
+            .map(|i| ascii::encode_reading(1000.0 + f64::from(i), 900))
+            .collect();
+        assert_eq!(sniff(ascii.as_bytes()), Some(RangeProtocol::Ascii));
+        let noise: Vec<u8> = (0..4096u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        assert_eq!(sniff(&noise), None);
+        assert_eq!(sniff(&[]), None);
+    }
+}
