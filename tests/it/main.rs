@@ -20,6 +20,7 @@ mod help;
 mod journal;
 mod layout;
 mod plant;
+mod readme;
 mod serial;
 mod sim;
 mod sim_calibration;
