@@ -286,7 +286,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let calib = dir.join("calib-none");
     let run = support::spawn_run(&[
         "--seconds",
-        "24",
+        "32",
         "--calib-dir",
         calib.to_str().unwrap(),
         "--journal",
@@ -310,13 +310,24 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
             }
             probe = Some((p, before, seen.welds.len()));
         }
-        if outage.0.is_none() && seen.at_s >= 10.0 {
+        // The broker goes down once Modbus has been probed, and comes back
+        // once a weld was recorded in the outage (or, failing that, with
+        // time left for the station to reconnect and flush).
+        if outage.0.is_none() && probe.is_some() {
             broker.stop();
             outage.0 = Some(seen.at_s);
         }
-        if outage.0.is_some() && outage.1.is_none() && seen.at_s >= 18.0 {
-            broker.start();
-            outage.1 = Some(seen.at_s);
+        if let (Some(down), None) = outage {
+            let weld_in_outage = seen
+                .welds
+                .iter()
+                .map(|w| w["at_s"].as_f64().unwrap())
+                .find(|&at| at > down);
+            let queued = weld_in_outage.is_some_and(|at| seen.at_s >= (at + 1.0).max(down + 2.0));
+            if queued || seen.at_s >= 24.0 {
+                broker.start();
+                outage.1 = Some(seen.at_s);
+            }
         }
         assert!(
             started.elapsed() < Duration::from_secs(120),
@@ -330,7 +341,10 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
         String::from_utf8_lossy(&out.stderr)
     );
     let (Some(down), Some(up)) = outage else {
-        panic!("the run ended before second 18 (at {} s)", seen.at_s)
+        panic!(
+            "the run ended (at {} s) before the broker came back: down at {:?}",
+            seen.at_s, outage.0
+        )
     };
     let in_outage = seen
         .welds
@@ -339,7 +353,11 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
         .count();
     assert!(
         in_outage >= 1,
-        "no weld while the broker was down ({down}–{up} s)"
+        "no weld while the broker was down ({down}–{up} s); welds at {:?}",
+        seen.welds
+            .iter()
+            .map(|w| w["at_s"].clone())
+            .collect::<Vec<_>>()
     );
     let (p, before, after) = probe.expect("two welds before the probe");
     check_modbus(&p, &before, after);
