@@ -8,8 +8,8 @@
 # release binary (target/release/ylgs) as `ylgs`. Sizes and durations are
 # made small so the walk takes about two minutes on a 2-core machine:
 #   --n N → --n 50, --reps N → --reps 1 --conditions lab --distances 1.2,
-#   --seconds N → --seconds 10 (added to `run` and `plant` lines without it),
-#   `bench` gets --runs 5; /tmp/ paths go into the temporary folder, and the
+#   --seconds N → --seconds 8 for `run` (added where missing; two welds),
+#   3 for `plant` (it reads the retained statuses), `bench` gets --runs 3; /tmp/ paths go into the temporary folder, and the
 #   MQTT broker (127.0.0.1:1883: a Mosquitto started here) and the Modbus
 #   server (127.0.0.1:1502) get free ports.
 # A line ending in `&` starts in the background (an emulator): the walk
@@ -104,14 +104,15 @@ shrink() {
         -e 's/ +#.*$//' \
         -e 's/--n [0-9]+/--n 50/' \
         -e 's/--reps [0-9]+/--reps 1 --conditions lab --distances 1.2/' \
-        -e 's/--seconds [0-9]+/--seconds 10/' \
+        -e 's/--seconds [0-9]+/--seconds 8/' \
         -e "s#/tmp/#$work/#g" \
         -e "s/127\.0\.0\.1:1883/127.0.0.1:$mqtt_port/g" \
         -e "s/127\.0\.0\.1:1502/127.0.0.1:$modbus_port/g" <<<"$c")
     if [[ $c =~ ^ylgs\ (run|plant)\  && ! $c =~ --seconds ]]; then
-        c=${c/ylgs ${BASH_REMATCH[1]}/ylgs ${BASH_REMATCH[1]} --seconds 10}
+        c=${c/ylgs ${BASH_REMATCH[1]}/ylgs ${BASH_REMATCH[1]} --seconds 8}
     fi
-    [[ $c =~ ^ylgs\ bench && ! $c =~ --runs ]] && c="$c --runs 5"
+    [[ $c =~ ^ylgs\ plant ]] && c=${c/--seconds 8/--seconds 3}
+    [[ $c =~ ^ylgs\ bench && ! $c =~ --runs ]] && c="$c --runs 3"
     printf '%s' "$c"
 }
 

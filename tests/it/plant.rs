@@ -362,10 +362,16 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let (p, before, after) = probe.expect("two welds before the probe");
     check_modbus(&p, &before, after);
 
-    let want = journal_ids(&journal, "s1");
+    check_published(&journal, &seen, sub, broker.port);
+}
+
+/// After the outage: every journal record published once, the alarm
+/// published, and the clean stop's status (with the counts) retained.
+fn check_published(journal: &Path, seen: &Seen, sub: Collector, port: u16) {
+    let want = journal_ids(journal, "s1");
     // A weld in the run's last instant is journaled after its last line.
     assert!(want.len() >= seen.welds.len(), "every weld journaled");
-    let holes: Vec<Value> = std::fs::read_to_string(&journal)
+    let holes: Vec<Value> = std::fs::read_to_string(journal)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str::<Value>(l).unwrap()["hole_id"].clone())
@@ -387,7 +393,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
     let distinct: std::collections::BTreeSet<&String> = got.iter().collect();
     let wanted: std::collections::BTreeSet<&String> = want.iter().collect();
     assert_eq!(distinct, wanted, "every journal record, once after dedup");
-    let summary = seen.summary.expect("a summary line");
+    let summary = seen.summary.as_ref().expect("a summary line");
     assert_eq!(summary["plant"]["outbox"], 0, "{summary}");
     assert!(
         msgs.iter()
@@ -399,7 +405,7 @@ fn a_broker_outage_loses_no_weld_and_modbus_reads_the_run() {
         "the uncalibrated alarm published"
     );
     let retained = clients()
-        .args(["retained", &broker.port.to_string(), "ylgs/s1/status"])
+        .args(["retained", &port.to_string(), "ylgs/s1/status"])
         .output()
         .unwrap();
     let r: Value = serde_json::from_slice(&retained.stdout).unwrap();

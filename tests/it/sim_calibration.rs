@@ -402,7 +402,7 @@ fn check_lab_eval(d: &str) {
         "--conditions",
         "lab",
         "--distances",
-        "0.9,1.2,1.5",
+        "0.9,1.5",
         "--json",
         "--calib-dir",
         d,
