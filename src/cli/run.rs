@@ -209,7 +209,9 @@ impl WeldTally {
                 self.welds += 1;
                 *self.by_scheme.entry(scheme).or_default() += 1;
                 self.sigma_mm.push(*sigma_mm);
-                let th = truth.and_then(|g| g.snapshot()).and_then(|s| s.welding_hole);
+                let th = truth
+                    .and_then(|g| g.snapshot())
+                    .and_then(|s| s.welding_hole);
                 if th.as_deref() == Some(hole.as_str()) {
                     self.right += 1;
                 }
@@ -234,9 +236,8 @@ impl WeldTally {
             .sum::<usize>();
         summary["welds_unattributed"] = self.unattributed.into();
         summary["welds_by_scheme"] = serde_json::json!(self.by_scheme);
-        summary["laser_weld_share"] = serde_json::json!(
-            (self.welds > 0).then(|| laser as f64 / self.welds as f64)
-        );
+        summary["laser_weld_share"] =
+            serde_json::json!((self.welds > 0).then(|| laser as f64 / self.welds as f64));
         summary["weld_sigma_median_mm"] = serde_json::json!(median(&self.sigma_mm));
         if simulated {
             summary["truth_error_median_mm"] = serde_json::json!(median(&self.truth_error_mm));

@@ -12,11 +12,11 @@ use serde::Serialize;
 use super::arc::{ArcEdge, ArcParams, ArcTrigger};
 use super::filter::{MeasurementCovariance, TipFilter};
 use super::health::RoleError;
+use super::motion::{Motion, RestDetector};
 use super::noise::NoiseModel;
+use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
 use super::uncertainty::{BodyPoint, Depends, SystematicModel, cycle_observations, pixel_pose};
-use super::motion::{Motion, RestDetector};
-use super::stats::LaserMeasurement;
 use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
@@ -631,8 +631,7 @@ impl Pipeline {
                 .collect()
         });
         let skip = self.ylgs.lasered().map(|(k, _)| k);
-        self.rest
-            .observe(frame.timestamp, targets.as_deref(), skip);
+        self.rest.observe(frame.timestamp, targets.as_deref(), skip);
         // The torch moved since the last frame: the cycle restarts.
         if let (Some(now), Some(before)) = (&targets, &self.last_targets)
             && now.len() == before.len()

@@ -163,7 +163,10 @@ impl LoopStats {
         }
         if o.torch_in_view {
             self.in_view += 1;
-            if self.last_laser.is_some_and(|t| at.saturating_sub(t) <= FRESH_FOR) {
+            if self
+                .last_laser
+                .is_some_and(|t| at.saturating_sub(t) <= FRESH_FOR)
+            {
                 self.fresh += 1;
             }
         }

@@ -189,6 +189,9 @@ pub struct EvalReport {
     /// The closed loop's spot detector (YOLO and its model, or the classic
     /// fall-back with the reason).
     pub spot_detector: String,
+    /// How the laser loop served the held torch: the fix latency from rest
+    /// to the first complete cycle, the time per fix, the fresh share.
+    pub loop_stats: crate::engine::stats::LoopSummary,
 }
 
 const POSITIONS: [(&str, f64); 3] = [("left", -110.0), ("centre", 0.0), ("right", 110.0)];
@@ -215,6 +218,7 @@ pub fn run(
     let total = total_trials(params);
     let mut done = 0;
     let mut trials = Vec::new();
+    let mut loop_stats = crate::engine::stats::LoopStats::default();
     for &cond in &params.conditions {
         control.set_condition(cond);
         for &d in &params.distances_m {
@@ -234,6 +238,7 @@ pub fn run(
                     for _ in 0..params.hold_frames {
                         let frame = st.camera.next_frame(Duration::from_secs(2))?;
                         let out = pipeline.process(&mut st, &frame)?;
+                        loop_stats.on_frame(&out, frame.timestamp);
                         for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
                             if first[k].is_none() && out.updated.contains(&scheme) {
                                 first[k] = pipeline.estimate(scheme);
@@ -280,6 +285,7 @@ pub fn run(
         protocol: params.protocol,
         noise,
         spot_detector,
+        loop_stats: loop_stats.summary(),
     })
 }
 
@@ -463,6 +469,22 @@ fn consistency_markdown(report: &EvalReport) -> String {
     s + "\n"
 }
 
+/// The laser loop's figures as a paragraph of the evaluation.
+fn loop_line(l: &crate::engine::stats::LoopSummary) -> String {
+    let ms = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.0} ms"));
+    format!(
+        "Laser loop: fix latency (rest → first complete cycle) median {}, p90 {} over {} rests ({} without a fix); {} fixes of {} each; fresh share {}.\n\n",
+        ms(l.fix_latency.median_ms),
+        ms(l.fix_latency.p90_ms),
+        l.fix_latency.n,
+        l.rests_without_fix,
+        l.fixes,
+        ms(l.fix_time_ms.total),
+        l.fresh_share
+            .map_or("–".to_owned(), |f| format!("{:.0} %", f * 100.0))
+    )
+}
+
 /// Markdown tables, one per scheme, ours beside the paper's where it has one.
 pub fn markdown(report: &EvalReport) -> String {
     let mut s = format!(
@@ -474,6 +496,7 @@ pub fn markdown(report: &EvalReport) -> String {
         report.spot_detector,
         report.noise.join("; ")
     );
+    s += &loop_line(&report.loop_stats);
     if report.conditions.len() > 1 {
         s += "### by condition (all distance groups pooled)\n\n| scheme |";
         for c in &report.conditions {
@@ -627,10 +650,12 @@ mod tests {
             protocol: Protocol::Filtered,
             noise: Vec::new(),
             spot_detector: "classic".into(),
+            loop_stats: Default::default(),
         });
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),
             "{md}"
         );
+        assert!(md.contains("Laser loop: fix latency"), "{md}");
     }
 }

@@ -410,6 +410,10 @@ fn check_lab_eval(d: &str) {
     // The shipped model in the loop, as in docs/RESULTS.md.
     let detector = v["spot_detector"].as_str().unwrap();
     assert!(detector.contains("YOLO"), "{detector}");
+    // The held torch: each trial's rest ends in a complete laser cycle.
+    let l = &v["loop_stats"];
+    assert!(l["fix_latency"]["n"].as_u64().unwrap() >= 1, "{l}");
+    assert!(l["fix_latency"]["median_ms"].as_f64().unwrap() > 0.0, "{l}");
     let avg = |s: &str| v["schemes"][s]["avg_rmse_mm"].as_f64().unwrap();
     let (ylgs, paper, aruco, fused) = (
         avg("ylgs"),
@@ -517,11 +521,42 @@ fn check_headless_welds(d: &str) {
     );
     let recorded = std::fs::read_to_string(&journal).unwrap().lines().count();
     assert_eq!(recorded, welds.len(), "every weld is in the journal");
+    check_loop_figures(&lines, &welds);
     assert!(
         lines
             .iter()
             .any(|l| l["event"] == "tip" && l["tip_mm"].is_array())
     );
+}
+
+/// The laser loop's figures on the summary line (issue 27's measurements):
+/// each weld says which estimate named it and, on the simulator, how far
+/// that estimate was from the true tip; the summary's shares add up.
+fn check_loop_figures(lines: &[serde_json::Value], welds: &[&serde_json::Value]) {
+    for w in welds {
+        let err = w["truth_error_mm"].as_f64().unwrap();
+        assert!((0.0..50.0).contains(&err), "{w}");
+        let named_by = w["named_by"].as_str().unwrap();
+        assert!(
+            named_by.starts_with(w["scheme"].as_str().unwrap()),
+            "{named_by} / {w}"
+        );
+    }
+    let summary = lines.iter().find(|l| l["event"] == "summary").unwrap();
+    let by_scheme: u64 = summary["welds_by_scheme"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(by_scheme, welds.len() as u64, "{summary}");
+    let fresh = summary["fresh_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&fresh), "{summary}");
+    assert!(summary["fixes"].as_u64().unwrap() > 0, "{summary}");
+    let latency = summary["fix_latency_ms"].as_f64().unwrap();
+    let p90 = summary["fix_latency_p90_ms"].as_f64().unwrap();
+    assert!(0.0 < latency && latency <= p90, "{summary}");
+    assert!(summary["truth_error_median_mm"].as_f64().unwrap() > 0.0);
 }
 
 /// The simulated technician's board views: on stations the code was not
