@@ -345,7 +345,7 @@ impl Engine {
     fn fold_output(&mut self, o: FrameOutput, view: &mut FrameView) {
         // For attribution and for the operator: every estimate of the
         // scheme in force and of the camera-only fall-backs updated on
-        // this frame (a hole is 19 mm across; ArUco's few mm do).
+        // this frame (a hole is 19 mm across: ArUco's few mm do).
         if let Some(f) = &view.frame {
             self.stats.on_frame(&o, f.timestamp);
         }
