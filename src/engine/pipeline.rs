@@ -127,6 +127,9 @@ pub struct FrameOutput {
     pub motion: Motion,
     /// The torch was seen (its stickers matched or an ArUco pose found).
     pub torch_in_view: bool,
+    /// The laser cycle in progress was restarted on this frame (the torch
+    /// moved: its fixes no longer belong to one pose).
+    pub cycle_restarted: bool,
 }
 
 impl FrameOutput {
@@ -174,6 +177,8 @@ pub struct Pipeline {
     rest: RestDetector,
     /// The laser measurement taken on the frame in progress.
     laser: Option<LaserMeasurement>,
+    /// The cycle was restarted on the frame in progress.
+    cycle_restarted: bool,
 }
 /// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
 const MAX_RIGID_RMS_MM: f64 = 3.0;
@@ -298,6 +303,7 @@ impl Pipeline {
             systematic,
             rest: RestDetector::default(),
             laser: None,
+            cycle_restarted: false,
         })
     }
 
@@ -448,6 +454,7 @@ impl Pipeline {
     ) -> Result<FrameOutput, RoleError> {
         self.updated.clear();
         self.laser = None;
+        self.cycle_restarted = false;
         let mut timings = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
@@ -499,6 +506,7 @@ impl Pipeline {
             laser: self.laser.take(),
             motion: self.rest.motion(),
             torch_in_view: stickers_seen || aruco_pose.is_some(),
+            cycle_restarted: self.cycle_restarted,
         })
     }
 
@@ -638,6 +646,7 @@ impl Pipeline {
             && now.iter().zip(before).any(|(a, b)| (a - b).norm() > 3.0)
         {
             self.ylgs.restart_cycle();
+            self.cycle_restarted = true;
         }
         self.last_targets.clone_from(&targets);
         let (Some(targets), Some(pose)) = (targets, prior) else {

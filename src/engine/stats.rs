@@ -69,6 +69,10 @@ pub struct LoopSummary {
     pub fixes: usize,
     /// Of the frames with the torch in view, the share with a fresh laser estimate.
     pub fresh_share: Option<f64>,
+    /// Laser cycles restarted because the torch moved (their fixes dropped).
+    pub cycle_restarts: usize,
+    /// Laser (YLGS) estimates made: complete cycles folded into the filter.
+    pub laser_estimates: usize,
 }
 
 /// One rest episode: since when, and whether it has had its estimates.
@@ -91,6 +95,8 @@ pub struct LoopStats {
     last_laser: Option<Duration>,
     in_view: u64,
     fresh: u64,
+    cycle_restarts: usize,
+    laser_estimates: usize,
 }
 
 fn push<T>(q: &mut VecDeque<T>, v: T) {
@@ -130,6 +136,8 @@ impl LoopStats {
             self.fixes += 1;
             push(&mut self.timings, t);
         }
+        self.cycle_restarts += usize::from(o.cycle_restarted);
+        self.laser_estimates += usize::from(o.laser.is_some());
         let m = o.motion;
         match (self.rest, m.still.then_some(m.rest_since).flatten()) {
             (Some(r), Some(since)) if r.since == since => {}
@@ -188,6 +196,8 @@ impl LoopStats {
             },
             fixes: self.fixes,
             fresh_share: (self.in_view > 0).then(|| self.fresh as f64 / self.in_view as f64),
+            cycle_restarts: self.cycle_restarts,
+            laser_estimates: self.laser_estimates,
         }
     }
 }
