@@ -13,8 +13,9 @@ use crate::calibration::set::CalibrationSet;
 use crate::config::StationConfig;
 use crate::eval::tables::{self, EvalParams, EvalReport};
 
-/// The calibration chain, in order: (the file it writes, `ylgs calibrate` arguments).
-const CHAIN: [(&str, &[&str]); 5] = [
+/// The calibration chain on the simulated station, in order: (the file it
+/// writes, `ylgs calibrate` arguments), as `scripts/calibrate-sim.sh` runs it.
+pub const CHAIN: [(&str, &[&str]); 5] = [
     (
         "camera.yaml",
         &[

@@ -17,6 +17,7 @@ mod dataset;
 mod detect;
 mod eval;
 mod eval_stations;
+pub use eval_stations::CHAIN as CALIBRATION_CHAIN;
 mod gui;
 mod hardware;
 mod info;

@@ -3,9 +3,8 @@
 
 use crate::support;
 
-use std::io::BufRead;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use support::{run_json, run_ok, tmp, ylgs};
@@ -195,19 +194,10 @@ fn the_window_without_a_display_says_so_in_one_sentence() {
 fn emulator_link_goes_with(signal: &str) {
     let link = tmp("cli", &format!("link-{signal}"));
     std::fs::remove_file(&link).ok();
-    let mut child = ylgs()
-        .args(["emulate", "galvo", "--link"])
-        .arg(&link)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
+    let (mut child, pty) = support::emulator(&["galvo", "--link", link.to_str().unwrap()]);
     assert_eq!(
         std::fs::read_link(&link).unwrap(),
-        Path::new(line.trim()),
+        Path::new(&pty),
         "the link points at the printed pty"
     );
     let status = Command::new("kill")

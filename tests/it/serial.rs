@@ -4,29 +4,14 @@
 
 use crate::support;
 
-use std::io::BufRead;
-use std::process::{Child, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use ylgs::devices::protocol::RangeProtocol;
 use ylgs::devices::serial::{SerialGalvo, SerialRangefinder};
 use ylgs::devices::{Galvo, Rangefinder};
 
-/// Starts `ylgs emulate …` and returns it with the pty path it printed.
-fn emulator(args: &[&str]) -> (Child, String) {
-    let mut child = support::ylgs()
-        .arg("emulate")
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    (child, line.trim().to_owned())
-}
+use support::emulator;
 
 fn sent_log(path: &std::path::Path) -> Vec<f64> {
     std::fs::read_to_string(path)

@@ -316,7 +316,7 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
         assert_eq!(v["pass"], true, "{step:?}: {v}");
         assert!(v["saved"].as_str().is_some(), "{step:?}: {v}");
     }
-    for f in support::CHAIN_FILES {
+    for (f, _) in support::CHAIN {
         assert!(station.dir.join(f).is_file(), "{f} missing");
     }
     let shared = station.dir_str();

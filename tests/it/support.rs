@@ -126,33 +126,9 @@ pub fn spawn_run(args: &[&str]) -> JsonLines {
     )
 }
 
-/// The technician's calibration chain on the simulated station, as
-/// `ylgs calibrate` arguments (the same as `scripts/calibrate-sim.sh`).
-pub const CHAIN: [&[&str]; 5] = [
-    &[
-        "camera",
-        "--sim",
-        "--views",
-        "24",
-        "--board",
-        "13x7",
-        "--square-mm",
-        "40",
-    ],
-    &["range"],
-    &["galvo"],
-    &["plate"],
-    &["tool"],
-];
-
-/// The five files the chain saves.
-pub const CHAIN_FILES: [&str; 5] = [
-    "camera.yaml",
-    "range.toml",
-    "galvo.toml",
-    "plate.toml",
-    "tool.toml",
-];
+/// The technician's calibration chain on the simulated station: (the file
+/// each step writes, its `ylgs calibrate` arguments), the library's own.
+pub use ylgs::cli::CALIBRATION_CHAIN as CHAIN;
 
 /// The simulated station calibrated once per test run by the CLI chain
 /// (`ylgs calibrate STEP --save --json` for each step of [`CHAIN`]).
@@ -177,7 +153,7 @@ impl CalibratedStation {
         let to = tmp(tag, "calib");
         std::fs::remove_dir_all(&to).ok();
         std::fs::create_dir_all(&to).unwrap();
-        for f in CHAIN_FILES {
+        for (f, _) in CHAIN {
             std::fs::copy(self.dir.join(f), to.join(f)).unwrap();
         }
         to
@@ -194,7 +170,7 @@ pub fn calibrated_station() -> &'static CalibratedStation {
         let started = Instant::now();
         let steps = CHAIN
             .iter()
-            .map(|&step| {
+            .map(|&(_, step)| {
                 let v = run_json(
                     ylgs()
                         .arg("calibrate")
@@ -228,4 +204,20 @@ pub fn test_python(test: &str) -> Option<PathBuf> {
         );
         None
     }
+}
+
+/// Starts `ylgs emulate …` and returns it with the pty path it printed.
+pub fn emulator(args: &[&str]) -> (Child, String) {
+    let mut child = ylgs()
+        .arg("emulate")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_owned())
 }
