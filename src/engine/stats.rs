@@ -97,6 +97,17 @@ pub struct LoopStats {
     fresh: u64,
     cycle_restarts: usize,
     laser_estimates: usize,
+    /// The quantiles of the samples, recomputed when a sample comes (a
+    /// few times a second), not on every snapshot.
+    quantiles: Quantiles,
+}
+
+/// The sorted figures of [`LoopSummary`].
+#[derive(Debug, Clone, Copy, Default)]
+struct Quantiles {
+    fix_latency: Spread,
+    cycle_latency: Spread,
+    fix_time_ms: FixTimeMs,
 }
 
 fn push<T>(q: &mut VecDeque<T>, v: T) {
@@ -132,6 +143,25 @@ fn spread(q: &VecDeque<Duration>) -> Spread {
 impl LoopStats {
     /// Folds in one frame's output, captured at `at` (station clock).
     pub fn on_frame(&mut self, o: &FrameOutput, at: Duration) {
+        let samples = (
+            self.timings.len(),
+            self.fix_latency.len(),
+            self.cycle_latency.len(),
+        );
+        let fixes = self.fixes;
+        self.fold(o, at);
+        let now = (
+            self.timings.len(),
+            self.fix_latency.len(),
+            self.cycle_latency.len(),
+        );
+        if now != samples || self.fixes != fixes {
+            self.quantiles = self.quantiles();
+        }
+    }
+
+    /// [`Self::on_frame`] without the quantiles.
+    fn fold(&mut self, o: &FrameOutput, at: Duration) {
         if let Some(t) = o.fix_timing {
             self.fixes += 1;
             push(&mut self.timings, t);
@@ -180,13 +210,12 @@ impl LoopStats {
         }
     }
 
-    /// The figures so far.
-    pub fn summary(&self) -> LoopSummary {
+    /// The quantiles of the samples kept.
+    fn quantiles(&self) -> Quantiles {
         let part = |f: fn(&FixTiming) -> Duration| quantile(self.timings.iter().map(f), 0.5);
-        LoopSummary {
+        Quantiles {
             fix_latency: spread(&self.fix_latency),
             cycle_latency: spread(&self.cycle_latency),
-            rests_without_fix: self.rests_without_fix,
             fix_time_ms: FixTimeMs {
                 galvo_move: part(|t| t.galvo_move),
                 settle: part(|t| t.settle),
@@ -194,6 +223,17 @@ impl LoopStats {
                 range_burst: part(|t| t.range_burst),
                 total: part(FixTiming::total),
             },
+        }
+    }
+
+    /// The figures so far.
+    pub fn summary(&self) -> LoopSummary {
+        let q = self.quantiles;
+        LoopSummary {
+            fix_latency: q.fix_latency,
+            cycle_latency: q.cycle_latency,
+            rests_without_fix: self.rests_without_fix,
+            fix_time_ms: q.fix_time_ms,
             fixes: self.fixes,
             fresh_share: (self.in_view > 0).then(|| self.fresh as f64 / self.in_view as f64),
             cycle_restarts: self.cycle_restarts,
