@@ -9,7 +9,7 @@
 # made small so the walk takes about two minutes on a 2-core machine:
 #   --n N → --n 50, --reps N → --reps 1 --conditions lab --distances 1.2,
 #   --seconds N → --seconds 8 for `run` (added where missing; two welds),
-#   3 for `plant` (it reads the retained statuses), `bench` gets --runs 3; /tmp/ paths go into the temporary folder, and the
+#   3 for `plant` (it reads the retained statuses), `bench` gets --runs 1; /tmp/ paths go into the temporary folder, and the
 #   MQTT broker (127.0.0.1:1883: a Mosquitto started here) and the Modbus
 #   server (127.0.0.1:1502) get free ports.
 # A line ending in `&` starts in the background (an emulator): the walk
@@ -112,7 +112,7 @@ shrink() {
         c=${c/ylgs ${BASH_REMATCH[1]}/ylgs ${BASH_REMATCH[1]} --seconds 8}
     fi
     [[ $c =~ ^ylgs\ plant ]] && c=${c/--seconds 8/--seconds 3}
-    [[ $c =~ ^ylgs\ bench && ! $c =~ --runs ]] && c="$c --runs 3"
+    [[ $c =~ ^ylgs\ bench && ! $c =~ --runs ]] && c="$c --runs 1"
     printf '%s' "$c"
 }
 

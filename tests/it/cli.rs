@@ -532,10 +532,14 @@ fn journal_verify_says_a_broken_chain_once() {
 }
 
 #[test]
+#[ignore = "end-to-end: make test runs it"]
 fn bench_honours_runs_and_says_each_stage_count() {
     let v = run_json(ylgs().args(["bench", "--runs", "3", "--json"]));
     let details = v["details"].as_object().unwrap();
     assert!(details.len() >= 8, "{v}");
+    // The simulated camera's own stage is among them, measured.
+    let ms = v["stages"]["sim_frame_ms"].as_f64().unwrap();
+    assert!(ms > 0.0 && ms.is_finite(), "{v}");
     for (stage, d) in details {
         if stage.starts_with("peer_") {
             continue;

@@ -191,16 +191,6 @@ fn dataset_command_rejects_bad_arguments_in_one_sentence() {
 }
 
 #[test]
-#[ignore = "end-to-end: make test runs it"]
-fn bench_reports_the_sim_frame_stage() {
-    let out = run_ok(ylgs().args(["bench", "--json", "--runs", "5"]));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let ms = v["stages"]["sim_frame_ms"].as_f64().unwrap();
-    assert!(ms > 0.0 && ms.is_finite());
-    assert_eq!(v["details"]["sim_frame_ms"]["runs"].as_u64(), Some(5));
-}
-
-#[test]
 fn a_broken_station_file_is_named_in_the_error() {
     let p = std::env::temp_dir().join(format!("ylgs-bad-{}.toml", std::process::id()));
     std::fs::write(&p, "schema_version = 1\nname = 3\n").unwrap();

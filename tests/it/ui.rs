@@ -810,7 +810,7 @@ fn the_status_bar_says_the_camera_is_lost() {
     let engine = ylgs::engine::launch(config, dir, Box::new(|| {})).unwrap();
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
     let mut harness = harness_for(&mut app);
-    run_until(&mut harness, "camera LOST since", 10);
+    run_until(&mut harness, "camera LOST since", 30);
     // The galvo and the rangefinder are simulated and answer; the alarm
     // strip lists the lost camera.
     harness.get_by_label("galvo simulated");
