@@ -267,6 +267,7 @@ fn add_loop_stats(summary: &mut serde_json::Value, l: &crate::engine::stats::Loo
     summary["fix_time_ms"] = serde_json::json!(l.fix_time_ms);
     summary["fixes"] = l.fixes.into();
     summary["fresh_share"] = serde_json::json!(l.fresh_share);
+    summary["laser_share"] = serde_json::json!(l.laser_share);
     summary["cycle_restarts"] = l.cycle_restarts.into();
     summary["laser_estimates"] = l.laser_estimates.into();
 }

@@ -88,6 +88,8 @@ pub(super) struct Engine {
     galvo_state: Option<crate::devices::GalvoState>,
     /// How the laser loop serves the job.
     pub stats: super::stats::LoopStats,
+    /// An arc struck whose weld is named once its window has passed.
+    pub pending_arc: Option<Duration>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -151,6 +153,7 @@ impl Engine {
             calibration,
             galvo_state: None,
             stats: super::stats::LoopStats::default(),
+            pending_arc: None,
         }
     }
 
@@ -250,7 +253,7 @@ impl Engine {
         while !stop.load(Ordering::Relaxed) {
             let mut notes = Vec::new();
             if !self.handle_commands(commands, &mut notes) {
-                return;
+                break;
             }
             if let Some(job) = self.job.take() {
                 self.run_job(&job, commands);
@@ -284,6 +287,10 @@ impl Engine {
                     std::thread::sleep(Duration::from_millis(20) - spent);
                 }
             }
+        }
+        // A weld struck just before the stop is named from what came.
+        if let Some(at) = self.pending_arc.take() {
+            self.name_weld(at);
         }
     }
 
@@ -347,7 +354,7 @@ impl Engine {
         // scheme in force and of the camera-only fall-backs updated on
         // this frame (a hole is 19 mm across: ArUco's few mm do).
         if let Some(f) = &view.frame {
-            self.stats.on_frame(&o, f.timestamp);
+            self.stats.on_frame(&o, f.timestamp, self.scheme);
         }
         let fresh = |s: Scheme| o.updated.contains(&s);
         for s in [self.scheme, Scheme::Fused, Scheme::Aruco, Scheme::Color] {
@@ -375,13 +382,8 @@ impl Engine {
         };
         let tip = super::welds::most_precise_agreeing(&recent)
             .or_else(|| o.filtered.iter().find(|e| e.scheme == self.scheme).copied());
-        match o.arc {
-            ArcEdge::Started(at) => self.on_arc_start(at),
-            ArcEdge::Stopped(at) => self.emit(Event::ArcStop {
-                at_s: at.as_secs_f64(),
-            }),
-            ArcEdge::None => {}
-        }
+        let frame_at = view.frame.as_ref().map(|f| f.timestamp);
+        self.on_arc_edge(o.arc, frame_at);
         view.tip = tip;
         view.stickers = o.stickers;
         view.tags = o.tags;

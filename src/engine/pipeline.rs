@@ -16,13 +16,12 @@ use super::motion::{Motion, RestDetector};
 use super::noise::NoiseModel;
 use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
-use super::uncertainty::{BodyPoint, Depends, SystematicModel, cycle_observations, pixel_pose};
+use super::uncertainty::{BodyPoint, Depends, Sighting, SystematicModel, frame_pose, pixel_pose};
 use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
-use crate::geometry::pose::{PoseFit, fit_pose};
 use crate::geometry::torch::fit_rigid;
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
@@ -179,11 +178,16 @@ pub struct Pipeline {
     laser: Option<LaserMeasurement>,
     /// The cycle was restarted on the frame in progress.
     cycle_restarted: bool,
+    /// When the last fix was folded into the YLGS estimate, station clock.
+    last_fix_at: Option<std::time::Duration>,
 }
 /// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
 const MAX_RIGID_RMS_MM: f64 = 3.0;
 /// Largest whitened residual RMS of an accepted YLGS pose (≈ 1 expected).
 const MAX_WHITENED_RMS: f64 = 4.0;
+/// With no fix folded in for this long, the YLGS estimate follows the
+/// camera alone (the torch moves faster than the spot settles).
+const CAMERA_ONLY_AFTER: std::time::Duration = std::time::Duration::from_millis(300);
 
 /// Margin around the markers' last bounding box, px (a hand moves the
 /// torch a few tens of pixels between frames).
@@ -304,6 +308,7 @@ impl Pipeline {
             rest: RestDetector::default(),
             laser: None,
             cycle_restarted: false,
+            last_fix_at: None,
         })
     }
 
@@ -345,6 +350,7 @@ impl Pipeline {
         self.last_stickers = None;
         self.torch_box = None;
         self.last_targets = None;
+        self.last_fix_at = None;
         self.rest.reset();
         for f in &mut self.filters {
             f.reset();
@@ -471,16 +477,38 @@ impl Pipeline {
         let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
         let (seen, stickers, color_pose) = self.colour_stage(frame, cropped.as_ref());
         lap("color", &mut timings);
-        let (tags, aruco_pose) = self.aruco_stage(frame, cropped.as_ref(), &seen);
+        let (tags, aruco_pose, corners) = self.aruco_stage(frame, cropped.as_ref(), &seen);
         lap("aruco", &mut timings);
         let stickers_seen = stickers.is_some();
+        let camera_pose = aruco_pose.or(color_pose);
         let fixes = if self.run_loop {
-            self.loop_stage(station, frame, stickers.clone(), aruco_pose.or(color_pose))?
+            self.loop_stage(station, frame, stickers.clone(), camera_pose)?
         } else {
             None
         };
+        let new_fix = self.ylgs.take_fix();
         if let Some(fx) = &fixes {
             self.fold_cycle(frame, fx, aruco_pose);
+        }
+        if self.run_loop
+            && let Some(start) = camera_pose
+        {
+            let sticker_sigma = self.noise.sticker_sigma_px;
+            let mut sightings: Vec<Sighting> = stickers
+                .iter()
+                .flatten()
+                .enumerate()
+                .map(|(i, p)| (BodyPoint::Fiducial(i), *p, sticker_sigma))
+                .collect();
+            sightings.extend(corners);
+            self.laser_stage(frame, &sightings, &start, new_fix.as_ref());
+        }
+        // The fix that completed a cycle: every fiducial ranged since the
+        // cycle began.
+        if fixes.is_some()
+            && let Some(l) = self.laser.as_mut()
+        {
+            l.complete = true;
         }
         lap("ylgs", &mut timings);
         let filtered = Scheme::ALL
@@ -502,7 +530,7 @@ impl Pipeline {
             arc,
             arc_on,
             timings,
-            fix_timing: self.ylgs.take_fix_timing(),
+            fix_timing: new_fix.map(|f| f.timing),
             laser: self.laser.take(),
             motion: self.rest.motion(),
             torch_in_view: stickers_seen || aruco_pose.is_some(),
@@ -573,7 +601,7 @@ impl Pipeline {
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
         seen: &[Point2<f64>],
-    ) -> (Vec<ArucoMarker>, Option<Isometry3<f64>>) {
+    ) -> (Vec<ArucoMarker>, Option<Isometry3<f64>>, Vec<Sighting>) {
         let expected = self.geom.tags.len();
         let mut tags = match cropped {
             Some((img, off)) => {
@@ -607,18 +635,19 @@ impl Pipeline {
         } else {
             None
         };
+        let sigma = self.noise.corner_sigma_px;
+        let corners: Vec<Sighting> = obj
+            .iter()
+            .zip(&img)
+            .map(|(o, p)| (BodyPoint::Fixed(*o), *p, sigma))
+            .collect();
         if let Some(pose) = aruco_pose {
-            let seen: Vec<(BodyPoint, Point2<f64>)> = obj
-                .iter()
-                .zip(&img)
-                .map(|(o, p)| (BodyPoint::Fixed(*o), *p))
-                .collect();
-            let sigma = self.noise.corner_sigma_px;
+            let seen: Vec<(BodyPoint, Point2<f64>)> = corners.iter().map(|(b, p, _)| (*b, *p)).collect();
             if let Some((tip, cov)) = self.camera_only(&seen, sigma, &pose, Depends::CAMERA) {
                 self.feed(Scheme::Aruco, frame, tip, &cov);
             }
         }
-        (tags, aruco_pose)
+        (tags, aruco_pose, corners)
     }
 
     /// Scheme III: the closed loop on the fiducials (the stickers' pixels,
@@ -663,11 +692,62 @@ impl Pipeline {
         self.ylgs.step(station, frame, &targets, &hints, &self.cal)
     }
 
-    /// A finished cycle. YLGS: the torch pose from the fiducial pixels and
-    /// the ranges along their beams together (`geometry::pose`), started
-    /// from the rigid fit of the exactly fused points; the paper's formula:
-    /// the rigid fit of its fused points (the paper's method). Fused: the
-    /// ArUco pose rescaled to the ranged depths.
+    /// Scheme III on this frame (`geometry::pose`). On the frame of a new
+    /// fix: the torch pose from this frame's pixels (stickers and tag
+    /// corners) and that fix's range along its beam, started from the
+    /// camera's pose. One fix fixes the depth, so a laser estimate comes
+    /// within a fix of the torch coming to rest, and each range is folded
+    /// into the filter once (its noise is not averaged as if it were new on
+    /// every frame). With no fix for [`CAMERA_ONLY_AFTER`] (the torch moves
+    /// faster than the spot settles): the pose from the pixels alone, its
+    /// covariance saying so, so the operator's scheme stays live.
+    fn laser_stage(
+        &mut self,
+        frame: &Frame,
+        seen: &[Sighting],
+        start: &Isometry3<f64>,
+        fix: Option<&FiducialFix>,
+    ) {
+        let fixes: Vec<FiducialFix> = fix.into_iter().copied().collect();
+        let stale = self
+            .last_fix_at
+            .is_none_or(|t| frame.timestamp.saturating_sub(t) >= CAMERA_ONLY_AFTER);
+        if seen.len() < 3 || (fixes.is_empty() && !stale) {
+            return;
+        }
+        let face = self.geom.face;
+        let Some(fit) = frame_pose(self.systematic.nominal(), seen, &fixes, start, &face)
+            .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)
+        else {
+            return;
+        };
+        let (tip, random) = fit.point_with_covariance(&self.geom.tip);
+        let depends = if fixes.is_empty() {
+            Depends::STICKERS
+        } else {
+            Depends::LASER_AND_STICKERS
+        };
+        let systematic = self.systematic.covariance(depends, |m| {
+            let f = frame_pose(m, seen, &fixes, &fit.cam_from_body, &face)?;
+            Some(f.cam_from_body.transform_point(&m.tip))
+        });
+        let cov = MeasurementCovariance { random, systematic };
+        self.feed(Scheme::Ylgs, frame, tip, &cov);
+        if let Some(f) = fix
+            && self.updated.contains(&Scheme::Ylgs)
+        {
+            self.last_fix_at = Some(frame.timestamp);
+            self.laser = Some(LaserMeasurement {
+                fixes: 1,
+                complete: false,
+                oldest_fix_at: f.at,
+            });
+        }
+    }
+
+    /// A finished cycle (every fiducial ranged): the paper's formula, the
+    /// rigid fit of its fused points (the paper's method); fused, the ArUco
+    /// pose rescaled to the ranged depths.
     fn fold_cycle(&mut self, frame: &Frame, fixes: &[FiducialFix], aruco: Option<Isometry3<f64>>) {
         let model: Vec<Point3<f64>> = fixes.iter().map(|f| self.geom.fiducials[f.index]).collect();
         let rigid_fit = |pick: fn(&FiducialFix) -> crate::geometry::Fused| {
@@ -678,28 +758,6 @@ impl Pipeline {
                 .filter(|fit| fit.rms_mm <= MAX_RIGID_RMS_MM)
         };
         let exact = rigid_fit(|f| f.exact);
-        if let Some(start) = &exact
-            && let Some(fit) = self.pose_from_pixels_and_ranges(fixes, &start.measured_from_model)
-        {
-            let (tip, random) = fit.point_with_covariance(&self.geom.tip);
-            let (noise, face) = (&self.noise, &self.geom.face);
-            let systematic = self
-                .systematic
-                .covariance(Depends::LASER_AND_STICKERS, |m| {
-                    let (pixels, ranges) = cycle_observations(m, fixes, noise)?;
-                    let f = fit_pose(&fit.cam_from_body, &pixels, &ranges, face).ok()?;
-                    Some(f.cam_from_body.transform_point(&m.tip))
-                });
-            let cov = MeasurementCovariance { random, systematic };
-            self.feed(Scheme::Ylgs, frame, tip, &cov);
-            if self.updated.contains(&Scheme::Ylgs) {
-                self.laser = Some(LaserMeasurement {
-                    fixes: fixes.len(),
-                    complete: fixes.len() == self.geom.fiducials.len(),
-                    oldest_fix_at: fixes.iter().map(|f| f.at).min().unwrap_or(frame.timestamp),
-                });
-            }
-        }
         if let Some(fit) = rigid_fit(|f| f.paper) {
             let tip = fit.measured_from_model.transform_point(&self.geom.tip);
             let n = fixes.len() as f64;
@@ -765,17 +823,5 @@ impl Pipeline {
             Some(f.cam_from_body.transform_point(&m.tip))
         });
         Some((tip, MeasurementCovariance { random, systematic }))
-    }
-
-    /// The maximum-likelihood torch pose from the cycle's fiducial pixels
-    /// and ranges; `None` when it does not fit them within their noise.
-    fn pose_from_pixels_and_ranges(
-        &self,
-        fixes: &[FiducialFix],
-        start: &Isometry3<f64>,
-    ) -> Option<PoseFit> {
-        let (pixels, ranges) = cycle_observations(self.systematic.nominal(), fixes, &self.noise)?;
-        let fit = fit_pose(start, &pixels, &ranges, &self.geom.face).ok()?;
-        (fit.whitened_rms <= MAX_WHITENED_RMS).then_some(fit)
     }
 }

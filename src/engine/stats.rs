@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use super::pipeline::FrameOutput;
+use super::pipeline::{FrameOutput, Scheme};
 use super::ylgs::FixTiming;
 
 /// A laser estimate is fresh this long after its frame (the operator view
@@ -57,7 +57,7 @@ pub struct FixTimeMs {
 /// The loop's figures so far.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct LoopSummary {
-    /// The torch at rest → the first laser estimate (≥ 2 fixes, all since the rest).
+    /// The torch at rest → the first laser estimate (a range taken since the rest).
     pub fix_latency: Spread,
     /// The torch at rest → the first full cycle since the rest.
     pub cycle_latency: Spread,
@@ -67,11 +67,16 @@ pub struct LoopSummary {
     pub fix_time_ms: FixTimeMs,
     /// Fixes made.
     pub fixes: usize,
-    /// Of the frames with the torch in view, the share with a fresh laser estimate.
+    /// Of the frames with the torch in view, the share on which the
+    /// operator's scheme has a fresh estimate (its filter updated within
+    /// [`FRESH_FOR`]; for YLGS, from a fix or, moving, from the camera).
     pub fresh_share: Option<f64>,
+    /// Of the frames with the torch in view, the share with a fresh laser
+    /// estimate (a range in it).
+    pub laser_share: Option<f64>,
     /// Laser cycles restarted because the torch moved (their fixes dropped).
     pub cycle_restarts: usize,
-    /// Laser (YLGS) estimates made: complete cycles folded into the filter.
+    /// Laser (YLGS) estimates made: fixes folded into the filter.
     pub laser_estimates: usize,
 }
 
@@ -93,8 +98,10 @@ pub struct LoopStats {
     timings: VecDeque<FixTiming>,
     fixes: usize,
     last_laser: Option<Duration>,
+    last_update: Option<Duration>,
     in_view: u64,
     fresh: u64,
+    laser_fresh: u64,
     cycle_restarts: usize,
     laser_estimates: usize,
     /// The quantiles of the samples, recomputed when a sample comes (a
@@ -141,15 +148,16 @@ fn spread(q: &VecDeque<Duration>) -> Spread {
 }
 
 impl LoopStats {
-    /// Folds in one frame's output, captured at `at` (station clock).
-    pub fn on_frame(&mut self, o: &FrameOutput, at: Duration) {
+    /// Folds in one frame's output, captured at `at` (station clock), with
+    /// the operator's scheme.
+    pub fn on_frame(&mut self, o: &FrameOutput, at: Duration, scheme: Scheme) {
         let samples = (
             self.timings.len(),
             self.fix_latency.len(),
             self.cycle_latency.len(),
         );
         let fixes = self.fixes;
-        self.fold(o, at);
+        self.fold(o, at, scheme);
         let now = (
             self.timings.len(),
             self.fix_latency.len(),
@@ -161,7 +169,7 @@ impl LoopStats {
     }
 
     /// [`Self::on_frame`] without the quantiles.
-    fn fold(&mut self, o: &FrameOutput, at: Duration) {
+    fn fold(&mut self, o: &FrameOutput, at: Duration, scheme: Scheme) {
         if let Some(t) = o.fix_timing {
             self.fixes += 1;
             push(&mut self.timings, t);
@@ -186,7 +194,7 @@ impl LoopStats {
             self.last_laser = Some(at);
             if let Some(r) = self.rest.as_mut()
                 && l.oldest_fix_at >= r.since
-                && l.fixes >= 2
+                && l.fixes >= 1
             {
                 let latency = at.saturating_sub(r.since);
                 if !r.fixed {
@@ -199,14 +207,14 @@ impl LoopStats {
                 }
             }
         }
+        if o.updated.contains(&scheme) {
+            self.last_update = Some(at);
+        }
         if o.torch_in_view {
             self.in_view += 1;
-            if self
-                .last_laser
-                .is_some_and(|t| at.saturating_sub(t) <= FRESH_FOR)
-            {
-                self.fresh += 1;
-            }
+            let fresh = |t: Option<Duration>| t.is_some_and(|t| at.saturating_sub(t) <= FRESH_FOR);
+            self.fresh += u64::from(fresh(self.last_update));
+            self.laser_fresh += u64::from(fresh(self.last_laser));
         }
     }
 
@@ -236,6 +244,7 @@ impl LoopStats {
             fix_time_ms: q.fix_time_ms,
             fixes: self.fixes,
             fresh_share: (self.in_view > 0).then(|| self.fresh as f64 / self.in_view as f64),
+            laser_share: (self.in_view > 0).then(|| self.laser_fresh as f64 / self.in_view as f64),
             cycle_restarts: self.cycle_restarts,
             laser_estimates: self.laser_estimates,
         }
@@ -270,21 +279,23 @@ mod tests {
     #[test]
     fn latency_counts_from_rest_to_the_first_estimate_of_fixes_since() {
         let mut s = LoopStats::default();
-        s.on_frame(&frame(None, None), at(0));
-        s.on_frame(&frame(Some(100), None), at(133));
+        s.on_frame(&frame(None, None), at(0), Scheme::Ylgs);
+        s.on_frame(&frame(Some(100), None), at(133), Scheme::Ylgs);
         // Fixes from before the rest do not count.
-        s.on_frame(&frame(Some(100), Some((4, 90))), at(166));
-        s.on_frame(&frame(Some(100), Some((2, 120))), at(200));
-        s.on_frame(&frame(Some(100), Some((4, 110))), at(300));
+        s.on_frame(&frame(Some(100), Some((4, 90))), at(166), Scheme::Ylgs);
+        s.on_frame(&frame(Some(100), Some((2, 120))), at(200), Scheme::Ylgs);
+        s.on_frame(&frame(Some(100), Some((4, 110))), at(300), Scheme::Ylgs);
         // A rest that ends without an estimate is counted as such.
-        s.on_frame(&frame(None, None), at(400));
-        s.on_frame(&frame(Some(1000), None), at(1030));
-        s.on_frame(&frame(None, None), at(1300));
+        s.on_frame(&frame(None, None), at(400), Scheme::Ylgs);
+        s.on_frame(&frame(Some(1000), None), at(1030), Scheme::Ylgs);
+        s.on_frame(&frame(None, None), at(1300), Scheme::Ylgs);
         let m = s.summary();
         assert_eq!(m.fix_latency.median_ms, Some(100.0));
         assert_eq!(m.cycle_latency.median_ms, Some(200.0));
         assert_eq!(m.rests_without_fix, 1);
         // Fresh on the frames within 500 ms of a laser estimate.
-        assert_eq!(m.fresh_share, Some(4.0 / 8.0));
+        assert_eq!(m.laser_share, Some(4.0 / 8.0));
+        // The filter took no update on these frames.
+        assert_eq!(m.fresh_share, Some(0.0));
     }
 }

@@ -280,16 +280,62 @@ pub fn cycle_observations(
             normalized: model.camera.undistort_normalized(&fix.pixel).ok()?,
             sigma: noise.sticker_sigma_px / f,
         });
-        let beam = model.galvo.beam_in_cam(fix.codes).ok()?;
-        let range_mm = model.range_k * fix.reading_mm + model.range_b_mm;
-        ranges.push(RangeObservation {
-            beam_origin_in_cam: beam.origin,
-            beam_dir_in_cam: beam.direction,
-            range_mm: range_mm - beam.internal_path_mm,
-            sigma_mm: fix.outside_sigma_mm,
-        });
+        ranges.push(range_observation(model, fix)?);
     }
     Some((pixels, ranges))
+}
+
+/// A fix's range as the pose fit takes it under a model: the corrected
+/// reading less the path inside the head, along the model's beam for the
+/// fix's codes, with the fix's σ.
+pub fn range_observation(model: &CalibratedModel, fix: &FiducialFix) -> Option<RangeObservation> {
+    let beam = model.galvo.beam_in_cam(fix.codes).ok()?;
+    let range_mm = model.range_k * fix.reading_mm + model.range_b_mm;
+    Some(RangeObservation {
+        beam_origin_in_cam: beam.origin,
+        beam_dir_in_cam: beam.direction,
+        range_mm: range_mm - beam.internal_path_mm,
+        sigma_mm: fix.outside_sigma_mm,
+    })
+}
+
+/// One frame's view of the torch: each body point seen, its pixel and the
+/// pixel's σ (px).
+pub type Sighting = (BodyPoint, Point2<f64>, f64);
+
+/// The sightings as normalized image observations under a model.
+fn pixel_observations(model: &CalibratedModel, seen: &[Sighting]) -> Option<Vec<PixelObservation>> {
+    let f = model.camera.fx;
+    seen.iter()
+        .map(|(b, px, sigma_px)| {
+            let point_in_body = match b {
+                BodyPoint::Fiducial(i) => *model.fiducials.get(*i)?,
+                BodyPoint::Fixed(p) => *p,
+            };
+            Some(PixelObservation {
+                point_in_body,
+                normalized: model.camera.undistort_normalized(px).ok()?,
+                sigma: sigma_px / f,
+            })
+        })
+        .collect()
+}
+
+/// The torch pose from one frame's sightings and the ranges of `fixes`
+/// (none: the camera alone), started from `start`, under a model.
+pub fn frame_pose(
+    model: &CalibratedModel,
+    seen: &[Sighting],
+    fixes: &[FiducialFix],
+    start: &Isometry3<f64>,
+    face: &FaceInBody,
+) -> Option<PoseFit> {
+    let pixels = pixel_observations(model, seen)?;
+    let ranges: Vec<RangeObservation> = fixes
+        .iter()
+        .map(|fix| range_observation(model, fix))
+        .collect::<Option<_>>()?;
+    fit_pose(start, &pixels, &ranges, face).ok()
 }
 
 /// A camera-only pose observation: a body point (a fiducial of the model
@@ -311,22 +357,8 @@ pub fn pixel_pose(
     start: &Isometry3<f64>,
     face: &FaceInBody,
 ) -> Option<PoseFit> {
-    let f = model.camera.fx;
-    let pixels: Vec<PixelObservation> = seen
-        .iter()
-        .map(|(b, px)| {
-            let point_in_body = match b {
-                BodyPoint::Fiducial(i) => *model.fiducials.get(*i)?,
-                BodyPoint::Fixed(p) => *p,
-            };
-            Some(PixelObservation {
-                point_in_body,
-                normalized: model.camera.undistort_normalized(px).ok()?,
-                sigma: sigma_px / f,
-            })
-        })
-        .collect::<Option<_>>()?;
-    fit_pose(start, &pixels, &[], face).ok()
+    let seen: Vec<Sighting> = seen.iter().map(|(b, p)| (*b, *p, sigma_px)).collect();
+    frame_pose(model, &seen, &[], start, face)
 }
 
 #[cfg(test)]

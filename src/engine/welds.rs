@@ -1,10 +1,13 @@
-//! Weld attribution at arc start: the last good estimate before the glare,
-//! the hole under it, the journal record, and the alarms of an ambiguous
-//! hole or a second weld.
+//! Weld attribution around arc start: the most precise estimate of a
+//! window that opens before the arc and closes shortly after it (a laser
+//! fix made as the torch comes to rest, in the first moments of the arc,
+//! names the weld), the hole under it, the journal record, and the alarms
+//! of an ambiguous hole or a second weld.
 
 use std::time::Duration;
 
 use super::Event;
+use super::arc::ArcEdge;
 use super::alarms::AlarmKind;
 use super::book::{HoleUnderTip, NoHole};
 use super::core::Engine;
@@ -12,10 +15,11 @@ use super::pipeline::Estimate;
 use crate::calibration::set::CalibrationSet;
 use crate::layout::journal::{CalibrationHash, WeldFacts};
 
-/// The estimate used is at least this much older than the arc (glare).
-const BEFORE_ARC: Duration = Duration::from_millis(30);
-/// Older than this, the estimate may be of the previous hole.
+/// Older than this before the arc, the estimate may be of the previous hole.
 const OLDEST: Duration = Duration::from_millis(900);
+/// The window closes this long after the arc start: the weld is named then
+/// (or when the arc stops, or the station stops, if sooner).
+pub(super) const AFTER_ARC: Duration = Duration::from_millis(400);
 
 /// Each calibration in force and the SHA-256 of its file, for the journal.
 fn calibration_hashes(cal: &CalibrationSet) -> Vec<CalibrationHash> {
@@ -69,27 +73,58 @@ impl Engine {
     }
 
     /// The estimate a weld starting at `at` is attributed from: the most
-    /// precise of the window before the arc that still agrees with the
-    /// newest (see [`most_precise_agreeing`]).
-    pub(super) fn estimate_before(&self, at: Duration) -> Option<Estimate> {
-        let before = at.saturating_sub(BEFORE_ARC);
+    /// precise of the window around the arc start that still agrees with
+    /// the newest (see [`most_precise_agreeing`]).
+    pub(super) fn estimate_around(&self, at: Duration) -> Option<Estimate> {
         let oldest = at.saturating_sub(OLDEST);
         let window: Vec<Estimate> = self
             .history
             .iter()
-            .filter(|e| e.at <= before && e.at >= oldest)
+            .filter(|e| e.at >= oldest && e.at <= at + AFTER_ARC)
             .copied()
             .collect();
         most_precise_agreeing(&window)
     }
 
-    pub(super) fn on_arc_start(&mut self, at: Duration) {
+    /// An arc edge found on a frame captured at `frame_at`: a strike opens
+    /// the weld's window; the window closes (the weld is named) once the
+    /// frames have passed it, or at once when the arc stops first.
+    pub(super) fn on_arc_edge(&mut self, edge: ArcEdge, frame_at: Option<Duration>) {
+        match edge {
+            ArcEdge::Started(at) => {
+                if let Some(open) = self.pending_arc.take() {
+                    self.name_weld(open);
+                }
+                self.emit(Event::ArcStart {
+                    at_s: at.as_secs_f64(),
+                });
+                self.pending_arc = Some(at);
+            }
+            ArcEdge::Stopped(at) => {
+                if let Some(open) = self.pending_arc.take() {
+                    self.name_weld(open);
+                }
+                self.emit(Event::ArcStop {
+                    at_s: at.as_secs_f64(),
+                });
+            }
+            ArcEdge::None => {}
+        }
+        if let (Some(open), Some(now)) = (self.pending_arc, frame_at)
+            && now >= open + AFTER_ARC
+        {
+            self.pending_arc = None;
+            self.name_weld(open);
+        }
+    }
+
+    /// Names the weld struck at `at` from its window's estimate.
+    pub(super) fn name_weld(&mut self, at: Duration) {
         let at_s = at.as_secs_f64();
-        self.emit(Event::ArcStart { at_s });
-        let Some(est) = self.estimate_before(at) else {
+        let Some(est) = self.estimate_around(at) else {
             self.emit(Event::WeldUnattributed {
                 at_s,
-                reason: "no fresh tip estimate before the arc".into(),
+                reason: "no tip estimate around the arc start".into(),
             });
             return;
         };
@@ -111,10 +146,12 @@ impl Engine {
         };
         let sigma = est.covariance.trace().max(0.0).sqrt();
         let unverified = self.calibration.is_uncalibrated();
+        let offset_s = est.at.as_secs_f64() - at_s;
         let named_by = format!(
-            "{} estimate {:.2} s before the arc start",
+            "{} estimate {:.2} s {} the arc start",
             est.scheme.name(),
-            at.saturating_sub(est.at).as_secs_f64()
+            offset_s.abs(),
+            if offset_s > 0.0 { "after" } else { "before" }
         );
         if let Some(j) = self.journal.as_mut() {
             let t = est.tip_in_cam;
@@ -268,7 +305,7 @@ mod tests {
     fn a_fresh_estimate_names_its_hole_and_the_station_is_unverified() {
         let (mut e, rx) = engine();
         e.history.push_back(estimate_at(&e, 25.4, 1000));
-        e.on_arc_start(Duration::from_millis(1100));
+        e.name_weld(Duration::from_millis(1100));
         let ev = events(&rx);
         assert!(
             ev.iter().any(|x| matches!(x, Event::WeldRecorded { hole, hole_index: 1, unverified: true, .. } if hole == "B")),
@@ -301,25 +338,53 @@ mod tests {
     #[test]
     fn a_stale_or_missing_estimate_is_not_attributed() {
         let (mut e, rx) = engine();
-        e.on_arc_start(Duration::from_millis(500));
+        e.name_weld(Duration::from_millis(500));
         e.history.push_back(estimate_at(&e, 0.0, 1000));
         // Older than the attribution window: it may be the previous hole.
-        e.on_arc_start(Duration::from_millis(2500));
-        // Taken in the glare of the arc itself.
-        e.on_arc_start(Duration::from_millis(1010));
+        e.name_weld(Duration::from_millis(2500));
         let unattributed = events(&rx)
             .into_iter()
             .filter(|x| matches!(x, Event::WeldUnattributed { .. }))
             .count();
-        assert_eq!(unattributed, 3);
+        assert_eq!(unattributed, 2);
         assert_eq!(e.welded, 0);
+    }
+
+    #[test]
+    fn a_weld_waits_for_its_window_and_a_fix_in_the_arc_names_it() {
+        let (mut e, rx) = engine();
+        let ms = Duration::from_millis;
+        let mut aruco = estimate_at(&e, 26.5, 1000);
+        aruco.scheme = Scheme::Aruco;
+        aruco.covariance = Matrix3::identity() * 4.0;
+        e.history.push_back(aruco);
+        e.on_arc_edge(ArcEdge::Started(ms(1100)), Some(ms(1100)));
+        assert_eq!(e.welded, 0, "named before its window closed");
+        // The first laser fix comes 150 ms into the arc.
+        e.history.push_back(estimate_at(&e, 25.2, 1250));
+        e.on_arc_edge(ArcEdge::None, Some(ms(1300)));
+        assert_eq!(e.welded, 0);
+        e.on_arc_edge(ArcEdge::None, Some(ms(1100) + AFTER_ARC));
+        assert_eq!(e.welded, 1);
+        let named: Vec<String> = events(&rx)
+            .into_iter()
+            .filter_map(|x| match x {
+                Event::WeldRecorded { named_by, scheme, .. } => Some(format!("{scheme}: {named_by}")),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(named, ["ylgs: ylgs estimate 0.15 s after the arc start"]);
+        // An arc that stops inside its window is named at once.
+        e.on_arc_edge(ArcEdge::Started(ms(1400)), Some(ms(1400)));
+        e.on_arc_edge(ArcEdge::Stopped(ms(1450)), Some(ms(1450)));
+        assert_eq!(e.welded, 2);
     }
 
     #[test]
     fn an_ambiguous_tip_raises_an_alarm_and_records_nothing() {
         let (mut e, rx) = engine();
         e.history.push_back(estimate_at(&e, 110.5, 1000));
-        e.on_arc_start(Duration::from_millis(1100));
+        e.name_weld(Duration::from_millis(1100));
         let ev = events(&rx);
         assert!(
             ev.iter()
@@ -341,9 +406,9 @@ mod tests {
     fn a_second_weld_of_a_hole_is_recorded_and_raises_an_alarm() {
         let (mut e, rx) = engine();
         e.history.push_back(estimate_at(&e, 0.2, 1000));
-        e.on_arc_start(Duration::from_millis(1100));
+        e.name_weld(Duration::from_millis(1100));
         e.history.push_back(estimate_at(&e, -0.3, 3000));
-        e.on_arc_start(Duration::from_millis(3100));
+        e.name_weld(Duration::from_millis(3100));
         assert_eq!(e.welded, 2);
         let again = e
             .alarms
@@ -366,7 +431,7 @@ mod tests {
         };
         let (mut e, _rx) = engine_journaling(Some(journal), record);
         e.history.push_back(estimate_at(&e, 25.4, 1000));
-        e.on_arc_start(Duration::from_millis(1100));
+        e.name_weld(Duration::from_millis(1100));
         let line = std::fs::read_to_string(&path).unwrap();
         let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
         assert_eq!(

@@ -181,8 +181,8 @@ pub struct YlgsLoop {
     noise: super::noise::NoiseModel,
     /// The stamps of the fix in progress.
     clock: FixClock,
-    /// The timing of a fix made on the frame in progress.
-    made: Option<FixTiming>,
+    /// The fix made on the frame in progress.
+    made: Option<FiducialFix>,
 }
 
 fn codes_at(
@@ -224,8 +224,8 @@ impl YlgsLoop {
         }
     }
 
-    /// The timing of a fix made on the last frame, if one was (taken once).
-    pub fn take_fix_timing(&mut self) -> Option<FixTiming> {
+    /// The fix made on the last frame, if one was (taken once).
+    pub fn take_fix(&mut self) -> Option<FiducialFix> {
         self.made.take()
     }
 
@@ -359,7 +359,7 @@ impl YlgsLoop {
         self.ranging = false;
         let fix = self.fix_from(&readings, frame, t, codes, depth_hint[i], cal);
         if let Some(fix) = fix {
-            self.made = Some(fix.timing);
+            self.made = Some(fix);
             self.fixes[i] = Some(fix);
             self.depth[i] = Some(fix.exact.point_in_cam.z);
         }

@@ -238,7 +238,7 @@ pub fn run(
                     for _ in 0..params.hold_frames {
                         let frame = st.camera.next_frame(Duration::from_secs(2))?;
                         let out = pipeline.process(&mut st, &frame)?;
-                        loop_stats.on_frame(&out, frame.timestamp);
+                        loop_stats.on_frame(&out, frame.timestamp, Scheme::Ylgs);
                         for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
                             if first[k].is_none() && out.updated.contains(&scheme) {
                                 first[k] = pipeline.estimate(scheme);
@@ -472,16 +472,17 @@ fn consistency_markdown(report: &EvalReport) -> String {
 /// The laser loop's figures as a paragraph of the evaluation.
 fn loop_line(l: &crate::engine::stats::LoopSummary) -> String {
     let ms = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.0} ms"));
+    let share = |v: Option<f64>| v.map_or("–".to_owned(), |f| format!("{:.0} %", f * 100.0));
     format!(
-        "Laser loop: fix latency (rest → first complete cycle) median {}, p90 {} over {} rests ({} without a fix); {} fixes of {} each; fresh share {}.\n\n",
+        "Laser loop: fix latency (rest → first laser estimate) median {}, p90 {} over {} rests ({} without a fix); {} fixes of {} each; fresh share {} (with a range: {}).\n\n",
         ms(l.fix_latency.median_ms),
         ms(l.fix_latency.p90_ms),
         l.fix_latency.n,
         l.rests_without_fix,
         l.fixes,
         ms(l.fix_time_ms.total),
-        l.fresh_share
-            .map_or("–".to_owned(), |f| format!("{:.0} %", f * 100.0))
+        share(l.fresh_share),
+        share(l.laser_share)
     )
 }
 
