@@ -10,7 +10,7 @@ ylgs="$root/target/release/ylgs"
 export ORT_DYLIB_PATH=${ORT_DYLIB_PATH:-$root/.cache/onnxruntime/libonnxruntime.so.1.31.1}
 work=${1:?usage: scripts/job-figures.sh WORK_DIR SEED…}
 shift
-echo "| seed | welds | right hole | by scheme | laser share | fix latency median / p90 (ms) | fresh share | weld σ median (mm) | truth error median (mm) |"
+echo "| seed | welds | right hole | by scheme | laser share | fix latency median / p90 (ms) | fresh share (with a range) | weld σ median (mm) | truth error median (mm) |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for seed in "$@"; do
     d="$work/seed-$seed"
@@ -28,7 +28,7 @@ def f(v, p=2):
     return "–" if v is None else "%.*f" % (p, v)
 row = [sys.argv[1], s["welds"], s["welds_matching_truth"], json.dumps(s["welds_by_scheme"]),
        f(s["laser_weld_share"]), f(s["fix_latency_ms"], 0) + " / " + f(s["fix_latency_p90_ms"], 0),
-       f(s["fresh_share"]), f(s["weld_sigma_median_mm"]), f(s["truth_error_median_mm"])]
+       f(s["fresh_share"]) + " (" + f(s.get("laser_share")) + ")", f(s["weld_sigma_median_mm"]), f(s["truth_error_median_mm"])]
 print("| " + " | ".join(str(c) for c in row) + " |")
 ' "$seed"
 done

@@ -11,7 +11,6 @@ use arc_swap::ArcSwapOption;
 use crossbeam_channel::{Receiver, Sender};
 
 use super::alarms::{AlarmBoard, AlarmKind};
-use super::arc::ArcEdge;
 use super::book::{HoleBook, HoleUnderTip, tolerance_mm};
 use super::health::{DeviceBoard, DeviceRole, RoleError, Transition};
 use super::pipeline::{Estimate, FrameOutput, Pipeline, Scheme};

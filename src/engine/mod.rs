@@ -19,6 +19,7 @@ pub mod health;
 pub mod motion;
 pub mod noise;
 pub mod pipeline;
+pub mod rest_batch;
 pub mod stats;
 pub mod torch;
 pub mod uncertainty;

@@ -14,14 +14,18 @@ use super::filter::{MeasurementCovariance, TipFilter};
 use super::health::RoleError;
 use super::motion::{Motion, RestDetector};
 use super::noise::NoiseModel;
+use super::rest_batch::RestBatch;
 use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
-use super::uncertainty::{BodyPoint, Depends, Sighting, SystematicModel, frame_pose, pixel_pose};
+use super::uncertainty::{
+    BodyPoint, Depends, Sighting, SystematicModel, frame_pose, pixel_pose, range_observation,
+};
 use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
+use crate::geometry::pose::{PoseFit, range_to_face};
 use crate::geometry::torch::fit_rigid;
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
@@ -180,6 +184,10 @@ pub struct Pipeline {
     cycle_restarted: bool,
     /// When the last fix was folded into the YLGS estimate, station clock.
     last_fix_at: Option<std::time::Duration>,
+    /// The evidence of the rest in progress, for YLGS.
+    batch: RestBatch,
+    /// The pose last fitted to it.
+    batch_pose: Option<Isometry3<f64>>,
 }
 /// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
 const MAX_RIGID_RMS_MM: f64 = 3.0;
@@ -188,6 +196,10 @@ const MAX_WHITENED_RMS: f64 = 4.0;
 /// With no fix folded in for this long, the YLGS estimate follows the
 /// camera alone (the torch moves faster than the spot settles).
 const CAMERA_ONLY_AFTER: std::time::Duration = std::time::Duration::from_millis(300);
+/// A new range agrees with the rest's pose within this many σ…
+const RANGE_AGREE_SIGMA: f64 = 4.0;
+/// …of the fix's σ and this floor (the hand's tremor), mm.
+const RANGE_AGREE_FLOOR_MM: f64 = 0.5;
 
 /// Margin around the markers' last bounding box, px (a hand moves the
 /// torch a few tens of pixels between frames).
@@ -309,6 +321,8 @@ impl Pipeline {
             laser: None,
             cycle_restarted: false,
             last_fix_at: None,
+            batch: RestBatch::default(),
+            batch_pose: None,
         })
     }
 
@@ -351,6 +365,8 @@ impl Pipeline {
         self.torch_box = None;
         self.last_targets = None;
         self.last_fix_at = None;
+        self.batch.clear();
+        self.batch_pose = None;
         self.rest.reset();
         for f in &mut self.filters {
             f.reset();
@@ -642,7 +658,8 @@ impl Pipeline {
             .map(|(o, p)| (BodyPoint::Fixed(*o), *p, sigma))
             .collect();
         if let Some(pose) = aruco_pose {
-            let seen: Vec<(BodyPoint, Point2<f64>)> = corners.iter().map(|(b, p, _)| (*b, *p)).collect();
+            let seen: Vec<(BodyPoint, Point2<f64>)> =
+                corners.iter().map(|(b, p, _)| (*b, *p)).collect();
             if let Some((tip, cov)) = self.camera_only(&seen, sigma, &pose, Depends::CAMERA) {
                 self.feed(Scheme::Aruco, frame, tip, &cov);
             }
@@ -692,15 +709,17 @@ impl Pipeline {
         self.ylgs.step(station, frame, &targets, &hints, &self.cal)
     }
 
-    /// Scheme III on this frame (`geometry::pose`). On the frame of a new
-    /// fix: the torch pose from this frame's pixels (stickers and tag
-    /// corners) and that fix's range along its beam, started from the
-    /// camera's pose. One fix fixes the depth, so a laser estimate comes
-    /// within a fix of the torch coming to rest, and each range is folded
-    /// into the filter once (its noise is not averaged as if it were new on
-    /// every frame). With no fix for [`CAMERA_ONLY_AFTER`] (the torch moves
-    /// faster than the spot settles): the pose from the pixels alone, its
-    /// covariance saying so, so the operator's scheme stays live.
+    /// Scheme III on this frame (`geometry::pose`): the torch pose from
+    /// the evidence of the rest in progress ([`RestBatch`]: the mean pixels
+    /// of the stickers and tag corners since the torch came to rest, and
+    /// every fix made since), refitted when a fix comes. One fix fixes the
+    /// depth, so a laser estimate comes within a fix of the torch coming to
+    /// rest. The filter takes the fit as it is (reset, then one update): a
+    /// range is in every fit of its rest, so the filter must not average
+    /// the fits as if each brought new evidence. With no fix in the rest
+    /// for [`CAMERA_ONLY_AFTER`] (the torch moves faster than the spot
+    /// settles), the pose from this frame's pixels alone, filtered as
+    /// usual, its covariance saying so: the operator's scheme stays live.
     fn laser_stage(
         &mut self,
         frame: &Frame,
@@ -708,41 +727,117 @@ impl Pipeline {
         start: &Isometry3<f64>,
         fix: Option<&FiducialFix>,
     ) {
-        let fixes: Vec<FiducialFix> = fix.into_iter().copied().collect();
-        let stale = self
-            .last_fix_at
-            .is_none_or(|t| frame.timestamp.saturating_sub(t) >= CAMERA_ONLY_AFTER);
-        if seen.len() < 3 || (fixes.is_empty() && !stale) {
+        if seen.len() < 3 {
+            self.batch.clear();
+            self.batch_pose = None;
             return;
         }
+        if self.batch.observe(seen, frame.timestamp) {
+            self.batch_pose = None;
+        }
+        if let Some(f) = fix {
+            if self.batch_agrees(f) {
+                self.batch.add_fix(*f);
+            } else {
+                self.batch.restart_with(seen, *f);
+                self.batch_pose = None;
+            }
+        }
+        let due = self
+            .last_fix_at
+            .is_none_or(|t| frame.timestamp.saturating_sub(t) >= CAMERA_ONLY_AFTER);
+        if self.batch.fixes().is_empty() {
+            if due {
+                self.camera_only_ylgs(frame, seen, start);
+            }
+            return;
+        }
+        if fix.is_none() && !due {
+            return;
+        }
+        let fit = self.fit_batch(start).or_else(|| {
+            // The rest does not hold together: start over from the newest fix.
+            let newest = *fix?;
+            self.batch.restart_with(seen, newest);
+            self.fit_batch(start)
+        });
+        let Some((fit, cov)) = fit else {
+            self.batch.clear();
+            self.batch_pose = None;
+            return;
+        };
+        let tip = fit.cam_from_body.transform_point(&self.geom.tip);
+        self.filters[Scheme::Ylgs.index()].reset();
+        self.feed(Scheme::Ylgs, frame, tip, &cov);
+        self.batch_pose = Some(fit.cam_from_body);
+        let fixes = self.batch.fixes();
+        if let Some(newest) = fixes.last()
+            && self.updated.contains(&Scheme::Ylgs)
+        {
+            self.last_fix_at = Some(frame.timestamp);
+            self.laser = Some(LaserMeasurement {
+                fixes: fixes.len(),
+                complete: false,
+                newest_fix_at: newest.at,
+            });
+        }
+    }
+
+    /// The pose of the rest's evidence with the tip's covariance (random
+    /// from the fit, systematic from the calibrations), if it fits within
+    /// its noise.
+    fn fit_batch(&self, start: &Isometry3<f64>) -> Option<(PoseFit, MeasurementCovariance)> {
+        let seen = self.batch.sightings();
+        let fixes = self.batch.fixes();
         let face = self.geom.face;
-        let Some(fit) = frame_pose(self.systematic.nominal(), seen, &fixes, start, &face)
+        let start = self.batch_pose.unwrap_or(*start);
+        let fit = frame_pose(self.systematic.nominal(), &seen, fixes, &start, &face)
+            .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)?;
+        let (_, random) = fit.point_with_covariance(&self.geom.tip);
+        let systematic = self
+            .systematic
+            .covariance(Depends::LASER_AND_STICKERS, |m| {
+                let f = frame_pose(m, &seen, fixes, &fit.cam_from_body, &face)?;
+                Some(f.cam_from_body.transform_point(&m.tip))
+            });
+        Some((fit, MeasurementCovariance { random, systematic }))
+    }
+
+    /// Whether a new fix's range agrees with the pose of the rest so far
+    /// (it does when there is none yet).
+    fn batch_agrees(&self, fix: &FiducialFix) -> bool {
+        let Some(pose) = self.batch_pose else {
+            return true;
+        };
+        let Some(obs) = range_observation(self.systematic.nominal(), fix) else {
+            return false;
+        };
+        range_to_face(&pose, &self.geom.face, &obs).is_some_and(|predicted| {
+            (predicted - obs.range_mm).abs()
+                <= RANGE_AGREE_SIGMA * obs.sigma_mm.hypot(RANGE_AGREE_FLOOR_MM)
+        })
+    }
+
+    /// YLGS from this frame's pixels alone (no fix in the rest): the
+    /// camera's pose, filtered as the camera schemes are.
+    fn camera_only_ylgs(&mut self, frame: &Frame, seen: &[Sighting], start: &Isometry3<f64>) {
+        let face = self.geom.face;
+        let Some(fit) = frame_pose(self.systematic.nominal(), seen, &[], start, &face)
             .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)
         else {
             return;
         };
         let (tip, random) = fit.point_with_covariance(&self.geom.tip);
-        let depends = if fixes.is_empty() {
-            Depends::STICKERS
-        } else {
-            Depends::LASER_AND_STICKERS
-        };
-        let systematic = self.systematic.covariance(depends, |m| {
-            let f = frame_pose(m, seen, &fixes, &fit.cam_from_body, &face)?;
+        let systematic = self.systematic.covariance(Depends::STICKERS, |m| {
+            let f = frame_pose(m, seen, &[], &fit.cam_from_body, &face)?;
             Some(f.cam_from_body.transform_point(&m.tip))
         });
-        let cov = MeasurementCovariance { random, systematic };
-        self.feed(Scheme::Ylgs, frame, tip, &cov);
-        if let Some(f) = fix
-            && self.updated.contains(&Scheme::Ylgs)
-        {
-            self.last_fix_at = Some(frame.timestamp);
-            self.laser = Some(LaserMeasurement {
-                fixes: 1,
-                complete: false,
-                oldest_fix_at: f.at,
-            });
-        }
+        self.feed(
+            Scheme::Ylgs,
+            frame,
+            tip,
+            &MeasurementCovariance { random, systematic },
+        );
     }
 
     /// A finished cycle (every fiducial ranged): the paper's formula, the

@@ -24,8 +24,9 @@ pub struct LaserMeasurement {
     pub fixes: usize,
     /// Every fiducial ranged (a full cycle).
     pub complete: bool,
-    /// The oldest fix's last reading, station clock.
-    pub oldest_fix_at: Duration,
+    /// The newest fix's last reading, station clock: the estimate counts
+    /// for a rest once it holds a fix made since the rest began.
+    pub newest_fix_at: Duration,
 }
 
 /// Median, 90th percentile and count of a figure, ms.
@@ -193,7 +194,7 @@ impl LoopStats {
         if let Some(l) = o.laser {
             self.last_laser = Some(at);
             if let Some(r) = self.rest.as_mut()
-                && l.oldest_fix_at >= r.since
+                && l.newest_fix_at >= r.since
                 && l.fixes >= 1
             {
                 let latency = at.saturating_sub(r.since);
@@ -268,10 +269,10 @@ mod tests {
             rest_since: still_since.map(at),
             ..Motion::default()
         };
-        o.laser = laser.map(|(fixes, oldest)| LaserMeasurement {
+        o.laser = laser.map(|(fixes, newest)| LaserMeasurement {
             fixes,
             complete: fixes == 4,
-            oldest_fix_at: at(oldest),
+            newest_fix_at: at(newest),
         });
         o
     }

@@ -7,8 +7,8 @@
 use std::time::Duration;
 
 use super::Event;
-use super::arc::ArcEdge;
 use super::alarms::AlarmKind;
+use super::arc::ArcEdge;
 use super::book::{HoleUnderTip, NoHole};
 use super::core::Engine;
 use super::pipeline::Estimate;
@@ -369,7 +369,9 @@ mod tests {
         let named: Vec<String> = events(&rx)
             .into_iter()
             .filter_map(|x| match x {
-                Event::WeldRecorded { named_by, scheme, .. } => Some(format!("{scheme}: {named_by}")),
+                Event::WeldRecorded {
+                    named_by, scheme, ..
+                } => Some(format!("{scheme}: {named_by}")),
                 _ => None,
             })
             .collect();

@@ -103,17 +103,27 @@ fn residuals(
         r.push((p.x / p.z - o.normalized.x) / o.sigma);
         r.push((p.y / p.z - o.normalized.y) / o.sigma);
     }
-    let normal = iso.rotation * face.normal.into_inner();
-    let on_face = iso.transform_point(&face.point);
     for o in ranges {
-        let cos = normal.dot(&o.beam_dir_in_cam);
-        if cos.abs() < 1e-3 {
-            return None;
-        }
-        let t = normal.dot(&(on_face - o.beam_origin_in_cam)) / cos;
-        r.push((t - o.range_mm) / o.sigma_mm);
+        r.push((range_to_face(iso, face, o)? - o.range_mm) / o.sigma_mm);
     }
     Some(DVector::from_vec(r))
+}
+
+/// The distance along a range observation's beam from its origin to the
+/// face of a body at `cam_from_body`, mm; `None` when the beam runs along
+/// the face.
+pub fn range_to_face(
+    cam_from_body: &Isometry3<f64>,
+    face: &FaceInBody,
+    beam: &RangeObservation,
+) -> Option<f64> {
+    let normal = cam_from_body.rotation * face.normal.into_inner();
+    let on_face = cam_from_body.transform_point(&face.point);
+    let cos = normal.dot(&beam.beam_dir_in_cam);
+    if cos.abs() < 1e-3 {
+        return None;
+    }
+    Some(normal.dot(&(on_face - beam.beam_origin_in_cam)) / cos)
 }
 
 /// Fits the pose from `start` (e.g. a rigid fit of fused points, or PnP).
