@@ -160,7 +160,16 @@ fn headless_run(
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
+    // The engine names a weld struck just before the stop as it stops:
+    // its events are read after the engine thread has ended.
+    let events = handle.events().clone();
+    let t = handle.latest().map_or(seconds, |s| s.clock.as_secs_f64());
     drop(handle);
+    for e in events.try_iter() {
+        let mut v = serde_json::to_value(&e)?;
+        tally.on_event(&e, &mut v, truth.as_ref());
+        emit_line(json, t, &v);
+    }
     let plant = link.map(|l| l.stop(std::time::Duration::from_secs(3)));
     let mut summary = serde_json::json!({
         "event": "summary", "seconds": seconds, "welds": tally.welds,

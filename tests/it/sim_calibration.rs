@@ -543,6 +543,7 @@ fn check_loop_figures(lines: &[serde_json::Value], welds: &[&serde_json::Value])
         );
     }
     let summary = lines.iter().find(|l| l["event"] == "summary").unwrap();
+    eprintln!("headless run: {summary}");
     let by_scheme: u64 = summary["welds_by_scheme"]
         .as_object()
         .unwrap()
@@ -557,6 +558,15 @@ fn check_loop_figures(lines: &[serde_json::Value], welds: &[&serde_json::Value])
     let p90 = summary["fix_latency_p90_ms"].as_f64().unwrap();
     assert!(0.0 < latency && latency <= p90, "{summary}");
     assert!(summary["truth_error_median_mm"].as_f64().unwrap() > 0.0);
+    // Issue 27's bar, on this run (the real-time figures of docs/RESULTS.md
+    // come from scripts/job-figures.sh): the laser names the welds, a laser
+    // estimate comes within 300 ms of rest, the operator's scheme is live,
+    // and no weld is left unnamed.
+    let share = |k: &str| summary[k].as_f64().unwrap();
+    assert!(share("laser_weld_share") >= 0.8, "{summary}");
+    assert!(share("fresh_share") >= 0.9, "{summary}");
+    assert!(latency <= 300.0, "{summary}");
+    assert_eq!(summary["welds_unattributed"], 0, "{summary}");
 }
 
 /// The simulated technician's board views: on stations the code was not
