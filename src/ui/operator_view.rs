@@ -67,16 +67,30 @@ pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
     }
 }
 
+/// Why the operator's numbers are held (no fresh estimate): the torch is
+/// not in view, the laser spot is lost, or, with the markers seen and the
+/// spot found, the torch moves too fast for an estimate to hold together.
+fn held_because(s: &Snapshot) -> &'static str {
+    if s.stickers.is_none() && s.tags.is_empty() {
+        "torch not in view"
+    } else if s.loop_state.target.is_some() && s.loop_state.spot.is_none() {
+        "laser spot lost"
+    } else {
+        "torch moving fast"
+    }
+}
+
 /// The two rows of tiles for a snapshot.
 fn tiles(ui: &egui::Ui, s: &Snapshot) -> (Vec<Tile>, Vec<Tile>) {
     let stale = s
         .tip
         .is_some_and(|t| s.clock.saturating_sub(t.at) > STALE_AFTER);
     let weak = theme::weak(ui);
+    let why = held_because(s);
     let held = |t: &mut Tile| {
         if stale {
             t.color = Some(weak);
-            t.note = Some(("held: no fresh estimate".to_owned(), weak));
+            t.note = Some((format!("held: {why}"), weak));
         }
     };
     let coord = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.1}"));

@@ -714,19 +714,27 @@ fn the_operator_view_shows_the_tip_on_the_plate_its_sigma_and_the_hole() {
 }
 
 #[test]
-fn an_old_tip_estimate_is_shown_as_held() {
+fn an_old_tip_estimate_is_shown_as_held_and_says_why() {
+    let (tx, _rx) = crossbeam_channel::unbounded();
+    let held = |snap: &Snapshot, why: &str| {
+        let mut harness = page_harness(snap, &tx, ylgs::ui::operator_view::show);
+        harness.run();
+        assert!(
+            harness.query_all_by_label(why).count() >= 4,
+            "X, Y, Z and σ are marked {why:?}"
+        );
+    };
     let mut snap = operator_snapshot(2.0);
     snap.clock += std::time::Duration::from_secs(2);
-    let (tx, _rx) = crossbeam_channel::unbounded();
-    let mut harness = page_harness(&snap, &tx, ylgs::ui::operator_view::show);
-    harness.run();
-    assert!(
-        harness
-            .query_all_by_label("held: no fresh estimate")
-            .count()
-            >= 4,
-        "X, Y, Z and σ are marked held"
-    );
+    // No marker on the frame.
+    held(&snap, "held: torch not in view");
+    // The stickers seen, the loop aiming, no spot.
+    snap.stickers = Some(vec![nalgebra::Point2::new(600.0, 300.0); 4]);
+    snap.loop_state.target = Some(nalgebra::Point2::new(600.0, 300.0));
+    held(&snap, "held: laser spot lost");
+    // Markers and spot seen, yet no estimate holds: the torch moves.
+    snap.loop_state.spot = Some(nalgebra::Point2::new(600.4, 300.2));
+    held(&snap, "held: torch moving fast");
 }
 
 fn alarm(id: u64, kind: AlarmKind, message: &str, active: bool, acknowledged: bool) -> Alarm {
