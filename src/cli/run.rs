@@ -161,11 +161,13 @@ fn headless_run(
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     // The engine names a weld struck just before the stop as it stops:
-    // its events are read after the engine thread has ended.
+    // its events are read after the engine thread has ended, until the
+    // stream closes (the plant link's tap copies them on its own thread)
+    // or stays quiet for 200 ms.
     let events = handle.events().clone();
     let t = handle.latest().map_or(seconds, |s| s.clock.as_secs_f64());
     drop(handle);
-    for e in events.try_iter() {
+    while let Ok(e) = events.recv_timeout(std::time::Duration::from_millis(200)) {
         let mut v = serde_json::to_value(&e)?;
         tally.on_event(&e, &mut v, truth.as_ref());
         emit_line(json, t, &v);
