@@ -18,7 +18,7 @@ use super::rest_batch::RestBatch;
 use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
 use super::uncertainty::{
-    BodyPoint, Depends, Sighting, SystematicModel, frame_pose, pixel_pose, range_observation,
+    BodyPoint, Depends, Sighting, SystematicModel, frame_pose, range_observation,
 };
 use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
@@ -509,13 +509,7 @@ impl Pipeline {
         if self.run_loop
             && let Some(start) = camera_pose
         {
-            let sticker_sigma = self.noise.sticker_sigma_px;
-            let mut sightings: Vec<Sighting> = stickers
-                .iter()
-                .flatten()
-                .enumerate()
-                .map(|(i, p)| (BodyPoint::Fiducial(i), *p, sticker_sigma))
-                .collect();
+            let mut sightings = self.sticker_sightings(stickers.as_deref().unwrap_or_default());
             sightings.extend(corners);
             self.laser_stage(frame, &sightings, &start, new_fix.as_ref());
         }
@@ -597,13 +591,10 @@ impl Pipeline {
         };
         self.last_stickers.clone_from(&stickers);
         if let (Some(pose), Some(px)) = (color_pose, &stickers) {
-            let seen: Vec<(BodyPoint, Point2<f64>)> = px
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (BodyPoint::Fiducial(i), *p))
-                .collect();
-            let sigma = self.noise.sticker_sigma_px;
-            if let Some((tip, cov)) = self.camera_only(&seen, sigma, &pose, Depends::STICKERS) {
+            let seen = self.sticker_sightings(px);
+            if let Some((_, tip, cov)) =
+                self.tip_fit(&seen, &[], &pose, Depends::STICKERS, f64::INFINITY)
+            {
                 self.feed(Scheme::Color, frame, tip, &cov);
             }
         }
@@ -657,12 +648,11 @@ impl Pipeline {
             .zip(&img)
             .map(|(o, p)| (BodyPoint::Fixed(*o), *p, sigma))
             .collect();
-        if let Some(pose) = aruco_pose {
-            let seen: Vec<(BodyPoint, Point2<f64>)> =
-                corners.iter().map(|(b, p, _)| (*b, *p)).collect();
-            if let Some((tip, cov)) = self.camera_only(&seen, sigma, &pose, Depends::CAMERA) {
-                self.feed(Scheme::Aruco, frame, tip, &cov);
-            }
+        if let Some(pose) = aruco_pose
+            && let Some((_, tip, cov)) =
+                self.tip_fit(&corners, &[], &pose, Depends::CAMERA, f64::INFINITY)
+        {
+            self.feed(Scheme::Aruco, frame, tip, &cov);
         }
         (tags, aruco_pose, corners)
     }
@@ -761,12 +751,11 @@ impl Pipeline {
             self.batch.restart_with(seen, newest);
             self.fit_batch(start)
         });
-        let Some((fit, cov)) = fit else {
+        let Some((fit, tip, cov)) = fit else {
             self.batch.clear();
             self.batch_pose = None;
             return;
         };
-        let tip = fit.cam_from_body.transform_point(&self.geom.tip);
         self.filters[Scheme::Ylgs.index()].reset();
         self.feed(Scheme::Ylgs, frame, tip, &cov);
         self.batch_pose = Some(fit.cam_from_body);
@@ -786,21 +775,18 @@ impl Pipeline {
     /// The pose of the rest's evidence with the tip's covariance (random
     /// from the fit, systematic from the calibrations), if it fits within
     /// its noise.
-    fn fit_batch(&self, start: &Isometry3<f64>) -> Option<(PoseFit, MeasurementCovariance)> {
-        let seen = self.batch.sightings();
-        let fixes = self.batch.fixes();
-        let face = self.geom.face;
+    fn fit_batch(
+        &self,
+        start: &Isometry3<f64>,
+    ) -> Option<(PoseFit, Point3<f64>, MeasurementCovariance)> {
         let start = self.batch_pose.unwrap_or(*start);
-        let fit = frame_pose(self.systematic.nominal(), &seen, fixes, &start, &face)
-            .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)?;
-        let (_, random) = fit.point_with_covariance(&self.geom.tip);
-        let systematic = self
-            .systematic
-            .covariance(Depends::LASER_AND_STICKERS, |m| {
-                let f = frame_pose(m, &seen, fixes, &fit.cam_from_body, &face)?;
-                Some(f.cam_from_body.transform_point(&m.tip))
-            });
-        Some((fit, MeasurementCovariance { random, systematic }))
+        self.tip_fit(
+            &self.batch.sightings(),
+            self.batch.fixes(),
+            &start,
+            Depends::LASER_AND_STICKERS,
+            MAX_WHITENED_RMS,
+        )
     }
 
     /// Whether a new fix's range agrees with the pose of the rest so far
@@ -821,23 +807,11 @@ impl Pipeline {
     /// YLGS from this frame's pixels alone (no fix in the rest): the
     /// camera's pose, filtered as the camera schemes are.
     fn camera_only_ylgs(&mut self, frame: &Frame, seen: &[Sighting], start: &Isometry3<f64>) {
-        let face = self.geom.face;
-        let Some(fit) = frame_pose(self.systematic.nominal(), seen, &[], start, &face)
-            .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)
-        else {
-            return;
-        };
-        let (tip, random) = fit.point_with_covariance(&self.geom.tip);
-        let systematic = self.systematic.covariance(Depends::STICKERS, |m| {
-            let f = frame_pose(m, seen, &[], &fit.cam_from_body, &face)?;
-            Some(f.cam_from_body.transform_point(&m.tip))
-        });
-        self.feed(
-            Scheme::Ylgs,
-            frame,
-            tip,
-            &MeasurementCovariance { random, systematic },
-        );
+        if let Some((_, tip, cov)) =
+            self.tip_fit(seen, &[], start, Depends::STICKERS, MAX_WHITENED_RMS)
+        {
+            self.feed(Scheme::Ylgs, frame, tip, &cov);
+        }
     }
 
     /// A finished cycle (every fiducial ranged): the paper's formula, the
@@ -900,23 +874,37 @@ impl Pipeline {
         }
     }
 
-    /// A camera-only scheme's tip from its pose's pixels: the pose refined
-    /// as maximum likelihood with its covariance (the random part), and
-    /// what the calibrations' uncertainty moves it by (the systematic part).
-    fn camera_only(
+    /// A tip from one pose fit of sightings and the ranges of `fixes`
+    /// (none: the camera alone): the pose refined as maximum likelihood
+    /// with its covariance (the random part), and what the calibrations'
+    /// uncertainty moves it by (the systematic part). `None` when the fit
+    /// fails or its whitened RMS exceeds `max_whitened_rms`.
+    fn tip_fit(
         &self,
-        seen: &[(BodyPoint, Point2<f64>)],
-        sigma_px: f64,
+        seen: &[Sighting],
+        fixes: &[FiducialFix],
         start: &Isometry3<f64>,
         depends: Depends,
-    ) -> Option<(Point3<f64>, MeasurementCovariance)> {
+        max_whitened_rms: f64,
+    ) -> Option<(PoseFit, Point3<f64>, MeasurementCovariance)> {
         let face = &self.geom.face;
-        let fit = pixel_pose(self.systematic.nominal(), seen, sigma_px, start, face)?;
+        let fit = frame_pose(self.systematic.nominal(), seen, fixes, start, face)
+            .filter(|f| f.whitened_rms <= max_whitened_rms)?;
         let (tip, random) = fit.point_with_covariance(&self.geom.tip);
         let systematic = self.systematic.covariance(depends, |m| {
-            let f = pixel_pose(m, seen, sigma_px, &fit.cam_from_body, face)?;
+            let f = frame_pose(m, seen, fixes, &fit.cam_from_body, face)?;
             Some(f.cam_from_body.transform_point(&m.tip))
         });
-        Some((tip, MeasurementCovariance { random, systematic }))
+        Some((fit, tip, MeasurementCovariance { random, systematic }))
+    }
+
+    /// The stickers' pixels (frame order) as sightings with the learned
+    /// centroid σ.
+    fn sticker_sightings(&self, px: &[Point2<f64>]) -> Vec<Sighting> {
+        let sigma = self.noise.sticker_sigma_px;
+        px.iter()
+            .enumerate()
+            .map(|(i, p)| (BodyPoint::Fiducial(i), *p, sigma))
+            .collect()
     }
 }

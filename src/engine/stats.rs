@@ -195,7 +195,6 @@ impl LoopStats {
             self.last_laser = Some(at);
             if let Some(r) = self.rest.as_mut()
                 && l.newest_fix_at >= r.since
-                && l.fixes >= 1
             {
                 let latency = at.saturating_sub(r.since);
                 if !r.fixed {

@@ -11,7 +11,6 @@
 
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, Vector3};
 
-use super::noise::NoiseModel;
 use super::torch::TorchGeometry;
 use super::ylgs::FiducialFix;
 use crate::calibration::galvo::{N_PARAMS as GALVO_PARAMS, perturbed};
@@ -265,26 +264,6 @@ impl SystematicModel {
     }
 }
 
-/// The pixel and range observations of a YLGS cycle under a model.
-pub fn cycle_observations(
-    model: &CalibratedModel,
-    fixes: &[FiducialFix],
-    noise: &NoiseModel,
-) -> Option<(Vec<PixelObservation>, Vec<RangeObservation>)> {
-    let f = model.camera.fx;
-    let mut pixels = Vec::with_capacity(fixes.len());
-    let mut ranges = Vec::with_capacity(fixes.len());
-    for fix in fixes {
-        pixels.push(PixelObservation {
-            point_in_body: *model.fiducials.get(fix.index)?,
-            normalized: model.camera.undistort_normalized(&fix.pixel).ok()?,
-            sigma: noise.sticker_sigma_px / f,
-        });
-        ranges.push(range_observation(model, fix)?);
-    }
-    Some((pixels, ranges))
-}
-
 /// A fix's range as the pose fit takes it under a model: the corrected
 /// reading less the path inside the head, along the model's beam for the
 /// fix's codes, with the fix's σ.
@@ -346,19 +325,6 @@ pub enum BodyPoint {
     Fiducial(usize),
     /// A point of the drawing (an ArUco corner), torch frame, mm.
     Fixed(Point3<f64>),
-}
-
-/// The pose from pixels alone (PnP refined as maximum likelihood) under a
-/// model, started from `start`; each pixel coordinate with σ `sigma_px`.
-pub fn pixel_pose(
-    model: &CalibratedModel,
-    seen: &[(BodyPoint, Point2<f64>)],
-    sigma_px: f64,
-    start: &Isometry3<f64>,
-    face: &FaceInBody,
-) -> Option<PoseFit> {
-    let seen: Vec<Sighting> = seen.iter().map(|(b, p)| (*b, *p, sigma_px)).collect();
-    frame_pose(model, &seen, &[], start, face)
 }
 
 #[cfg(test)]
