@@ -7,7 +7,7 @@
 # assets/ and calib/sim-station.toml, no calibration results), with the
 # release binary (target/release/ylgs) as `ylgs`. Sizes and durations are
 # made small so the walk takes about two minutes on a 2-core machine:
-#   --n N → --n 50, --reps N → --reps 1 --conditions lab --distances 1.2,
+#   --n N → --n 20, --reps N → --reps 1 --conditions lab --distances 1.2,
 #   --seconds N → --seconds 8 for `run` (added where missing; two welds),
 #   3 for `plant` (it reads the retained statuses), `bench` gets --runs 1; /tmp/ paths go into the temporary folder, and the
 #   MQTT broker (127.0.0.1:1883: a Mosquitto started here) and the Modbus
@@ -15,6 +15,14 @@
 # A line ending in `&` starts in the background (an emulator): the walk
 # waits for its --link, and at the end stops it with SIGTERM and checks
 # that it removed its link.
+#
+# The calibration chain can be shared: with YLGS_WALK_SHARED_CALIB=DIR and
+# YLGS_WALK_CHAIN (lines "FILE ARGS…", the library's chain), a `ylgs
+# calibrate ARGS --save` line whose ARGS are exactly a chain step's is not
+# run again: DIR/FILE, which that same command wrote earlier in the same
+# test run (tests/it/support.rs, the calibrated station), is copied into
+# calib/. A line that differs from its chain step runs as written. The
+# integration test sets both, so one `make test` calibrates once.
 #
 # Skipped, because they cannot run headless here in minutes: `make bench`
 # (the Python onnxruntime peer's venv), `make model` and `make ablation`
@@ -102,7 +110,7 @@ shrink() {
     local c=$1
     c=$(sed -E \
         -e 's/ +#.*$//' \
-        -e 's/--n [0-9]+/--n 50/' \
+        -e 's/--n [0-9]+/--n 20/' \
         -e 's/--reps [0-9]+/--reps 1 --conditions lab --distances 1.2/' \
         -e 's/--seconds [0-9]+/--seconds 8/' \
         -e "s#/tmp/#$work/#g" \
@@ -145,6 +153,15 @@ check_output() {
     return 0
 }
 
+# The chain step whose file a `ylgs calibrate … --save` line writes, when
+# the line is exactly that step and a shared calibration is given.
+declare -A shared_file
+if [[ -n ${YLGS_WALK_SHARED_CALIB:-} ]]; then
+    while read -r file args; do
+        [[ -n $file ]] && shared_file["ylgs calibrate $args --save"]=$file
+    done <<<"${YLGS_WALK_CHAIN:-}"
+fi
+
 t_start=$EPOCHREALTIME
 n=0
 declare -A links
@@ -175,6 +192,15 @@ for line in "${lines[@]}"; do
             [[ -e $link ]] || fail "$c: no $link after 30 s ($(head -c 300 "$err"))"
         fi
         printf 'bg    %5.1fs  %s &\n' "$(since "$t0")" "$cmd"
+        continue
+    fi
+    if [[ -n ${shared_file[$cmd]:-} ]]; then
+        f=${shared_file[$cmd]}
+        if cp "$YLGS_WALK_SHARED_CALIB/$f" "$work/calib/$f"; then
+            printf 'ok    %5.1fs  %s (calib/%s from the shared chain)\n' "$(since "$t0")" "$cmd" "$f"
+        else
+            fail "$c: no $f in the shared calibration $YLGS_WALK_SHARED_CALIB"
+        fi
         continue
     fi
     (cd "$work" && bash -c "$cmd") >"$out" 2>"$err"

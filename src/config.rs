@@ -477,6 +477,16 @@ pub struct SimConfig {
     /// 1280×720 at 30–60 Hz only as MJPG); 0 = raw frames.
     #[serde(default = "default_mjpg_quality")]
     pub mjpg_quality: u8,
+    /// Multiplies the simulated rangefinder's noise (1: its class as the
+    /// datasheet states it). The engine never reads it: it is how a test
+    /// checks that the engine's range σ is learned by the range
+    /// calibration, not borrowed from the simulator.
+    #[serde(default = "default_one")]
+    pub range_noise_scale: f64,
+}
+
+fn default_one() -> f64 {
+    1.0
 }
 
 fn default_true() -> bool {

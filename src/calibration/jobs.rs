@@ -171,6 +171,7 @@ fn run_camera(
     Ok(JobResult {
         pass: cal.rms_px <= CAMERA_RMS_PX,
         threshold: "RMS ≤ 0.5 px".into(),
+        measured: format!("RMS {:.3} px", cal.rms_px),
         summary: camera_summary(&cal),
         calibration: Calibration::Camera(Box::new(cal)),
         extra: Default::default(),
@@ -395,10 +396,26 @@ pub struct JobResult {
     pub pass: bool,
     /// The threshold it was judged against, in words, with its numbers.
     pub threshold: String,
+    /// What was measured of the quantities the threshold judges, in the
+    /// same words and units (`RMS 0.72 px`).
+    pub measured: String,
     /// Human-readable result lines.
     pub summary: Vec<String>,
     /// Extra facts for `--json` output.
     pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl JobResult {
+    /// The verdict's numbers: what was measured against the threshold.
+    pub fn against_threshold(&self) -> String {
+        verdict(&self.measured, &self.threshold)
+    }
+}
+
+/// "measured …; threshold …": how every calibration states its verdict's
+/// numbers (the CLI, the wizard, the event log).
+pub fn verdict(measured: &str, threshold: &str) -> String {
+    format!("measured {measured}; threshold {threshold}")
 }
 
 /// Progress: (stage, done, total).
@@ -447,44 +464,55 @@ pub const RANGE_REFERENCES_MM: [f64; 7] = [900.0, 1000.0, 1100.0, 1200.0, 1300.0
 /// Single readings taken at each reference distance of the range fit.
 const RANGE_SHOTS: usize = 15;
 
+/// Reference/reading pairs on a live station: the technician sets the
+/// plate at each reference distance, [`RANGE_SHOTS`] readings there give
+/// the pair (their median) and one reading's σ (their robust scatter).
+fn measure_pairs_live(
+    station: &mut Station,
+    tech: &mut dyn Technician,
+    progress: Progress<'_>,
+) -> Result<range::RangePairs, JobError> {
+    let mut out = range::RangePairs {
+        reference: Some("the technician's reference distances".into()),
+        ..range::RangePairs::default()
+    };
+    for (i, reference) in RANGE_REFERENCES_MM.iter().enumerate() {
+        tech.place_plate(*reference)?;
+        let mut readings: Vec<f64> = Vec::new();
+        for _ in 0..RANGE_SHOTS {
+            let r = station
+                .rangefinder
+                .single_shot(std::time::Duration::from_millis(500))?;
+            readings.extend(r.distance_mm);
+        }
+        if readings.len() < 5 {
+            return Err(JobError::TooFewReadings {
+                got: readings.len(),
+                reference_mm: *reference,
+            });
+        }
+        if let Some(s) = range::robust_sigma(&readings) {
+            out.shot_sigma_mm.push([*reference, s]);
+        }
+        readings.sort_by(f64::total_cmp);
+        out.pairs.push((*reference, readings[readings.len() / 2]));
+        progress("ranging", i + 1, RANGE_REFERENCES_MM.len());
+    }
+    Ok(out)
+}
+
 fn run_range(
     station: &mut Station,
     config: &crate::config::StationConfig,
     tech: &mut dyn Technician,
     progress: Progress<'_>,
 ) -> Result<JobResult, JobError> {
-    let (pairs, shot_sigma) = match tech.range_pairs() {
-        Some(p) => (p?, Vec::new()),
-        None => {
-            let mut pairs = Vec::new();
-            let mut shot_sigma = Vec::new();
-            for (i, reference) in RANGE_REFERENCES_MM.iter().enumerate() {
-                tech.place_plate(*reference)?;
-                let mut readings: Vec<f64> = Vec::new();
-                for _ in 0..RANGE_SHOTS {
-                    let r = station
-                        .rangefinder
-                        .single_shot(std::time::Duration::from_millis(500))?;
-                    readings.extend(r.distance_mm);
-                }
-                if readings.len() < 5 {
-                    return Err(JobError::TooFewReadings {
-                        got: readings.len(),
-                        reference_mm: *reference,
-                    });
-                }
-                if let Some(s) = range::robust_sigma(&readings) {
-                    shot_sigma.push([*reference, s]);
-                }
-                readings.sort_by(f64::total_cmp);
-                pairs.push((*reference, readings[readings.len() / 2]));
-                progress("ranging", i + 1, RANGE_REFERENCES_MM.len());
-            }
-            (pairs, shot_sigma)
-        }
+    let measured = match tech.range_pairs() {
+        Some(p) => p?,
+        None => measure_pairs_live(station, tech, progress)?,
     };
-    let mut cal = range::fit(&pairs)?;
-    cal.shot_sigma_mm = shot_sigma;
+    let mut cal = range::fit(&measured.pairs)?;
+    cal.shot_sigma_mm = measured.shot_sigma_mm;
     // The pass threshold follows from the rangefinder's class: four times
     // the σ of a median of RANGE_SHOTS readings at the farthest reference.
     let class = config.rangefinder.noise;
@@ -506,6 +534,9 @@ fn run_range(
             .collect();
         summary.push(format!("one reading's σ: {}", list.join(", ")));
     }
+    if let Some(r) = &measured.reference {
+        summary.push(format!("references: {r}"));
+    }
     summary.push(format!(
         "threshold: RMS ≤ {limit_mm:.2} mm = 4 × σ of a {RANGE_SHOTS}-reading median at {far:.0} mm for a {} rangefinder ({:.2} mm per reading)",
         class.name(),
@@ -514,6 +545,7 @@ fn run_range(
     Ok(JobResult {
         pass: cal.rms_mm <= limit_mm,
         threshold: format!("RMS ≤ {limit_mm:.2} mm"),
+        measured: format!("RMS {:.3} mm", cal.rms_mm),
         summary,
         calibration: Calibration::Range(cal),
         extra: Default::default(),
@@ -549,6 +581,7 @@ fn run_galvo(
     Ok(JobResult {
         pass: run.fit.rms_px <= 0.5,
         threshold: "RMS ≤ 0.5 px".into(),
+        measured: format!("RMS {:.3} px", run.fit.rms_px),
         summary: vec![
             format!(
                 "{} raster points used ({} rejected as outliers, {} without spot or range)",
@@ -596,6 +629,12 @@ fn run_plate(
     Ok(JobResult {
         pass: fit.rms_px <= 0.5 && fit.plane_rms_mm <= 2.0 && fit.pairs.len() >= 6,
         threshold: "hole RMS ≤ 0.5 px, plane RMS ≤ 2 mm, 6 or more holes".into(),
+        measured: format!(
+            "hole RMS {:.3} px, plane RMS {:.3} mm, {} holes",
+            fit.rms_px,
+            fit.plane_rms_mm,
+            fit.pairs.len()
+        ),
         summary: vec![
             format!(
                 "{} holes detected, {} matched to the layout ({} holes); {} ranged points",
@@ -761,6 +800,10 @@ fn run_tool(
             "fiducial layout RMS ≤ {:.2} mm, pivot RMS ≤ {:.2} mm",
             limits.layout_mm, limits.pivot_mm
         ),
+        measured: format!(
+            "fiducial layout RMS {:.3} mm, pivot RMS {:.3} mm",
+            cal.layout_rms_mm, cal.rms_mm
+        ),
         summary,
         calibration: Calibration::Tool(cal),
         extra,
@@ -797,7 +840,7 @@ impl Technician for SimTechnician {
             .hold_tip_on_plate(&Point2::new(hole.x_mm, hole.y_mm), attitude)?)
     }
 
-    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, TechnicianError>> {
+    fn range_pairs(&mut self) -> Option<Result<range::RangePairs, TechnicianError>> {
         Some(range::sim_pairs(&self.config).map_err(TechnicianError::from))
     }
 

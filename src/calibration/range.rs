@@ -201,14 +201,54 @@ pub enum SimPairsError {
     Aim(#[from] crate::geometry::GeometryError),
 }
 
+/// Reference/reading pairs with what was measured beside them: one raw
+/// reading's scatter at each reference distance, and where the references
+/// came from.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RangePairs {
+    /// (reference_mm, reading_mm).
+    pub pairs: Vec<(f64, f64)>,
+    /// `[reference_mm, sigma_mm]`: the robust σ of repeated raw readings
+    /// at one aim of each reference distance (empty when not measured).
+    pub shot_sigma_mm: Vec<[f64; 2]>,
+    /// The reference instrument and its stated class, in words.
+    pub reference: Option<String>,
+}
+
+/// The stated class of the simulated technician's reference instrument: a
+/// handheld laser distance meter of ±1.0 mm at 2σ (ISO 16331-1's typical
+/// class), so σ 0.5 mm. The fit is told this class; the draw stays hidden.
+pub const SIM_REFERENCE_SIGMA_MM: f64 = 0.5;
+
+/// Raw readings taken at one aim of each reference distance for the shot σ
+/// (as [`crate::calibration::jobs`] takes them on a live station).
+const SIM_SHOTS: usize = 15;
+
 /// Reference/reading pairs measured on the simulated station: the plate is
 /// set at 900–1500 mm, the beam aimed (with the nominal galvo model) between
 /// the holes of the first ring, and each reading paired with the reference
-/// distance (the simulator's true optical path, standing in for the tape or
-/// tracker a technician would use). Aims that land in a hole give no pair.
-pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<Vec<(f64, f64)>, SimPairsError> {
+/// distance a technician's distance meter gives along the beam: the
+/// simulator's true optical path plus that meter's own error, drawn from
+/// its stated class ([`SIM_REFERENCE_SIGMA_MM`]; none on a noiseless
+/// station). At the first aim of each distance, 15 raw readings
+/// measure the shot σ. Aims that land in a hole give no pair.
+pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimPairsError> {
     use nalgebra::Point3;
-    let mut out = Vec::new();
+    use rand::SeedableRng;
+    let mut meter = rand_pcg::Pcg64::seed_from_u64(base.sim.seed ^ 0x7265_6665_7265_6e63);
+    let mut meter_error = || -> f64 {
+        if !base.sim.noise {
+            return 0.0;
+        }
+        let n: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut meter);
+        SIM_REFERENCE_SIGMA_MM * n
+    };
+    let mut out = RangePairs {
+        reference: Some(format!(
+            "the simulated technician's laser distance meter along the beam, σ {SIM_REFERENCE_SIGMA_MM} mm (stated class)"
+        )),
+        ..RangePairs::default()
+    };
     let nominal = base.galvo.model();
     for (step, distance) in (900..=1500).step_by(100).enumerate() {
         let mut c = base.clone();
@@ -226,10 +266,18 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<Vec<(f64, f64)>,
             ));
             let codes = nominal.codes_for_target_in_cam(&target)?;
             w.command_galvo(codes);
+            if out.shot_sigma_mm.len() == step {
+                let shots: Vec<f64> = (0..SIM_SHOTS)
+                    .filter_map(|_| w.measure_range().distance_mm)
+                    .collect();
+                if let Some(s) = robust_sigma(&shots) {
+                    out.shot_sigma_mm.push([f64::from(distance), s]);
+                }
+            }
             let r = w.measure_range();
             let reference = w.beam_truth().and_then(|b| b.optical_path_mm);
             if let (Some(m), Some(t)) = (r.distance_mm, reference) {
-                out.push((t, m));
+                out.pairs.push((t + meter_error(), m));
             }
         }
     }
@@ -273,11 +321,43 @@ mod tests {
         assert!(robust_sigma(&r[..2]).is_none());
     }
 
+    /// The shot σ is measured from the readings: scaling the simulator's
+    /// noise (which nothing of the engine reads) scales it, and the
+    /// rangefinder class the station file names does not.
+    #[test]
+    fn the_shot_sigma_follows_the_simulated_noise_not_the_class() {
+        let mut config = crate::config::StationConfig::default_sim().unwrap();
+        let at = |p: &RangePairs, r: f64| {
+            p.shot_sigma_mm
+                .iter()
+                .find(|s| s[0] == r)
+                .map(|s| s[1])
+                .unwrap()
+        };
+        let quiet = sim_pairs(&config).unwrap();
+        assert_eq!(quiet.shot_sigma_mm.len(), 7, "{quiet:?}");
+        config.sim.range_noise_scale = 3.0;
+        let loud = sim_pairs(&config).unwrap();
+        let ratios: Vec<f64> = [900.0, 1200.0, 1500.0]
+            .iter()
+            .map(|&r| at(&loud, r) / at(&quiet, r))
+            .collect();
+        let mut sorted = ratios.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert!(
+            (2.2..3.8).contains(&sorted[1]),
+            "σ ratios {ratios:?} for a 3× noisier rangefinder"
+        );
+        // The references carry the meter's error: the fit's residuals see it.
+        let c = fit(&quiet.pairs).unwrap();
+        assert!(c.rms_mm > 0.0 && c.b_std_mm.is_some());
+    }
+
     #[test]
     fn recovers_the_simulators_hidden_bias() {
         let config = crate::config::StationConfig::default_sim().unwrap();
         let truth = crate::sim::params::TrueParameters::from_config(&config);
-        let c = fit(&sim_pairs(&config).unwrap()).unwrap();
+        let c = fit(&sim_pairs(&config).unwrap().pairs).unwrap();
         // Hidden: reading = (D − b)/k, so D = k·reading + b.
         assert!(
             (c.k / truth.range_k - 1.0).abs() < 0.001,

@@ -48,8 +48,9 @@ pub trait Technician {
         attitude: [f64; 3],
     ) -> Result<(), TechnicianError>;
     /// Reference distances with readings for the rangefinder fit (mm, mm),
-    /// when the technician has them (the simulator does); `None`: measure them.
-    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, TechnicianError>>;
+    /// and the shot σ measured beside them, when the technician has them
+    /// (the simulator does); `None`: measure them.
+    fn range_pairs(&mut self) -> Option<Result<super::range::RangePairs, TechnicianError>>;
     /// Chessboard views the technician supplies (the simulator renders
     /// them); `None`: capture them from the live camera.
     fn board_views(

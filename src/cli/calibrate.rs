@@ -13,6 +13,7 @@ use crate::calibration::camera;
 use crate::calibration::files;
 use crate::calibration::galvo::RasterPlan;
 use crate::calibration::jobs::{self, Job, SimTechnician, Technician, TechnicianError};
+use crate::calibration::range;
 use crate::calibration::set::{self, CalibrationSet};
 use crate::config::StationConfig;
 use crate::station::{self, OpenedStation};
@@ -199,12 +200,13 @@ fn prompt(what: &str) -> Result<(), TechnicianError> {
     })
 }
 
-/// Saves when asked, unless the result failed its threshold (and not forced).
+/// Saves when asked, unless the result failed its threshold (and not
+/// forced); `verdict` gives the measured values and the threshold.
 fn save_checked(
     save: &SaveArgs,
     target: Option<PathBuf>,
     pass: bool,
-    threshold: &str,
+    verdict: &str,
     write: impl FnOnce(&Path) -> Result<(), files::CalibFileError>,
 ) -> anyhow::Result<Option<PathBuf>> {
     let Some(path) = target else {
@@ -212,7 +214,7 @@ fn save_checked(
     };
     if !pass && !save.force {
         anyhow::bail!(
-            "the result fails its threshold ({threshold}); {} was not changed (use --force to save anyway)",
+            "the result fails its threshold ({verdict}); {} was not changed (use --force to save anyway)",
             path.display()
         );
     }
@@ -367,7 +369,10 @@ fn calibrate_camera(a: &CameraArgs) -> anyhow::Result<()> {
         save,
         save.target(&a.station, set::CAMERA_FILE),
         pass,
-        "RMS ≤ 0.5 px",
+        &jobs::verdict(
+            &format!("RMS {:.3} px", cal.rms_px),
+            &format!("RMS ≤ {} px", jobs::CAMERA_RMS_PX),
+        ),
         |p| files::write_camera_yaml(p, &cal),
     )?;
     let c = &cal.camera;
@@ -449,9 +454,13 @@ impl Technician for CliTechnician {
         self.sim.as_mut().and_then(|s| s.board_views(n, board))
     }
 
-    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, TechnicianError>> {
+    fn range_pairs(&mut self) -> Option<Result<range::RangePairs, TechnicianError>> {
         if let Some(p) = self.pairs.take() {
-            return Some(Ok(p));
+            return Some(Ok(range::RangePairs {
+                pairs: p,
+                reference: Some("the pairs file (reference_mm, reading_mm)".into()),
+                ..range::RangePairs::default()
+            }));
         }
         self.sim.as_mut().and_then(Technician::range_pairs)
     }
@@ -486,7 +495,7 @@ fn run_job(
         save,
         save.target(st, calibration.file_name()),
         result.pass,
-        &result.threshold,
+        &result.against_threshold(),
         |p| calibration.write(p),
     )?;
     let mut v = calibration.to_json();

@@ -33,8 +33,9 @@ pub enum DetectCommand {
         /// ONNX model for the YOLO detector (default: the shipped assets/models/laser-spot.onnx).
         #[arg(long)]
         model: Option<PathBuf>,
-        /// Print `{"detections":[{"x","y","w","h","score"}],"elapsed_ms"}` (centre and box
-        /// size in pixels) instead of text.
+        /// Print `{"detections":[{"x","y","w","h","score"}],"elapsed_ms","detector",
+        /// "detector_note"}` (centre and box size in pixels; the detector that ran and, when
+        /// the default fell back to classic, why) instead of text.
         #[arg(long)]
         json: bool,
     },
@@ -83,10 +84,23 @@ pub fn run(what: DetectCommand) -> anyhow::Result<()> {
             let model_path = model
                 .or_else(crate::vision::spot_finder::default_model_path)
                 .unwrap_or_else(|| PathBuf::from(crate::vision::DEFAULT_SPOT_MODEL));
-            let use_yolo = match detector {
-                Some(d) => d == SpotDetector::Yolo,
-                None => model_path.is_file() && crate::vision::runtime::locate().is_ok(),
+            // Left to choose, a missing model or runtime is said, not hidden.
+            let (use_yolo, why_classic) = match detector {
+                Some(d) => (d == SpotDetector::Yolo, None),
+                None if !model_path.is_file() => (
+                    false,
+                    Some(format!("no YOLO model at {}", model_path.display())),
+                ),
+                None => match crate::vision::runtime::locate() {
+                    Err(e) => (false, Some(format!("ONNX Runtime is not available ({e})"))),
+                    Ok(_) => (true, None),
+                },
             };
+            if let Some(why) = &why_classic {
+                eprintln!(
+                    "ylgs detect spot: {why}; using the classic detector (--detector classic chooses it)"
+                );
+            }
             let progress = Progress::spinner("detect", "looking for laser spots");
             let start = std::time::Instant::now();
             let dets = if use_yolo {
@@ -99,7 +113,12 @@ pub fn run(what: DetectCommand) -> anyhow::Result<()> {
             };
             let elapsed_ms = dets.1.elapsed().as_secs_f64() * 1000.0;
             drop(progress);
-            let v = serde_json::json!({"detections": dets.0, "elapsed_ms": elapsed_ms});
+            let v = serde_json::json!({
+                "detections": dets.0,
+                "elapsed_ms": elapsed_ms,
+                "detector": if use_yolo { "yolo" } else { "classic" },
+                "detector_note": why_classic,
+            });
             print_json_or(json, &v, || {
                 for d in &dets.0 {
                     println!("spot at ({:.2}, {:.2}) score {:.3}", d.x, d.y, d.score);

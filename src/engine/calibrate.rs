@@ -151,7 +151,9 @@ impl Technician for WizardTechnician<'_, '_> {
         }
     }
 
-    fn range_pairs(&mut self) -> Option<Result<Vec<(f64, f64)>, TechnicianError>> {
+    fn range_pairs(
+        &mut self,
+    ) -> Option<Result<crate::calibration::range::RangePairs, TechnicianError>> {
         self.sim.as_mut().and_then(|s| s.range_pairs())
     }
 

@@ -167,6 +167,7 @@ impl Engine {
                     job: job.name(),
                     pass: r.pass,
                     threshold: r.threshold.clone(),
+                    measured: r.measured.clone(),
                     summary: r.summary.clone(),
                 });
                 self.finished = Some((job.name(), r));
@@ -188,7 +189,7 @@ impl Engine {
                 job,
                 reason: format!(
                     "the result fails its threshold ({}); nothing was saved",
-                    r.threshold
+                    r.against_threshold()
                 ),
             });
             self.finished = Some((job, r));

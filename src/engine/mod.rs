@@ -247,6 +247,8 @@ pub enum Event {
         pass: bool,
         /// The threshold, in words.
         threshold: String,
+        /// What was measured of the quantities the threshold judges.
+        measured: String,
         /// The result, in lines.
         summary: Vec<String>,
     },

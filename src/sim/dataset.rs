@@ -303,7 +303,7 @@ fn render_sample(
     w.advance_to(t);
     // Torch at a random hole with a random attitude, sometimes absent.
     w.torch_hidden = rng.random::<f64>() < 0.1;
-    let holes = &w.plate.layout.holes;
+    let holes = &w.plate.layout().holes;
     let h = &holes[rng.random_range(0..holes.len())];
     let tip = w.plate.cam_from_plate.transform_point(&Point3::new(
         h.x_mm,

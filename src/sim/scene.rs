@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use super::markers::{MarkerBits, marker_bits};
 use crate::config::TorchConfig;
 use crate::layout::Layout;
+use crate::layout::index::HoleIndex;
 
 /// Surface materials; the renderer maps them to colours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -300,23 +301,64 @@ impl TorchModel {
 
 /// The plate: a disc of radius `radius_mm` in the plane z = 0 of its frame W,
 /// with the layout's holes.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Plate {
     /// Pose of the plate frame W in the camera frame.
     pub cam_from_plate: Isometry3<f64>,
     /// Radius of the plate disc, mm.
     pub radius_mm: f64,
-    /// The holes (plate frame, mm).
-    pub layout: Layout,
+    /// The holes (plate frame, mm); fixed at [`Plate::new`] (the hole index
+    /// is built from them).
+    layout: Layout,
     /// Width of the bright chamfer around each hole, mm.
-    pub rim_mm: f64,
+    rim_mm: f64,
     /// A chessboard calibration target instead of the tube sheet.
     pub board: Option<crate::config::ChessboardConfig>,
     /// The markers of a ChArUco target (`board` gives its squares).
     pub charuco: Option<super::markers::CharucoLayout>,
+    /// The holes' centres in an R*-tree, so that a material lookup (every
+    /// plate pixel of the background, every beam sample) tests the few
+    /// holes within reach, not all.
+    hole_index: HoleIndex,
+    /// The largest hole radius plus the rim, mm: how far a hole reaches.
+    hole_reach_mm: f64,
 }
 
 impl Plate {
+    /// The holes (plate frame, mm).
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// A plate of radius `radius_mm` at `cam_from_plate`, with the layout's
+    /// holes (each with a bright chamfer `rim_mm` wide), or a calibration
+    /// `board` (with its ChArUco markers) instead.
+    pub fn new(
+        cam_from_plate: Isometry3<f64>,
+        radius_mm: f64,
+        layout: Layout,
+        rim_mm: f64,
+        board: Option<crate::config::ChessboardConfig>,
+        charuco: Option<super::markers::CharucoLayout>,
+    ) -> Self {
+        let hole_index = HoleIndex::new(&layout);
+        let hole_reach_mm = layout
+            .holes
+            .iter()
+            .map(|h| h.diameter_mm / 2.0 + rim_mm)
+            .fold(0.0, f64::max);
+        Self {
+            cam_from_plate,
+            radius_mm,
+            layout,
+            rim_mm,
+            board,
+            charuco,
+            hole_index,
+            hole_reach_mm,
+        }
+    }
+
     /// Material of the chessboard target: squares centred on W's origin, a
     /// one-square white margin, nothing beyond.
     fn board_material(
@@ -354,7 +396,10 @@ impl Plate {
         if q.x.hypot(q.y) > self.radius_mm {
             return None;
         }
-        for h in &self.layout.holes {
+        // In layout order, as a scan of every hole would find them.
+        let mut near = self.hole_index.within(q.x, q.y, self.hole_reach_mm);
+        near.sort_unstable_by_key(|&(i, _)| i);
+        for h in near.iter().filter_map(|&(i, _)| self.layout.holes.get(i)) {
             let d = (q.x - h.x_mm).hypot(q.y - h.y_mm);
             let r = h.diameter_mm / 2.0;
             if d <= r {
@@ -473,6 +518,53 @@ mod tests {
     fn torch() -> TorchModel {
         let drawing = StationConfig::default_sim().unwrap().torch;
         TorchModel::from_drawing(&drawing, Point3::new(0.0, 125.0, -60.0)).unwrap()
+    }
+
+    /// The indexed lookup names the same material as testing every hole, on
+    /// a dense sweep of the default plate (rims and holes included).
+    #[test]
+    fn the_hole_index_finds_what_a_scan_of_every_hole_finds() {
+        let c = StationConfig::default_sim().unwrap();
+        let plate = Plate::new(
+            Isometry3::identity(),
+            c.plate.radius_mm,
+            c.plate.layout.build(),
+            1.2,
+            None,
+            None,
+        );
+        let scan = |q: &Point2<f64>| {
+            if q.x.hypot(q.y) > plate.radius_mm {
+                return None;
+            }
+            for h in &plate.layout.holes {
+                let d = (q.x - h.x_mm).hypot(q.y - h.y_mm);
+                if d <= h.diameter_mm / 2.0 {
+                    return Some(Material::Hole);
+                }
+                if d <= h.diameter_mm / 2.0 + plate.rim_mm {
+                    return Some(Material::HoleRim);
+                }
+            }
+            Some(Material::Plate)
+        };
+        let (mut holes, mut rims) = (0, 0);
+        let r = plate.radius_mm + 5.0;
+        let steps = 700;
+        for i in 0..=steps {
+            for j in 0..=steps {
+                let step = 2.0 * r / f64::from(steps);
+                let q = Point2::new(-r + f64::from(i) * step, -r + f64::from(j) * step);
+                let m = plate.material_at(&q);
+                assert_eq!(m, scan(&q), "at {q:?}");
+                holes += usize::from(m == Some(Material::Hole));
+                rims += usize::from(m == Some(Material::HoleRim));
+            }
+        }
+        assert!(
+            holes > 1000 && rims > 1000,
+            "{holes} hole and {rims} rim samples"
+        );
     }
 
     #[test]

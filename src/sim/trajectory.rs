@@ -95,14 +95,14 @@ impl Trajectory {
     /// The state at time `time`; the true tool offset is in `torch.tip`.
     pub fn state_at(&self, time: Duration, torch: &TorchModel, plate: &Plate) -> TorchState {
         let t = time.as_secs_f64();
-        let n = plate.layout.holes.len().max(1);
+        let n = plate.layout().holes.len().max(1);
         let cycle = (t / CYCLE_S).floor();
         let within = t - cycle * CYCLE_S;
         let idx = (cycle as usize) % n;
         let prev = (idx + n - 1) % n;
         let hole_xy = |i: usize| {
             plate
-                .layout
+                .layout()
                 .holes
                 .get(i)
                 .map_or((0.0, 0.0), |h| (h.x_mm, h.y_mm))

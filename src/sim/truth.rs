@@ -52,7 +52,7 @@ impl GroundTruth {
         let arc_on = state.is_some_and(|s| s.arc_on);
         let welding_hole = state
             .filter(|s| s.arc_on && w.static_torch.is_none())
-            .and_then(|s| w.plate.layout.holes.get(s.hole_index))
+            .and_then(|s| w.plate.layout().holes.get(s.hole_index))
             .map(|h| h.id.clone());
         let sticker_pixels = w
             .torch

@@ -109,14 +109,14 @@ impl SimWorld {
     /// Builds the world of a station configuration.
     pub fn new(config: &StationConfig) -> Result<Self, super::SimError> {
         let truth = TrueParameters::from_config(config);
-        let plate = Plate {
-            cam_from_plate: truth.cam_from_plate,
-            radius_mm: config.plate.radius_mm,
-            layout: config.plate.layout.build(),
-            rim_mm: 1.2,
-            charuco: charuco_layout(config.plate.board.as_ref())?,
-            board: config.plate.board.clone(),
-        };
+        let plate = Plate::new(
+            truth.cam_from_plate,
+            config.plate.radius_mm,
+            config.plate.layout.build(),
+            1.2,
+            config.plate.board.clone(),
+            charuco_layout(config.plate.board.as_ref())?,
+        );
         let torch = TorchModel::from_drawing(&config.torch, truth.tip_in_torch)?;
         let seed = config.sim.seed;
         let renderer = Renderer::new(truth.camera, &plate, seed, sensor_format(config));
@@ -496,7 +496,8 @@ impl SimWorld {
             let sigma = match self.config.rangefinder.noise {
                 RangeNoise::MmClass => 1.0 + 0.0005 * path,
                 RangeNoise::PaperLike => 0.005 * path,
-            } * (2000.0 / strength).sqrt().max(1.0);
+            } * (2000.0 / strength).sqrt().max(1.0)
+                * self.config.sim.range_noise_scale;
             let n: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
             reading += sigma * n;
             if rng.random::<f64>() < 0.003 {

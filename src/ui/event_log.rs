@@ -62,10 +62,12 @@ pub fn describe(e: &Event) -> String {
             job,
             pass,
             threshold,
+            measured,
             ..
         } => format!(
-            "calibration {job}: {} ({threshold})",
-            if *pass { "PASS" } else { "FAIL" }
+            "calibration {job}: {} ({})",
+            if *pass { "PASS" } else { "FAIL" },
+            crate::calibration::jobs::verdict(measured, threshold)
         ),
         Event::CalibrationFailed { job, reason } => format!("calibration {job} stopped: {reason}"),
         Event::CalibrationSaved { job, path } => format!("calibration {job} saved to {path}"),

@@ -65,6 +65,7 @@ pub enum Stage {
     },
     Result {
         pass: bool,
+        /// The measured values against the threshold, in words.
         threshold: String,
         summary: Vec<String>,
         /// Why a save did not happen (the result stays on screen).
@@ -109,12 +110,13 @@ impl Wizard {
             Event::CalibrationFinished {
                 pass,
                 threshold,
+                measured,
                 summary,
                 ..
             } => {
                 self.stage = Stage::Result {
                     pass: *pass,
-                    threshold: threshold.clone(),
+                    threshold: crate::calibration::jobs::verdict(measured, threshold),
                     summary: summary.clone(),
                     note: None,
                 }

@@ -117,6 +117,11 @@ impl YoloDetector {
             })
             .and_then(|b| b.with_inter_threads(1).map_err(Into::into))
             .and_then(|b| b.with_intra_threads(params.threads).map_err(Into::into))
+            // No spin-waiting between runs: on a two-core station the spare
+            // intra-op thread would spin on the core the renderer and the
+            // engine need (docs/PERFORMANCE.md, "ONNX Runtime's threads").
+            .and_then(|b| b.with_intra_op_spinning(false).map_err(Into::into))
+            .and_then(|b| b.with_inter_op_spinning(false).map_err(Into::into))
             .and_then(|mut b| b.commit_from_file(model))
             .map_err(|e| YoloError::Unavailable(format!("cannot load {}: {e}", model.display())))?;
         let path = model.display().to_string();

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::support::{ylgs, ylgs_json};
+use crate::support::{self, ylgs, ylgs_json};
 use ylgs::vision::composite::{self, CompositeSpec, OPENCV_DOC_DATA};
 
 #[test]
@@ -69,6 +69,19 @@ fn detect_spot_finds_a_composited_spot_with_both_detectors() {
         model,
         "--json",
     ]);
+    assert_eq!(v["detector"], "yolo", "{v}");
+    // Left to choose, with no model where it looks: classic, and it says so.
+    let out = support::run_ok(
+        support::ylgs()
+            .args(["detect", "spot", "--image", p, "--json", "--model"])
+            .arg(std::env::temp_dir().join("ylgs-no-such-model.onnx")),
+    );
+    let fell: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(fell["detector"], "classic", "{fell}");
+    let note = fell["detector_note"].as_str().unwrap();
+    assert!(note.contains("no YOLO model at"), "{note}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("using the classic detector"), "{err}");
     // The untrained fixture model: the contract and a real run, not accuracy
     // (that is tested in tests/vision.rs).
     for d in v["detections"].as_array().unwrap() {

@@ -229,7 +229,7 @@ fn trajectory_welds_holes_in_sequence_with_the_arc() {
     assert!(s.arc_on);
     let tip = w.tip_in_cam().unwrap();
     let in_plate = w.plate.cam_from_plate.inverse_transform_point(&tip);
-    let hole = &w.plate.layout.holes[s.hole_index];
+    let hole = &w.plate.layout().holes[s.hole_index];
     assert!((in_plate.x - hole.x_mm).hypot(in_plate.y - hole.y_mm) < 1.0);
     assert!((in_plate.z - 3.0).abs() < 1.0);
 }

@@ -77,7 +77,7 @@ fn full_calibration_recovers_the_hidden_truth() {
         truth,
     };
     let cam = calibrate_camera(&sim);
-    let range_cal = range::fit(&range::sim_pairs(&sim.config).unwrap()).unwrap();
+    let range_cal = range::fit(&range::sim_pairs(&sim.config).unwrap().pairs).unwrap();
     let galvo = calibrate_galvo(&mut sim, &cam, &range_cal);
     let layout = sim.config.plate.layout.build();
     let pf = register_plate(&mut sim, &layout, &cam, &range_cal, &galvo);
@@ -377,6 +377,11 @@ fn every_calibration_runs_from_the_cli_and_is_in_force() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("fails its threshold"), "{err}");
+    // The FAIL says what it measured beside the limit.
+    assert!(
+        err.contains("measured RMS ") && err.contains(" mm; threshold RMS ≤ "),
+        "{err}"
+    );
     assert_eq!(std::fs::read(dir.join("range.toml")).unwrap(), before);
 }
 

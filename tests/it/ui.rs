@@ -373,7 +373,14 @@ fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup(
         harness.get_by_label("Rangefinder").click();
         harness.run();
         harness.get_by_label("Start").click();
-        run_until(&mut harness, "PASS (RMS ≤ 2.27 mm)", 60);
+        // The verdict shows what was measured beside the threshold.
+        run_until(&mut harness, "PASS (measured RMS ", 60);
+        assert!(
+            harness
+                .query_by_label_contains("; threshold RMS ≤ 2.27 mm)")
+                .is_some(),
+            "round {round}: the verdict does not show the threshold"
+        );
         harness.get_by_label("Save").click();
         run_until(&mut harness, "Saved to", 30);
         assert!(file.is_file(), "round {round}: no range.toml written");
@@ -456,7 +463,12 @@ fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_requ
     harness.get_by_label("Camera").click();
     harness.run();
     harness.get_by_label("Start").click();
-    run_until(&mut harness, "PASS (RMS ≤ 0.5 px)", 120);
+    run_until(&mut harness, "PASS (measured RMS ", 120);
+    assert!(
+        harness
+            .query_by_label_contains("px; threshold RMS ≤ 0.5 px)")
+            .is_some()
+    );
     harness.get_by_label_contains("coverage map");
     harness.get_by_label_contains("worst view");
     // Each parameter's uncertainty, and every view with its error.
