@@ -67,6 +67,17 @@ enum Direction {
 }
 
 impl Direction {
+    /// The calibration this direction belongs to.
+    fn source(&self) -> Source {
+        match self {
+            Direction::Camera(_) => Source::Camera,
+            Direction::Galvo(_) => Source::Galvo,
+            Direction::Range { .. } => Source::Range,
+            Direction::Fiducial { .. } => Source::Stickers,
+            Direction::Tip(_) => Source::Tip,
+        }
+    }
+
     fn apply(&self, m: &CalibratedModel, sign: f64) -> CalibratedModel {
         let mut out = m.clone();
         match self {
@@ -92,6 +103,34 @@ impl Direction {
             Direction::Tip(d) => out.tip += sign * d,
         }
         out
+    }
+}
+
+/// Where a systematic error comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Source {
+    /// The camera's intrinsics.
+    Camera,
+    /// The galvo's beam model.
+    Galvo,
+    /// The range correction.
+    Range,
+    /// The sticker layout (the face drawing's tolerance).
+    Stickers,
+    /// The tool calibration's tip.
+    Tip,
+}
+
+impl Source {
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Camera => "camera",
+            Source::Galvo => "galvo",
+            Source::Range => "range",
+            Source::Stickers => "stickers",
+            Source::Tip => "tip",
+        }
     }
 }
 
@@ -246,7 +285,19 @@ impl SystematicModel {
         depends: Depends,
         estimate: impl Fn(&CalibratedModel) -> Option<Point3<f64>>,
     ) -> Matrix3<f64> {
-        let mut cov = Matrix3::zeros();
+        self.budget(depends, estimate)
+            .iter()
+            .fold(Matrix3::zeros(), |a, (_, c)| a + c)
+    }
+
+    /// [`Self::covariance`] by the calibration it comes from (each source
+    /// that has a direction `depends` on, in [`Source`] order).
+    pub fn budget(
+        &self,
+        depends: Depends,
+        estimate: impl Fn(&CalibratedModel) -> Option<Point3<f64>>,
+    ) -> Vec<(Source, Matrix3<f64>)> {
+        let mut parts: Vec<(Source, Matrix3<f64>)> = Vec::new();
         for (d, needs) in &self.directions {
             if (needs.laser && !depends.laser) || (needs.fiducials && !depends.fiducials) {
                 continue;
@@ -258,9 +309,14 @@ impl SystematicModel {
                 continue;
             };
             let half = (plus - minus) / 2.0;
-            cov += half * half.transpose();
+            let source = d.source();
+            match parts.iter_mut().find(|(s, _)| *s == source) {
+                Some((_, c)) => *c += half * half.transpose(),
+                None => parts.push((source, half * half.transpose())),
+            }
         }
-        cov
+        parts.sort_by_key(|(s, _)| *s);
+        parts
     }
 }
 
