@@ -14,7 +14,7 @@ use super::filter::{MeasurementCovariance, TipFilter};
 use super::health::RoleError;
 use super::motion::{Motion, RestDetector};
 use super::noise::NoiseModel;
-use super::rest_batch::RestBatch;
+use super::rest_batch::{DRIFT_PX, RestBatch, signed_s};
 use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
 use super::uncertainty::{
@@ -25,6 +25,7 @@ use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
+use crate::geometry::pivoting::PivotingFit;
 use crate::geometry::pose::{PoseFit, range_to_face};
 use crate::geometry::torch::fit_rigid;
 use crate::station::Station;
@@ -186,13 +187,15 @@ pub struct Pipeline {
     last_fix_at: Option<std::time::Duration>,
     /// The evidence of the rest in progress, for YLGS.
     batch: RestBatch,
-    /// The pose last fitted to it.
-    batch_pose: Option<Isometry3<f64>>,
+    /// The track last fitted to it, and the instant it is of.
+    batch_fit: Option<(std::time::Duration, PivotingFit)>,
 }
 /// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
 const MAX_RIGID_RMS_MM: f64 = 3.0;
 /// Largest whitened residual RMS of an accepted YLGS pose (≈ 1 expected).
 const MAX_WHITENED_RMS: f64 = 4.0;
+/// Tag corners enough for YLGS to leave the stickers out (two tags).
+const MIN_CORNERS_WITHOUT_STICKERS: usize = 8;
 /// With no fix folded in for this long, the YLGS estimate follows the
 /// camera alone (the torch moves faster than the spot settles).
 const CAMERA_ONLY_AFTER: std::time::Duration = std::time::Duration::from_millis(300);
@@ -322,7 +325,7 @@ impl Pipeline {
             cycle_restarted: false,
             last_fix_at: None,
             batch: RestBatch::default(),
-            batch_pose: None,
+            batch_fit: None,
         })
     }
 
@@ -366,7 +369,7 @@ impl Pipeline {
         self.last_targets = None;
         self.last_fix_at = None;
         self.batch.clear();
-        self.batch_pose = None;
+        self.batch_fit = None;
         self.rest.reset();
         for f in &mut self.filters {
             f.reset();
@@ -509,8 +512,24 @@ impl Pipeline {
         if self.run_loop
             && let Some(start) = camera_pose
         {
-            let mut sightings = self.sticker_sightings(stickers.as_deref().unwrap_or_default());
-            sightings.extend(corners);
+            // The tags' corners and the ranges when two tags are seen; the
+            // stickers only without them (a sticker's centroid carries a
+            // pose-dependent bias beyond its learned scatter, and its
+            // drawing tolerance would dominate the tip's budget).
+            let sightings = if corners.len() >= MIN_CORNERS_WITHOUT_STICKERS {
+                corners
+            } else {
+                let mut s = self.sticker_sightings(stickers.as_deref().unwrap_or_default());
+                s.extend(corners);
+                s
+            };
+            // The welder strikes with the tip on the weld: the rest of the
+            // weld starts there (the settle's last millimetres of descent,
+            // along the camera's axis, stay out of it).
+            if matches!(arc, ArcEdge::Started(_)) {
+                self.batch.clear();
+                self.batch_fit = None;
+            }
             self.laser_stage(frame, &sightings, &start, new_fix.as_ref());
         }
         // The fix that completed a cycle: every fiducial ranged since the
@@ -699,17 +718,19 @@ impl Pipeline {
         self.ylgs.step(station, frame, &targets, &hints, &self.cal)
     }
 
-    /// Scheme III on this frame (`geometry::pose`): the torch pose from
-    /// the evidence of the rest in progress ([`RestBatch`]: the mean pixels
-    /// of the stickers and tag corners since the torch came to rest, and
-    /// every fix made since), refitted when a fix comes. One fix fixes the
-    /// depth, so a laser estimate comes within a fix of the torch coming to
-    /// rest. The filter takes the fit as it is (reset, then one update): a
-    /// range is in every fit of its rest, so the filter must not average
-    /// the fits as if each brought new evidence. With no fix in the rest
-    /// for [`CAMERA_ONLY_AFTER`] (the torch moves faster than the spot
-    /// settles), the pose from this frame's pixels alone, filtered as
-    /// usual, its covariance saying so: the operator's scheme stays live.
+    /// Scheme III on this frame: the torch track from the evidence of the
+    /// rest in progress ([`RestBatch`]: every frame's tag corners, or its
+    /// stickers without them, since the tip came to rest or the arc
+    /// struck, and every fix made since), as a
+    /// torch turning about its resting tip (`geometry::pivoting`), refitted
+    /// when a fix comes. One fix fixes the depth, so a laser estimate comes
+    /// within a fix of the torch coming to rest. The filter takes the fit
+    /// as it is (reset, then one update): a range is in every fit of its
+    /// rest, so the filter must not average the fits as if each brought
+    /// new evidence. With no fix in the rest for [`CAMERA_ONLY_AFTER`] (the
+    /// torch moves faster than the spot settles), the pose from this
+    /// frame's pixels alone, filtered as usual, its covariance saying so:
+    /// the operator's scheme stays live.
     fn laser_stage(
         &mut self,
         frame: &Frame,
@@ -717,25 +738,30 @@ impl Pipeline {
         start: &Isometry3<f64>,
         fix: Option<&FiducialFix>,
     ) {
+        let now = frame.timestamp;
         if seen.len() < 3 {
             self.batch.clear();
-            self.batch_pose = None;
+            self.batch_fit = None;
             return;
         }
-        if self.batch.observe(seen, frame.timestamp) {
-            self.batch_pose = None;
+        if self.left_the_track(seen, now) {
+            self.batch.clear();
+            self.batch_fit = None;
+        }
+        if self.batch.observe(seen, now, self.batch_fit.is_some()) {
+            self.batch_fit = None;
         }
         if let Some(f) = fix {
             if self.batch_agrees(f) {
                 self.batch.add_fix(*f);
             } else {
-                self.batch.restart_with(seen, *f);
-                self.batch_pose = None;
+                self.batch.restart_with(seen, now, *f);
+                self.batch_fit = None;
             }
         }
         let due = self
             .last_fix_at
-            .is_none_or(|t| frame.timestamp.saturating_sub(t) >= CAMERA_ONLY_AFTER);
+            .is_none_or(|t| now.saturating_sub(t) >= CAMERA_ONLY_AFTER);
         if self.batch.fixes().is_empty() {
             if due {
                 self.camera_only_ylgs(frame, seen, start);
@@ -745,25 +771,26 @@ impl Pipeline {
         if fix.is_none() && !due {
             return;
         }
-        let fit = self.fit_batch(start).or_else(|| {
+        let fit = self.fit_batch(now, start).or_else(|| {
             // The rest does not hold together: start over from the newest fix.
             let newest = *fix?;
-            self.batch.restart_with(seen, newest);
-            self.fit_batch(start)
+            self.batch.restart_with(seen, now, newest);
+            self.batch_fit = None;
+            self.fit_batch(now, start)
         });
-        let Some((fit, tip, cov)) = fit else {
+        let Some((fit, cov)) = fit else {
             self.batch.clear();
-            self.batch_pose = None;
+            self.batch_fit = None;
             return;
         };
         self.filters[Scheme::Ylgs.index()].reset();
-        self.feed(Scheme::Ylgs, frame, tip, &cov);
-        self.batch_pose = Some(fit.cam_from_body);
+        self.feed(Scheme::Ylgs, frame, fit.pivot_in_cam, &cov);
+        self.batch_fit = Some((now, fit));
         let fixes = self.batch.fixes();
         if let Some(newest) = fixes.last()
             && self.updated.contains(&Scheme::Ylgs)
         {
-            self.last_fix_at = Some(frame.timestamp);
+            self.last_fix_at = Some(now);
             self.laser = Some(LaserMeasurement {
                 fixes: fixes.len(),
                 complete: false,
@@ -772,32 +799,67 @@ impl Pipeline {
         }
     }
 
-    /// The pose of the rest's evidence with the tip's covariance (random
-    /// from the fit, systematic from the calibrations), if it fits within
-    /// its noise.
-    fn fit_batch(
-        &self,
-        start: &Isometry3<f64>,
-    ) -> Option<(PoseFit, Point3<f64>, MeasurementCovariance)> {
-        let start = self.batch_pose.unwrap_or(*start);
-        self.tip_fit(
-            &self.batch.sightings(),
-            self.batch.fixes(),
-            &start,
-            Depends::LASER_AND_STICKERS,
-            MAX_WHITENED_RMS,
-        )
+    /// Whether this frame's pixels leave the rest's track (extrapolated to
+    /// `now`) by more than [`DRIFT_PX`], as a median (one corner thrown by
+    /// the glare is not a move): the tip moved.
+    fn left_the_track(&self, seen: &[Sighting], now: std::time::Duration) -> bool {
+        let Some((at, fit)) = &self.batch_fit else {
+            return false;
+        };
+        let pose = fit.pose_at(&self.geom.tip, signed_s(now, *at));
+        let mut off: Vec<f64> = seen
+            .iter()
+            .map(|(point, px, _)| {
+                let body = match point {
+                    BodyPoint::Fiducial(i) => self.geom.fiducials.get(*i).copied(),
+                    BodyPoint::Fixed(p) => Some(*p),
+                };
+                body.and_then(|b| self.cal.camera.project(&pose.transform_point(&b)).ok())
+                    .map_or(f64::INFINITY, |predicted| (predicted - px).norm())
+            })
+            .collect();
+        off.sort_by(f64::total_cmp);
+        off.get(off.len() / 2).is_some_and(|m| *m > DRIFT_PX)
     }
 
-    /// Whether a new fix's range agrees with the pose of the rest so far
-    /// (it does when there is none yet).
+    /// The track of the rest's evidence at `now` with the tip's covariance
+    /// (random from the fit, inflated by its whitened RMS where the tip
+    /// did not hold quite still; systematic from the calibrations), if it
+    /// fits within its noise.
+    fn fit_batch(
+        &self,
+        now: std::time::Duration,
+        start: &Isometry3<f64>,
+    ) -> Option<(PivotingFit, MeasurementCovariance)> {
+        let (start, rate) = match &self.batch_fit {
+            Some((at, f)) => (f.pose_at(&self.geom.tip, signed_s(now, *at)), f.rate_rad_s),
+            None => (*start, nalgebra::Vector3::zeros()),
+        };
+        let model = self.systematic.nominal();
+        let face = &self.geom.face;
+        let evidence = self.batch.evidence(model, now)?;
+        let fit = evidence
+            .fit(model, &start, &rate, face)
+            .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)?;
+        let random = fit.pivot_covariance * fit.whitened_rms.powi(2).max(1.0);
+        let systematic = self
+            .systematic
+            .covariance(Depends::LASER_AND_STICKERS, |m| {
+                evidence.tip_if(&fit, m, face)
+            });
+        Some((fit, MeasurementCovariance { random, systematic }))
+    }
+
+    /// Whether a new fix's range agrees with the rest's track at the fix's
+    /// instant (it does when there is none yet).
     fn batch_agrees(&self, fix: &FiducialFix) -> bool {
-        let Some(pose) = self.batch_pose else {
+        let Some((at, fit)) = &self.batch_fit else {
             return true;
         };
         let Some(obs) = range_observation(self.systematic.nominal(), fix) else {
             return false;
         };
+        let pose = fit.pose_at(&self.geom.tip, signed_s(fix.at, *at));
         range_to_face(&pose, &self.geom.face, &obs).is_some_and(|predicted| {
             (predicted - obs.range_mm).abs()
                 <= RANGE_AGREE_SIGMA * obs.sigma_mm.hypot(RANGE_AGREE_FLOOR_MM)

@@ -19,7 +19,7 @@ use crate::layout::journal::{CalibrationHash, WeldFacts};
 const OLDEST: Duration = Duration::from_millis(900);
 /// The window closes this long after the arc start: the weld is named then
 /// (or when the arc stops, or the station stops, if sooner).
-pub(super) const AFTER_ARC: Duration = Duration::from_millis(400);
+pub(super) const AFTER_ARC: Duration = Duration::from_millis(1000);
 
 /// Each calibration in force and the SHA-256 of its file, for the journal.
 fn calibration_hashes(cal: &CalibrationSet) -> Vec<CalibrationHash> {

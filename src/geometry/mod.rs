@@ -11,6 +11,7 @@ pub mod fusion;
 pub mod galvo;
 pub mod lm;
 pub mod metrics;
+pub mod pivoting;
 pub mod plane;
 pub mod pose;
 pub mod torch;
