@@ -331,6 +331,17 @@ mod tests {
         (pixels, ranges)
     }
 
+    /// Uniform noise of unit variance (xorshift from `seed`).
+    fn unit_noise(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 3.46
+        }
+    }
+
     #[test]
     fn a_turning_body_gives_its_pivot_and_rate() {
         let rate = Vector3::new(0.03, -0.04, 0.05);
@@ -352,14 +363,7 @@ mod tests {
     #[test]
     fn the_first_order_shift_matches_a_refit() {
         let rate = Vector3::new(0.02, 0.03, -0.01);
-        let mut s = 7u64;
-        let mut noise = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 3.46
-        };
-        let (pixels, ranges) = track(&rate, &mut noise);
+        let (pixels, ranges) = track(&rate, &mut unit_noise(7));
         let fit = fit_pivoting(&truth(), &rate, &track_of(&pixels, &ranges)).unwrap();
         // Every range 0.4 mm longer (a range offset's error).
         let longer: Vec<TimedRange> = ranges
@@ -382,14 +386,7 @@ mod tests {
         let rate = Vector3::new(0.03, -0.02, 0.04);
         let mut total = 0.0;
         for seed in 1..=30u64 {
-            let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-            let mut noise = || {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 3.46
-            };
-            let (pixels, ranges) = track(&rate, &mut noise);
+            let (pixels, ranges) = track(&rate, &mut unit_noise(seed));
             let fit = fit_pivoting(&truth(), &rate, &track_of(&pixels, &ranges)).unwrap();
             let e = fit.pivot_in_cam - truth().transform_point(&PIVOT);
             total += e.dot(&(fit.pivot_covariance.try_inverse().unwrap() * e));
