@@ -572,6 +572,11 @@ fn check_loop_figures(lines: &[serde_json::Value], welds: &[&serde_json::Value])
     assert!(share("fresh_share") >= 0.9, "{summary}");
     assert!(latency <= 300.0, "{summary}");
     assert_eq!(summary["welds_unattributed"], 0, "{summary}");
+    // The weld's σ and its distance from the true tip: 1.0 mm median on
+    // the 40 s real-time runs (docs/RESULTS.md; 0.93 and 0.80 mm on this
+    // 20 s run when written); a tenth more here for a run of five welds.
+    assert!(share("weld_sigma_median_mm") <= 1.1, "{summary}");
+    assert!(share("truth_error_median_mm") <= 1.1, "{summary}");
 }
 
 /// The simulated technician's board views: on stations the code was not
