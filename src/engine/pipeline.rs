@@ -810,11 +810,9 @@ impl Pipeline {
         let mut off: Vec<f64> = seen
             .iter()
             .map(|(point, px, _)| {
-                let body = match point {
-                    BodyPoint::Fiducial(i) => self.geom.fiducials.get(*i).copied(),
-                    BodyPoint::Fixed(p) => Some(*p),
-                };
-                body.and_then(|b| self.cal.camera.project(&pose.transform_point(&b)).ok())
+                point
+                    .in_body(&self.geom.fiducials)
+                    .and_then(|b| self.cal.camera.project(&pose.transform_point(&b)).ok())
                     .map_or(f64::INFINITY, |predicted| (predicted - px).norm())
             })
             .collect();

@@ -10,7 +10,7 @@
 //! The batch starts over when the tip moves: a frame's pixels leave the
 //! track's prediction by more than [`DRIFT_PX`], or a new range disagrees
 //! with the track (a move along the camera's axis, which pixels barely
-//! show).
+//! show); and when the arc strikes (the pipeline says so).
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -102,7 +102,7 @@ impl RestBatch {
         &self.fixes
     }
 
-    /// The frames since the rest began, oldest first.
+    /// How many frames the rest holds.
     pub fn frame_count(&self) -> usize {
         self.frames.len()
     }
@@ -166,10 +166,7 @@ impl RestEvidence {
         let same_camera = model.camera == self.camera;
         let mut pixels = Vec::with_capacity(self.sightings.len());
         for (k, (point, sigma_px, dt_s)) in self.sightings.iter().enumerate() {
-            let point_in_body = match point {
-                BodyPoint::Fiducial(i) => *model.fiducials.get(*i)?,
-                BodyPoint::Fixed(p) => *p,
-            };
+            let point_in_body = point.in_body(&model.fiducials)?;
             let normalized = if same_camera {
                 *self.normalized.get(k)?
             } else {

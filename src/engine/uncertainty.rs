@@ -121,19 +121,6 @@ pub enum Source {
     Tip,
 }
 
-impl Source {
-    /// Its name in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Source::Camera => "camera",
-            Source::Galvo => "galvo",
-            Source::Range => "range",
-            Source::Stickers => "stickers",
-            Source::Tip => "tip",
-        }
-    }
-}
-
 /// Which parts of the calibrations an estimate depends on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Depends {
@@ -343,10 +330,7 @@ fn pixel_observations(model: &CalibratedModel, seen: &[Sighting]) -> Option<Vec<
     let f = model.camera.fx;
     seen.iter()
         .map(|(b, px, sigma_px)| {
-            let point_in_body = match b {
-                BodyPoint::Fiducial(i) => *model.fiducials.get(*i)?,
-                BodyPoint::Fixed(p) => *p,
-            };
+            let point_in_body = b.in_body(&model.fiducials)?;
             Some(PixelObservation {
                 point_in_body,
                 normalized: model.camera.undistort_normalized(px).ok()?,
@@ -381,6 +365,17 @@ pub enum BodyPoint {
     Fiducial(usize),
     /// A point of the drawing (an ArUco corner), torch frame, mm.
     Fixed(Point3<f64>),
+}
+
+impl BodyPoint {
+    /// The point in the torch frame, mm, given the fiducials in force
+    /// (`None`: no fiducial of that index).
+    pub fn in_body(&self, fiducials: &[Point3<f64>]) -> Option<Point3<f64>> {
+        match self {
+            BodyPoint::Fiducial(i) => fiducials.get(*i).copied(),
+            BodyPoint::Fixed(p) => Some(*p),
+        }
+    }
 }
 
 #[cfg(test)]
