@@ -255,6 +255,25 @@ pub struct TorchConfig {
     /// drawing the engine uses.
     #[serde(default = "default_sticker_tolerance")]
     pub sticker_tolerance_mm: f64,
+    /// The drawing's tolerance on each tag as printed and stuck on: its
+    /// centre within ± this (mm), its turn within ± `tag_turn_tolerance_deg`
+    /// and its print scale within ± `tag_scale_tolerance`.
+    #[serde(default = "default_sticker_tolerance")]
+    pub tag_tolerance_mm: f64,
+    /// The tags' turn tolerance, degrees.
+    #[serde(default = "default_tag_turn_tolerance")]
+    pub tag_turn_tolerance_deg: f64,
+    /// The tags' print-scale tolerance (a fraction: 0.002 is ±0.2 %).
+    #[serde(default = "default_tag_scale_tolerance")]
+    pub tag_scale_tolerance: f64,
+}
+
+fn default_tag_turn_tolerance() -> f64 {
+    0.5
+}
+
+fn default_tag_scale_tolerance() -> f64 {
+    0.002
 }
 
 /// One ArUco tag on the torch face.
@@ -483,6 +502,89 @@ pub struct SimConfig {
     /// calibration, not borrowed from the simulator.
     #[serde(default = "default_one")]
     pub range_noise_scale: f64,
+    /// How far the simulated station departs from an ideal one: as-built
+    /// tolerances, the hand, the rangefinder's physics (off by default for now).
+    #[serde(default)]
+    pub realism: RealismConfig,
+}
+
+/// How a torch held still for the evaluation moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Hold {
+    /// The nozzle rests in the hole: the tip stays put, the body sways by
+    /// micro-motion (≈ 0.01 mm at the tip, 0.02° at the body).
+    Rest,
+    /// Held in the hand above the hole: physiological tremor (8–12 Hz,
+    /// 0.05–0.2 mm) and a slow drift (≈ 0.3 mm and 0.3° over seconds).
+    Hand,
+    /// Perfectly still (the idealized simulator).
+    #[default]
+    Off,
+}
+
+impl Hold {
+    /// Its name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Hold::Rest => "rest",
+            Hold::Hand => "hand",
+            Hold::Off => "off",
+        }
+    }
+}
+
+/// The simulator's departures from an ideal station, each with its own
+/// switch (`[sim.realism]`); docs/SIMULATOR.md gives each value's source.
+/// Off by default for now: the engine does not yet learn the as-built
+/// station (issue 28), and the tests' accuracy bars are the ideal ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealismConfig {
+    /// The torch as built, not as drawn: stickers ±0.3 mm; tags ±0.2 %
+    /// print scale, ±0.3 mm and ±0.5° placement; a face bowed 0.1–0.2 mm.
+    pub as_built: bool,
+    /// How the held torch moves during an evaluation trial.
+    pub hold: Hold,
+    /// The rangefinder's reading arrives 3–8 ms after its measurement,
+    /// stamped with the measurement's time.
+    pub range_latency: bool,
+    /// The beam has a footprint (19 rays over its waist); over an edge the
+    /// reading mixes the surfaces it covers, weighted by their return.
+    pub beam_footprint: bool,
+    /// The cyclic (phase) nonlinearity left after a linear `k, b` fit:
+    /// 0.3–0.5 mm amplitude, 200–300 mm period.
+    pub cyclic_error: bool,
+    /// The range depends on the surface: a sticker reads 0.8–1.2 mm
+    /// longer than bare metal, the white label and tags 0.4–0.6 mm.
+    pub surface_bias: bool,
+}
+
+impl Default for RealismConfig {
+    fn default() -> Self {
+        Self::OFF
+    }
+}
+
+impl RealismConfig {
+    /// Every effect on.
+    pub const ON: Self = Self {
+        as_built: true,
+        hold: Hold::Rest,
+        range_latency: true,
+        beam_footprint: true,
+        cyclic_error: true,
+        surface_bias: true,
+    };
+    /// The idealized simulator of earlier rounds (the default).
+    pub const OFF: Self = Self {
+        as_built: false,
+        hold: Hold::Off,
+        range_latency: false,
+        beam_footprint: false,
+        cyclic_error: false,
+        surface_bias: false,
+    };
 }
 
 fn default_one() -> f64 {

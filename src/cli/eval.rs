@@ -59,6 +59,11 @@ pub struct EvalArgs {
     /// first complete measurement after the hold starts, unfiltered).
     #[arg(long, value_enum, default_value_t = tables::Protocol::Filtered)]
     protocol: tables::Protocol,
+    /// How the torch moves while held: `rest` (the nozzle in the hole:
+    /// micro-motion), `hand` (tremor and drift) or `off` (perfectly still);
+    /// default: the station file's `[sim.realism] hold`.
+    #[arg(long, value_enum)]
+    hold: Option<crate::config::Hold>,
     /// Build this many simulated stations (seeds from --first-seed on),
     /// calibrate each with the full chain into its own folder under
     /// --work-dir, evaluate each, and report per station, the median and
@@ -91,6 +96,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             conditions: args.conditions,
             distances_m: args.distances,
             protocol: args.protocol,
+            hold: args.hold,
             ..tables::EvalParams::default()
         };
         return super::eval_stations::run(

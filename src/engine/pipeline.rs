@@ -300,7 +300,7 @@ impl Pipeline {
         let geom = TorchGeometry::new(&config.torch, &cal)?;
         let aruco = ArucoDetector::new(&geom.dictionary)?;
         let noise = NoiseModel::new(config, &cal);
-        let systematic = SystematicModel::new(&cal, &geom, config.torch.sticker_tolerance_mm);
+        let systematic = SystematicModel::new(&cal, &geom);
         let spot = SpotFinder::new(
             config.vision.spot_detector,
             config.vision.spot_model.as_deref(),
@@ -649,11 +649,12 @@ impl Pipeline {
         let mut points: Vec<[f64; 2]> = seen.iter().map(|p| [p.x, p.y]).collect();
         points.extend(tags.iter().flat_map(|m| m.corners));
         self.torch_box = bounding_box(&points);
-        let (mut obj, mut img) = (Vec::new(), Vec::new());
+        let (mut obj, mut img, mut points) = (Vec::new(), Vec::new(), Vec::new());
         for m in &tags {
-            if let Some(g) = self.geom.tags.iter().find(|g| g.id == m.id) {
-                obj.extend_from_slice(&g.corners);
+            if let Some(tag) = self.geom.tags.iter().position(|g| g.id == m.id) {
+                obj.extend_from_slice(&self.geom.tags[tag].corners);
                 img.extend(m.corners.iter().map(|c| Point2::new(c[0], c[1])));
+                points.extend((0..4).map(|corner| BodyPoint::TagCorner { tag, corner }));
             }
         }
         let aruco_pose = if obj.len() >= 4 {
@@ -662,10 +663,10 @@ impl Pipeline {
             None
         };
         let sigma = self.noise.corner_sigma_px;
-        let corners: Vec<Sighting> = obj
+        let corners: Vec<Sighting> = points
             .iter()
             .zip(&img)
-            .map(|(o, p)| (BodyPoint::Fixed(*o), *p, sigma))
+            .map(|(b, p)| (*b, *p, sigma))
             .collect();
         if let Some(pose) = aruco_pose
             && let Some((_, tip, cov)) =
@@ -811,7 +812,7 @@ impl Pipeline {
             .iter()
             .map(|(point, px, _)| {
                 point
-                    .in_body(&self.geom.fiducials)
+                    .in_body(self.systematic.nominal())
                     .and_then(|b| self.cal.camera.project(&pose.transform_point(&b)).ok())
                     .map_or(f64::INFINITY, |predicted| (predicted - px).norm())
             })

@@ -166,7 +166,7 @@ impl RestEvidence {
         let same_camera = model.camera == self.camera;
         let mut pixels = Vec::with_capacity(self.sightings.len());
         for (k, (point, sigma_px, dt_s)) in self.sightings.iter().enumerate() {
-            let point_in_body = point.in_body(&model.fiducials)?;
+            let point_in_body = point.in_body(model)?;
             let normalized = if same_camera {
                 *self.normalized.get(k)?
             } else {

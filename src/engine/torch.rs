@@ -37,6 +37,21 @@ pub struct TorchGeometry {
     pub dictionary: String,
     /// Whether fiducials and tip come from a tool calibration.
     pub calibrated: bool,
+    /// σ of each fiducial coordinate in F (x, y in the face, z out of it), mm.
+    pub fiducial_sigma_mm: [f64; 3],
+    /// σ of each tag's placement: (centre mm, turn rad, print scale).
+    pub tag_sigma: TagSigma,
+}
+
+/// The 1σ of a tag as stuck on against the drawing (uniform tolerances: t/√3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TagSigma {
+    /// Of the centre, each in-face coordinate, mm.
+    pub centre_mm: f64,
+    /// Of the turn about the face normal, rad.
+    pub turn_rad: f64,
+    /// Of the print scale (a fraction).
+    pub scale: f64,
 }
 
 /// The face drawing's stickers in the order an upright torch shows them
@@ -57,6 +72,8 @@ impl TorchGeometry {
     /// From the calibrations in force and the face drawing.
     pub fn new(config: &TorchConfig, cal: &CalibrationSet) -> Result<Self, PipelineError> {
         let drawn = drawn_in_view_order(config);
+        let uniform = |t: f64| t.abs() / 3f64.sqrt();
+        let fiducial_sigma_mm = [uniform(config.sticker_tolerance_mm); 3];
         let (f_from_face, fiducials, calibrated) = match &cal.fiducials_in_torch {
             Some(f) if f.len() == drawn.len() => {
                 let fit =
@@ -65,12 +82,15 @@ impl TorchGeometry {
                     return Err(PipelineError::WrongTorch { rms_mm: fit.rms_mm });
                 }
                 // The drawing carried into F: exactly planar (as the face
-                // is), within the calibration's noise of the measured layout.
-                let planar = drawn
+                // is), within the calibration's noise of the measured
+                // layout. The measured layout itself is not used: through
+                // the galvo model and the ranges it was 0.4–0.6 mm off the
+                // drawing on a station built exactly to it (seed 2).
+                let placed = drawn
                     .iter()
                     .map(|p| fit.measured_from_model.transform_point(p))
                     .collect();
-                (fit.measured_from_model, planar, true)
+                (fit.measured_from_model, placed, true)
             }
             _ => (Isometry3::identity(), drawn, false),
         };
@@ -100,6 +120,12 @@ impl TorchGeometry {
             },
             dictionary: config.aruco_dictionary.clone(),
             calibrated,
+            fiducial_sigma_mm,
+            tag_sigma: TagSigma {
+                centre_mm: uniform(config.tag_tolerance_mm),
+                turn_rad: uniform(config.tag_turn_tolerance_deg).to_radians(),
+                scale: uniform(config.tag_scale_tolerance),
+            },
         })
     }
 }

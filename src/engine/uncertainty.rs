@@ -31,6 +31,8 @@ pub struct CalibratedModel {
     pub range_b_mm: f64,
     /// The fiducials in the torch frame, mm.
     pub fiducials: Vec<Point3<f64>>,
+    /// Each tag's corners in the torch frame (as [`TorchGeometry::tags`]), mm.
+    pub tags: Vec<[Point3<f64>; 4]>,
     /// The tip in the torch frame, mm.
     pub tip: Point3<f64>,
 }
@@ -44,6 +46,7 @@ impl CalibratedModel {
             range_k: cal.range.k,
             range_b_mm: cal.range.b_mm,
             fiducials: geom.fiducials.clone(),
+            tags: geom.tags.iter().map(|t| t.corners).collect(),
             tip: geom.tip,
         }
     }
@@ -63,6 +66,14 @@ enum Direction {
         index: usize,
         delta: Vector3<f64>,
     },
+    /// A tag moved as a whole: shifted, turned (a rotation vector about
+    /// its centre) and scaled about its centre.
+    Tag {
+        index: usize,
+        shift: Vector3<f64>,
+        turn: Vector3<f64>,
+        scale: f64,
+    },
     Tip(Vector3<f64>),
 }
 
@@ -74,6 +85,7 @@ impl Direction {
             Direction::Galvo(_) => Source::Galvo,
             Direction::Range { .. } => Source::Range,
             Direction::Fiducial { .. } => Source::Stickers,
+            Direction::Tag { .. } => Source::Tags,
             Direction::Tip(_) => Source::Tip,
         }
     }
@@ -100,6 +112,21 @@ impl Direction {
                     *f += sign * delta;
                 }
             }
+            Direction::Tag {
+                index,
+                shift,
+                turn,
+                scale,
+            } => {
+                if let Some(corners) = out.tags.get_mut(*index) {
+                    let centre = corners.iter().fold(Vector3::zeros(), |a, c| a + c.coords) / 4.0;
+                    let r = nalgebra::Rotation3::from_scaled_axis(sign * turn);
+                    for c in corners.iter_mut() {
+                        let arm = r * (c.coords - centre) * (1.0 + sign * scale);
+                        *c = Point3::from(centre + arm + sign * shift);
+                    }
+                }
+            }
             Direction::Tip(d) => out.tip += sign * d,
         }
         out
@@ -115,8 +142,10 @@ pub enum Source {
     Galvo,
     /// The range correction.
     Range,
-    /// The sticker layout (the face drawing's tolerance).
+    /// The sticker layout (measured, or the face drawing's tolerance).
     Stickers,
+    /// The tags as stuck on (the drawing's tolerance).
+    Tags,
     /// The tool calibration's tip.
     Tip,
 }
@@ -179,9 +208,9 @@ impl Depends {
 
 impl SystematicModel {
     /// The directions of every calibration in `cal` that states its
-    /// uncertainty, and of the face drawing's tolerance (a sticker centre
-    /// within ±`sticker_tolerance_mm`, uniform: σ = t/√3 per coordinate).
-    pub fn new(cal: &CalibrationSet, geom: &TorchGeometry, sticker_tolerance_mm: f64) -> Self {
+    /// uncertainty, of the fiducial layout (`geom.fiducial_sigma_mm`) and of
+    /// the tags' tolerances (`geom.tag_sigma`).
+    pub fn new(cal: &CalibrationSet, geom: &TorchGeometry) -> Self {
         let mut directions = Vec::new();
         let mut unstated = Vec::new();
         match &cal.camera_covariance {
@@ -216,22 +245,55 @@ impl SystematicModel {
             }
             None => unstated.push("tool"),
         }
-        // The engine's fiducials are the drawing placed on the measured
-        // layout: their error is the drawing's tolerance.
-        let s = sticker_tolerance_mm.abs() / 3f64.sqrt();
-        if s > 0.0 {
-            for index in 0..geom.fiducials.len() {
-                for k in 0..3 {
+        for index in 0..geom.fiducials.len() {
+            for (k, s) in geom.fiducial_sigma_mm.iter().enumerate() {
+                if *s > 0.0 {
                     let mut delta = Vector3::zeros();
-                    delta[k] = s;
+                    delta[k] = *s;
                     directions.push((Direction::Fiducial { index, delta }, Depends::STICKERS));
                 }
             }
         }
+        Self::tag_directions(geom, &mut directions);
         Self {
             nominal: CalibratedModel::new(cal, geom),
             directions,
             unstated,
+        }
+    }
+
+    /// Each tag's 1σ moves within its tolerance: two shifts in the face,
+    /// a turn about its normal and a scale (the tags are used by every
+    /// scheme that sees them, so they depend on nothing else).
+    fn tag_directions(geom: &TorchGeometry, directions: &mut Vec<(Direction, Depends)>) {
+        let n = geom.face.normal.into_inner();
+        let a = if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let u = n.cross(&a).normalize();
+        let v = n.cross(&u);
+        let t = geom.tag_sigma;
+        let zero = Vector3::zeros();
+        for index in 0..geom.tags.len() {
+            let moves = [
+                (u * t.centre_mm, zero, 0.0),
+                (v * t.centre_mm, zero, 0.0),
+                (zero, n * t.turn_rad, 0.0),
+                (zero, zero, t.scale),
+            ];
+            for (shift, turn, scale) in moves {
+                if shift.norm() + turn.norm() + scale.abs() > 0.0 {
+                    let d = Direction::Tag {
+                        index,
+                        shift,
+                        turn,
+                        scale,
+                    };
+                    directions.push((d, Depends::CAMERA));
+                }
+            }
         }
     }
 
@@ -330,7 +392,7 @@ fn pixel_observations(model: &CalibratedModel, seen: &[Sighting]) -> Option<Vec<
     let f = model.camera.fx;
     seen.iter()
         .map(|(b, px, sigma_px)| {
-            let point_in_body = b.in_body(&model.fiducials)?;
+            let point_in_body = b.in_body(model)?;
             Some(PixelObservation {
                 point_in_body,
                 normalized: model.camera.undistort_normalized(px).ok()?,
@@ -358,22 +420,27 @@ pub fn frame_pose(
 }
 
 /// A camera-only pose observation: a body point (a fiducial of the model
-/// by index, or a fixed point of the drawing) and its pixel.
+/// by index, or a tag's corner) and its pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BodyPoint {
     /// The model's fiducial `i`.
     Fiducial(usize),
-    /// A point of the drawing (an ArUco corner), torch frame, mm.
-    Fixed(Point3<f64>),
+    /// Corner `corner` (ArUco's order) of the model's tag `tag`.
+    TagCorner {
+        /// Index into the model's tags.
+        tag: usize,
+        /// 0–3.
+        corner: usize,
+    },
 }
 
 impl BodyPoint {
-    /// The point in the torch frame, mm, given the fiducials in force
-    /// (`None`: no fiducial of that index).
-    pub fn in_body(&self, fiducials: &[Point3<f64>]) -> Option<Point3<f64>> {
+    /// The point in the torch frame, mm, under a model (`None`: no such
+    /// fiducial or tag).
+    pub fn in_body(&self, model: &CalibratedModel) -> Option<Point3<f64>> {
         match self {
-            BodyPoint::Fiducial(i) => fiducials.get(*i).copied(),
-            BodyPoint::Fixed(p) => Some(*p),
+            BodyPoint::Fiducial(i) => model.fiducials.get(*i).copied(),
+            BodyPoint::TagCorner { tag, corner } => model.tags.get(*tag)?.get(*corner).copied(),
         }
     }
 }
@@ -403,7 +470,14 @@ mod tests {
         cal.range.kb_correlation = Some(-0.8);
         cal.tool_uncertainty.tip_std_mm = Some([0.1, 0.2, 0.3]);
         let geom = TorchGeometry::new(&config.torch, &cal).unwrap();
-        let sys = SystematicModel::new(&cal, &geom, 0.0);
+        let mut geom = geom;
+        geom.fiducial_sigma_mm = [0.0; 3];
+        geom.tag_sigma = crate::engine::torch::TagSigma {
+            centre_mm: 0.0,
+            turn_rad: 0.0,
+            scale: 0.0,
+        };
+        let sys = SystematicModel::new(&cal, &geom);
         assert_eq!(sys.unstated, vec!["camera", "galvo"]);
         // The tip moved along z by the range correction of a 1000 mm
         // reading, and by the tip offset itself.

@@ -30,6 +30,11 @@ pub struct LoopParams {
     pub kp: f64,
     /// Integral gain on the summed code error.
     pub ki: f64,
+    /// The integral sums the code error only while the spot is this close
+    /// to the target, px: the codes already integrate each step, so an
+    /// integral of a large open-loop error winds up and overshoots (a
+    /// station whose first move lands 17 px off never settled).
+    pub integral_zone_px: f64,
     /// Side of the square the spot is searched in, px.
     pub roi_px: u32,
     /// Range readings per fix (median).
@@ -56,6 +61,7 @@ impl Default for LoopParams {
             settle_frames: 2,
             kp: 0.7,
             ki: 0.1,
+            integral_zone_px: 3.0,
             roi_px: 96,
             shots: 5,
             max_frames: 12,
@@ -441,8 +447,12 @@ impl YlgsLoop {
             f64::from(ct.x) - f64::from(cs.x),
             f64::from(ct.y) - f64::from(cs.y),
         ];
-        self.integral[0] += delta[0];
-        self.integral[1] += delta[1];
+        if err.norm() <= p.integral_zone_px {
+            self.integral[0] += delta[0];
+            self.integral[1] += delta[1];
+        } else {
+            self.integral = [0.0; 2];
+        }
         let step = |c: u16, k: usize| {
             (f64::from(c) + p.kp * delta[k] + p.ki * self.integral[k])
                 .round()

@@ -35,6 +35,9 @@ pub struct EvalParams {
     pub hold_frames: usize,
     /// Which reading of a trial is compared with the truth.
     pub protocol: Protocol,
+    /// How the torch moves while held (`None`: the station file's
+    /// `[sim.realism] hold`).
+    pub hold: Option<crate::config::Hold>,
 }
 
 /// Which estimate of a trial is compared with the truth.
@@ -71,6 +74,7 @@ impl Default for EvalParams {
             distances_m: vec![0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5],
             hold_frames: 30,
             protocol: Protocol::Filtered,
+            hold: None,
         }
     }
 }
@@ -184,6 +188,10 @@ pub struct EvalReport {
     pub hold_frames: usize,
     /// Which reading of each trial was compared with the truth.
     pub protocol: Protocol,
+    /// How the torch moved while held: `rest`, `hand` or `off`.
+    pub hold: crate::config::Hold,
+    /// Whether each effect of the simulator's realism was on.
+    pub realism: crate::config::RealismConfig,
     /// The noise figures the engine used and where each came from.
     pub noise: Vec<String>,
     /// The closed loop's spot detector (YOLO and its model, or the classic
@@ -206,6 +214,9 @@ pub fn run(
     let mut c = config.clone();
     c.sim.realtime = false;
     c.sim.seed = params.seed;
+    if let Some(hold) = params.hold {
+        c.sim.realism.hold = hold;
+    }
     let opened = station::open(c.clone())?;
     let (Some(truth), Some(control)) = (opened.truth, opened.control) else {
         return Err(EvalError::NotSimulated("evaluation"));
@@ -245,15 +256,18 @@ pub fn run(
                             }
                         }
                     }
-                    let tip = truth
-                        .snapshot()
-                        .and_then(|s| s.tip_in_cam)
-                        .ok_or(EvalError::Scene("the simulator lost the torch"))?;
                     for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
                         let estimate = match params.protocol {
                             Protocol::Filtered => pipeline.estimate(scheme),
                             Protocol::Paper => first[k],
                         };
+                        // The truth at the estimate's own frame: a held
+                        // torch moves (`--hold hand`).
+                        let tip = match estimate {
+                            Some(e) => truth.tip_at(e.at),
+                            None => truth.snapshot().and_then(|s| s.tip_in_cam),
+                        }
+                        .ok_or(EvalError::Scene("the simulator lost the torch"))?;
                         trials.push(Trial {
                             scheme: scheme.name(),
                             condition: cond.name(),
@@ -283,6 +297,8 @@ pub fn run(
         conditions: params.conditions.iter().map(|c| c.name()).collect(),
         hold_frames: params.hold_frames,
         protocol: params.protocol,
+        hold: c.sim.realism.hold,
+        realism: c.sim.realism,
         noise,
         spot_detector,
         loop_stats: loop_stats.summary(),
@@ -489,11 +505,12 @@ fn loop_line(l: &crate::engine::stats::LoopSummary) -> String {
 /// Markdown tables, one per scheme, ours beside the paper's where it has one.
 pub fn markdown(report: &EvalReport) -> String {
     let mut s = format!(
-        "Conditions {}; {} repetition(s) per group and position, seed {}; protocol {}; spot detector: {}.\n\nNoise: {}.\n\n",
+        "Conditions {}; {} repetition(s) per group and position, seed {}; protocol {}; hold {}; spot detector: {}.\n\nNoise: {}.\n\n",
         report.conditions.join(", "),
         report.reps,
         report.seed,
         report.protocol.name(),
+        report.hold.name(),
         report.spot_detector,
         report.noise.join("; ")
     );
@@ -649,6 +666,8 @@ mod tests {
             conditions: vec!["lab", "fume"],
             hold_frames: 30,
             protocol: Protocol::Filtered,
+            hold: crate::config::Hold::Rest,
+            realism: crate::config::RealismConfig::ON,
             noise: Vec::new(),
             spot_detector: "classic".into(),
             loop_stats: Default::default(),

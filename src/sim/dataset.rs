@@ -315,9 +315,8 @@ fn render_sample(
         rng.random_range(-0.25..0.25),
         rng.random_range(-0.3..0.3),
     ];
-    w.static_torch = Some(super::trajectory::pose_for_tip(
-        &w.torch, &w.plate, &tip, rpy,
-    ));
+    let pose = super::trajectory::pose_for_tip(&w.torch, &w.plate, &tip, rpy);
+    w.set_static_torch(Some(pose));
     // Beam target: torch face, plate, or nothing.
     let r: f64 = rng.random();
     w.laser_on = r > 0.12;

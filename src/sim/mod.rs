@@ -7,6 +7,7 @@ mod devices;
 pub mod hash;
 pub mod markers;
 pub mod params;
+pub mod realism;
 pub mod render;
 pub mod scene;
 pub mod trajectory;

@@ -92,6 +92,8 @@ pub struct TagPlacement {
     pub center: Point2<f64>,
     /// Outer side length (border included), mm.
     pub side_mm: f64,
+    /// Turn of the tag on the face about its centre (as stuck on), rad.
+    pub angle_rad: f64,
 }
 
 /// The torch in its own frame T: origin at the centre of the fiducial face,
@@ -115,6 +117,9 @@ pub struct TorchModel {
     pub tip: Point3<f64>,
     /// Radius of the nozzle, mm.
     pub nozzle_radius_mm: f64,
+    /// How far the face bows out at its centre, mm (0: flat): the face's
+    /// height is `bow·(1 − (x/hx)²)(1 − (y/hy)²)` over the body's half sizes.
+    pub bow_mm: f64,
 }
 
 impl TorchModel {
@@ -132,6 +137,7 @@ impl TorchModel {
                     bits,
                     center: Point2::new(t.center_mm[0], t.center_mm[1]),
                     side_mm: t.side_mm,
+                    angle_rad: 0.0,
                 })
             })
             .collect::<Result<Vec<_>, super::SimError>>()?;
@@ -155,14 +161,23 @@ impl TorchModel {
             nozzle_start: Point3::new(0.0, 40.0, -20.0),
             tip,
             nozzle_radius_mm: 8.0,
+            bow_mm: 0.0,
         })
+    }
+
+    /// The face's height above the torch frame's z = 0 at (x, y), mm.
+    pub fn face_height_mm(&self, x: f64, y: f64) -> f64 {
+        let (hx, hy) = (self.body_half_mm.x, self.body_half_mm.y);
+        let fx = (1.0 - (x / hx).powi(2)).max(0.0);
+        let fy = (1.0 - (y / hy).powi(2)).max(0.0);
+        self.bow_mm * fx * fy
     }
 
     /// The sticker centres in the torch frame (on the face, z = 0).
     pub fn sticker_points(&self) -> Vec<Point3<f64>> {
         self.stickers
             .iter()
-            .map(|p| Point3::new(p.x, p.y, 0.0))
+            .map(|p| Point3::new(p.x, p.y, self.face_height_mm(p.x, p.y)))
             .collect()
     }
 
@@ -178,9 +193,13 @@ impl TorchModel {
         }
         for tag in &self.tags {
             let h = tag.side_mm / 2.0;
+            // The point in the tag's own axes (the tag turned by its angle).
+            let (c, s) = (tag.angle_rad.cos(), tag.angle_rad.sin());
+            let (dx, dy) = (x - tag.center.x, y - tag.center.y);
+            let (lx, ly) = (c * dx + s * dy, -s * dx + c * dy);
             // Seen from the front (z towards the viewer), torch +y is up: rows
             // run from the top (largest y) down, so the tag is not mirrored.
-            let (u, v) = (x - tag.center.x + h, tag.center.y + h - y);
+            let (u, v) = (lx + h, h - ly);
             if (0.0..tag.side_mm).contains(&u) && (0.0..tag.side_mm).contains(&v) {
                 let n = tag.bits.side();
                 let cell = tag.side_mm / n as f64;
@@ -205,9 +224,14 @@ impl TorchModel {
         d: &Vector3<f64>,
     ) -> Option<(f64, Vector3<f64>, Material)> {
         let mut best: Option<(f64, Vector3<f64>, Material)> = None;
-        if let Some((t, n)) = self.intersect_box(o, d) {
-            let p = o + d * t;
+        if let Some((mut t, n)) = self.intersect_box(o, d) {
+            let mut p = o + d * t;
             let m = if n.z > 0.5 {
+                // A bowed face: one step from the flat face to its height.
+                if self.bow_mm != 0.0 && d.z.abs() > 1e-6 {
+                    t += self.face_height_mm(p.x, p.y) / d.z;
+                    p = o + d * t;
+                }
                 self.face_material(p.x, p.y)
             } else {
                 Material::Body

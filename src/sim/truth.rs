@@ -87,7 +87,12 @@ impl SimControl {
 
     /// Holds the torch at a fixed pose (`None`: back to the trajectory).
     pub fn set_static_torch(&self, pose: Option<Isometry3<f64>>) {
-        self.with(|w| w.static_torch = pose);
+        self.with(|w| w.set_static_torch(pose));
+    }
+
+    /// Sets how a held torch moves from the next hold on.
+    pub fn set_hold(&self, hold: crate::config::Hold) {
+        self.with(|w| w.set_hold(hold));
     }
 
     /// Moves the plate to another nominal distance along the optical axis.
@@ -155,7 +160,7 @@ impl SimControl {
             0.0,
         ));
         let pose = super::trajectory::pose_for_tip(&w.torch, &w.plate, &tip, extra_rpy);
-        w.static_torch = Some(pose);
+        w.set_static_torch(Some(pose));
         w.torch_hidden = false;
         Ok(())
     }

@@ -10,6 +10,7 @@ use rand_pcg::Pcg64;
 
 use super::hash::{mix64, unit, value_noise};
 use super::params::TrueParameters;
+use super::realism::{HoldMotion, RangePhysics, footprint_offsets};
 use super::render::{Blob, FrameInputs, Haze, Renderer, SensorFormat, SpotLook};
 use super::scene::{Hit, Plate, SceneView, TorchModel};
 use super::trajectory::{TorchState, Trajectory};
@@ -60,8 +61,15 @@ pub struct SimWorld {
     galvo_axes: [AxisState; 2],
     galvo_disc: Option<DiscreteSecondOrder>,
     range_rng: Pcg64,
-    /// A fixed torch pose instead of the trajectory (evaluation, datasets).
+    /// A fixed torch pose instead of the trajectory (evaluation, datasets);
+    /// set it with [`SimWorld::set_static_torch`], which starts the hold.
     pub static_torch: Option<Isometry3<f64>>,
+    /// When the static hold began (its motion runs from there).
+    hold_since: Duration,
+    /// How a static torch moves while it is held.
+    hold_motion: HoldMotion,
+    /// The rangefinder's physics beyond white noise.
+    range_physics: RangePhysics,
     /// No torch in the scene at all.
     pub torch_hidden: bool,
     /// Forces the arc on or off regardless of the trajectory.
@@ -117,8 +125,12 @@ impl SimWorld {
             config.plate.board.clone(),
             charuco_layout(config.plate.board.as_ref())?,
         );
-        let torch = TorchModel::from_drawing(&config.torch, truth.tip_in_torch)?;
+        let mut torch = TorchModel::from_drawing(&config.torch, truth.tip_in_torch)?;
         let seed = config.sim.seed;
+        let realism = config.sim.realism;
+        if realism.as_built {
+            super::realism::build_torch(&mut torch, seed);
+        }
         let renderer = Renderer::new(truth.camera, &plate, seed, sensor_format(config));
         let glints = glints(&plate, seed);
         let galvo_disc = truth.galvo_dynamics.discretize(GALVO_STEP).ok();
@@ -147,6 +159,9 @@ impl SimWorld {
             galvo_disc,
             range_rng: Pcg64::seed_from_u64(seed ^ 0x0072_616e_6765),
             static_torch: None,
+            hold_since: Duration::ZERO,
+            hold_motion: HoldMotion::new(realism.hold, seed),
+            range_physics: RangePhysics::new(&realism, seed),
             torch_hidden: false,
             arc_forced: None,
             laser_on: true,
@@ -177,6 +192,24 @@ impl SimWorld {
         );
         self.glints = glints(&self.plate, self.config.sim.seed);
         Ok(())
+    }
+
+    /// Holds the torch at a pose from now on (`None`: back to the
+    /// welder's path); the hold's motion (`[sim.realism] hold`) starts now.
+    pub fn set_static_torch(&mut self, pose: Option<Isometry3<f64>>) {
+        self.static_torch = pose;
+        self.hold_since = self.clock;
+    }
+
+    /// Sets how a held torch moves (the evaluation's `--hold`).
+    pub fn set_hold(&mut self, hold: crate::config::Hold) {
+        self.hold_motion = HoldMotion::new(hold, self.config.sim.seed);
+    }
+
+    /// The static torch's pose at time `t`, with the hold's motion.
+    fn held_pose(&self, at_rest: &Isometry3<f64>, t: Duration) -> Isometry3<f64> {
+        self.hold_motion
+            .pose_at(at_rest, &self.torch.tip, t.saturating_sub(self.hold_since))
     }
 
     /// The simulation clock (since the world started).
@@ -257,7 +290,7 @@ impl SimWorld {
         }
         let mut s = match self.static_torch {
             Some(pose) => TorchState {
-                cam_from_torch: pose,
+                cam_from_torch: self.held_pose(&pose, self.clock),
                 arc_on: false,
                 hole_index: 0,
             },
@@ -453,10 +486,66 @@ impl SimWorld {
     }
 
     /// One rangefinder measurement: takes `measure_ms` of world time and
-    /// measures along the beam as it is at the end of that time.
+    /// measures along the beam as it is at the end of that time; the
+    /// reading carries that instant as its device timestamp, and with
+    /// `range_latency` it arrives 3–8 ms later.
     pub fn measure_range(&mut self) -> RangeReading {
         let dt = Duration::from_secs_f64(self.config.rangefinder.measure_ms / 1000.0);
         self.advance_to(self.clock + dt);
+        let reading = self.range_now();
+        if let Some((lo, hi)) = self.range_physics.latency {
+            let latency = self.range_rng.random_range(lo..=hi);
+            self.advance_to(self.clock + latency);
+        }
+        reading
+    }
+
+    /// The return of one surface hit: (optical path with the surface's
+    /// bias, signal strength).
+    fn surface_return(&self, hit: &Hit, beam: &crate::geometry::BeamRay) -> (f64, f64) {
+        let path = beam.internal_path_mm + hit.t + self.range_physics.surface_mm(hit.material);
+        let cos = hit.normal.dot(&beam.direction).abs();
+        let strength = 40_000.0 * hit.material.laser_reflectance() * cos * (1000.0 / path).powi(2);
+        (path, strength.min(65_535.0))
+    }
+
+    /// The return of the whole footprint around the beam's hit: 19 rays
+    /// over its radius, the path mixed by each ray's weight and signal (a
+    /// phase or time-of-flight module averages what it sees).
+    fn footprint_return(
+        &self,
+        beam: &crate::geometry::BeamRay,
+        centre: &Hit,
+    ) -> Option<(f64, f64)> {
+        let d = beam.direction.normalize();
+        let a = if d.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = d.cross(&a).normalize();
+        let e2 = d.cross(&e1);
+        let radius_mm = 0.5 * (0.8 + 0.0006 * centre.t);
+        let view = self.scene_view(self.torch_state().map(|s| s.cam_from_torch));
+        let (mut total, mut signal, mut weighted_path) = (0.0, 0.0, 0.0);
+        for (x, y, w) in footprint_offsets() {
+            total += w;
+            let o = beam.origin + (e1 * x + e2 * y) * radius_mm;
+            let Some(hit) = view.intersect(&o, &d) else {
+                continue;
+            };
+            if hit.material == super::scene::Material::Hole {
+                continue;
+            }
+            let (path, strength) = self.surface_return(&hit, beam);
+            signal += w * strength;
+            weighted_path += w * strength * path;
+        }
+        (signal > 0.0).then(|| (weighted_path / signal, signal / total))
+    }
+
+    /// The reading of the beam as it is now.
+    fn range_now(&mut self) -> RangeReading {
         let timestamp = self.clock;
         let none = |status| RangeReading {
             distance_mm: None,
@@ -467,13 +556,22 @@ impl SimWorld {
         let Some(beam) = self.beam_truth() else {
             return none(RangeStatus::NoTarget);
         };
-        let (Some(hit), Some(path)) = (beam.hit, beam.optical_path_mm) else {
+        let Some(hit) = beam
+            .hit
+            .filter(|h| h.material != super::scene::Material::Hole)
+        else {
             return none(RangeStatus::NoTarget);
         };
-        let cos = hit.normal.dot(&beam.beam_in_cam.direction).abs();
-        let strength =
-            (40_000.0 * hit.material.laser_reflectance() * cos * (1000.0 / path).powi(2))
-                .min(65_535.0);
+        let ray = beam.beam_in_cam;
+        let (path, strength) = if self.range_physics.footprint {
+            match self.footprint_return(&ray, &hit) {
+                Some(r) => r,
+                None => return none(RangeStatus::NoTarget),
+            }
+        } else {
+            self.surface_return(&hit, &ray)
+        };
+        let path = path + self.range_physics.cyclic_mm(path);
         let noise = self.noise;
         let rng = &mut self.range_rng;
         if noise && rng.random::<f64>() < 0.01 {
@@ -528,7 +626,7 @@ impl SimWorld {
             return None;
         }
         let pose = match self.static_torch {
-            Some(pose) => pose,
+            Some(pose) => self.held_pose(&pose, t),
             None => {
                 self.trajectory
                     .state_at(t, &self.torch, &self.plate)
