@@ -255,25 +255,20 @@ pub struct TorchConfig {
     /// drawing the engine uses.
     #[serde(default = "default_sticker_tolerance")]
     pub sticker_tolerance_mm: f64,
-    /// The drawing's tolerance on each tag as printed and stuck on: its
-    /// centre within ± this (mm), its turn within ± `tag_turn_tolerance_deg`
-    /// and its print scale within ± `tag_scale_tolerance`.
-    #[serde(default = "default_sticker_tolerance")]
+    /// The tolerance on each tag as printed and stuck on, carried into every
+    /// estimate's systematic covariance: its centre within ± this (mm), its
+    /// turn within ± `tag_turn_tolerance_deg` and its print scale within
+    /// ± `tag_scale_tolerance`. Default 0: the drawing is trusted (true of
+    /// the simulator unless `[sim.realism] as_built`; a real torch is
+    /// within ±0.3 mm, ±0.5° and ±0.2 %, and its tags are not measured yet).
+    #[serde(default)]
     pub tag_tolerance_mm: f64,
-    /// The tags' turn tolerance, degrees.
-    #[serde(default = "default_tag_turn_tolerance")]
+    /// The tags' turn tolerance, degrees (default 0).
+    #[serde(default)]
     pub tag_turn_tolerance_deg: f64,
-    /// The tags' print-scale tolerance (a fraction: 0.002 is ±0.2 %).
-    #[serde(default = "default_tag_scale_tolerance")]
+    /// The tags' print-scale tolerance, a fraction: 0.002 is ±0.2 % (default 0).
+    #[serde(default)]
     pub tag_scale_tolerance: f64,
-}
-
-fn default_tag_turn_tolerance() -> f64 {
-    0.5
-}
-
-fn default_tag_scale_tolerance() -> f64 {
-    0.002
 }
 
 /// One ArUco tag on the torch face.
