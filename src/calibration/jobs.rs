@@ -744,17 +744,20 @@ fn run_tool(
         galvo: &set.galvo,
         shots,
     };
-    let depth = set.cam_from_plate.translation.vector.z;
+    // The face stands in front of the plate by about the nozzle's reach
+    // (its tip rests on the plate, the torch leans): aiming at the plate's
+    // depth put one beam past the face's edge on some stations.
+    let plate_depth = set.cam_from_plate.translation.vector.z;
+    let reach = config.nozzle_offset().coords.norm();
     let mut report = |i: usize, n: usize| progress("poses", i, n);
-    let (measured, sticker_sigma_px) = tool::measure_poses(
-        station,
-        &ranger,
-        depth,
+    let pose_plan = tool::PosePlan {
+        drawn_stickers: &config.torch.stickers_mm,
+        first_depth_mm: plate_depth - 0.8 * reach,
         poses,
-        if pivot { 4 } else { 1 },
-        &mut place,
-        &mut report,
-    )?;
+        needed: if pivot { 4 } else { 1 },
+    };
+    let (measured, sticker_sigma_px) =
+        tool::measure_poses(station, &ranger, pose_plan, &mut place, &mut report)?;
     let (mut cal, pivot_point) = if pivot {
         let (cal, fit) = tool::pivot(&measured, now_rfc3339())?;
         (cal, Some(fit.pivot_in_world))

@@ -177,6 +177,13 @@ fn parameter_uncertainty(
     )
 }
 
+/// The median of readings (`None` when there are none), mm.
+fn median(readings: &[f64]) -> Option<f64> {
+    let mut v = readings.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
 /// The robust scatter (1.4826 × median absolute deviation) of readings, mm.
 pub fn robust_sigma(readings: &[f64]) -> Option<f64> {
     if readings.len() < 3 {
@@ -226,11 +233,11 @@ const SIM_SHOTS: usize = 15;
 
 /// Reference/reading pairs measured on the simulated station: the plate is
 /// set at 900–1500 mm, the beam aimed (with the nominal galvo model) between
-/// the holes of the first ring, and each reading paired with the reference
+/// the holes of the first ring, and each aim's median of 15 readings paired with the reference
 /// distance a technician's distance meter gives along the beam: the
 /// simulator's true optical path plus that meter's own error, drawn from
 /// its stated class ([`SIM_REFERENCE_SIGMA_MM`]; none on a noiseless
-/// station). At the first aim of each distance, 15 raw readings
+/// station). At the first aim of each distance, the 15 raw readings also
 /// measure the shot σ. Aims that land in a hole give no pair.
 pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimPairsError> {
     use nalgebra::Point3;
@@ -250,33 +257,34 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimP
         ..RangePairs::default()
     };
     let nominal = base.galvo.model();
+    let mut c = base.clone();
+    c.sim.realtime = false;
+    // One station, its plate carried from distance to distance: a world
+    // built per distance replayed the same rangefinder draws at each, so
+    // one gross error landed on the same aim seven times.
+    let mut w = crate::sim::SimWorld::new(&c)?;
+    w.torch_hidden = true;
     for (step, distance) in (900..=1500).step_by(100).enumerate() {
-        let mut c = base.clone();
-        c.sim.realtime = false;
-        c.plate.distance_mm = f64::from(distance);
-        let mut w = crate::sim::SimWorld::new(&c)?;
-        w.torch_hidden = true;
+        w.place_plate(f64::from(distance))?;
+        let cam_from_plate = w.config.plate.cam_from_plate();
         for k in 0..12 {
             // Between holes of the first ring (pitch 45 mm): bare metal.
             let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * step as f64;
-            let target = c.plate.cam_from_plate().transform_point(&Point3::new(
-                22.0 * a.cos(),
-                22.0 * a.sin(),
-                0.0,
-            ));
+            let target =
+                cam_from_plate.transform_point(&Point3::new(22.0 * a.cos(), 22.0 * a.sin(), 0.0));
             let codes = nominal.codes_for_target_in_cam(&target)?;
             w.command_galvo(codes);
-            if out.shot_sigma_mm.len() == step {
-                let shots: Vec<f64> = (0..SIM_SHOTS)
-                    .filter_map(|_| w.measure_range().distance_mm)
-                    .collect();
-                if let Some(s) = robust_sigma(&shots) {
-                    out.shot_sigma_mm.push([f64::from(distance), s]);
-                }
+            // Each pair is the median of a burst, as on a live station.
+            let shots: Vec<f64> = (0..SIM_SHOTS)
+                .filter_map(|_| w.measure_range().distance_mm)
+                .collect();
+            if out.shot_sigma_mm.len() == step
+                && let Some(s) = robust_sigma(&shots)
+            {
+                out.shot_sigma_mm.push([f64::from(distance), s]);
             }
-            let r = w.measure_range();
             let reference = w.beam_truth().and_then(|b| b.optical_path_mm);
-            if let (Some(m), Some(t)) = (r.distance_mm, reference) {
+            if let (Some(m), Some(t)) = (median(&shots), reference) {
                 out.pairs.push((t + meter_error(), m));
             }
         }

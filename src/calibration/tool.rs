@@ -416,27 +416,89 @@ pub fn paper_method(
 /// px (`None` when no track gave one).
 pub type PoseMeasurements = (Vec<Vec<Point3<f64>>>, Option<f64>);
 
-/// Measures fiducials at `poses` torch placements: `place(i)` puts the torch
-/// in pose `i` (the simulator moves it; a technician is asked to). At least
-/// `needed` poses must see and range all four fiducials.
-#[allow(clippy::too_many_arguments)]
+/// A pose whose ranged stickers are farther than this from the drawing's
+/// spacing is dropped: one beam missed its sticker (it ranged the plate
+/// behind the torch's edge, or a hole), mm.
+pub const LAYOUT_MISMATCH_MM: f64 = 5.0;
+
+/// The largest difference between the measured stickers' pairwise
+/// distances and the drawing's (mm), matching the two by sorted distance
+/// (the order the image gives may differ from the drawing's).
+pub fn layout_mismatch_mm(measured: &[Point3<f64>], drawn: &[[f64; 2]]) -> f64 {
+    let pairwise = |d: &dyn Fn(usize, usize) -> f64, n: usize| {
+        let mut v: Vec<f64> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| d(i, j))
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    if measured.len() != drawn.len() {
+        return f64::INFINITY;
+    }
+    let m = pairwise(&|i, j| (measured[i] - measured[j]).norm(), measured.len());
+    let d = pairwise(
+        &|i, j| (drawn[i][0] - drawn[j][0]).hypot(drawn[i][1] - drawn[j][1]),
+        drawn.len(),
+    );
+    m.iter()
+        .zip(&d)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+}
+
+/// What the tool calibration measures the poses with: the drawing's
+/// stickers (to drop a pose whose beam missed one) and the first depth
+/// guess of the face (later poses start from the one before).
+#[derive(Debug, Clone, Copy)]
+pub struct PosePlan<'a> {
+    /// The face drawing's sticker centres, mm.
+    pub drawn_stickers: &'a [[f64; 2]],
+    /// The face's depth to aim the first pose's beams at, mm.
+    pub first_depth_mm: f64,
+    /// Poses to place.
+    pub poses: usize,
+    /// Poses that must see and range all four fiducials.
+    pub needed: usize,
+}
+
+/// Measures fiducials at `plan.poses` torch placements: `place(i)` puts the
+/// torch in pose `i` (the simulator moves it; a technician is asked to).
+/// Each pose aims its beams at the depth the pose before measured, and a
+/// pose whose stickers do not match the drawing's spacing within
+/// [`LAYOUT_MISMATCH_MM`] is dropped, with a warning on stderr.
 pub fn measure_poses(
     station: &mut Station,
     ranger: &Ranger<'_>,
-    depth_guess_mm: f64,
-    poses: usize,
-    needed: usize,
+    plan: PosePlan<'_>,
     place: &mut dyn FnMut(usize) -> Result<(), TechnicianError>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<PoseMeasurements, ToolCalError> {
+    let PosePlan {
+        drawn_stickers,
+        first_depth_mm,
+        poses,
+        needed,
+    } = plan;
     let mut out = Vec::new();
     let mut scatter = (0.0, 0);
+    let mut depth_guess_mm = first_depth_mm;
     for i in 0..poses {
         place(i)?;
         if let Some(f) = measure_fiducials(station, ranger, depth_guess_mm)? {
-            out.push(f.points);
-            scatter.0 += f.centroid_scatter.0;
-            scatter.1 += f.centroid_scatter.1;
+            let mismatch = layout_mismatch_mm(&f.points, drawn_stickers);
+            if mismatch > LAYOUT_MISMATCH_MM {
+                eprintln!(
+                    "tool calibration: pose {} dropped: its stickers are {mismatch:.1} mm off the drawing's spacing (limit {LAYOUT_MISMATCH_MM} mm; a beam missed its sticker)",
+                    i + 1
+                );
+            } else {
+                let n = f.points.len().max(1) as f64;
+                depth_guess_mm = f.points.iter().map(|p| p.z).sum::<f64>() / n;
+                out.push(f.points);
+                scatter.0 += f.centroid_scatter.0;
+                scatter.1 += f.centroid_scatter.1;
+            }
         }
         progress(i + 1, poses);
     }
@@ -461,4 +523,24 @@ pub fn pivot_attitudes(n: usize) -> Vec<[f64; 3]> {
             [0.5 * a.cos(), 0.5 * a.sin(), 0.35 * (2.0 * a).sin()]
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sticker_ranged_on_the_plate_does_not_match_the_drawing() {
+        let drawn = [[-52.0, -28.0], [52.0, -28.0], [52.0, 28.0], [-52.0, 28.0]];
+        // Measured in another order and another frame: still a match.
+        let mut m: Vec<Point3<f64>> = [[52.0, 28.0], [-52.0, 28.0], [-52.0, -28.0], [52.0, -28.0]]
+            .iter()
+            .map(|p| Point3::new(p[0] + 100.0, p[1], 1100.0))
+            .collect();
+        assert!(layout_mismatch_mm(&m, &drawn) < 1e-9);
+        // One sticker 159 mm too deep (the beam went past the face's edge).
+        m[1].z += 159.0;
+        assert!(layout_mismatch_mm(&m, &drawn) > LAYOUT_MISMATCH_MM);
+        assert!(layout_mismatch_mm(&m[..3], &drawn).is_infinite());
+    }
 }

@@ -230,12 +230,18 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
         .clone();
     let spot = nalgebra::Point2::new(hole.x_mm, hole.y_mm);
     let attitudes = tool::pivot_attitudes(24);
+    let drawn = sim.config.torch.stickers_mm.clone();
+    let plan = tool::PosePlan {
+        drawn_stickers: &drawn,
+        first_depth_mm: sim.config.plate.distance_mm
+            - 0.8 * sim.config.nozzle_offset().coords.norm(),
+        poses: attitudes.len(),
+        needed: 4,
+    };
     let (poses, sticker_sigma_px) = tool::measure_poses(
         &mut sim.st,
         ranger,
-        sim.config.plate.distance_mm,
-        attitudes.len(),
-        4,
+        plan,
         &mut |i| Ok(sim.control.hold_tip_on_plate(&spot, attitudes[i])?),
         &mut |_, _| {},
     )
