@@ -2,7 +2,9 @@
 # The laser loop in a real job (issue 27): for each station seed, the
 # simulated station calibrated by the project's own chain into its own
 # folder, then a 40 s real-time headless run (no --fast); one Markdown row
-# per seed from the run's summary line.
+# per seed from the run's summary line. Every step names the seed's own
+# station file (`--station`): without it each step simulates the built-in
+# station (seed 1), whatever the folder holds.
 # Usage: scripts/job-figures.sh WORK_DIR SEED…   (e.g. /tmp/jobs 1 2 3 4)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -18,9 +20,9 @@ for seed in "$@"; do
     sed -E "s/^seed = [0-9]+/seed = $seed/" "$root/calib/sim-station.toml" >"$d/sim-station.toml"
     for step in "camera --sim --views 24 --board 13x7 --square-mm 40" range galvo plate tool; do
         file=$(case ${step%% *} in camera) echo camera.yaml ;; *) echo "${step%% *}.toml" ;; esac)
-        [[ -f $d/$file ]] || "$ylgs" calibrate $step --calib-dir "$d" --save >/dev/null 2>"$d/calibrate.err"
+        [[ -f $d/$file ]] || "$ylgs" calibrate $step --station "$d/sim-station.toml" --calib-dir "$d" --save >/dev/null 2>"$d/calibrate.err"
     done
-    "$ylgs" run --headless --seconds 40 --json --calib-dir "$d" >"$d/run.jsonl" 2>"$d/run.err"
+    "$ylgs" run --headless --seconds 40 --json --station "$d/sim-station.toml" --calib-dir "$d" >"$d/run.jsonl" 2>"$d/run.err"
     tail -n 1 "$d/run.jsonl" | python3 -c '
 import json, sys
 s = json.load(sys.stdin)

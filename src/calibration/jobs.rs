@@ -755,19 +755,28 @@ fn run_tool(
         first_depth_mm: plate_depth - 0.8 * reach,
         poses,
         needed: if pivot { 4 } else { 1 },
+        aruco_dictionary: Some(&config.torch.aruco_dictionary),
     };
-    let (measured, sticker_sigma_px) =
-        tool::measure_poses(station, &ranger, pose_plan, &mut place, &mut report)?;
+    let poses_measured = tool::measure_poses(station, &ranger, pose_plan, &mut place, &mut report)?;
+    let measured = &poses_measured.fiducials;
     let (mut cal, pivot_point) = if pivot {
-        let (cal, fit) = tool::pivot(&measured, now_rfc3339())?;
+        let (cal, fit) = tool::pivot(measured, now_rfc3339())?;
         (cal, Some(fit.pivot_in_world))
     } else {
         let d = set
             .cam_from_plate
             .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
-        (tool::paper_method(&measured, &d, now_rfc3339())?, None)
+        (tool::paper_method(measured, &d, now_rfc3339())?, None)
     };
-    cal.sticker_sigma_px = sticker_sigma_px;
+    cal.sticker_sigma_px = poses_measured.sticker_sigma_px;
+    // The tags as stuck on, from the same poses (seen at half of them or more).
+    let layout = tool::fit_layout(measured)?;
+    cal.tags = tool::measure_tags(
+        &set.camera,
+        &layout,
+        &poses_measured.tags,
+        measured.len().div_ceil(2),
+    );
     let mut summary = vec![
         format!(
             "{} method, {} poses measured, nozzle resting in hole {}",
@@ -792,10 +801,16 @@ fn run_tool(
             serde_json::json!([p.x, p.y, p.z])
         }),
     );
-    let limits = ToolLimits::new(config, set, depth, shots, cal.sticker_sigma_px);
+    let limits = ToolLimits::new(config, set, plate_depth, shots, cal.sticker_sigma_px);
     summary.push(limits.describe());
     if let Some(s) = cal.sticker_sigma_px {
         summary.push(format!("sticker centroid σ {s:.3} px per frame (measured)"));
+    }
+    for t in &cal.tags {
+        summary.push(format!(
+            "tag {}: measured at {} poses, corner σ {:.3} mm, reprojection RMS {:.2} px",
+            t.id, t.views, t.std_mm, t.rms_px
+        ));
     }
     Ok(JobResult {
         pass: cal.layout_rms_mm <= limits.layout_mm && cal.rms_mm <= limits.pivot_mm,

@@ -105,6 +105,9 @@ pub struct CalibrationSet {
     pub tool_uncertainty: ToolUncertainty,
     /// The fiducial layout in the torch frame, once the tool is calibrated.
     pub fiducials_in_torch: Option<Vec<Point3<f64>>>,
+    /// The ArUco tags as the tool calibration measured them (empty: the
+    /// drawing's tags are used).
+    pub tags_in_torch: Vec<super::tool::ToolTag>,
     /// The plate's pose: plate (layout) frame to camera frame, mm.
     pub cam_from_plate: Isometry3<f64>,
     /// Where each calibration came from, one per name.
@@ -239,6 +242,7 @@ impl CalibrationSet {
             tip_in_torch: config.nozzle_offset(),
             tool_uncertainty: ToolUncertainty::default(),
             fiducials_in_torch: None,
+            tags_in_torch: Vec::new(),
             cam_from_plate: config.plate.cam_from_plate(),
             provenance,
         }
@@ -324,6 +328,7 @@ impl CalibrationSet {
             Some((t, path)) => {
                 set.tip_in_torch = t.tip_in_torch();
                 set.fiducials_in_torch = Some(t.fiducials_in_torch());
+                set.tags_in_torch.clone_from(&t.tags);
                 set.tool_uncertainty = ToolUncertainty {
                     tip_std_mm: t.tip_std_mm,
                     fiducials_std_mm: t.fiducials_std_mm,

@@ -13,9 +13,11 @@ use nalgebra::{Isometry3, Point2, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::devices::DeviceError;
+use crate::geometry::CameraModel;
 use crate::geometry::GeometryError;
 use crate::geometry::torch::{PivotFit, TorchFrame, fit_rigid, pivot_calibration};
 use crate::station::Station;
+use crate::vision::aruco::{ArucoDetector, ArucoMarker};
 use crate::vision::color::{self, ColorParams};
 
 use super::files::FieldProblem;
@@ -54,6 +56,26 @@ pub struct ToolCalibration {
     /// scatter of one sticker centroid on the still torch, px.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticker_sigma_px: Option<f64>,
+    /// The ArUco tags as stuck on, measured from the pivot views (none in
+    /// files from before they were measured).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tags: Vec<ToolTag>,
+}
+
+/// One ArUco tag as the tool calibration measured it in the torch frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolTag {
+    /// Marker id.
+    pub id: i32,
+    /// Its corners in the torch frame, in ArUco's order, mm.
+    pub corners_in_torch_mm: [[f64; 3]; 4],
+    /// Standard error of each corner coordinate (pooled over the corners), mm.
+    pub std_mm: f64,
+    /// Views the tag was seen in.
+    pub views: usize,
+    /// RMS of the corners' reprojection over those views, px.
+    pub rms_px: f64,
 }
 
 impl ToolCalibration {
@@ -143,6 +165,7 @@ pub fn measure_fiducials(
     station: &mut Station,
     ranger: &Ranger<'_>,
     depth_guess_mm: f64,
+    aruco: Option<&ArucoDetector>,
 ) -> Result<Option<MeasuredFiducials>, ToolCalError> {
     let t = station
         .rangefinder
@@ -159,6 +182,12 @@ pub fn measure_fiducials(
     if first.len() < 4 {
         return Ok(None);
     }
+    let tags = match aruco {
+        Some(a) => a
+            .detect(&frame.image)
+            .map_err(|e| ToolCalError::Failed(format!("ArUco detection: {e}")))?,
+        None => Vec::new(),
+    };
     // Each centroid averaged over several frames of the still torch: one
     // frame's sensor noise and MJPG blocks move it by ~0.2 px.
     let mut sums: Vec<(Point2<f64>, f64)> = first.iter().map(|p| (*p, 1.0)).collect();
@@ -195,6 +224,7 @@ pub fn measure_fiducials(
     }
     Ok(Some(MeasuredFiducials {
         points: out,
+        tags,
         centroid_scatter: pooled_scatter(&seen),
     }))
 }
@@ -205,6 +235,8 @@ pub fn measure_fiducials(
 pub struct MeasuredFiducials {
     /// The fiducials in the camera frame, in frame order, mm.
     pub points: Vec<Point3<f64>>,
+    /// The ArUco tags seen on the pose's first frame.
+    pub tags: Vec<ArucoMarker>,
     /// (sum of squared deviations, degrees of freedom) of single centroid
     /// coordinates about their means, px².
     pub centroid_scatter: (f64, usize),
@@ -357,6 +389,7 @@ fn file(
         tip_std_mm,
         fiducials_std_mm: Some(layout.rms_mm / (poses.max(1) as f64).sqrt()),
         sticker_sigma_px: None,
+        tags: Vec::new(),
     }
 }
 
@@ -411,10 +444,17 @@ pub fn paper_method(
     Ok(file("paper", created, &g, &layout, rms, tip_std))
 }
 
-/// The four fiducials measured at each usable pose (camera frame, mm) and
-/// the frame-to-frame scatter of one sticker centroid on the still torch,
-/// px (`None` when no track gave one).
-pub type PoseMeasurements = (Vec<Vec<Point3<f64>>>, Option<f64>);
+/// What the poses measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseMeasurements {
+    /// The four fiducials at each usable pose (camera frame, mm).
+    pub fiducials: Vec<Vec<Point3<f64>>>,
+    /// The ArUco tags seen at each of those poses.
+    pub tags: Vec<Vec<ArucoMarker>>,
+    /// The frame-to-frame scatter of one sticker centroid on the still
+    /// torch, px (`None` when no track gave one).
+    pub sticker_sigma_px: Option<f64>,
+}
 
 /// A pose whose ranged stickers are farther than this from the drawing's
 /// spacing is dropped: one beam missed its sticker (it ranged the plate
@@ -460,6 +500,8 @@ pub struct PosePlan<'a> {
     pub poses: usize,
     /// Poses that must see and range all four fiducials.
     pub needed: usize,
+    /// The tags' dictionary (`None`: the tags are not measured).
+    pub aruco_dictionary: Option<&'a str>,
 }
 
 /// Measures fiducials at `plan.poses` torch placements: `place(i)` puts the
@@ -479,13 +521,19 @@ pub fn measure_poses(
         first_depth_mm,
         poses,
         needed,
+        aruco_dictionary,
     } = plan;
+    let aruco = aruco_dictionary
+        .map(ArucoDetector::new)
+        .transpose()
+        .map_err(|e| ToolCalError::Failed(format!("ArUco dictionary: {e}")))?;
     let mut out = Vec::new();
+    let mut tags = Vec::new();
     let mut scatter = (0.0, 0);
     let mut depth_guess_mm = first_depth_mm;
     for i in 0..poses {
         place(i)?;
-        if let Some(f) = measure_fiducials(station, ranger, depth_guess_mm)? {
+        if let Some(f) = measure_fiducials(station, ranger, depth_guess_mm, aruco.as_ref())? {
             let mismatch = layout_mismatch_mm(&f.points, drawn_stickers);
             if mismatch > LAYOUT_MISMATCH_MM {
                 eprintln!(
@@ -496,6 +544,7 @@ pub fn measure_poses(
                 let n = f.points.len().max(1) as f64;
                 depth_guess_mm = f.points.iter().map(|p| p.z).sum::<f64>() / n;
                 out.push(f.points);
+                tags.push(f.tags);
                 scatter.0 += f.centroid_scatter.0;
                 scatter.1 += f.centroid_scatter.1;
             }
@@ -508,7 +557,88 @@ pub fn measure_poses(
             out.len()
         )));
     }
-    Ok((out, scatter_sigma_px(scatter)))
+    Ok(PoseMeasurements {
+        fiducials: out,
+        tags,
+        sticker_sigma_px: scatter_sigma_px(scatter),
+    })
+}
+
+/// Each tag as stuck on, in the torch frame: every corner seen at a pose is
+/// carried along its camera ray onto the face (the plane of the measured
+/// stickers) at that pose's fitted torch pose, and averaged over the poses.
+/// Tags seen at fewer than `min_views` poses are left out.
+pub fn measure_tags(
+    camera: &CameraModel,
+    layout: &LayoutFit,
+    tags_per_pose: &[Vec<ArucoMarker>],
+    min_views: usize,
+) -> Vec<ToolTag> {
+    let n = layout.fiducials_in_torch.len().max(1) as f64;
+    let face_z = layout.fiducials_in_torch.iter().map(|p| p.z).sum::<f64>() / n;
+    let mut seen: std::collections::BTreeMap<i32, Vec<[Point3<f64>; 4]>> = Default::default();
+    for (pose, tags) in layout.cam_from_torch.iter().zip(tags_per_pose) {
+        let eye = pose.inverse_transform_point(&Point3::origin());
+        for m in tags {
+            let corners = m.corners.map(|c| {
+                let ray = camera.pixel_to_ray(&Point2::new(c[0], c[1])).ok()?;
+                let d = pose.inverse_transform_vector(&ray.into_inner());
+                (d.z.abs() > 1e-6).then(|| eye + d * ((face_z - eye.z) / d.z))
+            });
+            if let [Some(a), Some(b), Some(c), Some(d)] = corners {
+                seen.entry(m.id).or_default().push([a, b, c, d]);
+            }
+        }
+    }
+    seen.into_iter()
+        .filter(|(_, v)| v.len() >= min_views.max(2))
+        .map(|(id, views)| tag_from_views(camera, layout, tags_per_pose, id, &views))
+        .collect()
+}
+
+/// One tag's mean corners over its views, their standard error and the
+/// reprojection RMS of the mean corners.
+fn tag_from_views(
+    camera: &CameraModel,
+    layout: &LayoutFit,
+    tags_per_pose: &[Vec<ArucoMarker>],
+    id: i32,
+    views: &[[Point3<f64>; 4]],
+) -> ToolTag {
+    let k = views.len() as f64;
+    let mean: [Point3<f64>; 4] = std::array::from_fn(|c| {
+        Point3::from(
+            views
+                .iter()
+                .fold(nalgebra::Vector3::zeros(), |a, v| a + v[c].coords)
+                / k,
+        )
+    });
+    let ss: f64 = views
+        .iter()
+        .flat_map(|v| (0..4).map(move |c| (v[c] - mean[c]).norm_squared()))
+        .sum();
+    // Per coordinate: 4 corners × 3 coordinates × (k − 1) degrees of freedom.
+    let std_mm = (ss / (12.0 * (k - 1.0)) / k).sqrt();
+    let mut sq = 0.0;
+    let mut count = 0usize;
+    for (pose, tags) in layout.cam_from_torch.iter().zip(tags_per_pose) {
+        for m in tags.iter().filter(|m| m.id == id) {
+            for (c, px) in mean.iter().zip(&m.corners) {
+                if let Ok(p) = camera.project(&pose.transform_point(c)) {
+                    sq += (p - Point2::new(px[0], px[1])).norm_squared();
+                    count += 1;
+                }
+            }
+        }
+    }
+    ToolTag {
+        id,
+        corners_in_torch_mm: mean.map(|p| [p.x, p.y, p.z]),
+        std_mm,
+        views: views.len(),
+        rms_px: (sq / count.max(1) as f64).sqrt(),
+    }
 }
 
 /// Pivot attitudes for the simulator (roll, pitch, yaw, rad): a cone of

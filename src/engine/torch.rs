@@ -41,6 +41,9 @@ pub struct TorchGeometry {
     pub fiducial_sigma_mm: [f64; 3],
     /// σ of each tag's placement: (centre mm, turn rad, print scale).
     pub tag_sigma: TagSigma,
+    /// Whether the tags' corners are the tool calibration's measurement
+    /// (as stuck on) rather than the drawing's.
+    pub tags_measured: bool,
 }
 
 /// The 1σ of a tag as stuck on against the drawing (uniform tolerances: t/√3).
@@ -83,9 +86,8 @@ impl TorchGeometry {
                 }
                 // The drawing carried into F: exactly planar (as the face
                 // is), within the calibration's noise of the measured
-                // layout. The measured layout itself is not used: through
-                // the galvo model and the ranges it was 0.4–0.6 mm off the
-                // drawing on a station built exactly to it (seed 2).
+                // layout (the measured places themselves are not used yet;
+                // docs/SIMULATOR.md).
                 let placed = drawn
                     .iter()
                     .map(|p| fit.measured_from_model.transform_point(p))
@@ -94,7 +96,50 @@ impl TorchGeometry {
             }
             _ => (Isometry3::identity(), drawn, false),
         };
-        let tags = config
+        // The tags as the tool calibration measured them, when it measured
+        // every tag of the drawing (their σ from the measurement); else the
+        // drawing's, with the drawing's tolerances.
+        let measured: Option<Vec<TagGeometry>> = calibrated
+            .then(|| {
+                config
+                    .tags
+                    .iter()
+                    .map(|t| {
+                        let m = cal.tags_in_torch.iter().find(|m| m.id == t.id)?;
+                        Some(TagGeometry {
+                            id: t.id,
+                            corners: m.corners_in_torch_mm.map(Point3::from),
+                        })
+                    })
+                    .collect()
+            })
+            .flatten();
+        let tag_sigma = match &measured {
+            Some(_) => {
+                let std = cal
+                    .tags_in_torch
+                    .iter()
+                    .map(|t| t.std_mm)
+                    .fold(0.0, f64::max);
+                let half_diagonal = config
+                    .tags
+                    .iter()
+                    .map(|t| t.side_mm / std::f64::consts::SQRT_2)
+                    .fold(f64::INFINITY, f64::min);
+                TagSigma {
+                    centre_mm: std,
+                    turn_rad: std / half_diagonal,
+                    scale: std / half_diagonal,
+                }
+            }
+            None => TagSigma {
+                centre_mm: uniform(config.tag_tolerance_mm),
+                turn_rad: uniform(config.tag_turn_tolerance_deg).to_radians(),
+                scale: uniform(config.tag_scale_tolerance),
+            },
+        };
+        let tags_measured = measured.is_some();
+        let drawn_tags = config
             .tags
             .iter()
             .map(|t| {
@@ -110,6 +155,7 @@ impl TorchGeometry {
                 }
             })
             .collect();
+        let tags = measured.unwrap_or(drawn_tags);
         Ok(Self {
             fiducials,
             tip: cal.tip_in_torch,
@@ -121,11 +167,8 @@ impl TorchGeometry {
             dictionary: config.aruco_dictionary.clone(),
             calibrated,
             fiducial_sigma_mm,
-            tag_sigma: TagSigma {
-                centre_mm: uniform(config.tag_tolerance_mm),
-                turn_rad: uniform(config.tag_turn_tolerance_deg).to_radians(),
-                scale: uniform(config.tag_scale_tolerance),
-            },
+            tag_sigma,
+            tags_measured,
         })
     }
 }

@@ -86,6 +86,8 @@ pub struct Hit {
 /// A square ArUco tag on the torch face.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagPlacement {
+    /// The marker's id in its dictionary.
+    pub id: i32,
     /// The marker's bit pattern (from its dictionary and id).
     pub bits: MarkerBits,
     /// Centre on the face (torch x, y), mm.
@@ -134,6 +136,7 @@ impl TorchModel {
             .map(|t| {
                 let bits = marker_bits(&drawing.aruco_dictionary, t.id)?;
                 Ok(TagPlacement {
+                    id: t.id,
                     bits,
                     center: Point2::new(t.center_mm[0], t.center_mm[1]),
                     side_mm: t.side_mm,

@@ -237,8 +237,9 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
             - 0.8 * sim.config.nozzle_offset().coords.norm(),
         poses: attitudes.len(),
         needed: 4,
+        aruco_dictionary: Some(&sim.config.torch.aruco_dictionary.clone()),
     };
-    let (poses, sticker_sigma_px) = tool::measure_poses(
+    let measured = tool::measure_poses(
         &mut sim.st,
         ranger,
         plan,
@@ -246,9 +247,12 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
         &mut |_, _| {},
     )
     .unwrap();
+    let poses = measured.fiducials.clone();
     let (pivot_cal, pivot_fit) = tool::pivot(&poses, "test".into()).unwrap();
     // The sticker detector's precision was measured on the still torch.
-    let sticker = sticker_sigma_px.expect("the centroid scatter was measured");
+    let sticker = measured
+        .sticker_sigma_px
+        .expect("the centroid scatter was measured");
     assert!(sticker > 0.0 && sticker < 1.0, "sticker σ {sticker} px");
     assert!(pivot_fit.tip_std_mm.is_some(), "the pivot fit states its σ");
     // Truth in the same fiducial frame: the true stickers at the first pose,
@@ -306,6 +310,42 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
     );
     assert!(pivot_err < 1.5, "pivot tip off by {pivot_err} mm");
     assert!(paper_err < 0.5, "paper-method tip off by {paper_err} mm");
+    check_measured_tags(ranger.camera, &measured, &model, &true_frame);
+}
+
+/// The tags the tool calibration measured from its pivot views, against
+/// the simulator's true tags carried into the same torch frame.
+fn check_measured_tags(
+    camera: &ylgs::geometry::CameraModel,
+    measured: &tool::PoseMeasurements,
+    model: &ylgs::sim::scene::TorchModel,
+    true_frame: &TorchFrame,
+) {
+    let layout = tool::fit_layout(&measured.fiducials).unwrap();
+    let tags = tool::measure_tags(camera, &layout, &measured.tags, 10);
+    assert_eq!(tags.len(), model.tags.len(), "{tags:?}");
+    for t in &tags {
+        let truth = model.tags.iter().find(|p| p.id == t.id).unwrap();
+        let h = truth.side_mm / 2.0;
+        let (c, s) = (truth.angle_rad.cos(), truth.angle_rad.sin());
+        let worst = [(-h, h), (h, h), (h, -h), (-h, -h)]
+            .iter()
+            .zip(&t.corners_in_torch_mm)
+            .map(|((dx, dy), m)| {
+                let x = truth.center.x + c * dx - s * dy;
+                let y = truth.center.y + s * dx + c * dy;
+                let in_t = nalgebra::Point3::new(x, y, model.face_height_mm(x, y));
+                let in_f = true_frame.world_from_torch.inverse_transform_point(&in_t);
+                (in_f - nalgebra::Point3::from(*m)).norm()
+            })
+            .fold(0.0, f64::max);
+        eprintln!(
+            "tag {}: {} views, corner σ {:.3} mm, reprojection {:.2} px, worst corner off by {worst:.3} mm",
+            t.id, t.views, t.std_mm, t.rms_px
+        );
+        assert!(worst < 0.4, "tag {} corner off by {worst} mm", t.id);
+        assert!(t.rms_px < 1.0, "tag {} reprojection {} px", t.id, t.rms_px);
+    }
 }
 
 use crate::support;
