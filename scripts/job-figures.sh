@@ -8,7 +8,7 @@
 # Usage: scripts/job-figures.sh WORK_DIR SEED…   (e.g. /tmp/jobs 1 2 3 4)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-ylgs="$root/target/release/ylgs"
+ylgs=${YLGS_BIN:-$root/target/release/ylgs}
 export ORT_DYLIB_PATH=${ORT_DYLIB_PATH:-$root/.cache/onnxruntime/libonnxruntime.so.1.31.1}
 work=${1:?usage: scripts/job-figures.sh WORK_DIR SEED…}
 shift

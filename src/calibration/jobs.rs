@@ -705,6 +705,33 @@ struct ToolPlan<'a> {
     shots: usize,
 }
 
+/// The tool fit of the measured poses: the pivot calibration (with the
+/// stickers' range bias where the plate says where the hole is) or the
+/// paper's method at the hole's centre; with the pivot point.
+fn fit_tool(
+    measured: &[Vec<nalgebra::Point3<f64>>],
+    pivot: bool,
+    set: &CalibrationSet,
+    rest: &Hole,
+) -> Result<(tool::ToolCalibration, Option<nalgebra::Point3<f64>>), JobError> {
+    let rest_in_cam = set
+        .cam_from_plate
+        .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
+    if !pivot {
+        return Ok((
+            tool::paper_method(measured, &rest_in_cam, now_rfc3339())?,
+            None,
+        ));
+    }
+    let (mut cal, fit) = tool::pivot(measured, now_rfc3339())?;
+    if let Some(depth_sigma) = set.plate_depth_std_mm {
+        let head = nalgebra::Point3::from(set.galvo.cam_from_galvo.translation.vector);
+        cal.sticker_range_bias_mm =
+            tool::sticker_range_bias(&fit, &rest_in_cam, &head, depth_sigma);
+    }
+    Ok((cal, Some(fit.pivot_in_world)))
+}
+
 fn run_tool(
     station: &mut Station,
     config: &StationConfig,
@@ -759,15 +786,7 @@ fn run_tool(
     };
     let poses_measured = tool::measure_poses(station, &ranger, pose_plan, &mut place, &mut report)?;
     let measured = &poses_measured.fiducials;
-    let (mut cal, pivot_point) = if pivot {
-        let (cal, fit) = tool::pivot(measured, now_rfc3339())?;
-        (cal, Some(fit.pivot_in_world))
-    } else {
-        let d = set
-            .cam_from_plate
-            .transform_point(&nalgebra::Point3::new(rest.x_mm, rest.y_mm, 0.0));
-        (tool::paper_method(measured, &d, now_rfc3339())?, None)
-    };
+    let (mut cal, pivot_point) = fit_tool(measured, pivot, set, &rest)?;
     cal.sticker_sigma_px = poses_measured.sticker_sigma_px;
     // The tags as stuck on, from the same poses (seen at half of them or more).
     let layout = tool::fit_layout(measured)?;
@@ -805,6 +824,12 @@ fn run_tool(
     summary.push(limits.describe());
     if let Some(s) = cal.sticker_sigma_px {
         summary.push(format!("sticker centroid σ {s:.3} px per frame (measured)"));
+    }
+    if let Some([b, s]) = cal.sticker_range_bias_mm {
+        summary.push(format!(
+            "a sticker reads {b:+.2} ± {s:.2} mm against bare metal (the pivot point against hole {}'s centre, along the beam)",
+            rest.id
+        ));
     }
     for t in &cal.tags {
         summary.push(format!(

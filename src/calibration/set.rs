@@ -108,6 +108,12 @@ pub struct CalibrationSet {
     /// The ArUco tags as the tool calibration measured them (empty: the
     /// drawing's tags are used).
     pub tags_in_torch: Vec<super::tool::ToolTag>,
+    /// How much longer a sticker reads than bare metal, mm, and its σ
+    /// (the tool calibration's; `None`: not measured, taken as 0).
+    pub sticker_range_bias_mm: Option<[f64; 2]>,
+    /// σ of the plate's depth along its normal, mm: the plane fit's RMS
+    /// over the square root of its ranged points (`None`: uncalibrated).
+    pub plate_depth_std_mm: Option<f64>,
     /// The plate's pose: plate (layout) frame to camera frame, mm.
     pub cam_from_plate: Isometry3<f64>,
     /// Where each calibration came from, one per name.
@@ -204,6 +210,17 @@ fn age(created: Option<&str>, file: Option<&Path>) -> Option<u64> {
 }
 
 impl CalibrationSet {
+    /// The sticker range bias the engine subtracts from a sticker's range,
+    /// mm: the tool calibration's, where it is significant (beyond 2σ of
+    /// its own measurement); else 0 (its σ still counts, as a systematic
+    /// direction).
+    pub fn sticker_bias_in_force_mm(&self) -> f64 {
+        match self.sticker_range_bias_mm {
+            Some([b, s]) if b.abs() > 2.0 * s => b,
+            _ => 0.0,
+        }
+    }
+
     /// The station file's nominal values, nothing calibrated.
     pub fn nominal(config: &StationConfig) -> Self {
         let range = RangeCalibration {
@@ -243,6 +260,8 @@ impl CalibrationSet {
             tool_uncertainty: ToolUncertainty::default(),
             fiducials_in_torch: None,
             tags_in_torch: Vec::new(),
+            sticker_range_bias_mm: None,
+            plate_depth_std_mm: None,
             cam_from_plate: config.plate.cam_from_plate(),
             provenance,
         }
@@ -329,6 +348,7 @@ impl CalibrationSet {
                 set.tip_in_torch = t.tip_in_torch();
                 set.fiducials_in_torch = Some(t.fiducials_in_torch());
                 set.tags_in_torch.clone_from(&t.tags);
+                set.sticker_range_bias_mm = t.sticker_range_bias_mm;
                 set.tool_uncertainty = ToolUncertainty {
                     tip_std_mm: t.tip_std_mm,
                     fiducials_std_mm: t.fiducials_std_mm,
@@ -350,6 +370,8 @@ impl CalibrationSet {
         let (file, created, quality) = match plate.value {
             Some((c, path)) => {
                 set.cam_from_plate = c.cam_from_plate();
+                set.plate_depth_std_mm =
+                    Some(c.plane_rms_mm / (c.points_ranged.max(1) as f64).sqrt());
                 let q = format!(
                     "{} holes, RMS {:.3} px, plane {:.2} mm",
                     c.holes_matched, c.rms_px, c.plane_rms_mm

@@ -56,6 +56,13 @@ pub struct ToolCalibration {
     /// scatter of one sticker centroid on the still torch, px.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticker_sigma_px: Option<f64>,
+    /// How much longer the rangefinder reads on a sticker than on the bare
+    /// metal the range calibration used, mm, with its σ: the pivot point
+    /// (found through the stickers' ranges) against the resting hole's
+    /// centre (found through the plate's), along the beam. `None`: not
+    /// measured (the paper's method, or no plate calibration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sticker_range_bias_mm: Option<[f64; 2]>,
     /// The ArUco tags as stuck on, measured from the pivot views (none in
     /// files from before they were measured).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -389,8 +396,27 @@ fn file(
         tip_std_mm,
         fiducials_std_mm: Some(layout.rms_mm / (poses.max(1) as f64).sqrt()),
         sticker_sigma_px: None,
+        sticker_range_bias_mm: None,
         tags: Vec::new(),
     }
+}
+
+/// The sticker-versus-metal range bias (mm, σ mm): how far the pivot point
+/// lies beyond the resting point `rest_in_cam` along the beam from
+/// `beam_origin`; the range calibration's own `k, b` error moves both
+/// alike and cancels. `rest_sigma_mm` is the resting point's σ along the
+/// beam (the plate's depth).
+pub fn sticker_range_bias(
+    fit: &PivotFit,
+    rest_in_cam: &Point3<f64>,
+    beam_origin: &Point3<f64>,
+    rest_sigma_mm: f64,
+) -> Option<[f64; 2]> {
+    let along = (fit.pivot_in_world - beam_origin).try_normalize(1e-9)?;
+    let bias = (fit.pivot_in_world - rest_in_cam).dot(&along);
+    let s = fit.pivot_std_mm?;
+    let var = (0..3).map(|i| (s[i] * along[i]).powi(2)).sum::<f64>() + rest_sigma_mm.powi(2);
+    Some([bias, var.sqrt()])
 }
 
 /// Pivot calibration from fiducials measured at poses turned about the tip.

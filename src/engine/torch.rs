@@ -44,6 +44,9 @@ pub struct TorchGeometry {
     /// Whether the tags' corners are the tool calibration's measurement
     /// (as stuck on) rather than the drawing's.
     pub tags_measured: bool,
+    /// Whether the stickers' places in the face are the tool calibration's
+    /// measurement (as built) rather than the drawing's.
+    pub fiducials_measured: bool,
 }
 
 /// The 1σ of a tag as stuck on against the drawing (uniform tolerances: t/√3).
@@ -76,7 +79,9 @@ impl TorchGeometry {
     pub fn new(config: &TorchConfig, cal: &CalibrationSet) -> Result<Self, PipelineError> {
         let drawn = drawn_in_view_order(config);
         let uniform = |t: f64| t.abs() / 3f64.sqrt();
-        let fiducial_sigma_mm = [uniform(config.sticker_tolerance_mm); 3];
+        let drawing_sigma = uniform(config.sticker_tolerance_mm);
+        let mut fiducial_sigma_mm = [drawing_sigma; 3];
+        let mut fiducials_measured = false;
         let (f_from_face, fiducials, calibrated) = match &cal.fiducials_in_torch {
             Some(f) if f.len() == drawn.len() => {
                 let fit =
@@ -84,14 +89,28 @@ impl TorchGeometry {
                 if fit.rms_mm > 3.0 {
                     return Err(PipelineError::WrongTorch { rms_mm: fit.rms_mm });
                 }
-                // The drawing carried into F: exactly planar (as the face
-                // is), within the calibration's noise of the measured
-                // layout (the measured places themselves are not used yet;
-                // docs/SIMULATOR.md).
-                let placed = drawn
-                    .iter()
-                    .map(|p| fit.measured_from_model.transform_point(p))
-                    .collect();
+                let placed = match cal.tool_uncertainty.fiducials_std_mm {
+                    // The measured layout is surer than the drawing: each
+                    // sticker where the calibration found it in the face,
+                    // on the face's plane (its height off the plane is the
+                    // ranges' and far less sure than its place in it).
+                    Some(s) if s < drawing_sigma => {
+                        fiducials_measured = true;
+                        fiducial_sigma_mm = [s, s, drawing_sigma];
+                        let normal = fit.measured_from_model.rotation * Vector3::z();
+                        let origin = fit.measured_from_model.transform_point(&Point3::origin());
+                        f.iter()
+                            .map(|p| p - normal * (p - origin).dot(&normal))
+                            .collect()
+                    }
+                    // The drawing carried into F: exactly planar (as the
+                    // face is), within the calibration's noise of the
+                    // measured layout.
+                    _ => drawn
+                        .iter()
+                        .map(|p| fit.measured_from_model.transform_point(p))
+                        .collect(),
+                };
                 (fit.measured_from_model, placed, true)
             }
             _ => (Isometry3::identity(), drawn, false),
@@ -169,6 +188,7 @@ impl TorchGeometry {
             fiducial_sigma_mm,
             tag_sigma,
             tags_measured,
+            fiducials_measured,
         })
     }
 }

@@ -29,6 +29,8 @@ pub struct CalibratedModel {
     pub range_k: f64,
     /// The range correction's `b`, mm.
     pub range_b_mm: f64,
+    /// How much longer a sticker reads than bare metal, mm (subtracted).
+    pub sticker_bias_mm: f64,
     /// The fiducials in the torch frame, mm.
     pub fiducials: Vec<Point3<f64>>,
     /// Each tag's corners in the torch frame (as [`TorchGeometry::tags`]), mm.
@@ -45,6 +47,7 @@ impl CalibratedModel {
             galvo: cal.galvo,
             range_k: cal.range.k,
             range_b_mm: cal.range.b_mm,
+            sticker_bias_mm: cal.sticker_bias_in_force_mm(),
             fiducials: geom.fiducials.clone(),
             tags: geom.tags.iter().map(|t| t.corners).collect(),
             tip: geom.tip,
@@ -62,6 +65,8 @@ enum Direction {
         dk: f64,
         db_mm: f64,
     },
+    /// The sticker range bias, mm.
+    StickerBias(f64),
     Fiducial {
         index: usize,
         delta: Vector3<f64>,
@@ -84,6 +89,7 @@ impl Direction {
             Direction::Camera(_) => Source::Camera,
             Direction::Galvo(_) => Source::Galvo,
             Direction::Range { .. } => Source::Range,
+            Direction::StickerBias(_) => Source::StickerBias,
             Direction::Fiducial { .. } => Source::Stickers,
             Direction::Tag { .. } => Source::Tags,
             Direction::Tip(_) => Source::Tip,
@@ -107,6 +113,7 @@ impl Direction {
                 out.range_k += sign * dk;
                 out.range_b_mm += sign * db_mm;
             }
+            Direction::StickerBias(s) => out.sticker_bias_mm += sign * s,
             Direction::Fiducial { index, delta } => {
                 if let Some(f) = out.fiducials.get_mut(*index) {
                     *f += sign * delta;
@@ -142,6 +149,8 @@ pub enum Source {
     Galvo,
     /// The range correction.
     Range,
+    /// The sticker-versus-metal range bias.
+    StickerBias,
     /// The sticker layout (measured, or the face drawing's tolerance).
     Stickers,
     /// The tags as stuck on (the drawing's tolerance).
@@ -234,6 +243,11 @@ impl SystematicModel {
             None => unstated.push("galvo"),
         }
         Self::range_directions(cal, &mut directions, &mut unstated);
+        if let Some([_, s]) = cal.sticker_range_bias_mm
+            && s > 0.0
+        {
+            directions.push((Direction::StickerBias(s), Depends::LASER));
+        }
         let t = cal.tool_uncertainty;
         match t.tip_std_mm {
             Some(s) => {
@@ -374,7 +388,7 @@ impl SystematicModel {
 /// fix's codes, with the fix's σ.
 pub fn range_observation(model: &CalibratedModel, fix: &FiducialFix) -> Option<RangeObservation> {
     let beam = model.galvo.beam_in_cam(fix.codes).ok()?;
-    let range_mm = model.range_k * fix.reading_mm + model.range_b_mm;
+    let range_mm = model.range_k * fix.reading_mm + model.range_b_mm - model.sticker_bias_mm;
     Some(RangeObservation {
         beam_origin_in_cam: beam.origin,
         beam_dir_in_cam: beam.direction,

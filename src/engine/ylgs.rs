@@ -487,7 +487,9 @@ impl YlgsLoop {
         }
         values.sort_by(f64::total_cmp);
         let reading_mm = values[values.len() / 2];
-        let range_mm = cal.range.correct(reading_mm);
+        // The range on a sticker reads long against the bare metal the
+        // range calibration used (the tool calibration measured by how much).
+        let range_mm = cal.range.correct(reading_mm) - cal.sticker_bias_in_force_mm();
         let beam = cal.galvo.beam_in_cam(codes).ok()?;
         let outside = range_mm - beam.internal_path_mm;
         // The median's σ: the learned per-reading σ, scaled by the fit's k.

@@ -129,6 +129,9 @@ pub struct PivotFit {
     /// Standard deviation of each coordinate of `tip_in_torch`, mm, from
     /// the least squares' residual variance; `None` with no redundancy.
     pub tip_std_mm: Option<[f64; 3]>,
+    /// Standard deviation of each coordinate of `pivot_in_world`, mm (as
+    /// `tip_std_mm`).
+    pub pivot_std_mm: Option<[f64; 3]>,
 }
 
 /// Pivot calibration: the torch turned about its fixed tip. Solves
@@ -167,18 +170,22 @@ pub fn pivot_calibration(world_from_torch: &[Isometry3<f64>]) -> Result<PivotFit
     let residual = &a * &x - &b;
     // Covariance s²(AᵀA)⁻¹ with s² the residual variance per equation.
     let dof = 3 * n - 6;
-    let tip_std_mm = (dof > 0)
+    let inverse = (dof > 0)
         .then(|| (a.transpose() * &a).try_inverse())
-        .flatten()
-        .map(|inv| {
-            let s2 = residual.norm_squared() / dof as f64;
-            [0, 1, 2].map(|i| (s2 * inv[(i, i)]).max(0.0).sqrt())
-        });
+        .flatten();
+    let s2 = residual.norm_squared() / dof.max(1) as f64;
+    let std_of = |k: usize| {
+        inverse
+            .as_ref()
+            .map(|inv| [0, 1, 2].map(|i| (s2 * inv[(k + i, k + i)]).max(0.0).sqrt()))
+    };
+    let (tip_std_mm, pivot_std_mm) = (std_of(0), std_of(3));
     Ok(PivotFit {
         tip_in_torch: Point3::new(x[0], x[1], x[2]),
         pivot_in_world: Point3::new(x[3], x[4], x[5]),
         rms_mm: (residual.norm_squared() / n as f64).sqrt(),
         tip_std_mm,
+        pivot_std_mm,
     })
 }
 
