@@ -498,7 +498,7 @@ pub struct SimConfig {
     #[serde(default = "default_one")]
     pub range_noise_scale: f64,
     /// How far the simulated station departs from an ideal one: as-built
-    /// tolerances, the hand, the rangefinder's physics (off by default for now).
+    /// tolerances, the hand, the rangefinder's physics. All on by default.
     #[serde(default)]
     pub realism: RealismConfig,
 }
@@ -509,12 +509,12 @@ pub struct SimConfig {
 pub enum Hold {
     /// The nozzle rests in the hole: the tip stays put, the body sways by
     /// micro-motion (≈ 0.01 mm at the tip, 0.02° at the body).
+    #[default]
     Rest,
     /// Held in the hand above the hole: physiological tremor (8–12 Hz,
     /// 0.05–0.2 mm) and a slow drift (≈ 0.3 mm and 0.3° over seconds).
     Hand,
     /// Perfectly still (the idealized simulator).
-    #[default]
     Off,
 }
 
@@ -531,8 +531,7 @@ impl Hold {
 
 /// The simulator's departures from an ideal station, each with its own
 /// switch (`[sim.realism]`); docs/SIMULATOR.md gives each value's source.
-/// Off by default for now: the engine does not yet learn the as-built
-/// station (issue 28), and the tests' accuracy bars are the ideal ones.
+/// All on by default.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealismConfig {
@@ -557,12 +556,12 @@ pub struct RealismConfig {
 
 impl Default for RealismConfig {
     fn default() -> Self {
-        Self::OFF
+        Self::ON
     }
 }
 
 impl RealismConfig {
-    /// Every effect on.
+    /// Every effect on (the default).
     pub const ON: Self = Self {
         as_built: true,
         hold: Hold::Rest,
@@ -571,7 +570,7 @@ impl RealismConfig {
         cyclic_error: true,
         surface_bias: true,
     };
-    /// The idealized simulator of earlier rounds (the default).
+    /// The idealized simulator of earlier rounds.
     pub const OFF: Self = Self {
         as_built: false,
         hold: Hold::Off,

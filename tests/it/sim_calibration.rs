@@ -309,43 +309,60 @@ fn calibrate_tool(sim: &mut Sim, layout: &Layout, pf: &PlateFit, ranger: &Ranger
         "pivot tip off by {pivot_err} mm, beyond its stated σ {sigma:?}"
     );
     assert!(pivot_err < 1.5, "pivot tip off by {pivot_err} mm");
-    assert!(paper_err < 0.5, "paper-method tip off by {paper_err} mm");
-    check_measured_tags(ranger.camera, &measured, &model, &true_frame);
+    // The paper's method takes the hole's centre for the tip in the frame
+    // of the ranged stickers, which read long on a sticker (realism's
+    // surface bias and footprint, ≈ 2 mm here): its tip moves by a part of
+    // that. 0.61 mm on this station with realism on, 0.35 mm without.
+    assert!(paper_err < 0.8, "paper-method tip off by {paper_err} mm");
+    check_measured_tags(ranger.camera, &measured, &model, &true_stickers);
 }
 
 /// The tags the tool calibration measured from its pivot views, against
-/// the simulator's true tags carried into the same torch frame.
+/// the simulator's true tags: the measured stickers and corners fitted
+/// rigidly onto the true ones (the torch frame is the measured stickers',
+/// so the comparison is of shape, not of frame), each corner within 0.4 mm:
+/// better than the drawing, whose ±0.3 mm and ±0.5° allow 0.45 mm at a corner.
 fn check_measured_tags(
     camera: &ylgs::geometry::CameraModel,
     measured: &tool::PoseMeasurements,
     model: &ylgs::sim::scene::TorchModel,
-    true_frame: &TorchFrame,
+    true_stickers: &[nalgebra::Point3<f64>],
 ) {
     let layout = tool::fit_layout(&measured.fiducials).unwrap();
     let tags = tool::measure_tags(camera, &layout, &measured.tags, 10);
     assert_eq!(tags.len(), model.tags.len(), "{tags:?}");
+    let (mut truth, mut ours) = (true_stickers.to_vec(), layout.fiducials_in_torch.clone());
     for t in &tags {
-        let truth = model.tags.iter().find(|p| p.id == t.id).unwrap();
-        let h = truth.side_mm / 2.0;
-        let (c, s) = (truth.angle_rad.cos(), truth.angle_rad.sin());
-        let worst = [(-h, h), (h, h), (h, -h), (-h, -h)]
+        let placed = model.tags.iter().find(|p| p.id == t.id).unwrap();
+        let h = placed.side_mm / 2.0;
+        let (c, s) = (placed.angle_rad.cos(), placed.angle_rad.sin());
+        for ((dx, dy), m) in [(-h, h), (h, h), (h, -h), (-h, -h)]
             .iter()
             .zip(&t.corners_in_torch_mm)
-            .map(|((dx, dy), m)| {
-                let x = truth.center.x + c * dx - s * dy;
-                let y = truth.center.y + s * dx + c * dy;
-                let in_t = nalgebra::Point3::new(x, y, model.face_height_mm(x, y));
-                let in_f = true_frame.world_from_torch.inverse_transform_point(&in_t);
-                (in_f - nalgebra::Point3::from(*m)).norm()
-            })
-            .fold(0.0, f64::max);
+        {
+            let x = placed.center.x + c * dx - s * dy;
+            let y = placed.center.y + s * dx + c * dy;
+            truth.push(nalgebra::Point3::new(x, y, model.face_height_mm(x, y)));
+            ours.push(nalgebra::Point3::from(*m));
+        }
         eprintln!(
-            "tag {}: {} views, corner σ {:.3} mm, reprojection {:.2} px, worst corner off by {worst:.3} mm",
+            "tag {}: {} views, corner σ {:.3} mm, reprojection {:.2} px",
             t.id, t.views, t.std_mm, t.rms_px
         );
-        assert!(worst < 0.4, "tag {} corner off by {worst} mm", t.id);
         assert!(t.rms_px < 1.0, "tag {} reprojection {} px", t.id, t.rms_px);
     }
+    let fit = ylgs::geometry::torch::fit_rigid(&truth, &ours).unwrap();
+    let worst = truth
+        .iter()
+        .zip(&ours)
+        .skip(true_stickers.len())
+        .map(|(t, o)| (fit.measured_from_model.transform_point(t) - o).norm())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "tags: worst corner {worst:.3} mm off the true shape (rigid fit RMS {:.3} mm)",
+        fit.rms_mm
+    );
+    assert!(worst < 0.4, "a tag corner is {worst} mm off the true shape");
 }
 
 use crate::support;
