@@ -363,7 +363,12 @@ mod tests {
 
     #[test]
     fn recovers_the_simulators_hidden_bias() {
-        let config = crate::config::StationConfig::default_sim().unwrap();
+        let mut config = crate::config::StationConfig::default_sim().unwrap();
+        // The linear part alone: the cyclic error and the footprint are not
+        // linear, and a `k, b` fit over 900–1500 mm takes a part of them
+        // (0.9 mm of b on this station; their effect on the tip is
+        // measured in docs/RESULTS.md).
+        config.sim.realism = crate::config::RealismConfig::OFF;
         let truth = crate::sim::params::TrueParameters::from_config(&config);
         let c = fit(&sim_pairs(&config).unwrap().pairs).unwrap();
         // Hidden: reading = (D − b)/k, so D = k·reading + b.
