@@ -168,6 +168,18 @@ impl TorchModel {
         })
     }
 
+    /// A tag's corners in the torch frame as built (turned, on the bowed
+    /// face), in ArUco's order as an upright torch shows them, mm.
+    pub fn tag_corners(&self, tag: &TagPlacement) -> [Point3<f64>; 4] {
+        let h = tag.side_mm / 2.0;
+        let (c, s) = (tag.angle_rad.cos(), tag.angle_rad.sin());
+        [(-h, h), (h, h), (h, -h), (-h, -h)].map(|(dx, dy)| {
+            let x = tag.center.x + c * dx - s * dy;
+            let y = tag.center.y + s * dx + c * dy;
+            Point3::new(x, y, self.face_height_mm(x, y))
+        })
+    }
+
     /// The face's height above the torch frame's z = 0 at (x, y), mm.
     pub fn face_height_mm(&self, x: f64, y: f64) -> f64 {
         let (hx, hy) = (self.body_half_mm.x, self.body_half_mm.y);

@@ -335,7 +335,9 @@ fn calibrate_range_cli_on_the_simulated_station() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((v["k"].as_f64().unwrap() - 1.0).abs() < 0.01);
     let back: ylgs::calibration::range::RangeCalibration = files::read_toml(&out_file).unwrap();
-    assert_eq!(back.k, v["k"].as_f64().unwrap());
+    // The file and the JSON say the same k (to the last bits of their
+    // decimal printing).
+    assert!((back.k - v["k"].as_f64().unwrap()).abs() < 1e-12);
     let bad = tmp("range-bad.toml");
     std::fs::write(&bad, "schema_version = 9\nk = 1.0\n").unwrap();
     let e = files::read_toml::<ylgs::calibration::range::RangeCalibration>(&bad)

@@ -81,7 +81,11 @@ fn rendered_spot_lies_on_the_projected_true_hit_point() {
 
 #[test]
 fn noise_free_rangefinder_returns_the_exact_beam_length() {
-    let mut w = SimWorld::new(&config(false)).unwrap();
+    // The exact length of an ideal beam: no footprint, cyclic error or
+    // surface bias (tests of those are in `sim::realism`).
+    let mut c = config(false);
+    c.sim.realism = ylgs::config::RealismConfig::OFF;
+    let mut w = SimWorld::new(&c).unwrap();
     w.torch_hidden = true;
     let tp = w.truth.clone();
     let plane = Plane::new(

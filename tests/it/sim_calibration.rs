@@ -334,15 +334,8 @@ fn check_measured_tags(
     let (mut truth, mut ours) = (true_stickers.to_vec(), layout.fiducials_in_torch.clone());
     for t in &tags {
         let placed = model.tags.iter().find(|p| p.id == t.id).unwrap();
-        let h = placed.side_mm / 2.0;
-        let (c, s) = (placed.angle_rad.cos(), placed.angle_rad.sin());
-        for ((dx, dy), m) in [(-h, h), (h, h), (h, -h), (-h, -h)]
-            .iter()
-            .zip(&t.corners_in_torch_mm)
-        {
-            let x = placed.center.x + c * dx - s * dy;
-            let y = placed.center.y + s * dx + c * dy;
-            truth.push(nalgebra::Point3::new(x, y, model.face_height_mm(x, y)));
+        for (corner, m) in model.tag_corners(placed).iter().zip(&t.corners_in_torch_mm) {
+            truth.push(*corner);
             ours.push(nalgebra::Point3::from(*m));
         }
         eprintln!(
