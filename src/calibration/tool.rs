@@ -125,6 +125,29 @@ impl ToolCalibration {
                 format!("expected \"paper\" or \"pivot\", found {:?}", self.method),
             ));
         }
+        let sound = |t: &ToolTag| {
+            let corners = t
+                .corners_in_torch_mm
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite());
+            corners && t.std_mm.is_finite() && t.std_mm >= 0.0
+        };
+        if let Some(t) = self.tags.iter().find(|t| !sound(t)) {
+            return Err(FieldProblem::new(
+                "tags",
+                format!("tag {}: expected finite corners and a σ ≥ 0", t.id),
+            ));
+        }
+        if self
+            .sticker_range_bias_mm
+            .is_some_and(|[b, s]| !(b.is_finite() && s.is_finite() && s >= 0.0))
+        {
+            return Err(FieldProblem::new(
+                "sticker_range_bias_mm",
+                "expected a finite bias and a σ ≥ 0".into(),
+            ));
+        }
         Ok(())
     }
 }
@@ -644,8 +667,9 @@ fn tag_from_views(
         .iter()
         .flat_map(|v| (0..4).map(move |c| (v[c] - mean[c]).norm_squared()))
         .sum();
-    // Per coordinate: 4 corners × 3 coordinates × (k − 1) degrees of freedom.
-    let std_mm = (ss / (12.0 * (k - 1.0)) / k).sqrt();
+    // Per coordinate: 4 corners × 2 free coordinates (each lies on the
+    // face's plane) × (k − 1) degrees of freedom.
+    let std_mm = (ss / (8.0 * (k - 1.0)) / k).sqrt();
     let mut sq = 0.0;
     let mut count = 0usize;
     for (pose, tags) in layout.cam_from_torch.iter().zip(tags_per_pose) {

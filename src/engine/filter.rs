@@ -83,6 +83,11 @@ impl TipFilter {
         self.refused = 0;
     }
 
+    /// When the filter last took a measurement (station clock).
+    pub fn last_update(&self) -> Duration {
+        self.last
+    }
+
     /// The estimate at the last update and its covariance (mm²): the
     /// filtered random part plus the systematic part.
     pub fn estimate(&self) -> Option<(Point3<f64>, Matrix3<f64>)> {

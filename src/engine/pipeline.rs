@@ -259,7 +259,8 @@ fn paper_tip(
     let mut measured = Vec::with_capacity(fixes.len());
     for f in fixes {
         let beam = m.galvo.beam_in_cam(f.codes).ok()?;
-        let outside = m.range_k * f.reading_mm + m.range_b_mm - beam.internal_path_mm;
+        let outside =
+            m.range_k * f.reading_mm + m.range_b_mm - m.sticker_bias_mm - beam.internal_path_mm;
         let noise = crate::geometry::fusion::FusionNoise {
             pixel_sigma_px: sticker_px,
             range_sigma_mm: f.outside_sigma_mm,
@@ -376,14 +377,15 @@ impl Pipeline {
         }
     }
 
-    /// The filtered estimate of a scheme.
+    /// The filtered estimate of a scheme, stamped with its filter's last
+    /// update.
     pub fn estimate(&self, scheme: Scheme) -> Option<Estimate> {
         let f = &self.filters[scheme.index()];
         f.estimate().map(|(tip, cov)| Estimate {
             scheme,
             tip_in_cam: tip,
             covariance: cov,
-            at: std::time::Duration::ZERO,
+            at: f.last_update(),
         })
     }
 

@@ -59,8 +59,10 @@ struct Wave {
 }
 
 impl Wave {
+    /// The wave's displacement `t` seconds into the hold (0 at its start:
+    /// the hold begins at the pose it was given).
     fn at(&self, t: f64) -> f64 {
-        self.amplitude * (TAU * self.hz * t + self.phase).sin()
+        self.amplitude * ((TAU * self.hz * t + self.phase).sin() - self.phase.sin())
     }
 }
 
@@ -230,7 +232,9 @@ mod tests {
                 (p.transform_point(&tip) - at_rest).norm()
             })
             .fold(0.0, f64::max);
-        assert!(worst > 0.0 && worst < 0.03, "{worst}");
+        // Three axes of at most 0.01 mm, each moving by up to twice that
+        // from where the hold began.
+        assert!(worst > 0.0 && worst < 0.04, "{worst}");
     }
 
     #[test]
