@@ -526,6 +526,16 @@ fn run_range(
     if let (Some(ks), Some(bs)) = (cal.k_std, cal.b_std_mm) {
         summary.push(format!("σ(k) {ks:.2e}  σ(b) {bs:.3} mm"));
     }
+    summary.push(match &cal.cyclic {
+        Some(c) => format!(
+            "cyclic error corrected: {:.2} mm amplitude, period {:.1} mm (σ of its terms {:.2}, {:.2} mm)",
+            c.amplitude_mm(),
+            c.period_mm,
+            c.sin_std_mm,
+            c.cos_std_mm
+        ),
+        None => "cyclic error: none significant in the pairs".to_string(),
+    });
     if !cal.shot_sigma_mm.is_empty() {
         let list: Vec<String> = cal
             .shot_sigma_mm

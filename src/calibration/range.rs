@@ -1,6 +1,9 @@
 //! Rangefinder calibration (§3.6): a robust fit of `Z = k·Z_meas + b` to
 //! (reference, reading) pairs — iteratively reweighted least squares with
-//! Huber weights — after rejecting readings outside 100–10 000 mm.
+//! Huber weights — after rejecting readings outside 100–10 000 mm. Where
+//! the pairs are dense enough, the fit also looks for the cyclic error of a
+//! phase-measuring rangefinder (a sinusoid in the reading, its period
+//! searched) and keeps it only where it is significant.
 
 use serde::{Deserialize, Serialize};
 
@@ -42,6 +45,46 @@ pub struct RangeCalibration {
     /// when the pairs were typed in.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shot_sigma_mm: Vec<[f64; 2]>,
+    /// The cyclic error found in the pairs and corrected, when one was
+    /// significant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cyclic: Option<CyclicError>,
+}
+
+/// A phase-measuring rangefinder's cyclic error as fitted: the correction
+/// adds `sin_mm·sin(2π r/P) + cos_mm·cos(2π r/P)` at reading `r`, period `P`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CyclicError {
+    /// Period `P` in the reading, mm.
+    pub period_mm: f64,
+    /// The sine term's coefficient, mm.
+    pub sin_mm: f64,
+    /// The cosine term's coefficient, mm.
+    pub cos_mm: f64,
+    /// σ of `sin_mm`, mm.
+    pub sin_std_mm: f64,
+    /// σ of `cos_mm`, mm.
+    pub cos_std_mm: f64,
+    /// Correlation of the two coefficients (−1…1).
+    pub correlation: f64,
+}
+
+impl CyclicError {
+    /// The correction's cyclic part at a reading, mm.
+    pub fn at(&self, reading_mm: f64) -> f64 {
+        let (s, c) = cyclic_basis(reading_mm, self.period_mm);
+        self.sin_mm * s + self.cos_mm * c
+    }
+
+    /// Its amplitude, mm.
+    pub fn amplitude_mm(&self) -> f64 {
+        self.sin_mm.hypot(self.cos_mm)
+    }
+}
+
+/// `(sin, cos)` of a reading's phase at a period.
+pub fn cyclic_basis(reading_mm: f64, period_mm: f64) -> (f64, f64) {
+    (std::f64::consts::TAU * reading_mm / period_mm).sin_cos()
 }
 
 impl RangeCalibration {
@@ -59,12 +102,30 @@ impl RangeCalibration {
                 format!("expected −500–500 mm, found {}", self.b_mm),
             ));
         }
+        if let Some(c) = &self.cyclic {
+            if !(c.period_mm.is_finite() && (10.0..=5000.0).contains(&c.period_mm)) {
+                return Err(FieldProblem::new(
+                    "cyclic.period_mm",
+                    format!("expected 10–5000 mm, found {}", c.period_mm),
+                ));
+            }
+            let coefficients = [c.sin_mm, c.cos_mm, c.sin_std_mm, c.cos_std_mm];
+            if !coefficients
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= 50.0)
+            {
+                return Err(FieldProblem::new(
+                    "cyclic",
+                    "expected sin_mm, cos_mm and their σ within ±50 mm".to_string(),
+                ));
+            }
+        }
         Ok(())
     }
 
     /// The corrected distance of a raw reading.
     pub fn correct(&self, reading_mm: f64) -> f64 {
-        self.k * reading_mm + self.b_mm
+        self.k * reading_mm + self.b_mm + self.cyclic.map_or(0.0, |c| c.at(reading_mm))
     }
 }
 
@@ -78,7 +139,174 @@ pub enum RangeCalError {
     TooFew(usize),
 }
 
-/// Fits `reference = k·reading + b` robustly (Huber, δ = 3 mm).
+/// The shortest period searched for a cyclic error, mm (four samples a
+/// period at the simulated technician's 10 mm steps).
+const CYCLIC_MIN_PERIOD_MM: f64 = 40.0;
+/// The longest period searched, as a fraction of the readings' span: over
+/// fewer than 1.5 periods a sinusoid trades off against `k` and `b`.
+const CYCLIC_MAX_PERIOD_OF_SPAN: f64 = 1.0 / 1.5;
+/// The pairs needed before a cyclic error is looked for.
+const CYCLIC_MIN_PAIRS: usize = 24;
+/// The squared Wald statistic (2 degrees of freedom) a cyclic term must
+/// reach to be kept: a false alarm of about 1 % over the ~14 independent
+/// periods that 40–400 mm over a 600 mm span holds (e^(−14.5/2) × 14 ≈ 1 %).
+const CYCLIC_MIN_WALD: f64 = 14.5;
+
+/// One robust fit's result: the coefficients (k, b, then the cyclic sine
+/// and cosine terms when a period is given), the Huber weights, the
+/// residuals and the parameters' covariance (`None`: no degree of freedom).
+struct RobustFit {
+    coef: Vec<f64>,
+    weights: Vec<f64>,
+    residuals: Vec<f64>,
+    cov: Option<nalgebra::DMatrix<f64>>,
+}
+
+/// A design row: the reading, 1, and the cyclic basis at `period`.
+fn design_row(reading_mm: f64, period_mm: Option<f64>) -> Vec<f64> {
+    let mut row = vec![reading_mm, 1.0];
+    if let Some(p) = period_mm {
+        let (s, c) = cyclic_basis(reading_mm, p);
+        row.extend([s, c]);
+    }
+    row
+}
+
+/// Weighted least squares of `reference` on the design rows (`None`: singular).
+fn weighted_solve(
+    usable: &[(f64, f64)],
+    w: &[f64],
+    period_mm: Option<f64>,
+) -> Option<(Vec<f64>, nalgebra::DMatrix<f64>)> {
+    let n = if period_mm.is_some() { 4 } else { 2 };
+    let mut ata = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut atb = nalgebra::DVector::<f64>::zeros(n);
+    for ((r, m), wi) in usable.iter().zip(w) {
+        let row = design_row(*m, period_mm);
+        for i in 0..n {
+            atb[i] += wi * row[i] * r;
+            for j in 0..n {
+                ata[(i, j)] += wi * row[i] * row[j];
+            }
+        }
+    }
+    let inv = ata.try_inverse()?;
+    let coef = &inv * atb;
+    Some((coef.iter().copied().collect(), inv))
+}
+
+/// Iteratively reweighted least squares with Huber weights (δ = 3 mm).
+fn robust_fit(usable: &[(f64, f64)], period_mm: Option<f64>) -> Option<RobustFit> {
+    let delta = 3.0;
+    let mut w = vec![1.0; usable.len()];
+    let mut coef: Vec<f64> = Vec::new();
+    let mut inv = None;
+    let residuals = |coef: &[f64]| -> Vec<f64> {
+        usable
+            .iter()
+            .map(|(r, m)| {
+                let row = design_row(*m, period_mm);
+                r - row.iter().zip(coef).map(|(a, c)| a * c).sum::<f64>()
+            })
+            .collect()
+    };
+    for _ in 0..50 {
+        let (next, next_inv) = weighted_solve(usable, &w, period_mm)?;
+        let done = !coef.is_empty()
+            && (next[0] - coef[0]).abs() < 1e-12
+            && next[1..]
+                .iter()
+                .zip(&coef[1..])
+                .all(|(a, b)| (a - b).abs() < 1e-9);
+        coef = next;
+        inv = Some(next_inv);
+        for (e, wi) in residuals(&coef).iter().zip(w.iter_mut()) {
+            *wi = if e.abs() <= delta {
+                1.0
+            } else {
+                delta / e.abs()
+            };
+        }
+        if done {
+            break;
+        }
+    }
+    let res = residuals(&coef);
+    // The residual variance from the inliers (full Huber weight): the
+    // down-weighted outliers say nothing of the noise.
+    let inliers: Vec<f64> = res
+        .iter()
+        .zip(&w)
+        .filter(|(_, wi)| **wi >= 1.0)
+        .map(|(e, _)| e * e)
+        .collect();
+    let dof = inliers.len().saturating_sub(coef.len());
+    let cov = inv.filter(|_| dof > 0).map(|inv| {
+        let s2 = inliers.iter().sum::<f64>() / dof as f64;
+        inv * s2
+    });
+    Some(RobustFit {
+        coef,
+        weights: w,
+        residuals: res,
+        cov,
+    })
+}
+
+/// The best cyclic fit over the searched periods, when its term is
+/// significant ([`CYCLIC_MIN_WALD`]); `None` otherwise.
+fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(f64, RobustFit)> {
+    if usable.len() < CYCLIC_MIN_PAIRS {
+        return None;
+    }
+    let longest = span_mm * CYCLIC_MAX_PERIOD_OF_SPAN;
+    // The linear fit's weights fix the outliers for the search.
+    let linear = robust_fit(usable, None)?;
+    let cost_at = |p: f64| -> f64 {
+        weighted_solve(usable, &linear.weights, Some(p)).map_or(f64::INFINITY, |(coef, _)| {
+            usable
+                .iter()
+                .zip(&linear.weights)
+                .map(|((r, m), w)| {
+                    let row = design_row(*m, Some(p));
+                    let e = r - row.iter().zip(&coef).map(|(a, c)| a * c).sum::<f64>();
+                    w * e * e
+                })
+                .sum()
+        })
+    };
+    // Steps of 0.2 % keep the phase across the span within ~0.05 rad.
+    let mut best = (f64::INFINITY, CYCLIC_MIN_PERIOD_MM);
+    let mut p = CYCLIC_MIN_PERIOD_MM;
+    while p <= longest {
+        let c = cost_at(p);
+        if c < best.0 {
+            best = (c, p);
+        }
+        p *= 1.002;
+    }
+    // Golden-section refinement within one step either side.
+    let (mut lo, mut hi) = (best.1 / 1.002, best.1 * 1.002);
+    let g = 0.618_033_988_75;
+    for _ in 0..30 {
+        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if cost_at(a) < cost_at(b) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    let period = 0.5 * (lo + hi);
+    let fit = robust_fit(usable, Some(period))?;
+    let cov = fit.cov.as_ref()?;
+    let sub = nalgebra::Matrix2::new(cov[(2, 2)], cov[(2, 3)], cov[(3, 2)], cov[(3, 3)]);
+    let v = nalgebra::Vector2::new(fit.coef[2], fit.coef[3]);
+    let wald = (v.transpose() * sub.try_inverse()? * v)[(0, 0)];
+    (wald >= CYCLIC_MIN_WALD).then_some((period, fit))
+}
+
+/// Fits `reference = k·reading + b` robustly (Huber, δ = 3 mm), with a
+/// cyclic term where the pairs show one.
 pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     let usable: Vec<(f64, f64)> = pairs
         .iter()
@@ -91,90 +319,44 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     if usable.len() < 3 || span < 50.0 {
         return Err(RangeCalError::TooFew(usable.len()));
     }
-    let delta = 3.0;
-    let (mut k, mut b) = (1.0, 0.0);
-    let mut w = vec![1.0; usable.len()];
-    for _ in 0..50 {
-        let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for ((r, m), wi) in usable.iter().zip(&w) {
-            sw += wi;
-            sx += wi * m;
-            sy += wi * r;
-            sxx += wi * m * m;
-            sxy += wi * m * r;
-        }
-        let det = sw * sxx - sx * sx;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        let nk = (sw * sxy - sx * sy) / det;
-        let nb = (sy - nk * sx) / sw;
-        let done = (nk - k).abs() < 1e-12 && (nb - b).abs() < 1e-9;
-        (k, b) = (nk, nb);
-        for ((r, m), wi) in usable.iter().zip(w.iter_mut()) {
-            let e = (r - (k * m + b)).abs();
-            *wi = if e <= delta { 1.0 } else { delta / e };
-        }
-        if done {
-            break;
-        }
-    }
-    let res: Vec<f64> = usable.iter().map(|(r, m)| r - (k * m + b)).collect();
-    let (k_std, b_std, kb) = parameter_uncertainty(&usable, &w, &res);
+    let (period, fit) = match search_cyclic(&usable, span) {
+        Some((p, f)) => (Some(p), f),
+        None => (
+            None,
+            robust_fit(&usable, None).ok_or(RangeCalError::TooFew(usable.len()))?,
+        ),
+    };
+    let std = |i: usize| fit.cov.as_ref().map(|c| c[(i, i)].sqrt());
+    let corr = |i: usize, j: usize| {
+        fit.cov
+            .as_ref()
+            .map(|c| c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt())
+            .filter(|r| r.is_finite())
+    };
+    let cyclic = period.map(|period_mm| CyclicError {
+        period_mm,
+        sin_mm: fit.coef[2],
+        cos_mm: fit.coef[3],
+        sin_std_mm: std(2).unwrap_or(0.0),
+        cos_std_mm: std(3).unwrap_or(0.0),
+        correlation: corr(2, 3).unwrap_or(0.0),
+    });
+    let res = &fit.residuals;
     Ok(RangeCalibration {
         schema_version: super::files::SCHEMA_VERSION,
         created: super::files::now_rfc3339(),
-        k,
-        b_mm: b,
+        k: fit.coef[0],
+        b_mm: fit.coef[1],
         rms_mm: (res.iter().map(|e| e * e).sum::<f64>() / res.len() as f64).sqrt(),
         worst_mm: res.iter().map(|e| e.abs()).fold(0.0, f64::max),
         pairs_used: usable.len(),
         pairs_rejected: rejected,
-        k_std,
-        b_std_mm: b_std,
-        kb_correlation: kb,
+        k_std: std(0),
+        b_std_mm: std(1),
+        kb_correlation: corr(0, 1),
         shot_sigma_mm: Vec::new(),
+        cyclic,
     })
-}
-
-/// The standard deviations of `k` and `b` and their correlation, from the
-/// weighted fit's normal equations and its residual variance; `None`s when
-/// too few pairs leave no degree of freedom.
-fn parameter_uncertainty(
-    usable: &[(f64, f64)],
-    w: &[f64],
-    res: &[f64],
-) -> (Option<f64>, Option<f64>, Option<f64>) {
-    if usable.len() <= 2 {
-        return (None, None, None);
-    }
-    // The residual variance from the inliers (full Huber weight): the
-    // down-weighted outliers say nothing of the noise.
-    let (mut sw, mut sx, mut sxx, mut srr, mut inliers) = (0.0, 0.0, 0.0, 0.0, 0usize);
-    for (((_, m), wi), e) in usable.iter().zip(w).zip(res) {
-        sw += wi;
-        sx += wi * m;
-        sxx += wi * m * m;
-        if *wi >= 1.0 {
-            srr += e * e;
-            inliers += 1;
-        }
-    }
-    let det = sw * sxx - sx * sx;
-    if det.abs() < 1e-12 || inliers <= 2 {
-        return (None, None, None);
-    }
-    let s2 = srr / (inliers - 2) as f64;
-    // (XᵀWX)⁻¹ for the columns (reading, 1).
-    let var_k = s2 * sw / det;
-    let var_b = s2 * sxx / det;
-    let cov_kb = -s2 * sx / det;
-    let corr = cov_kb / (var_k * var_b).sqrt();
-    (
-        Some(var_k.sqrt()),
-        Some(var_b.sqrt()),
-        corr.is_finite().then_some(corr),
-    )
 }
 
 /// The median of readings (`None` when there are none), mm.
@@ -232,12 +414,14 @@ pub const SIM_REFERENCE_SIGMA_MM: f64 = 0.5;
 const SIM_SHOTS: usize = 15;
 
 /// Reference/reading pairs measured on the simulated station: the plate is
-/// set at 900–1500 mm, the beam aimed (with the nominal galvo model) between
-/// the holes of the first ring, and each aim's median of 15 readings paired with the reference
+/// stepped along a rail from 900 to 1500 mm in 10 mm steps (dense enough to
+/// see a cyclic error of 40 mm period or more), the beam aimed (with the
+/// nominal galvo model) between the holes of the first ring, four aims a
+/// step, and each aim's median of 15 readings paired with the reference
 /// distance a technician's distance meter gives along the beam: the
 /// simulator's true optical path plus that meter's own error, drawn from
 /// its stated class ([`SIM_REFERENCE_SIGMA_MM`]; none on a noiseless
-/// station). At the first aim of each distance, the 15 raw readings also
+/// station). At the first aim of every 100 mm, the 15 raw readings also
 /// measure the shot σ. Aims that land in a hole give no pair.
 pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimPairsError> {
     use nalgebra::Point3;
@@ -264,12 +448,13 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimP
     // one gross error landed on the same aim seven times.
     let mut w = crate::sim::SimWorld::new(&c)?;
     w.torch_hidden = true;
-    for (step, distance) in (900..=1500).step_by(100).enumerate() {
+    for (step, distance) in (900..=1500).step_by(10).enumerate() {
         w.place_plate(f64::from(distance))?;
         let cam_from_plate = w.config.plate.cam_from_plate();
-        for k in 0..12 {
+        let sigma_here = distance % 100 == 0;
+        for k in 0..4 {
             // Between holes of the first ring (pitch 45 mm): bare metal.
-            let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * step as f64;
+            let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * (step % 7) as f64;
             let target =
                 cam_from_plate.transform_point(&Point3::new(22.0 * a.cos(), 22.0 * a.sin(), 0.0));
             let codes = nominal.codes_for_target_in_cam(&target)?;
@@ -278,7 +463,11 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimP
             let shots: Vec<f64> = (0..SIM_SHOTS)
                 .filter_map(|_| w.measure_range().distance_mm)
                 .collect();
-            if out.shot_sigma_mm.len() == step
+            if sigma_here
+                && out
+                    .shot_sigma_mm
+                    .last()
+                    .is_none_or(|l| l[0] != f64::from(distance))
                 && let Some(s) = robust_sigma(&shots)
             {
                 out.shot_sigma_mm.push([f64::from(distance), s]);
@@ -319,6 +508,45 @@ mod tests {
         assert!(bs > 0.05 && bs < 1.0, "b σ {bs}");
         assert!(c.kb_correlation.unwrap() < -0.5, "k and b trade off");
         assert!(fit(&pairs[..2]).is_err());
+    }
+
+    /// Pairs along a 10 mm rail with a 0.7 mm Gaussian pair noise (seeded).
+    fn rail(cyclic: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
+        use rand::SeedableRng;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let (k, b) = (1.0031, -4.2);
+        (0..244)
+            .map(|i| {
+                let reading = 900.0 + 10.0 * f64::from(i / 4);
+                let n: f64 =
+                    rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng);
+                (k * reading + b + cyclic(reading) + 0.7 * n, reading)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn finds_and_corrects_a_cyclic_error() {
+        let truth = |r: f64| 0.45 * (std::f64::consts::TAU * r / 237.0 + 1.1).sin();
+        let c = fit(&rail(truth)).unwrap();
+        let cyc = c
+            .cyclic
+            .expect("a 0.45 mm cyclic error over 600 mm is significant");
+        assert!((cyc.period_mm - 237.0).abs() < 5.0, "{cyc:?}");
+        assert!((cyc.amplitude_mm() - 0.45).abs() < 0.15, "{cyc:?}");
+        assert!(cyc.sin_std_mm > 0.02 && cyc.sin_std_mm < 0.2, "{cyc:?}");
+        // The correction follows the truth to within the fit's noise.
+        let worst = (900..=1500)
+            .map(|r| {
+                let r = f64::from(r);
+                (c.correct(r) - (1.0031 * r - 4.2 + truth(r))).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.3, "worst {worst}");
+        // Without a cyclic error, none is claimed.
+        let plain = fit(&rail(|_| 0.0)).unwrap();
+        assert!(plain.cyclic.is_none(), "{:?}", plain.cyclic);
+        assert!((plain.k - 1.0031).abs() < 2e-4 && (plain.b_mm + 4.2).abs() < 0.3);
     }
 
     #[test]

@@ -236,6 +236,7 @@ impl CalibrationSet {
             b_std_mm: None,
             kb_correlation: None,
             shot_sigma_mm: Vec::new(),
+            cyclic: None,
         };
         let provenance = ["camera", "range", "galvo", "tool", "plate"]
             .into_iter()

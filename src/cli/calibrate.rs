@@ -491,9 +491,16 @@ fn run_job(
     )?;
     drop(bar);
     let calibration = &result.calibration;
+    let target = save.target(st, calibration.file_name());
+    if !result.pass && !save.force && target.is_some() {
+        // The save is refused below: say first what was measured.
+        for line in &result.summary {
+            eprintln!("{line}");
+        }
+    }
     let saved = save_checked(
         save,
-        save.target(st, calibration.file_name()),
+        target,
         result.pass,
         &result.against_threshold(),
         |p| calibration.write(p),

@@ -13,6 +13,7 @@ pub mod book;
 pub mod calibrate;
 mod commands;
 mod core;
+pub mod cycle;
 pub mod evaluation;
 pub mod filter;
 pub mod health;

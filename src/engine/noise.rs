@@ -55,6 +55,7 @@ pub struct NoiseModel {
     sticker_source: NoiseSource,
     /// σ of one ArUco corner coordinate, px.
     pub corner_sigma_px: f64,
+    corner_source: NoiseSource,
 }
 
 impl NoiseModel {
@@ -69,13 +70,18 @@ impl NoiseModel {
             Some(s) if s.is_finite() && s > 0.0 => (s, NoiseSource::Measured),
             _ => (PRIOR_STICKER_SIGMA_PX, NoiseSource::Prior),
         };
+        let (corner_sigma_px, corner_source) = match measured_corner_sigma_px(&cal.tags_in_torch) {
+            Some(s) => (s, NoiseSource::Measured),
+            None => (PRIOR_CORNER_SIGMA_PX, NoiseSource::Prior),
+        };
         Self {
             range,
             range_source,
             class,
             sticker_sigma_px,
             sticker_source,
-            corner_sigma_px: PRIOR_CORNER_SIGMA_PX,
+            corner_sigma_px,
+            corner_source,
         }
     }
 
@@ -107,10 +113,25 @@ impl NoiseModel {
             format!(
                 "ArUco corner σ {:.2} px ({})",
                 self.corner_sigma_px,
-                NoiseSource::Prior.words()
+                self.corner_source.words()
             ),
         ]
     }
+}
+
+/// One ArUco corner coordinate's σ from the tool calibration's tags: their
+/// corners' reprojection RMS over the pivot views (a 2D distance, so ÷√2
+/// per coordinate), pooled over the tags by their views. It holds each
+/// view's detector noise and what the view's pose fit left, as a frame of
+/// the live torch has both. `None` when no tag was measured.
+fn measured_corner_sigma_px(tags: &[crate::calibration::tool::ToolTag]) -> Option<f64> {
+    let (sum, n) = tags
+        .iter()
+        .filter(|t| t.rms_px.is_finite() && t.rms_px > 0.0 && t.views > 0)
+        .fold((0.0, 0usize), |(s, n), t| {
+            (s + t.rms_px * t.rms_px * t.views as f64, n + t.views)
+        });
+    (n > 0).then(|| (sum / n as f64).sqrt() / std::f64::consts::SQRT_2)
 }
 
 /// The class's datasheet σ as `a² + (c·r)²` (its linear form at 1.2 m).

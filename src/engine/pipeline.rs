@@ -10,6 +10,7 @@ use opencv::core::{Point2d, Point3d, Vector};
 use serde::Serialize;
 
 use super::arc::{ArcEdge, ArcParams, ArcTrigger};
+use super::cycle::Cycle;
 use super::filter::{MeasurementCovariance, TipFilter};
 use super::health::RoleError;
 use super::motion::{Motion, RestDetector};
@@ -27,7 +28,6 @@ use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
 use crate::geometry::pivoting::PivotingFit;
 use crate::geometry::pose::{PoseFit, range_to_face};
-use crate::geometry::torch::fit_rigid;
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
@@ -190,8 +190,6 @@ pub struct Pipeline {
     /// The track last fitted to it, and the instant it is of.
     batch_fit: Option<(std::time::Duration, PivotingFit)>,
 }
-/// Largest RMS distance of the ranged fiducials from the torch's shape, mm.
-const MAX_RIGID_RMS_MM: f64 = 3.0;
 /// Largest whitened residual RMS of an accepted YLGS pose (≈ 1 expected).
 const MAX_WHITENED_RMS: f64 = 4.0;
 /// Tag corners enough for YLGS to leave the stickers out (two tags).
@@ -246,31 +244,6 @@ fn pnp(
     let pose = solve_pnp(&o, &i, &cal.camera, method).ok()?;
     // In front of the camera and the face turned towards it.
     (pose.translation.vector.z > 0.0).then_some(pose)
-}
-
-/// The paper's tip under a model: its fusion formula for each fix, then
-/// the rigid fit of the fiducials to those points.
-fn paper_tip(
-    m: &super::uncertainty::CalibratedModel,
-    fixes: &[FiducialFix],
-    sticker_px: f64,
-) -> Option<Point3<f64>> {
-    let mut model = Vec::with_capacity(fixes.len());
-    let mut measured = Vec::with_capacity(fixes.len());
-    for f in fixes {
-        let beam = m.galvo.beam_in_cam(f.codes).ok()?;
-        let outside =
-            m.range_k * f.reading_mm + m.range_b_mm - m.sticker_bias_mm - beam.internal_path_mm;
-        let noise = crate::geometry::fusion::FusionNoise {
-            pixel_sigma_px: sticker_px,
-            range_sigma_mm: f.outside_sigma_mm,
-        };
-        let p = crate::geometry::fusion::fuse_paper(&m.camera, &f.pixel, outside, noise).ok()?;
-        model.push(*m.fiducials.get(f.index)?);
-        measured.push(p.point_in_cam);
-    }
-    let fit = fit_rigid(&model, &measured).ok()?;
-    Some(fit.measured_from_model.transform_point(&m.tip))
 }
 
 /// The pipeline could not be set up.
@@ -498,7 +471,8 @@ impl Pipeline {
         let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
         let (seen, stickers, color_pose) = self.colour_stage(frame, cropped.as_ref());
         lap("color", &mut timings);
-        let (tags, aruco_pose, corners) = self.aruco_stage(frame, cropped.as_ref(), &seen);
+        let (tags, aruco_pose, aruco_fit, corners) =
+            self.aruco_stage(frame, cropped.as_ref(), &seen);
         lap("aruco", &mut timings);
         let stickers_seen = stickers.is_some();
         let camera_pose = aruco_pose.or(color_pose);
@@ -509,7 +483,7 @@ impl Pipeline {
         };
         let new_fix = self.ylgs.take_fix();
         if let Some(fx) = &fixes {
-            self.fold_cycle(frame, fx, aruco_pose);
+            self.fold_cycle(frame, fx, aruco_fit.as_ref().map(|f| (f, &corners[..])));
         }
         if self.run_loop
             && let Some(start) = camera_pose
@@ -629,7 +603,12 @@ impl Pipeline {
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
         seen: &[Point2<f64>],
-    ) -> (Vec<ArucoMarker>, Option<Isometry3<f64>>, Vec<Sighting>) {
+    ) -> (
+        Vec<ArucoMarker>,
+        Option<Isometry3<f64>>,
+        Option<PoseFit>,
+        Vec<Sighting>,
+    ) {
         let expected = self.geom.tags.len();
         let mut tags = match cropped {
             Some((img, off)) => {
@@ -670,13 +649,15 @@ impl Pipeline {
             .zip(&img)
             .map(|(b, p)| (*b, *p, sigma))
             .collect();
+        let mut aruco_fit = None;
         if let Some(pose) = aruco_pose
-            && let Some((_, tip, cov)) =
+            && let Some((fit, tip, cov)) =
                 self.tip_fit(&corners, &[], &pose, Depends::CAMERA, f64::INFINITY)
         {
             self.feed(Scheme::Aruco, frame, tip, &cov);
+            aruco_fit = Some(fit);
         }
-        (tags, aruco_pose, corners)
+        (tags, aruco_pose, aruco_fit, corners)
     }
 
     /// Scheme III: the closed loop on the fiducials (the stickers' pixels,
@@ -877,63 +858,25 @@ impl Pipeline {
         }
     }
 
-    /// A finished cycle (every fiducial ranged): the paper's formula, the
-    /// rigid fit of its fused points (the paper's method); fused, the ArUco
-    /// pose rescaled to the ranged depths.
-    fn fold_cycle(&mut self, frame: &Frame, fixes: &[FiducialFix], aruco: Option<Isometry3<f64>>) {
-        let model: Vec<Point3<f64>> = fixes.iter().map(|f| self.geom.fiducials[f.index]).collect();
-        let rigid_fit = |pick: fn(&FiducialFix) -> crate::geometry::Fused| {
-            let measured: Vec<Point3<f64>> = fixes.iter().map(|f| pick(f).point_in_cam).collect();
-            // A fiducial that ranged another surface breaks the rigid shape.
-            fit_rigid(&model, &measured)
-                .ok()
-                .filter(|fit| fit.rms_mm <= MAX_RIGID_RMS_MM)
+    /// A finished cycle (every fiducial ranged): the paper's method and
+    /// fused ([`super::cycle`]).
+    fn fold_cycle(
+        &mut self,
+        frame: &Frame,
+        fixes: &[FiducialFix],
+        aruco: Option<(&PoseFit, &[Sighting])>,
+    ) {
+        let cycle = Cycle {
+            fixes,
+            sticker_px: self.noise.sticker_sigma_px,
         };
-        let exact = rigid_fit(|f| f.exact);
-        if let Some(fit) = rigid_fit(|f| f.paper) {
-            let tip = fit.measured_from_model.transform_point(&self.geom.tip);
-            let n = fixes.len() as f64;
-            let mean_cov = fixes
-                .iter()
-                .fold(Matrix3::zeros(), |a, f| a + f.paper.covariance / n);
-            // The tip lever (~130 mm over a ~100 mm base) roughly doubles it.
-            let random = mean_cov * 4.0 + Matrix3::identity() * fit.rms_mm.powi(2);
-            let sticker_px = self.noise.sticker_sigma_px;
-            let systematic = self
-                .systematic
-                .covariance(Depends::LASER_AND_STICKERS, |m| {
-                    paper_tip(m, fixes, sticker_px)
-                });
-            self.feed(
-                Scheme::YlgsPaperFormula,
-                frame,
-                tip,
-                &MeasurementCovariance { random, systematic },
-            );
+        if let Some((tip, cov)) = cycle.paper(&self.systematic) {
+            self.feed(Scheme::YlgsPaperFormula, frame, tip, &cov);
         }
-        let rigid = exact.is_some();
-        // Fused: only ranges that form the torch's rigid shape, and that
-        // agree on one depth scale for the ArUco pose.
-        if let (Some(pose), true) = (aruco, rigid) {
-            let mut ratios: Vec<f64> = fixes
-                .iter()
-                .map(|f| {
-                    let predicted = pose.transform_point(&self.geom.fiducials[f.index]);
-                    f.exact.point_in_cam.coords.norm() / predicted.coords.norm()
-                })
-                .collect();
-            ratios.sort_by(f64::total_cmp);
-            let s = ratios[ratios.len() / 2];
-            let agree = ratios.iter().all(|r| (r - s).abs() < 0.01);
-            if agree && (0.8..1.25).contains(&s) {
-                let scaled = Isometry3::from_parts(
-                    nalgebra::Translation3::from(pose.translation.vector * s),
-                    pose.rotation,
-                );
-                let tip = scaled.transform_point(&self.geom.tip);
-                let cov = MeasurementCovariance::random(Matrix3::identity() * 4.0);
-                self.feed(Scheme::Fused, frame, tip, &cov);
-            }
+        if let Some((fit, corners)) = aruco
+            && let Some((tip, cov)) = cycle.fused(&self.systematic, fit, corners, &self.geom.face)
+        {
+            self.feed(Scheme::Fused, frame, tip, &cov);
         }
     }
 

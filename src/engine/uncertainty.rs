@@ -14,6 +14,7 @@ use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, Vector3};
 use super::torch::TorchGeometry;
 use super::ylgs::FiducialFix;
 use crate::calibration::galvo::{N_PARAMS as GALVO_PARAMS, perturbed};
+use crate::calibration::range::CyclicError;
 use crate::calibration::set::CalibrationSet;
 use crate::geometry::pose::{FaceInBody, PixelObservation, PoseFit, RangeObservation, fit_pose};
 use crate::geometry::{CameraModel, GalvoModel};
@@ -29,6 +30,8 @@ pub struct CalibratedModel {
     pub range_k: f64,
     /// The range correction's `b`, mm.
     pub range_b_mm: f64,
+    /// The range correction's cyclic term, when the range fit found one.
+    pub range_cyclic: Option<CyclicError>,
     /// How much longer a sticker reads than bare metal, mm (subtracted).
     pub sticker_bias_mm: f64,
     /// The fiducials in the torch frame, mm.
@@ -47,11 +50,20 @@ impl CalibratedModel {
             galvo: cal.galvo,
             range_k: cal.range.k,
             range_b_mm: cal.range.b_mm,
+            range_cyclic: cal.range.cyclic,
             sticker_bias_mm: cal.sticker_bias_in_force_mm(),
             fiducials: geom.fiducials.clone(),
             tags: geom.tags.iter().map(|t| t.corners).collect(),
             tip: geom.tip,
         }
+    }
+
+    /// A raw reading corrected by the range calibration under this model,
+    /// mm (the sticker bias not subtracted).
+    pub fn corrected_range_mm(&self, reading_mm: f64) -> f64 {
+        self.range_k * reading_mm
+            + self.range_b_mm
+            + self.range_cyclic.map_or(0.0, |c| c.at(reading_mm))
     }
 }
 
@@ -61,9 +73,11 @@ enum Direction {
     /// fx fy cx cy k1 k2 p1 p2 k3.
     Camera([f64; 9]),
     Galvo([f64; GALVO_PARAMS]),
+    /// k, b and the cyclic term's sine and cosine coefficients (mm).
     Range {
         dk: f64,
         db_mm: f64,
+        dcyclic_mm: [f64; 2],
     },
     /// The sticker range bias, mm.
     StickerBias(f64),
@@ -109,9 +123,17 @@ impl Direction {
                 }
             }
             Direction::Galvo(d) => out.galvo = perturbed(&m.galvo, &d.map(|v| sign * v)),
-            Direction::Range { dk, db_mm } => {
+            Direction::Range {
+                dk,
+                db_mm,
+                dcyclic_mm,
+            } => {
                 out.range_k += sign * dk;
                 out.range_b_mm += sign * db_mm;
+                if let Some(c) = out.range_cyclic.as_mut() {
+                    c.sin_mm += sign * dcyclic_mm[0];
+                    c.cos_mm += sign * dcyclic_mm[1];
+                }
             }
             Direction::StickerBias(s) => out.sticker_bias_mm += sign * s,
             Direction::Fiducial { index, delta } => {
@@ -322,12 +344,26 @@ impl SystematicModel {
             return;
         };
         let rho = r.kb_correlation.unwrap_or(0.0).clamp(-1.0, 1.0);
-        let m = DMatrix::from_row_slice(2, 2, &[sk * sk, rho * sk * sb, rho * sk * sb, sb * sb]);
+        // k and b, then the cyclic coefficients (nearly orthogonal to the
+        // linear part over the ≥ 1.5 periods the fit asks for).
+        let mut m = DMatrix::zeros(4, 4);
+        m[(0, 0)] = sk * sk;
+        m[(1, 1)] = sb * sb;
+        m[(0, 1)] = rho * sk * sb;
+        m[(1, 0)] = m[(0, 1)];
+        if let Some(c) = &r.cyclic {
+            let rho_c = c.correlation.clamp(-1.0, 1.0);
+            m[(2, 2)] = c.sin_std_mm.powi(2);
+            m[(3, 3)] = c.cos_std_mm.powi(2);
+            m[(2, 3)] = rho_c * c.sin_std_mm * c.cos_std_mm;
+            m[(3, 2)] = m[(2, 3)];
+        }
         for col in square_root_columns(&m) {
             directions.push((
                 Direction::Range {
                     dk: col[0],
                     db_mm: col[1],
+                    dcyclic_mm: [col[2], col[3]],
                 },
                 Depends::LASER,
             ));
@@ -388,7 +424,7 @@ impl SystematicModel {
 /// fix's codes, with the fix's σ.
 pub fn range_observation(model: &CalibratedModel, fix: &FiducialFix) -> Option<RangeObservation> {
     let beam = model.galvo.beam_in_cam(fix.codes).ok()?;
-    let range_mm = model.range_k * fix.reading_mm + model.range_b_mm - model.sticker_bias_mm;
+    let range_mm = model.corrected_range_mm(fix.reading_mm) - model.sticker_bias_mm;
     Some(RangeObservation {
         beam_origin_in_cam: beam.origin,
         beam_dir_in_cam: beam.direction,

@@ -597,6 +597,12 @@ pub fn csv(report: &EvalReport) -> Result<Vec<u8>, csv::Error> {
         "est_x",
         "est_y",
         "est_z",
+        "cov_xx",
+        "cov_xy",
+        "cov_xz",
+        "cov_yy",
+        "cov_yz",
+        "cov_zz",
     ])?;
     for t in &report.trials {
         let e = t.estimate_mm.map(|e| e.map(|v| format!("{v:.3}")));
@@ -604,19 +610,30 @@ pub fn csv(report: &EvalReport) -> Result<Vec<u8>, csv::Error> {
             Some([x, y, z]) => (x.clone(), y.clone(), z.clone()),
             None => (String::new(), String::new(), String::new()),
         };
-        w.write_record([
-            t.scheme.to_owned(),
-            t.condition.to_owned(),
-            format!("{:.1}", t.distance_m),
-            t.position.to_owned(),
-            t.rep.to_string(),
-            format!("{:.3}", t.truth_mm[0]),
-            format!("{:.3}", t.truth_mm[1]),
-            format!("{:.3}", t.truth_mm[2]),
-            ex,
-            ey,
-            ez,
-        ])?;
+        let cov: Vec<String> = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+            .iter()
+            .map(|(i, j)| {
+                t.covariance_mm2
+                    .map_or(String::new(), |c| format!("{:.5}", c[*i][*j]))
+            })
+            .collect();
+        w.write_record(
+            [
+                t.scheme.to_owned(),
+                t.condition.to_owned(),
+                format!("{:.1}", t.distance_m),
+                t.position.to_owned(),
+                t.rep.to_string(),
+                format!("{:.3}", t.truth_mm[0]),
+                format!("{:.3}", t.truth_mm[1]),
+                format!("{:.3}", t.truth_mm[2]),
+                ex,
+                ey,
+                ez,
+            ]
+            .into_iter()
+            .chain(cov),
+        )?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
 }

@@ -50,7 +50,10 @@ pub struct SimWorld {
     trajectory: Trajectory,
     /// The scene condition the renderer draws.
     pub condition: Condition,
-    renderer: Renderer,
+    /// The camera's renderer for the plate where it is now (`None`: the
+    /// plate moved; built again at the next frame, so ranging a plate
+    /// stepped along a rail does not pay for a background per step).
+    renderer: Option<Renderer>,
     clock: Duration,
     frame_seq: u64,
     /// The camera's exposure time.
@@ -140,7 +143,7 @@ impl SimWorld {
             torch,
             trajectory: Trajectory::new(seed),
             condition: config.sim.condition,
-            renderer,
+            renderer: Some(renderer),
             clock: Duration::ZERO,
             frame_seq: 0,
             exposure: Duration::from_secs_f64(config.camera.exposure_ms / 1000.0),
@@ -184,12 +187,7 @@ impl SimWorld {
         let pose = TrueParameters::from_config(&self.config).cam_from_plate;
         self.truth.cam_from_plate = pose;
         self.plate.cam_from_plate = pose;
-        self.renderer = Renderer::new(
-            self.truth.camera,
-            &self.plate,
-            self.config.sim.seed,
-            sensor_format(&self.config),
-        );
+        self.renderer = None;
         self.glints = glints(&self.plate, self.config.sim.seed);
         Ok(())
     }
@@ -476,8 +474,11 @@ impl SimWorld {
             torch: &self.torch,
             cam_from_torch: torch.map(|s| s.cam_from_torch),
         };
+        let (camera, seed) = (self.truth.camera, self.config.sim.seed);
+        let format = sensor_format(&self.config);
         self.renderer
-            .render(&view, &inputs, self.config.sim.seed, &mut image);
+            .get_or_insert_with(|| Renderer::new(camera, &self.plate, seed, format))
+            .render(&view, &inputs, seed, &mut image);
         Frame {
             seq: self.frame_seq,
             timestamp: self.clock,
