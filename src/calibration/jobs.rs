@@ -528,11 +528,12 @@ fn run_range(
     }
     summary.push(match &cal.cyclic {
         Some(c) => format!(
-            "cyclic error corrected: {:.2} mm amplitude, period {:.1} mm (σ of its terms {:.2}, {:.2} mm)",
+            "cyclic error corrected: {:.2} mm amplitude, period {:.1} ± {:.1} mm (σ of its terms {:.2}, {:.2} mm)",
             c.amplitude_mm(),
             c.period_mm,
-            c.sin_std_mm,
-            c.cos_std_mm
+            c.std_mm()[2],
+            c.std_mm()[0],
+            c.std_mm()[1]
         ),
         None => "cyclic error: none significant in the pairs".to_string(),
     });
@@ -742,6 +743,37 @@ fn fit_tool(
     Ok((cal, Some(fit.pivot_in_world)))
 }
 
+/// [`fit_tool`], then, where the stickers' ranges read significantly long
+/// against bare metal, the same fit of the fiducials as they measure
+/// without that bias: the torch's geometry (layout, tip, and the tags
+/// carried onto its face) is then the one the engine's corrected ranges
+/// see. The bias kept is the whole one, against the raw readings. Returns
+/// the fiducials the fit used.
+fn fit_unbiased(
+    raw: &[Vec<nalgebra::Point3<f64>>],
+    pivot: bool,
+    set: &CalibrationSet,
+    rest: &Hole,
+) -> Result<FittedTool, JobError> {
+    let (cal, pivot_point) = fit_tool(raw, pivot, set, rest)?;
+    let bias = tool::bias_in_force_mm(cal.sticker_range_bias_mm);
+    if bias == 0.0 {
+        return Ok((raw.to_vec(), cal, pivot_point));
+    }
+    let head = nalgebra::Point3::from(set.galvo.cam_from_galvo.translation.vector);
+    let corrected = tool::without_range_bias(raw, &head, bias);
+    let (mut again, pivot_point) = fit_tool(&corrected, pivot, set, rest)?;
+    again.sticker_range_bias_mm = again.sticker_range_bias_mm.map(|[b, s]| [bias + b, s]);
+    Ok((corrected, again, pivot_point))
+}
+
+/// The fiducials a tool fit used, the calibration and the pivot point.
+type FittedTool = (
+    Vec<Vec<nalgebra::Point3<f64>>>,
+    tool::ToolCalibration,
+    Option<nalgebra::Point3<f64>>,
+);
+
 fn run_tool(
     station: &mut Station,
     config: &StationConfig,
@@ -795,8 +827,9 @@ fn run_tool(
         aruco_dictionary: Some(&config.torch.aruco_dictionary),
     };
     let poses_measured = tool::measure_poses(station, &ranger, pose_plan, &mut place, &mut report)?;
-    let measured = &poses_measured.fiducials;
-    let (mut cal, pivot_point) = fit_tool(measured, pivot, set, &rest)?;
+    let (measured, mut cal, pivot_point) =
+        fit_unbiased(&poses_measured.fiducials, pivot, set, &rest)?;
+    let measured = &measured;
     cal.sticker_sigma_px = poses_measured.sticker_sigma_px;
     // The tags as stuck on, from the same poses (seen at half of them or more).
     let layout = tool::fit_layout(measured)?;

@@ -52,27 +52,29 @@ pub struct RangeCalibration {
 }
 
 /// A phase-measuring rangefinder's cyclic error as fitted: the correction
-/// adds `sin_mm·sin(2π r/P) + cos_mm·cos(2π r/P)` at reading `r`, period `P`.
+/// adds `sin_mm·sin(2π (r − r₀)/P) + cos_mm·cos(2π (r − r₀)/P)` at reading
+/// `r`, period `P`, the phase counted from the pairs' mean reading `r₀` (so
+/// the coefficients hardly trade off against the period).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CyclicError {
     /// Period `P` in the reading, mm.
     pub period_mm: f64,
+    /// The reading `r₀` the phase is counted from, mm.
+    pub centre_mm: f64,
     /// The sine term's coefficient, mm.
     pub sin_mm: f64,
     /// The cosine term's coefficient, mm.
     pub cos_mm: f64,
-    /// σ of `sin_mm`, mm.
-    pub sin_std_mm: f64,
-    /// σ of `cos_mm`, mm.
-    pub cos_std_mm: f64,
-    /// Correlation of the two coefficients (−1…1).
-    pub correlation: f64,
+    /// The covariance of (`sin_mm`, `cos_mm`, `period_mm`), mm²: the period
+    /// is fitted too, and over a span of two or three periods it is the
+    /// least certain of the three.
+    pub covariance: [[f64; 3]; 3],
 }
 
 impl CyclicError {
     /// The correction's cyclic part at a reading, mm.
     pub fn at(&self, reading_mm: f64) -> f64 {
-        let (s, c) = cyclic_basis(reading_mm, self.period_mm);
+        let (s, c) = cyclic_basis(reading_mm, self.wave());
         self.sin_mm * s + self.cos_mm * c
     }
 
@@ -80,11 +82,33 @@ impl CyclicError {
     pub fn amplitude_mm(&self) -> f64 {
         self.sin_mm.hypot(self.cos_mm)
     }
+
+    /// Its period and phase origin.
+    pub fn wave(&self) -> Wave {
+        Wave {
+            period_mm: self.period_mm,
+            centre_mm: self.centre_mm,
+        }
+    }
+
+    /// σ of (`sin_mm`, `cos_mm`, `period_mm`), mm.
+    pub fn std_mm(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.covariance[i][i].max(0.0).sqrt())
+    }
 }
 
-/// `(sin, cos)` of a reading's phase at a period.
-pub fn cyclic_basis(reading_mm: f64, period_mm: f64) -> (f64, f64) {
-    (std::f64::consts::TAU * reading_mm / period_mm).sin_cos()
+/// A period and the reading its phase is counted from, mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wave {
+    /// The period, mm.
+    pub period_mm: f64,
+    /// The phase's origin, mm.
+    pub centre_mm: f64,
+}
+
+/// `(sin, cos)` of a reading's phase on a wave.
+pub fn cyclic_basis(reading_mm: f64, wave: Wave) -> (f64, f64) {
+    (std::f64::consts::TAU * (reading_mm - wave.centre_mm) / wave.period_mm).sin_cos()
 }
 
 impl RangeCalibration {
@@ -109,14 +133,20 @@ impl RangeCalibration {
                     format!("expected 10–5000 mm, found {}", c.period_mm),
                 ));
             }
-            let coefficients = [c.sin_mm, c.cos_mm, c.sin_std_mm, c.cos_std_mm];
-            if !coefficients
+            if ![c.sin_mm, c.cos_mm]
                 .iter()
                 .all(|v| v.is_finite() && v.abs() <= 50.0)
             {
                 return Err(FieldProblem::new(
                     "cyclic",
-                    "expected sin_mm, cos_mm and their σ within ±50 mm".to_string(),
+                    "expected sin_mm and cos_mm within ±50 mm".to_string(),
+                ));
+            }
+            let diagonal_ok = (0..3).all(|i| c.covariance[i][i] >= 0.0);
+            if !diagonal_ok || !c.covariance.iter().flatten().all(|v| v.is_finite()) {
+                return Err(FieldProblem::new(
+                    "cyclic.covariance",
+                    "expected a finite covariance with a non-negative diagonal".to_string(),
                 ));
             }
         }
@@ -163,9 +193,9 @@ struct RobustFit {
 }
 
 /// A design row: the reading, 1, and the cyclic basis at `period`.
-fn design_row(reading_mm: f64, period_mm: Option<f64>) -> Vec<f64> {
+fn design_row(reading_mm: f64, wave: Option<Wave>) -> Vec<f64> {
     let mut row = vec![reading_mm, 1.0];
-    if let Some(p) = period_mm {
+    if let Some(p) = wave {
         let (s, c) = cyclic_basis(reading_mm, p);
         row.extend([s, c]);
     }
@@ -176,13 +206,13 @@ fn design_row(reading_mm: f64, period_mm: Option<f64>) -> Vec<f64> {
 fn weighted_solve(
     usable: &[(f64, f64)],
     w: &[f64],
-    period_mm: Option<f64>,
+    wave: Option<Wave>,
 ) -> Option<(Vec<f64>, nalgebra::DMatrix<f64>)> {
-    let n = if period_mm.is_some() { 4 } else { 2 };
+    let n = if wave.is_some() { 4 } else { 2 };
     let mut ata = nalgebra::DMatrix::<f64>::zeros(n, n);
     let mut atb = nalgebra::DVector::<f64>::zeros(n);
     for ((r, m), wi) in usable.iter().zip(w) {
-        let row = design_row(*m, period_mm);
+        let row = design_row(*m, wave);
         for i in 0..n {
             atb[i] += wi * row[i] * r;
             for j in 0..n {
@@ -196,7 +226,7 @@ fn weighted_solve(
 }
 
 /// Iteratively reweighted least squares with Huber weights (δ = 3 mm).
-fn robust_fit(usable: &[(f64, f64)], period_mm: Option<f64>) -> Option<RobustFit> {
+fn robust_fit(usable: &[(f64, f64)], wave: Option<Wave>) -> Option<RobustFit> {
     let delta = 3.0;
     let mut w = vec![1.0; usable.len()];
     let mut coef: Vec<f64> = Vec::new();
@@ -205,13 +235,13 @@ fn robust_fit(usable: &[(f64, f64)], period_mm: Option<f64>) -> Option<RobustFit
         usable
             .iter()
             .map(|(r, m)| {
-                let row = design_row(*m, period_mm);
+                let row = design_row(*m, wave);
                 r - row.iter().zip(coef).map(|(a, c)| a * c).sum::<f64>()
             })
             .collect()
     };
     for _ in 0..50 {
-        let (next, next_inv) = weighted_solve(usable, &w, period_mm)?;
+        let (next, next_inv) = weighted_solve(usable, &w, wave)?;
         let done = !coef.is_empty()
             && (next[0] - coef[0]).abs() < 1e-12
             && next[1..]
@@ -255,20 +285,25 @@ fn robust_fit(usable: &[(f64, f64)], period_mm: Option<f64>) -> Option<RobustFit
 
 /// The best cyclic fit over the searched periods, when its term is
 /// significant ([`CYCLIC_MIN_WALD`]); `None` otherwise.
-fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(f64, RobustFit)> {
+fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit)> {
     if usable.len() < CYCLIC_MIN_PAIRS {
         return None;
     }
     let longest = span_mm * CYCLIC_MAX_PERIOD_OF_SPAN;
     // The linear fit's weights fix the outliers for the search.
     let linear = robust_fit(usable, None)?;
+    let centre_mm = usable.iter().map(|p| p.1).sum::<f64>() / usable.len() as f64;
+    let wave = |period_mm: f64| Wave {
+        period_mm,
+        centre_mm,
+    };
     let cost_at = |p: f64| -> f64 {
-        weighted_solve(usable, &linear.weights, Some(p)).map_or(f64::INFINITY, |(coef, _)| {
+        weighted_solve(usable, &linear.weights, Some(wave(p))).map_or(f64::INFINITY, |(coef, _)| {
             usable
                 .iter()
                 .zip(&linear.weights)
                 .map(|((r, m), w)| {
-                    let row = design_row(*m, Some(p));
+                    let row = design_row(*m, Some(wave(p)));
                     let e = r - row.iter().zip(&coef).map(|(a, c)| a * c).sum::<f64>();
                     w * e * e
                 })
@@ -296,13 +331,46 @@ fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(f64, RobustFit)
             lo = a;
         }
     }
-    let period = 0.5 * (lo + hi);
+    let period = wave(0.5 * (lo + hi));
     let fit = robust_fit(usable, Some(period))?;
     let cov = fit.cov.as_ref()?;
     let sub = nalgebra::Matrix2::new(cov[(2, 2)], cov[(2, 3)], cov[(3, 2)], cov[(3, 3)]);
     let v = nalgebra::Vector2::new(fit.coef[2], fit.coef[3]);
     let wald = (v.transpose() * sub.try_inverse()? * v)[(0, 0)];
     (wald >= CYCLIC_MIN_WALD).then_some((period, fit))
+}
+
+/// The covariance of (k, b, sin, cos, period) of a cyclic fit at its
+/// solution: the Gauss–Newton normal matrix with the period's column
+/// (the model is nonlinear in it), the Huber weights and the inliers'
+/// residual variance.
+fn cyclic_covariance(
+    usable: &[(f64, f64)],
+    fit: &RobustFit,
+    wave: Wave,
+) -> Option<nalgebra::DMatrix<f64>> {
+    let period_mm = wave.period_mm;
+    let (sin_mm, cos_mm) = (fit.coef[2], fit.coef[3]);
+    let mut jtj = nalgebra::DMatrix::<f64>::zeros(5, 5);
+    let (mut ss, mut inliers) = (0.0, 0usize);
+    for (((_, m), w), e) in usable.iter().zip(&fit.weights).zip(&fit.residuals) {
+        let (s, c) = cyclic_basis(*m, wave);
+        let arm = m - wave.centre_mm;
+        let d_period =
+            -std::f64::consts::TAU * arm / (period_mm * period_mm) * (sin_mm * c - cos_mm * s);
+        let row = [*m, 1.0, s, c, d_period];
+        for i in 0..5 {
+            for j in 0..5 {
+                jtj[(i, j)] += w * row[i] * row[j];
+            }
+        }
+        if *w >= 1.0 {
+            ss += e * e;
+            inliers += 1;
+        }
+    }
+    let dof = inliers.checked_sub(5).filter(|d| *d > 0)?;
+    Some(jtj.try_inverse()? * (ss / dof as f64))
 }
 
 /// Fits `reference = k·reading + b` robustly (Huber, δ = 3 mm), with a
@@ -319,27 +387,31 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     if usable.len() < 3 || span < 50.0 {
         return Err(RangeCalError::TooFew(usable.len()));
     }
-    let (period, fit) = match search_cyclic(&usable, span) {
+    let (period, mut fit) = match search_cyclic(&usable, span) {
         Some((p, f)) => (Some(p), f),
         None => (
             None,
             robust_fit(&usable, None).ok_or(RangeCalError::TooFew(usable.len()))?,
         ),
     };
-    let std = |i: usize| fit.cov.as_ref().map(|c| c[(i, i)].sqrt());
+    if let Some(p) = period {
+        fit.cov = cyclic_covariance(&usable, &fit, p);
+    }
+    let cov = fit.cov.clone();
+    let std = |i: usize| cov.as_ref().map(|c| c[(i, i)].sqrt());
     let corr = |i: usize, j: usize| {
-        fit.cov
-            .as_ref()
+        cov.as_ref()
             .map(|c| c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt())
             .filter(|r| r.is_finite())
     };
-    let cyclic = period.map(|period_mm| CyclicError {
-        period_mm,
+    let cyclic = period.map(|w| CyclicError {
+        period_mm: w.period_mm,
+        centre_mm: w.centre_mm,
         sin_mm: fit.coef[2],
         cos_mm: fit.coef[3],
-        sin_std_mm: std(2).unwrap_or(0.0),
-        cos_std_mm: std(3).unwrap_or(0.0),
-        correlation: corr(2, 3).unwrap_or(0.0),
+        covariance: std::array::from_fn(|i| {
+            std::array::from_fn(|j| cov.as_ref().map_or(0.0, |c| c[(2 + i, 2 + j)]))
+        }),
     });
     let res = &fit.residuals;
     Ok(RangeCalibration {
@@ -534,7 +606,9 @@ mod tests {
             .expect("a 0.45 mm cyclic error over 600 mm is significant");
         assert!((cyc.period_mm - 237.0).abs() < 5.0, "{cyc:?}");
         assert!((cyc.amplitude_mm() - 0.45).abs() < 0.15, "{cyc:?}");
-        assert!(cyc.sin_std_mm > 0.02 && cyc.sin_std_mm < 0.2, "{cyc:?}");
+        let [s_sin, _, s_period] = cyc.std_mm();
+        assert!(s_sin > 0.02 && s_sin < 0.2, "{cyc:?}");
+        assert!(s_period > 0.5 && s_period < 20.0, "{cyc:?}");
         // The correction follows the truth to within the fit's noise.
         let worst = (900..=1500)
             .map(|r| {
@@ -547,6 +621,72 @@ mod tests {
         let plain = fit(&rail(|_| 0.0)).unwrap();
         assert!(plain.cyclic.is_none(), "{:?}", plain.cyclic);
         assert!((plain.k - 1.0031).abs() < 2e-4 && (plain.b_mm + 4.2).abs() < 0.3);
+    }
+
+    /// The simulated rail's pairs show the simulator's hidden cyclic error,
+    /// and the fit's term undoes it (the reading runs long by the error, so
+    /// the correction is its negative) to within a few σ.
+    #[test]
+    fn finds_the_simulators_cyclic_error() {
+        for seed in [2, 3] {
+            let mut config = crate::config::StationConfig::default_sim().unwrap();
+            config.sim.seed = seed;
+            let physics = crate::sim::realism::RangePhysics::new(&config.sim.realism, seed);
+            let (a, period, phase) = physics.cyclic.unwrap();
+            let pairs = sim_pairs(&config).unwrap().pairs;
+            let c = fit(&pairs).unwrap();
+            let cyc = c
+                .cyclic
+                .unwrap_or_else(|| panic!("seed {seed}: none found"));
+            assert!(
+                (cyc.period_mm / period - 1.0).abs() < 0.08,
+                "seed {seed}: {cyc:?} vs {period}"
+            );
+            // The truth at a reading: the error of the path it measures.
+            let truth = |r: f64| {
+                let path = c.k * r + c.b_mm;
+                -a * (std::f64::consts::TAU * path / period + phase).sin()
+            };
+            let rms = |f: &dyn Fn(f64) -> f64| {
+                let n = (900..=1500).step_by(5).count() as f64;
+                ((900..=1500)
+                    .step_by(5)
+                    .map(|r| f(f64::from(r)).powi(2))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt()
+            };
+            let left = rms(&|r| cyc.at(r) - truth(r));
+            let uncorrected = rms(&|r| truth(r));
+            // The fit's own σ of its correction (its covariance carried
+            // to each reading) accounts for what is left.
+            let stated = rms(&|r| {
+                let (sn, cs) = cyclic_basis(r, cyc.wave());
+                let arm = r - cyc.centre_mm;
+                let p = cyc.period_mm;
+                let d_period =
+                    -std::f64::consts::TAU * arm / (p * p) * (cyc.sin_mm * cs - cyc.cos_mm * sn);
+                let j = [sn, cs, d_period];
+                let mut v = 0.0;
+                for (a, row) in j.iter().zip(&cyc.covariance) {
+                    for (b, c) in j.iter().zip(row) {
+                        v += a * b * c;
+                    }
+                }
+                v.sqrt()
+            });
+            assert!(
+                left < 3.0 * stated,
+                "seed {seed}: {left} mm left, σ {stated} mm stated"
+            );
+            eprintln!(
+                "seed {seed}: left {left:.3} of {uncorrected:.3} mm RMS, σ {stated:.3} stated"
+            );
+            assert!(
+                left < 0.5 * uncorrected,
+                "seed {seed}: {left} mm RMS left of {uncorrected} ({cyc:?})"
+            );
+        }
     }
 
     #[test]

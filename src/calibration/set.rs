@@ -215,10 +215,7 @@ impl CalibrationSet {
     /// its own measurement); else 0 (its σ still counts, as a systematic
     /// direction).
     pub fn sticker_bias_in_force_mm(&self) -> f64 {
-        match self.sticker_range_bias_mm {
-            Some([b, s]) if b.abs() > 2.0 * s => b,
-            _ => 0.0,
-        }
+        super::tool::bias_in_force_mm(self.sticker_range_bias_mm)
     }
 
     /// The station file's nominal values, nothing calibrated.

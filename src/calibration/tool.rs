@@ -442,6 +442,46 @@ pub fn sticker_range_bias(
     Some([bias, var.sqrt()])
 }
 
+/// The part of a measured `[bias, σ]` that is corrected: all of it where it
+/// is significant (beyond 2σ), else none, mm.
+pub fn bias_in_force_mm(bias: Option<[f64; 2]>) -> f64 {
+    match bias {
+        Some([b, s]) if b.abs() > 2.0 * s => b,
+        _ => 0.0,
+    }
+}
+
+/// The fiducials of every pose as they would have been measured with each
+/// sticker's range `bias_mm` shorter: each point moved back along its
+/// camera ray (its pixel kept) to where the beam from `beam_origin` meets
+/// the shorter range, camera frame, mm.
+pub fn without_range_bias(
+    poses: &[Vec<Point3<f64>>],
+    beam_origin: &Point3<f64>,
+    bias_mm: f64,
+) -> Vec<Vec<Point3<f64>>> {
+    poses
+        .iter()
+        .map(|pose| {
+            pose.iter()
+                .map(|p| {
+                    let (Some(ray), Some(beam)) = (
+                        p.coords.try_normalize(1e-9),
+                        (p - beam_origin).try_normalize(1e-9),
+                    ) else {
+                        return *p;
+                    };
+                    let along = ray.dot(&beam);
+                    if along.abs() < 0.5 {
+                        return *p;
+                    }
+                    p - ray * (bias_mm / along)
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Pivot calibration from fiducials measured at poses turned about the tip.
 pub fn pivot(
     poses: &[Vec<Point3<f64>>],

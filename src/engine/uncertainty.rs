@@ -73,11 +73,12 @@ enum Direction {
     /// fx fy cx cy k1 k2 p1 p2 k3.
     Camera([f64; 9]),
     Galvo([f64; GALVO_PARAMS]),
-    /// k, b and the cyclic term's sine and cosine coefficients (mm).
+    /// k, b and the cyclic term's sine and cosine coefficients and
+    /// period (mm).
     Range {
         dk: f64,
         db_mm: f64,
-        dcyclic_mm: [f64; 2],
+        dcyclic_mm: [f64; 3],
     },
     /// The sticker range bias, mm.
     StickerBias(f64),
@@ -133,6 +134,7 @@ impl Direction {
                 if let Some(c) = out.range_cyclic.as_mut() {
                     c.sin_mm += sign * dcyclic_mm[0];
                     c.cos_mm += sign * dcyclic_mm[1];
+                    c.period_mm += sign * dcyclic_mm[2];
                 }
             }
             Direction::StickerBias(s) => out.sticker_bias_mm += sign * s,
@@ -344,26 +346,27 @@ impl SystematicModel {
             return;
         };
         let rho = r.kb_correlation.unwrap_or(0.0).clamp(-1.0, 1.0);
-        // k and b, then the cyclic coefficients (nearly orthogonal to the
-        // linear part over the ≥ 1.5 periods the fit asks for).
-        let mut m = DMatrix::zeros(4, 4);
+        // k and b, then the cyclic coefficients and period (nearly
+        // orthogonal to the linear part over the ≥ 1.5 periods the fit
+        // asks for).
+        let mut m = DMatrix::zeros(5, 5);
         m[(0, 0)] = sk * sk;
         m[(1, 1)] = sb * sb;
         m[(0, 1)] = rho * sk * sb;
         m[(1, 0)] = m[(0, 1)];
         if let Some(c) = &r.cyclic {
-            let rho_c = c.correlation.clamp(-1.0, 1.0);
-            m[(2, 2)] = c.sin_std_mm.powi(2);
-            m[(3, 3)] = c.cos_std_mm.powi(2);
-            m[(2, 3)] = rho_c * c.sin_std_mm * c.cos_std_mm;
-            m[(3, 2)] = m[(2, 3)];
+            for (i, row) in c.covariance.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    m[(2 + i, 2 + j)] = *v;
+                }
+            }
         }
         for col in square_root_columns(&m) {
             directions.push((
                 Direction::Range {
                     dk: col[0],
                     db_mm: col[1],
-                    dcyclic_mm: [col[2], col[3]],
+                    dcyclic_mm: [col[2], col[3], col[4]],
                 },
                 Depends::LASER,
             ));

@@ -25,6 +25,7 @@ mod serial;
 mod sim;
 mod sim_calibration;
 mod station;
+mod stations;
 mod trust;
 mod ui;
 mod vision;
