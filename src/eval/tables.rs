@@ -251,7 +251,10 @@ pub fn run(
                         let out = pipeline.process(&mut st, &frame)?;
                         loop_stats.on_frame(&out, frame.timestamp, Scheme::Ylgs);
                         for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
-                            if first[k].is_none() && out.updated.contains(&scheme) {
+                            // YLGS is complete with its laser: its camera-only
+                            // estimate while no fix is made is ArUco's pose.
+                            let complete = scheme != Scheme::Ylgs || out.laser.is_some();
+                            if first[k].is_none() && out.updated.contains(&scheme) && complete {
                                 first[k] = pipeline.estimate(scheme);
                             }
                         }
