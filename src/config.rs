@@ -18,6 +18,9 @@ pub const SCHEMA_VERSION: u32 = 1;
 /// The default station file, relative to the project root.
 pub const DEFAULT_STATION: &str = "calib/sim-station.toml";
 
+/// The built-in simulated station's file (`calib/sim-station.toml` as built).
+pub const DEFAULT_SIM_TOML: &str = include_str!("../calib/sim-station.toml");
+
 /// A station configuration could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -675,10 +678,7 @@ impl StationConfig {
     /// The built-in default simulated station (same as `calib/sim-station.toml`).
     pub fn default_sim() -> Result<Self, ConfigError> {
         // The shipped file is embedded so the default works from any folder.
-        Self::parse(
-            include_str!("../calib/sim-station.toml"),
-            Path::new(DEFAULT_STATION),
-        )
+        Self::parse(DEFAULT_SIM_TOML, Path::new(DEFAULT_STATION))
     }
 
     /// Reads and checks a station file.

@@ -70,4 +70,8 @@ pub struct Frame {
     pub timestamp: Duration,
     /// The image, shared (the snapshot and the pipeline hold the same one).
     pub image: Arc<Image>,
+    /// The camera link's own JPEG bytes the image was decoded from (an
+    /// MJPG link, the simulated camera's included), shared; `None` when the
+    /// camera gave raw pixels. A recording stores these, not a re-encoding.
+    pub jpeg: Option<Arc<[u8]>>,
 }

@@ -12,6 +12,7 @@ pub mod frame;
 pub mod geometry;
 pub mod layout;
 pub mod plant;
+pub mod record;
 pub mod report;
 pub mod sim;
 pub mod station;

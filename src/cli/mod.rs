@@ -25,6 +25,8 @@ mod journal;
 mod layout;
 mod plant;
 mod progress;
+mod recording;
+mod replay;
 mod report;
 mod run;
 mod snapshot;
@@ -54,6 +56,8 @@ pub enum Command {
     Gui(gui::GuiArgs),
     /// The engine without a window: tip estimates and events as JSON lines.
     Run(run::RunArgs),
+    /// Replay a recording (`run --record`) through the unchanged engine, as `run` prints.
+    Replay(replay::ReplayArgs),
     /// Print what this build and machine provide (OpenCV, ONNX Runtime).
     Info(info::InfoArgs),
     /// Per-stage timings (medians) on the simulated station.
@@ -255,6 +259,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command.unwrap_or(Command::Gui(gui::GuiArgs::default())) {
         Command::Gui(args) => gui::run(args),
         Command::Run(args) => run::run(args),
+        Command::Replay(args) => replay::run(args),
         Command::Info(args) => info::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Dataset(args) => dataset::run(args),

@@ -13,6 +13,7 @@ use crate::engine::pipeline::Scheme;
 #[command(
     after_help = "Example:\n  ylgs run --headless --seconds 40 --json --layout layouts/mock-plate.csv \
                         --journal welds.jsonl --job J-1 --operator ana\n  \
+                        ylgs run --headless --fast --seconds 30 --record s.mcap --journal w.jsonl\n  \
                         ylgs journal verify welds.jsonl\n  \
                         ylgs report --layout layouts/mock-plate.csv --journal welds.jsonl --out report.pdf"
 )]
@@ -48,6 +49,8 @@ pub struct RunArgs {
     calib_dir: PathBuf,
     #[command(flatten)]
     plant: super::plant::PlantFlags,
+    #[command(flatten)]
+    recording: super::recording::RecordFlags,
 }
 
 /// Runs the engine headless (the window is plain `ylgs`).
@@ -62,12 +65,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         station,
         calib_dir,
         plant,
+        recording,
     } = args;
     if !headless {
         anyhow::bail!("`ylgs run` needs --headless (the window is plain `ylgs`)");
     }
     headless_run(
-        seconds, scheme, json, &record, fast, station, &calib_dir, &plant,
+        seconds, scheme, json, &record, fast, station, &calib_dir, &plant, &recording,
     )
 }
 
@@ -84,6 +88,7 @@ fn headless_run(
     station: Option<PathBuf>,
     calib_dir: &Path,
     plant_flags: &super::plant::PlantFlags,
+    recording: &super::recording::RecordFlags,
 ) -> anyhow::Result<()> {
     use crate::engine::{self, EngineSetup, pipeline::Pipeline};
     if !(seconds > 0.0 && seconds <= 86_400.0) {
@@ -114,9 +119,26 @@ fn headless_run(
         Some(p) => Some(super::journal::open_for(p, &layout)?),
         None => None,
     };
+    let facts = super::recording::SessionFacts {
+        station: station.as_deref(),
+        station_name: &config.name,
+        cal: &cal,
+        layout: &layout,
+        layout_file: record.layout.as_deref(),
+        scheme: scheme.name(),
+        job: record.job.as_deref(),
+        operator: record.operator.as_deref(),
+    };
+    let recorder = match super::recording::options(recording, &facts)? {
+        Some(o) => Some(crate::record::start(o)?),
+        None => None,
+    };
+    let mut context = super::journal::record_context(record);
+    context.recording = recording.record.as_ref().map(|p| p.display().to_string());
     let pipeline = Pipeline::new(&config, cal).map_err(anyhow::Error::msg)?;
     let opened = crate::station::open(config).map_err(anyhow::Error::msg)?;
     let truth = opened.truth;
+    let (recorder, recorder_thread) = recorder.unzip();
     let mut handle = engine::start_with(
         opened.station,
         EngineSetup {
@@ -126,11 +148,59 @@ fn headless_run(
             journal,
             calib_dir: calib_dir.to_path_buf(),
             sim_technician: None,
-            record: super::journal::record_context(record),
+            record: context,
+            recorder,
         },
         Box::new(|| {}),
     )?;
     let link = super::plant::start(&mut handle, plant_options)?;
+    let session = print_session(handle, json, truth.as_ref(), &|t| t >= seconds)?;
+    let plant = link.map(|l| l.stop(std::time::Duration::from_secs(3)));
+    let recording = match recorder_thread {
+        Some(r) => Some(r.finish()?),
+        None => None,
+    };
+    let mut summary = serde_json::json!({
+        "event": "summary", "seconds": seconds, "welds": session.tally.welds,
+        "welds_matching_truth": if truth.is_some() { Some(session.tally.right) } else { None },
+        "plant": plant,
+    });
+    if let Some(r) = recording {
+        summary["recording"] = serde_json::to_value(r)?;
+    }
+    session.summarize(&mut summary, truth.is_some());
+    println!("{summary}");
+    Ok(())
+}
+
+/// What a headless session printed, for its summary line.
+pub(super) struct Session {
+    tally: WeldTally,
+    loop_stats: Option<crate::engine::stats::LoopSummary>,
+    /// The station time of the last snapshot, s.
+    pub last_t: f64,
+}
+
+impl Session {
+    /// The welds' and the laser loop's figures on the summary line.
+    pub(super) fn summarize(&self, summary: &mut serde_json::Value, simulated: bool) {
+        summary["welds"] = self.tally.welds.into();
+        self.tally.add_to(summary, simulated);
+        if let Some(l) = &self.loop_stats {
+            add_loop_stats(summary, l);
+        }
+    }
+}
+
+/// Prints the engine's tips (twice a second of station time) and events as
+/// lines until `done(station time)`, then stops the engine and prints the
+/// events its stop brought (shared by `ylgs run` and `ylgs replay`).
+pub(super) fn print_session(
+    handle: crate::engine::EngineHandle,
+    json: bool,
+    truth: Option<&crate::sim::GroundTruth>,
+    done: &dyn Fn(f64) -> bool,
+) -> anyhow::Result<Session> {
     let mut next_tip = 0.0;
     let mut tally = WeldTally::default();
     let mut last_seq = (0u64, std::time::Instant::now());
@@ -140,7 +210,7 @@ fn headless_run(
         let t = snap.as_ref().map_or(0.0, |s| s.clock.as_secs_f64());
         while let Ok(e) = handle.events().try_recv() {
             let mut v = serde_json::to_value(&e)?;
-            tally.on_event(&e, &mut v, truth.as_ref());
+            tally.on_event(&e, &mut v, truth);
             emit_line(json, t, &v);
         }
         if let Some(s) = &snap {
@@ -155,7 +225,7 @@ fn headless_run(
                 emit_line(json, t, &tip_line(s, t));
             }
         }
-        if t >= seconds {
+        if done(t) {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
@@ -165,25 +235,18 @@ fn headless_run(
     // stream closes (the plant link's tap copies them on its own thread)
     // or stays quiet for 200 ms.
     let events = handle.events().clone();
-    let t = handle.latest().map_or(seconds, |s| s.clock.as_secs_f64());
+    let t = handle.latest().map_or(0.0, |s| s.clock.as_secs_f64());
     drop(handle);
     while let Ok(e) = events.recv_timeout(std::time::Duration::from_millis(200)) {
         let mut v = serde_json::to_value(&e)?;
-        tally.on_event(&e, &mut v, truth.as_ref());
+        tally.on_event(&e, &mut v, truth);
         emit_line(json, t, &v);
     }
-    let plant = link.map(|l| l.stop(std::time::Duration::from_secs(3)));
-    let mut summary = serde_json::json!({
-        "event": "summary", "seconds": seconds, "welds": tally.welds,
-        "welds_matching_truth": if truth.is_some() { Some(tally.right) } else { None },
-        "plant": plant,
-    });
-    tally.add_to(&mut summary, truth.is_some());
-    if let Some(l) = loop_stats {
-        add_loop_stats(&mut summary, &l);
-    }
-    println!("{summary}");
-    Ok(())
+    Ok(Session {
+        tally,
+        loop_stats,
+        last_t: t,
+    })
 }
 
 /// The welds of a run, for its summary line.

@@ -263,6 +263,7 @@ impl Camera for OpenCvCamera {
             seq: self.seq,
             timestamp: self.started.elapsed(),
             image: Arc::new(image),
+            jpeg: None,
         })
     }
 

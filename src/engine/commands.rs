@@ -110,7 +110,10 @@ impl Engine {
                 return;
             }
         };
-        self.station = opened.station;
+        self.station = match &self.recorder {
+            Some(r) => r.wrap(opened.station),
+            None => opened.station,
+        };
         self.sim_technician = opened
             .control
             .map(|control| SimTechnician { control, config });

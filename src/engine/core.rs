@@ -89,6 +89,8 @@ pub(super) struct Engine {
     pub stats: super::stats::LoopStats,
     /// An arc struck whose weld is named once its window has passed.
     pub pending_arc: Option<Duration>,
+    /// The session's recorder, if it is recorded.
+    pub recorder: Option<crate::record::Recorder>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -123,6 +125,10 @@ impl Engine {
         let last_welded = records
             .as_ref()
             .and_then(|r| r.last().map(|r| r.hole_id.clone()));
+        let station = match &setup.recorder {
+            Some(r) => r.wrap(station),
+            None => station,
+        };
         Self {
             devices: device_board(&station),
             station,
@@ -153,10 +159,14 @@ impl Engine {
             galvo_state: None,
             stats: super::stats::LoopStats::default(),
             pending_arc: None,
+            recorder: setup.recorder,
         }
     }
 
     pub fn emit(&self, e: Event) {
+        if let Some(r) = &self.recorder {
+            r.json(crate::record::Topic::Events, r.clock_ns(), &e);
+        }
         // Nobody listening (the window closed) is not an error.
         self.events.send(e).ok();
     }
@@ -344,7 +354,48 @@ impl Engine {
         view.candidate = view.tip.and_then(|t| self.hole_under(&t));
         self.check_frame_alarms(&view);
         view.frame_ms = t0.elapsed().as_secs_f64() * 1000.0;
+        self.record_frame(&view);
         self.view = view;
+    }
+
+    /// The frame's estimate and detections to the recorder, if recording.
+    fn record_frame(&self, view: &FrameView) {
+        let (Some(r), Some(f)) = (&self.recorder, &view.frame) else {
+            return;
+        };
+        let t = crate::record::tape::ns(f.timestamp);
+        let cal = &self.pipeline.cal;
+        let tip = view.tip;
+        let plate = tip.map(|e| cal.cam_from_plate.inverse_transform_point(&e.tip_in_cam));
+        let ls = view.loop_state;
+        let xy = |p: &nalgebra::Point2<f64>| [p.x, p.y];
+        r.json(
+            crate::record::Topic::Estimate,
+            t,
+            &serde_json::json!({
+                "seq": f.seq,
+                "scheme": tip.map(|e| e.scheme.name()),
+                "tip_mm": tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
+                "tip_in_plate_mm": plate.map(|p| [p.x, p.y, p.z]),
+                "sigma_mm": tip.map(|e| e.covariance.trace().max(0.0).sqrt()),
+                "estimate_at_s": tip.map(|e| e.at.as_secs_f64()),
+                "hole": view.candidate.as_ref().map(|c| c.id.clone()),
+                "arc": view.arc_on,
+                "locked": ls.is_some_and(|l| l.locked),
+            }),
+        );
+        r.json(
+            crate::record::Topic::Detections,
+            t,
+            &serde_json::json!({
+                "seq": f.seq,
+                "stickers": view.stickers.as_ref().map(|v| v.iter().map(xy).collect::<Vec<_>>()),
+                "tags": view.tags.iter().map(|m| serde_json::json!({"id": m.id, "corners": m.corners})).collect::<Vec<_>>(),
+                "spot": ls.and_then(|l| l.spot).map(|p| xy(&p)),
+                "target": ls.and_then(|l| l.target).map(|p| xy(&p)),
+                "codes": ls.and_then(|l| l.codes).map(|c| [c.x, c.y]),
+            }),
+        );
     }
 
     /// The tip in force and attribution history from a frame's output.
@@ -481,6 +532,7 @@ impl Engine {
                 .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
             tip_pixel,
             loop_stats: self.stats.summary(),
+            recording: self.recorder.as_ref().map(crate::record::Recorder::status),
         }
     }
 }

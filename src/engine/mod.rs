@@ -123,6 +123,8 @@ pub struct Snapshot {
     pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
     /// How the laser loop serves the job so far.
     pub loop_stats: stats::LoopSummary,
+    /// The recording being written, if any: its file, messages and drops.
+    pub recording: Option<crate::record::RecordingStatus>,
 }
 
 impl Snapshot {
@@ -358,6 +360,10 @@ pub struct EngineSetup {
     pub sim_technician: Option<SimTechnician>,
     /// Job, operator and the like, for each journal record.
     pub record: RecordContext,
+    /// Where the session is recorded, if it is: the engine wraps its
+    /// devices so that every call's outcome, and its own estimates,
+    /// detections and events, go to the recorder thread.
+    pub recorder: Option<crate::record::Recorder>,
 }
 
 /// Handle to a running engine.
@@ -488,6 +494,7 @@ fn start_in(
             calib_dir,
             sim_technician,
             record: RecordContext::default(),
+            recorder: None,
         },
         repaint,
     )

@@ -278,6 +278,7 @@ mod tests {
             calib_dir: std::env::temp_dir().join("ylgs-no-calib"),
             sim_technician: None,
             record,
+            recorder: None,
         };
         let (tx, rx) = crossbeam_channel::unbounded();
         (Engine::new(station, setup, tx), rx)

@@ -129,6 +129,8 @@ pub struct Renderer {
     /// The raw colour-filter-array frame (Bayer sensors only).
     /// Raw 12-bit photosite values of the colour filter array (linear).
     mosaic: Vec<u16>,
+    /// The MJPG link's bytes of the last frame rendered (none for raw frames).
+    jpeg: Option<std::sync::Arc<[u8]>>,
 }
 
 /// What the camera's sensor and link do to a frame after exposure.
@@ -308,6 +310,7 @@ impl Renderer {
             tone,
             sensor,
             mosaic: Vec::new(),
+            jpeg: None,
         }
     }
 
@@ -575,9 +578,13 @@ impl Renderer {
         if bayer && let Err(e) = demosaic(&self.mosaic, width, height, &self.tone, out) {
             tracing::warn!("simulated camera: demosaicing failed ({e}); frame left black");
         }
+        self.jpeg = None;
         if self.sensor.mjpg_quality > 0 {
             match mjpg_round_trip(out, self.sensor.mjpg_quality) {
-                Ok(decoded) => *out = decoded,
+                Ok((decoded, bytes)) => {
+                    *out = decoded;
+                    self.jpeg = Some(bytes.into());
+                }
                 Err(e) => {
                     tracing::warn!("simulated camera: MJPG coding failed ({e}); raw frame kept")
                 }
@@ -638,9 +645,19 @@ fn demosaic(
 }
 
 /// What a UVC camera's MJPG stream does to a frame: JPEG at `quality` with
-/// 4:2:0 chroma, decoded by the host.
-fn mjpg_round_trip(img: &Image, quality: u8) -> opencv::Result<Image> {
-    crate::vision::composite::jpeg(img, i32::from(quality))
+/// 4:2:0 chroma, decoded by the host; the link's bytes with it.
+fn mjpg_round_trip(img: &Image, quality: u8) -> opencv::Result<(Image, Vec<u8>)> {
+    let bytes = crate::vision::composite::encode_jpeg(img, i32::from(quality))?;
+    let decoded = crate::vision::composite::decode_jpeg(&bytes)?;
+    Ok((decoded, bytes))
+}
+
+impl Renderer {
+    /// The MJPG link's bytes of the frame rendered last (`None` when the
+    /// link delivers raw frames or the coding failed).
+    pub fn last_jpeg(&self) -> Option<std::sync::Arc<[u8]>> {
+        self.jpeg.clone()
+    }
 }
 
 #[cfg(test)]

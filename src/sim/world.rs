@@ -482,6 +482,7 @@ impl SimWorld {
             seq: self.frame_seq,
             timestamp: self.clock,
             image: std::sync::Arc::new(image),
+            jpeg: self.renderer.last_jpeg(),
         }
     }
 

@@ -158,11 +158,30 @@ pub fn resize(img: &Image, width: i32, height: i32) -> opencv::Result<Image> {
 
 /// JPEG round trip at `quality`.
 pub fn jpeg(img: &Image, quality: i32) -> opencv::Result<Image> {
+    decode_jpeg(&encode_jpeg(img, quality)?)
+}
+
+/// The JPEG bytes of an image at `quality` (OpenCV's encoder, 4:2:0 chroma).
+pub fn encode_jpeg(img: &Image, quality: i32) -> opencv::Result<Vec<u8>> {
     let mat = to_mat(img)?;
     let mut buf = Vector::<u8>::new();
     let params = Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, quality]);
     opencv::imgcodecs::imencode(".jpg", &mat, &mut buf, &params)?;
+    Ok(buf.as_slice().to_vec())
+}
+
+/// A JPEG decoded to BGR by OpenCV (the same pixels for the same bytes,
+/// whoever decodes them).
+pub fn decode_jpeg(bytes: &[u8]) -> opencv::Result<Image> {
+    use opencv::prelude::MatTraitConst;
+    let buf = Vector::<u8>::from_slice(bytes);
     let dec = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_COLOR)?;
+    if dec.empty() {
+        return Err(opencv::Error::new(
+            opencv::core::StsBadArg,
+            "not a decodable JPEG image".to_owned(),
+        ));
+    }
     from_mat(&dec)
 }
 

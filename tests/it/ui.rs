@@ -263,6 +263,7 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
             calib_dir: dir.clone(),
             sim_technician: None,
             record: Default::default(),
+            recorder: None,
         },
         Box::new(|| {}),
     )
@@ -327,6 +328,7 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
             calib_dir: dir.to_path_buf(),
             sim_technician: sim,
             record: Default::default(),
+            recorder: None,
         },
         Box::new(|| {}),
     )
@@ -628,6 +630,7 @@ fn bare_snapshot() -> Snapshot {
         holes: None,
         tip_pixel: None,
         loop_stats: Default::default(),
+        recording: None,
     }
 }
 

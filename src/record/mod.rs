@@ -1,0 +1,364 @@
+//! Recordings: the session on disk as MCAP (docs/protocols/recording.md).
+//!
+//! A bounded recorder thread (`ylgs-recorder`) writes what the engine
+//! thread hands it — every device call's outcome (the camera link's own
+//! JPEG bytes as `foxglove.CompressedImage`, range readings, galvo
+//! commands and states), the engine's estimates, detections and events —
+//! into zstd-compressed chunks, with the station file, the calibrations and
+//! the layout attached. A full queue drops the message and counts it; the
+//! engine never waits for the disk. [`replay`] plays a recording back
+//! through replay devices that implement the device traits.
+//!
+//! In the layers it sits between `engine` (which feeds it) and `station`
+//! (whose devices it wraps); it knows nothing of the engine's types.
+
+pub mod proto;
+pub mod replay;
+pub mod tape;
+mod writer;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use serde::Serialize;
+
+use crate::frame::{Frame, Image};
+use crate::station::Station;
+
+/// Messages waiting for the recorder thread at most.
+const QUEUE: usize = 512;
+/// Frames waiting for the recorder thread at most (a raw frame is megabytes).
+const QUEUED_FRAMES: usize = 16;
+
+/// A recording could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A file could not be created, written or read.
+    #[error("recording {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The MCAP library refused a record.
+    #[error("recording {path}: {message}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What the library said.
+        message: String,
+    },
+    /// The file is not a recording this station can replay.
+    #[error("recording {path}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, in one sentence.
+        message: String,
+    },
+    /// The recorder thread could not start, or it stopped.
+    #[error("the recorder thread: {0}")]
+    Thread(String),
+}
+
+/// The channels of a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// `/camera/image`: `foxglove.CompressedImage` (protobuf).
+    Image,
+    /// `/camera/status`: camera calls other than a frame (JSON).
+    CameraStatus,
+    /// `/rangefinder`: every rangefinder call (JSON).
+    Rangefinder,
+    /// `/galvo`: every galvo command and state read (JSON).
+    Galvo,
+    /// `/engine/estimate`: the tip in force after each frame (JSON).
+    Estimate,
+    /// `/detections`: stickers, tags and the laser spot of each frame (JSON).
+    Detections,
+    /// `/events`: the engine's events, as `ylgs run --json` prints them.
+    Events,
+}
+
+impl Topic {
+    /// Every channel, in channel-id order.
+    pub const ALL: [Topic; 7] = [
+        Topic::Image,
+        Topic::CameraStatus,
+        Topic::Rangefinder,
+        Topic::Galvo,
+        Topic::Estimate,
+        Topic::Detections,
+        Topic::Events,
+    ];
+
+    /// The channel's topic.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Image => "/camera/image",
+            Topic::CameraStatus => "/camera/status",
+            Topic::Rangefinder => "/rangefinder",
+            Topic::Galvo => "/galvo",
+            Topic::Estimate => "/engine/estimate",
+            Topic::Detections => "/detections",
+            Topic::Events => "/events",
+        }
+    }
+
+    /// The topic's channel, by name.
+    pub fn from_name(name: &str) -> Option<Topic> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    fn index(self) -> usize {
+        Self::ALL.iter().position(|t| *t == self).unwrap_or(0)
+    }
+}
+
+/// A file attached to the recording (station file, calibrations, layout).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Attachment {
+    /// Its name in the recording (`station.toml`, `calib/galvo.toml`, `layout.csv`).
+    pub name: String,
+    /// Its media type.
+    pub media_type: String,
+    /// Its bytes.
+    pub data: Vec<u8>,
+}
+
+/// What to record and where.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// The first part's file (`run.mcap`; later parts `run-001.mcap`, …).
+    pub path: PathBuf,
+    /// Start a new part once a part's file reaches this many bytes.
+    pub max_bytes: Option<u64>,
+    /// Start a new part after this much station time, ns.
+    pub split_ns: Option<u64>,
+    /// Files attached to every part.
+    pub attachments: Vec<Attachment>,
+    /// Facts written into every part's `ylgs.session` metadata record
+    /// (station, layout identity, job, …).
+    pub session: Vec<(String, String)>,
+}
+
+/// How a recording goes, for the status bar and the run's summary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RecordingStatus {
+    /// The part being written.
+    pub file: String,
+    /// Parts started (1 before any rotation).
+    pub parts: u64,
+    /// Messages written.
+    pub messages: u64,
+    /// Messages dropped because the recorder fell behind (or stopped).
+    pub drops: u64,
+    /// Bytes written to finished parts and the open part so far.
+    pub bytes: u64,
+    /// Why the recorder stopped, if it failed.
+    pub error: Option<String>,
+}
+
+/// Counters shared by the engine's side and the recorder thread.
+#[derive(Debug, Default)]
+struct Shared {
+    drops: AtomicU64,
+    messages: AtomicU64,
+    bytes: AtomicU64,
+    parts: AtomicU64,
+    queued_frames: AtomicUsize,
+    clock_ns: AtomicU64,
+    file: Mutex<String>,
+    error: Mutex<Option<String>>,
+}
+
+/// One message for the recorder thread.
+enum Message {
+    Frame {
+        t_ns: u64,
+        seq: u64,
+        jpeg: Option<Arc<[u8]>>,
+        raw: Arc<Image>,
+    },
+    Json {
+        topic: Topic,
+        t_ns: u64,
+        data: Vec<u8>,
+    },
+    /// The devices' facts, written once per part as metadata.
+    Devices(tape::DeviceFacts),
+}
+
+/// The engine's side of a recording: cheap to clone, never blocks.
+#[derive(Clone)]
+pub struct Recorder {
+    tx: SyncSender<Message>,
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("status", &self.status())
+            .finish()
+    }
+}
+
+impl Recorder {
+    fn send(&self, m: Message) -> bool {
+        match self.tx.try_send(m) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.shared.drops.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Records a camera frame (its link's JPEG bytes when it has them);
+    /// its time becomes the station clock of the messages that follow.
+    pub fn frame(&self, f: &Frame) {
+        let t_ns = tape::ns(f.timestamp);
+        self.shared.clock_ns.store(t_ns, Ordering::Relaxed);
+        if self.shared.queued_frames.load(Ordering::Relaxed) >= QUEUED_FRAMES {
+            self.shared.drops.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        self.shared.queued_frames.fetch_add(1, Ordering::Relaxed);
+        let sent = self.send(Message::Frame {
+            t_ns,
+            seq: f.seq,
+            jpeg: f.jpeg.clone(),
+            raw: f.image.clone(),
+        });
+        if !sent {
+            self.shared.queued_frames.fetch_sub(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Records a JSON message on a channel at station time `t_ns`.
+    pub fn json<T: Serialize + ?Sized>(&self, topic: Topic, t_ns: u64, value: &T) {
+        match serde_json::to_vec(value) {
+            Ok(data) => {
+                self.send(Message::Json { topic, t_ns, data });
+            }
+            Err(_) => {
+                self.shared.drops.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// The station clock as the recording knows it: the newest frame's time, ns.
+    pub fn clock_ns(&self) -> u64 {
+        self.shared.clock_ns.load(Ordering::Relaxed)
+    }
+
+    /// Where the recording stands.
+    pub fn status(&self) -> RecordingStatus {
+        status(&self.shared)
+    }
+
+    /// The station with each device wrapped so that every call's outcome
+    /// is recorded (and the devices' facts written first).
+    pub fn wrap(&self, station: Station) -> Station {
+        let facts = tape::DeviceFacts::of(&*station.camera, &*station.galvo, &*station.rangefinder);
+        self.send(Message::Devices(facts));
+        Station {
+            config: station.config,
+            camera: Box::new(tape::RecordingCamera::new(station.camera, self.clone())),
+            galvo: Box::new(tape::RecordingGalvo::new(station.galvo, self.clone())),
+            rangefinder: Box::new(tape::RecordingRangefinder::new(
+                station.rangefinder,
+                self.clone(),
+            )),
+        }
+    }
+}
+
+fn status(s: &Shared) -> RecordingStatus {
+    RecordingStatus {
+        file: s.file.lock().map(|f| f.clone()).unwrap_or_default(),
+        parts: s.parts.load(Ordering::Relaxed),
+        messages: s.messages.load(Ordering::Relaxed),
+        drops: s.drops.load(Ordering::Relaxed),
+        bytes: s.bytes.load(Ordering::Relaxed),
+        error: s.error.lock().ok().and_then(|e| e.clone()),
+    }
+}
+
+/// The recorder thread; [`RecorderThread::finish`] waits for it to close the file.
+pub struct RecorderThread {
+    join: JoinHandle<Result<(), RecordError>>,
+    shared: Arc<Shared>,
+}
+
+impl RecorderThread {
+    /// Waits until every [`Recorder`] is gone (the engine stopped) and the
+    /// last part is closed; its status then.
+    pub fn finish(self) -> Result<RecordingStatus, RecordError> {
+        let r = self
+            .join
+            .join()
+            .map_err(|_| RecordError::Thread("it panicked".into()))?;
+        r.map(|()| status(&self.shared))
+    }
+}
+
+/// Creates the first part and starts the recorder thread.
+pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), RecordError> {
+    let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
+    let shared = Arc::new(Shared::default());
+    let first = writer::Part::create(&options, 0, &uuid::Uuid::new_v4().to_string())?;
+    let s2 = shared.clone();
+    let join = std::thread::Builder::new()
+        .name("ylgs-recorder".into())
+        .spawn(move || {
+            let r = writer::run(first, &rx, &options, &s2);
+            if let Err(e) = &r
+                && let Ok(mut slot) = s2.error.lock()
+            {
+                *slot = Some(e.to_string());
+            }
+            drain(&rx, &s2);
+            r
+        })
+        .map_err(|e| RecordError::Thread(e.to_string()))?;
+    Ok((
+        Recorder {
+            tx,
+            shared: shared.clone(),
+        },
+        RecorderThread { join, shared },
+    ))
+}
+
+/// After a failure: every message still coming is a drop.
+fn drain(rx: &Receiver<Message>, shared: &Shared) {
+    for m in rx.iter() {
+        if matches!(m, Message::Frame { .. }) {
+            shared.queued_frames.fetch_sub(1, Ordering::Relaxed);
+        }
+        shared.drops.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The file of part `index` of a recording whose first part is `first`
+/// (`run.mcap`, `run-001.mcap`, …).
+pub fn part_path(first: &Path, index: u64) -> PathBuf {
+    if index == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = first
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mcap".into());
+    first.with_file_name(format!("{stem}-{index:03}.{ext}"))
+}
