@@ -87,6 +87,14 @@ if [ "$mode" = test ] && [ "$(cat "$test_venv/.installed" 2>/dev/null)" != "$tes
   "$test_venv/bin/pip" install -q $test_reqs
   echo "$test_reqs" > "$test_venv/.installed"
 fi
+# The recordings' independent reader (tests/it/recording.rs): Python's mcap
+# package and its protobuf decoder, added to the test venv, pinned.
+mcap_pins=("mcap==1.6.0" "mcap-protobuf-support==0.6.0" "protobuf==7.37.1" "zstandard==0.26.0" "lz4==4.4.5")
+if [ "$mode" = test ] && [ "$(cat "$test_venv/.installed-mcap" 2>/dev/null)" != "${mcap_pins[*]}" ]; then
+  echo "setup: adding ${mcap_pins[*]} to $test_venv"
+  "$test_venv/bin/pip" install -q "${mcap_pins[@]}"
+  echo "${mcap_pins[*]}" > "$test_venv/.installed-mcap"
+fi
 # The plant link's independent test clients (tests/plant.rs): pymodbus and
 # paho-mqtt in their own venv, pinned.
 plant_venv="$cache/plant-venv"

@@ -31,6 +31,8 @@ pub struct GuiArgs {
     /// Run the window's evaluation at start (for scripts/screenshot.sh).
     #[arg(long, hide = true)]
     run_eval: bool,
+    #[command(flatten)]
+    recording: super::recording::RecordFlags,
 }
 
 /// Opens the window on the station.
@@ -57,9 +59,17 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
     let plant = super::plant::options(&args.plant, &config, args.station.as_deref(), None)?;
     super::plant::apply_flags(&args.plant, &mut config);
     let mut info = StationInfo::probe();
-    info.calibration =
-        crate::calibration::set::CalibrationSet::load(Path::new("calib"), &config).provenance;
-    ui::run_native(
+    let cal = crate::calibration::set::CalibrationSet::load(Path::new("calib"), &config);
+    let recorder = start_recorder(
+        &args.recording,
+        &config,
+        args.station.as_deref(),
+        &cal,
+        args.layout.as_deref(),
+    )?;
+    info.calibration = cal.provenance;
+    let (recorder, recorder_thread) = recorder.unzip();
+    let shown = ui::run_native(
         info,
         config,
         ui::StartOptions {
@@ -69,9 +79,45 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
             page,
             dark: args.theme.map(|t| t == "dark"),
             run_eval: args.run_eval,
+            recorder,
         },
     )
-    .map_err(|e| anyhow::anyhow!("{}", without_source_location(&format!("{e:#}"))))
+    .map_err(|e| anyhow::anyhow!("{}", without_source_location(&format!("{e:#}"))));
+    if let Some(t) = recorder_thread {
+        let status = t.finish_within(std::time::Duration::from_secs(10))?;
+        eprintln!(
+            "recorded {} ({} part(s), {} messages, {} dropped)",
+            status.file, status.parts, status.messages, status.drops
+        );
+    }
+    shown
+}
+
+/// The recorder of `ylgs gui --record`, with the station's generated
+/// layout (or the `--layout` file it imports) attached.
+fn start_recorder(
+    flags: &super::recording::RecordFlags,
+    config: &crate::config::StationConfig,
+    station: Option<&Path>,
+    cal: &crate::calibration::set::CalibrationSet,
+    layout_file: Option<&Path>,
+) -> anyhow::Result<Option<(crate::record::Recorder, crate::record::RecorderThread)>> {
+    let mut layout = config.plate.layout.build();
+    layout.source = Some(layout.identity());
+    let facts = super::recording::SessionFacts {
+        station,
+        station_name: &config.name,
+        cal,
+        layout: &layout,
+        layout_file,
+        scheme: crate::engine::pipeline::Scheme::Ylgs.name(),
+        job: None,
+        operator: None,
+    };
+    Ok(match super::recording::options(flags, &facts)? {
+        Some(o) => Some(crate::record::start(o)?),
+        None => None,
+    })
 }
 
 /// `text` without the " at /…/file.rs:123:" a windowing library puts in

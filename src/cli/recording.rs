@@ -11,7 +11,7 @@ use crate::layout::Layout;
 use crate::record::{Attachment, RecordOptions};
 
 /// The recording flags.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct RecordFlags {
     /// Record the session into this MCAP file (docs/protocols/recording.md):
     /// camera frames as foxglove.CompressedImage, device calls, estimates,

@@ -456,11 +456,21 @@ pub fn launch(
     calib_dir: PathBuf,
     repaint: Box<dyn Fn() + Send>,
 ) -> Result<EngineHandle, EngineError> {
+    launch_recorded(config, calib_dir, repaint, None)
+}
+
+/// [`launch`], the session recorded by `recorder` when given.
+pub fn launch_recorded(
+    config: StationConfig,
+    calib_dir: PathBuf,
+    repaint: Box<dyn Fn() + Send>,
+    recorder: Option<crate::record::Recorder>,
+) -> Result<EngineHandle, EngineError> {
     let opened = crate::station::open(config.clone())?;
     let sim = opened
         .control
         .map(|control| SimTechnician { control, config });
-    start_in(opened.station, sim, calib_dir, repaint)
+    start_in(opened.station, sim, calib_dir, repaint, recorder)
 }
 
 /// Starts the engine on a station with the calibrations in force in
@@ -471,7 +481,13 @@ pub fn start(
     sim_technician: Option<SimTechnician>,
     repaint: Box<dyn Fn() + Send>,
 ) -> Result<EngineHandle, EngineError> {
-    start_in(station, sim_technician, PathBuf::from("calib"), repaint)
+    start_in(
+        station,
+        sim_technician,
+        PathBuf::from("calib"),
+        repaint,
+        None,
+    )
 }
 
 fn start_in(
@@ -479,6 +495,7 @@ fn start_in(
     sim_technician: Option<SimTechnician>,
     calib_dir: PathBuf,
     repaint: Box<dyn Fn() + Send>,
+    recorder: Option<crate::record::Recorder>,
 ) -> Result<EngineHandle, EngineError> {
     let cal = CalibrationSet::load(&calib_dir, &station.config);
     let mut layout = station.config.plate.layout.build();
@@ -494,7 +511,7 @@ fn start_in(
             calib_dir,
             sim_technician,
             record: RecordContext::default(),
-            recorder: None,
+            recorder,
         },
         repaint,
     )

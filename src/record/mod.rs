@@ -306,6 +306,22 @@ impl RecorderThread {
             .map_err(|_| RecordError::Thread("it panicked".into()))?;
         r.map(|()| status(&self.shared))
     }
+
+    /// [`RecorderThread::finish`], giving up after `limit` (a window that
+    /// kept its engine: the file then lacks its summary, readable up to its
+    /// last chunk).
+    pub fn finish_within(self, limit: std::time::Duration) -> Result<RecordingStatus, RecordError> {
+        let t0 = std::time::Instant::now();
+        while !self.join.is_finished() {
+            if t0.elapsed() > limit {
+                return Err(RecordError::Thread(format!(
+                    "it did not close the recording within {limit:?}"
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        self.finish()
+    }
 }
 
 /// Creates the first part and starts the recorder thread.

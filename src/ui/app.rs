@@ -134,6 +134,8 @@ pub struct StartOptions {
     pub dark: Option<bool>,
     /// Ask the engine for an evaluation at start (as "Run evaluation").
     pub run_eval: bool,
+    /// Record the session (`ylgs gui --record`): the engine feeds it.
+    pub recorder: Option<crate::record::Recorder>,
 }
 
 /// UI frames whose time the frame timer keeps.
@@ -704,10 +706,11 @@ pub fn run_native(
                 .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
                 .unwrap_or_default();
             let kept = config.clone();
-            let app = match engine::launch(
+            let app = match engine::launch_recorded(
                 config,
                 std::path::PathBuf::from("calib"),
                 Box::new(move || ctx.request_repaint()),
+                start.recorder.clone(),
             ) {
                 Ok(e) => YlgsApp::with_engine(info, e, depth),
                 Err(e) => YlgsApp::with_problem(info, e.to_string()),

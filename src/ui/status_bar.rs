@@ -82,6 +82,10 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             egui::RichText::new(" arc off ")
         };
         ui.label(arc);
+        if let Some(r) = &snap.recording {
+            ui.separator();
+            recording_label(ui, r);
+        }
     });
     // One line cut at the window's width; every line on hover.
     let lines = snap.calibration.lines.join("  ·  ");
@@ -89,6 +93,32 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
         egui::Label::new(egui::RichText::new(format!("Calibration: {lines}")).small()).truncate(),
     )
     .on_hover_text(snap.calibration.lines.join("\n"));
+}
+
+/// The recording in progress: REC, the part's file, its size and the
+/// messages dropped (in the warning colour when any were).
+fn recording_label(ui: &mut egui::Ui, r: &crate::record::RecordingStatus) {
+    let name = std::path::Path::new(&r.file)
+        .file_name()
+        .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
+    let text = format!(
+        "● REC {name} · {:.1} MB · {} dropped",
+        r.bytes as f64 / 1e6,
+        r.drops
+    );
+    let mut rich = egui::RichText::new(text).strong();
+    if r.drops > 0 || r.error.is_some() {
+        rich = rich.color(ui.visuals().warn_fg_color);
+    }
+    let label = ui.label(rich);
+    if let Some(e) = &r.error {
+        label.on_hover_text(format!("the recorder stopped: {e}"));
+    } else {
+        label.on_hover_text(format!(
+            "{} · {} messages · {} part(s)",
+            r.file, r.messages, r.parts
+        ));
+    }
 }
 
 /// The red banner of a station not on its own calibration files, naming

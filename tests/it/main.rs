@@ -21,6 +21,7 @@ mod journal;
 mod layout;
 mod plant;
 mod readme;
+mod recording;
 mod serial;
 mod sim;
 mod sim_calibration;

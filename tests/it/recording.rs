@@ -1,0 +1,280 @@
+//! Recordings (`--record FILE.mcap`) and their replay: a reader nobody
+//! here wrote (Python's `mcap` package, OpenCV for the images) reads every
+//! message; `ylgs replay` names the same welds in the same order; a file cut
+//! off mid-write still reads up to its last whole chunk; rotation makes
+//! parts that are each a valid file.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::support::{self, calibrated_station, run_ok, tmp_dir, ylgs};
+
+/// The JSON lines a command printed.
+fn lines(out: &std::process::Output) -> Vec<Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// The holes of the `weld_recorded` lines, with their station times.
+fn welds(lines: &[Value]) -> Vec<(String, f64)> {
+    lines
+        .iter()
+        .filter(|v| v["event"] == "weld_recorded")
+        .map(|v| {
+            (
+                v["hole"].as_str().unwrap().to_owned(),
+                v["at_s"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// What `tests/tools/read_mcap.py` found in a file.
+fn python_read(py: &Path, file: &Path, stream: bool) -> Value {
+    let mut cmd = std::process::Command::new(py);
+    cmd.arg(support::repo("tests/tools/read_mcap.py")).arg(file);
+    if stream {
+        cmd.arg("--stream");
+    }
+    let out = run_ok(&mut cmd);
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn replay(file: &Path) -> std::process::Output {
+    run_ok(ylgs().arg("replay").arg(file).args(["--json", "--fast"]))
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn a_recorded_run_reads_in_python_and_replays_to_the_same_welds() {
+    let Some(py) =
+        support::test_python("a_recorded_run_reads_in_python_and_replays_to_the_same_welds")
+    else {
+        return;
+    };
+    let cal = calibrated_station();
+    let dir = tmp_dir("recording");
+    let file = dir.join("session.mcap");
+    let journal = dir.join("welds.jsonl");
+    std::fs::remove_file(&journal).ok();
+    let live = run_ok(
+        ylgs()
+            .args(["run", "--headless", "--fast", "--seconds", "30", "--json"])
+            .args(["--calib-dir", cal.dir_str()])
+            .arg("--record")
+            .arg(&file)
+            .arg("--journal")
+            .arg(&journal),
+    );
+    let live = lines(&live);
+    let live_welds = welds(&live);
+    assert!(
+        live_welds.len() >= 3,
+        "a 30 s run welds a few holes: {live_welds:?}"
+    );
+    let summary = live.last().unwrap();
+    let rec = &summary["recording"];
+    assert_eq!(rec["drops"], 0, "{summary}");
+    assert_eq!(rec["parts"], 1, "{summary}");
+    // The journal names the recording.
+    let journal_text = std::fs::read_to_string(&journal).unwrap();
+    assert!(journal_text.contains("session.mcap"), "{journal_text}");
+
+    let (total, images) = assert_python_reads(&py, &file, rec, live_welds.len());
+
+    // The replay: the unchanged engine on the recorded device calls.
+    let out = replay(&file);
+    let rl = lines(&out);
+    assert_eq!(
+        welds(&rl),
+        live_welds,
+        "the replay's welds are the live run's, in order"
+    );
+    let rs = rl.last().unwrap();
+    assert_eq!(
+        rs["replay"]["desyncs"], 0,
+        "the engine took the recorded path: {rs}"
+    );
+    assert_eq!(rs["replay"]["frames"].as_u64(), Some(images), "{rs}");
+    assert!(rs["replay"]["problem"].is_null(), "{rs}");
+
+    assert_a_cut_file_reads_up_to_the_cut(&py, &file, total, &live_welds);
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn rotation_by_time_makes_parts_that_are_each_a_valid_file_and_replay_as_one() {
+    let Some(py) = support::test_python("rotation_by_time_makes_parts_that_are_each_a_valid_file")
+    else {
+        return;
+    };
+    let dir = tmp_dir("recording-parts");
+    for f in std::fs::read_dir(&dir).unwrap() {
+        std::fs::remove_file(f.unwrap().path()).ok();
+    }
+    let file = dir.join("r.mcap");
+    let nocal = dir.join("no-calib");
+    let live = run_ok(
+        ylgs()
+            .args(["run", "--headless", "--fast", "--seconds", "5", "--json"])
+            .arg("--calib-dir")
+            .arg(&nocal)
+            .arg("--record")
+            .arg(&file)
+            .args(["--record-split-s", "1.5"]),
+    );
+    let live = lines(&live);
+    let parts = live.last().unwrap()["recording"]["parts"].as_u64().unwrap();
+    assert!(parts >= 3, "5 s split every 1.5 s: {parts} parts");
+    let mut images = 0;
+    for k in 0..parts {
+        let p = ylgs::record::part_path(&file, k);
+        assert!(p.is_file(), "{}", p.display());
+        let v = python_read(&py, &p, false);
+        let n = v["topics"]["/camera/image"].as_u64().unwrap_or(0);
+        assert!(n > 0, "part {k} holds frames: {v}");
+        assert_eq!(v["metadata"]["ylgs.session"]["part"], k.to_string(), "{v}");
+        assert!(
+            v["attachments"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|a| a == "station.toml"),
+            "{v}"
+        );
+        images += n;
+    }
+    let out = replay(&file);
+    let rs = lines(&out).last().cloned().unwrap();
+    assert_eq!(rs["replay"]["parts"].as_u64(), Some(parts), "{rs}");
+    assert_eq!(rs["replay"]["frames"].as_u64(), Some(images), "{rs}");
+    assert_eq!(rs["replay"]["desyncs"], 0, "{rs}");
+}
+
+#[test]
+fn replay_refuses_a_file_that_is_not_a_recording_in_one_sentence() {
+    let dir = tmp_dir("recording-bad");
+    let bad = dir.join("not.mcap");
+    std::fs::write(&bad, b"this is not an MCAP file").unwrap();
+    let out = ylgs().arg("replay").arg(&bad).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("not.mcap"), "{err}");
+    let out = ylgs()
+        .args(["replay", "/nonexistent/x.mcap"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.mcap"));
+}
+
+/// Python's reader on a whole recording: every message, the images through
+/// the file's own protobuf schema and OpenCV, the JSON channels, the
+/// attachments and metadata. Returns (messages, images).
+fn assert_python_reads(py: &Path, file: &Path, rec: &Value, welds: usize) -> (u64, u64) {
+    let v = python_read(py, file, false);
+    let topics = v["topics"].as_object().unwrap();
+    let total: u64 = topics.values().map(|n| n.as_u64().unwrap()).sum();
+    assert_eq!(Some(total), v["summary_messages"].as_u64(), "{v}");
+    assert_eq!(
+        rec["messages"].as_u64(),
+        Some(total + 1),
+        "every message and the devices' record: {v}"
+    );
+    let images = topics["/camera/image"].as_u64().unwrap();
+    assert!(images >= 100, "{v}");
+    assert_eq!(v["images_decoded"].as_u64(), Some(images), "{v}");
+    assert_eq!(v["image_shape"], serde_json::json!([720, 1280, 3]), "{v}");
+    assert_eq!(
+        v["schemas"]["/camera/image"][0], "foxglove.CompressedImage",
+        "{v}"
+    );
+    assert_eq!(v["compression"], serde_json::json!(["zstd"]), "{v}");
+    assert_eq!(v["json_errors"], 0, "{v}");
+    for t in [
+        "/events",
+        "/rangefinder",
+        "/galvo",
+        "/engine/estimate",
+        "/detections",
+    ] {
+        assert!(
+            topics.get(t).and_then(Value::as_u64).unwrap_or(0) > 0,
+            "{t}: {v}"
+        );
+    }
+    let events: Vec<&str> = v["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert_eq!(events.first(), Some(&"calibration"), "{events:?}");
+    let recorded_welds = events.iter().filter(|e| **e == "weld_recorded").count();
+    assert_eq!(recorded_welds, welds, "{events:?}");
+    let att: Vec<&str> = v["attachments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for a in [
+        "station.toml",
+        "layout.csv",
+        "calib/camera.yaml",
+        "calib/galvo.toml",
+    ] {
+        assert!(att.contains(&a), "{a} attached: {att:?}");
+    }
+    let meta = &v["metadata"]["ylgs.recording"];
+    assert_eq!(meta["drops"], "0", "{v}");
+    assert_eq!(
+        meta["frames"].as_str().map(|s| s.parse::<u64>().unwrap()),
+        Some(images),
+        "{v}"
+    );
+    assert!(
+        meta["image_source"]
+            .as_str()
+            .unwrap()
+            .contains("not re-encoded"),
+        "{v}"
+    );
+
+    (total, images)
+}
+
+/// A recording cut off mid-write (as by kill -9) still reads up to the
+/// cut, in Python's streaming reader and in `ylgs replay`.
+fn assert_a_cut_file_reads_up_to_the_cut(
+    py: &Path,
+    file: &Path,
+    total: u64,
+    live_welds: &[(String, f64)],
+) {
+    let cut = file.with_file_name("cut.mcap");
+    let bytes = std::fs::read(file).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let s = python_read(py, &cut, true);
+    let n = s["messages"].as_u64().unwrap();
+    assert!(s["error"].is_string(), "the reader meets the cut: {s}");
+    assert!(n > total / 3 && n < total, "{s} of {total}");
+    assert!(s["images"].as_u64().unwrap() > 100, "{s}");
+    let out = replay(&cut);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cut off"), "{err}");
+    let cut_welds = welds(&lines(&out));
+    assert!(
+        !cut_welds.is_empty() && cut_welds.len() < live_welds.len(),
+        "{cut_welds:?}"
+    );
+    assert_eq!(
+        cut_welds[..],
+        live_welds[..cut_welds.len()],
+        "the cut replay's welds are the live run's first"
+    );
+}
