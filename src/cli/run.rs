@@ -289,7 +289,9 @@ impl WeldTally {
                 if th.as_deref() == Some(hole.as_str()) {
                     self.right += 1;
                 }
-                v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
+                if truth.is_some() {
+                    v["truth_hole"] = th.map_or(serde_json::Value::Null, serde_json::Value::from);
+                }
                 let at = std::time::Duration::from_secs_f64(estimate_at_s.max(0.0));
                 if let Some(true_tip) = truth.and_then(|g| g.tip_at(at)) {
                     let err = (nalgebra::Point3::from(*tip_mm) - true_tip).norm();

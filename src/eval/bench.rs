@@ -111,6 +111,7 @@ pub fn run(
     layout_stages(runs, &mut details)?;
     progress("engine frame", 2, groups);
     engine_stage(&config, runs, &mut details)?;
+    record_stage(&config, runs, &mut details, &mut notes)?;
     plant_stage(runs, &mut details);
     for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
         progress(&format!("sim frame, {}", condition.name()), 3 + i, groups);
@@ -179,6 +180,79 @@ fn engine_stage(
     ms.sort_by(f64::total_cmp);
     details.insert(
         "engine_frame_ms".into(),
+        StageTiming {
+            median: ms[ms.len() / 2],
+            p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
+            runs: ms.len(),
+            unit: "ms",
+        },
+    );
+    Ok(())
+}
+
+/// `record_ms`: what recording costs the engine thread per frame (`--record`):
+/// the frame handed to the recorder thread and a frame's worth of JSON
+/// messages (estimate, detections, two galvo and two rangefinder calls)
+/// serialized and queued, into a real recording in the temporary folder.
+fn record_stage(
+    config: &StationConfig,
+    runs: usize,
+    details: &mut BTreeMap<String, StageTiming>,
+    notes: &mut Vec<String>,
+) -> Result<(), EvalError> {
+    use crate::record::{RecordOptions, Topic};
+    let opened = station::open(config.clone())?;
+    let mut camera = opened.station.camera;
+    let path = std::env::temp_dir().join(format!("ylgs-bench-{}.mcap", std::process::id()));
+    let (rec, thread) = crate::record::start(RecordOptions {
+        path: path.clone(),
+        max_bytes: None,
+        split_ns: None,
+        attachments: Vec::new(),
+        session: Vec::new(),
+    })?;
+    let frames: Vec<_> = (0..8)
+        .map(|_| camera.next_frame(Duration::from_secs(5)))
+        .collect::<Result<_, _>>()?;
+    let estimate = serde_json::json!({"seq": 1, "scheme": "ylgs", "tip_mm": [1.5, 2.5, 1200.25],
+        "tip_in_plate_mm": [10.125, -4.5, 12.0], "sigma_mm": 0.65, "hole": "17", "arc": true, "locked": true});
+    let detections = serde_json::json!({"seq": 1, "stickers": [[600.5, 300.25], [650.0, 310.5], [620.25, 350.0]],
+        "tags": [], "spot": [612.5, 322.0], "target": [611.0, 321.5], "codes": [31000, 33000]});
+    let galvo = serde_json::json!({"call": "latest_state", "result": {"Ok": {"commanded": [31000, 33000],
+        "position_codes": [31000.25, 32999.5], "settled": true}}});
+    let range = serde_json::json!({"call": "burst", "shots": 3, "result": {"Ok": [
+        {"distance_mm": 1201.25, "strength": 3000, "status": "Ok", "t_ns": 1000}]}});
+    let mut ms = Vec::new();
+    for i in 0..runs.max(1) + 5 {
+        let f = &frames[i % frames.len()];
+        let t0 = Instant::now();
+        let t = crate::record::tape::ns(f.timestamp);
+        rec.frame(f);
+        rec.json(Topic::Estimate, t, &estimate);
+        rec.json(Topic::Detections, t, &detections);
+        for _ in 0..2 {
+            rec.json(Topic::Galvo, t, &galvo);
+            rec.json(Topic::Rangefinder, t, &range);
+        }
+        if i >= 5 {
+            ms.push(t0.elapsed().as_secs_f64() * 1000.0);
+        }
+        // Frames come at most this often (the camera's 33 ms would be real;
+        // 5 ms keeps the bench short), so the recorder thread keeps up.
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let drops = rec.status().drops;
+    drop(rec);
+    let status = thread.finish()?;
+    std::fs::remove_file(&path).ok();
+    notes.push(format!(
+        "record_ms: {} messages recorded, {drops} dropped ({:.1} MB)",
+        status.messages,
+        status.bytes as f64 / 1e6
+    ));
+    ms.sort_by(f64::total_cmp);
+    details.insert(
+        "record_ms".into(),
         StageTiming {
             median: ms[ms.len() / 2],
             p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],

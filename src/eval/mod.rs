@@ -23,6 +23,9 @@ pub enum EvalError {
     /// A device call of the pipeline failed.
     #[error(transparent)]
     Role(#[from] crate::engine::health::RoleError),
+    /// A recording could not be written (the `record_ms` bench).
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
     /// It needs the simulated station (it compares with its truth).
     #[error("{0} needs the simulated station (it compares with its truth)")]
     NotSimulated(&'static str),

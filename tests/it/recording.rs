@@ -93,6 +93,20 @@ fn a_recorded_run_reads_in_python_and_replays_to_the_same_welds() {
         live_welds,
         "the replay's welds are the live run's, in order"
     );
+    // Line for line, the same weld records (less the simulator's truth).
+    let weld_lines = |v: &[Value]| -> Vec<Value> {
+        v.iter()
+            .filter(|l| l["event"] == "weld_recorded")
+            .map(|l| {
+                let mut l = l.clone();
+                let o = l.as_object_mut().unwrap();
+                o.remove("truth_hole");
+                o.remove("truth_error_mm");
+                l
+            })
+            .collect()
+    };
+    assert_eq!(weld_lines(&rl), weld_lines(&live), "bit for bit");
     let rs = rl.last().unwrap();
     assert_eq!(
         rs["replay"]["desyncs"], 0,
