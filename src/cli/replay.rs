@@ -13,7 +13,8 @@ use crate::record::replay::{Header, ReplaySource, Tape};
 #[derive(Debug, Args)]
 #[command(after_help = "Example:\n  \
                         ylgs run --headless --fast --seconds 30 --record s.mcap --json > live.jsonl\n  \
-                        ylgs replay s.mcap --json --fast > replay.jsonl   # the same weld_recorded holes")]
+                        ylgs replay s.mcap --json --fast > replay.jsonl   # the same weld_recorded holes\n  \
+                        ylgs replay s.mcap --at 12.5 --out frame.png     # the frame at 12.5 s")]
 pub struct ReplayArgs {
     /// The recording (its later parts, `FILE-001.mcap`, …, follow on).
     file: PathBuf,
@@ -23,6 +24,45 @@ pub struct ReplayArgs {
     /// Play as fast as the engine goes (default: at the recorded pace).
     #[arg(long)]
     fast: bool,
+    /// Instead of replaying: save the first frame at or after this station
+    /// time, s, to --out (no engine runs).
+    #[arg(long, value_name = "S", requires = "out")]
+    at: Option<f64>,
+    /// The image file of --at (PNG, JPEG, … by its extension).
+    #[arg(long, value_name = "FILE", requires = "at")]
+    out: Option<PathBuf>,
+}
+
+/// `--at S --out FILE`: the recorded frame at a station time, as an image.
+fn save_frame(args: &ReplayArgs, at: f64, out: &Path) -> anyhow::Result<()> {
+    use crate::devices::Camera;
+    if !(at >= 0.0 && at.is_finite()) {
+        anyhow::bail!("--at: expected a station time in seconds, 0 or more, found {at}");
+    }
+    let (source, header) = ReplaySource::open(&args.file)?;
+    let tape = Tape::new(source);
+    let (mut camera, _, _) = tape.devices(&header.devices, false);
+    let wanted = std::time::Duration::from_secs_f64(at);
+    loop {
+        if tape.finished() {
+            anyhow::bail!(
+                "{} has no frame at or after {at} s (its last is before)",
+                args.file.display()
+            );
+        }
+        match camera.next_frame(std::time::Duration::from_millis(1)) {
+            Ok(f) if f.timestamp >= wanted => {
+                crate::vision::image_io::write_image(out, &f.image)?;
+                println!(
+                    "{}",
+                    serde_json::json!({"frame": f.seq, "at_s": f.timestamp.as_secs_f64(),
+                                       "out": out.display().to_string()})
+                );
+                return Ok(());
+            }
+            _ => {}
+        }
+    }
 }
 
 /// The station file a recording carries.
@@ -97,6 +137,9 @@ fn layout(
 /// Runs the replay.
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     use crate::engine::{self, EngineSetup};
+    if let (Some(at), Some(out)) = (args.at, &args.out) {
+        return save_frame(&args, at, out);
+    }
     let (source, header) = ReplaySource::open(&args.file)?;
     let config = station(&header, &args.file)?;
     let dir = std::env::temp_dir().join(format!("ylgs-replay-calib-{}", std::process::id()));

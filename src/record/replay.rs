@@ -192,7 +192,12 @@ impl ReplaySource {
                     }
                     _ => {}
                 })
-                .map_err(|e| invalid(format!("cannot be read ({e})")))?;
+                .map_err(|e| {
+                    invalid(format!(
+                        "is not a readable MCAP recording ({})",
+                        e.to_lowercase()
+                    ))
+                })?;
             if matches!(step, Step::End) {
                 break;
             }

@@ -115,6 +115,30 @@ fn a_recorded_run_reads_in_python_and_replays_to_the_same_welds() {
     assert_eq!(rs["replay"]["frames"].as_u64(), Some(images), "{rs}");
     assert!(rs["replay"]["problem"].is_null(), "{rs}");
 
+    // The frame at a time, as an image OpenCV reads.
+    let png = dir.join("at.png");
+    let out = run_ok(
+        ylgs()
+            .arg("replay")
+            .arg(&file)
+            .args(["--at", "12.5", "--out"])
+            .arg(&png),
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let at = v["at_s"].as_f64().unwrap();
+    assert!((12.5..13.0).contains(&at), "{v}");
+    let img = ylgs::vision::image_io::read_image(&png).unwrap();
+    assert_eq!((img.width, img.height), (1280, 720));
+    let out = ylgs()
+        .arg("replay")
+        .arg(&file)
+        .args(["--at", "99", "--out"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no frame at or after 99"));
+
     assert_a_cut_file_reads_up_to_the_cut(&py, &file, total, &live_welds);
 }
 
