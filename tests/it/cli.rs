@@ -470,14 +470,15 @@ fn info_names_a_calibration_folder_that_is_not_there() {
 
 #[test]
 fn a_subcommand_that_does_not_exist_is_suggested_only_a_near_one() {
-    let (ok, err) = stderr_of(ylgs().arg("replay"));
+    let (ok, err) = stderr_of(ylgs().arg("playback"));
     assert!(!ok);
-    assert!(err.contains("unrecognized subcommand 'replay'"), "{err}");
+    assert!(err.contains("unrecognized subcommand 'playback'"), "{err}");
     assert!(!err.contains("plant") && !err.contains("similar"), "{err}");
     let (ok, err) = stderr_of(ylgs().arg("repot"));
     assert!(!ok);
+    // `report` (and `replay`, as near) is suggested.
     assert!(
-        err.contains("a similar subcommand exists: 'report'"),
+        err.contains("similar subcommand") && err.contains("'report'"),
         "{err}"
     );
     let (ok, err) = stderr_of(ylgs().args(["layout", "chek"]));
