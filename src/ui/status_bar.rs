@@ -102,7 +102,7 @@ fn recording_label(ui: &mut egui::Ui, r: &crate::record::RecordingStatus) {
         .file_name()
         .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
     let text = format!(
-        "● REC {name} · {:.1} MB · {} dropped",
+        "REC {name} · {:.1} MB · {} dropped",
         r.bytes as f64 / 1e6,
         r.drops
     );

@@ -962,3 +962,36 @@ fn run_evaluation_runs_on_the_engine_plots_ours_and_keeps_the_result() {
     again.settings.tab = ylgs::ui::Tab::ErrorPlot;
     run_app_until(&mut again, "5 evaluated scheme(s)", 5);
 }
+
+#[test]
+fn a_recorded_station_says_rec_in_the_status_bar_and_closes_its_file() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("window.mcap");
+    let (rec, thread) = ylgs::record::start(ylgs::record::RecordOptions {
+        path: file.clone(),
+        max_bytes: None,
+        split_ns: None,
+        attachments: Vec::new(),
+        session: vec![("station".into(), "simulated station".into())],
+    })
+    .unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let engine =
+        ylgs::engine::launch_recorded(config, dir.clone(), Box::new(|| {}), Some(rec)).unwrap();
+    {
+        let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+        let mut harness = harness_for(&mut app);
+        run_until(&mut harness, "REC window.mcap", 30);
+        harness.get_by_label_contains("dropped");
+    }
+    // The window gone, its engine stopped: the recorder closes the file.
+    let status = thread
+        .finish_within(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(status.messages > 0 && status.error.is_none(), "{status:?}");
+    let (_, header) = ylgs::record::replay::ReplaySource::open(&file).unwrap();
+    assert_eq!(header.devices.camera, "sim camera");
+    assert_eq!(header.session["station"], "simulated station");
+}
