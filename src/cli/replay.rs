@@ -160,6 +160,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         rangefinder: Box::new(rangefinder),
     };
     let pipeline = Pipeline::new(&config, cal).map_err(anyhow::Error::msg)?;
+    let t3 = tape.clone();
     let handle = engine::start_with(
         station,
         EngineSetup {
@@ -175,6 +176,13 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
                 recording: Some(args.file.display().to_string()),
             },
             recorder: None,
+            command_source: Some(Box::new(move || {
+                t3.commands_before_next_frame()
+                    .iter()
+                    .filter_map(|b| serde_json::from_slice(b).ok())
+                    .filter_map(|v| engine::Command::from_recorded(&v))
+                    .collect()
+            })),
         },
         Box::new(|| {}),
     )?;

@@ -150,6 +150,7 @@ fn headless_run(
             sim_technician: None,
             record: context,
             recorder,
+            command_source: None,
         },
         Box::new(|| {}),
     )?;

@@ -21,7 +21,11 @@ impl Engine {
         commands: &Receiver<Command>,
         notes: &mut Vec<String>,
     ) -> bool {
-        let mut deferred = std::mem::take(&mut self.deferred).into_iter();
+        let mut queued = std::mem::take(&mut self.deferred);
+        if let Some(source) = self.command_source.as_mut() {
+            queued.extend(source());
+        }
+        let mut deferred = queued.into_iter();
         loop {
             let next = match deferred.next() {
                 Some(c) => Ok(c),
@@ -36,6 +40,13 @@ impl Engine {
     }
 
     fn handle(&mut self, command: Command, notes: &mut Vec<String>) {
+        if let Some(r) = &self.recorder {
+            r.json(
+                crate::record::Topic::Commands,
+                r.clock_ns(),
+                &command.recorded(),
+            );
+        }
         match command {
             Command::Stop => {}
             Command::Calibrate(job) => self.job = Some(job),

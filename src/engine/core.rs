@@ -91,6 +91,8 @@ pub(super) struct Engine {
     pub pending_arc: Option<Duration>,
     /// The session's recorder, if it is recorded.
     pub recorder: Option<crate::record::Recorder>,
+    /// Commands besides the channel's (a replay's).
+    pub command_source: Option<super::CommandSource>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -160,6 +162,7 @@ impl Engine {
             stats: super::stats::LoopStats::default(),
             pending_arc: None,
             recorder: setup.recorder,
+            command_source: setup.command_source,
         }
     }
 

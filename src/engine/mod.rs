@@ -329,6 +329,89 @@ pub enum Command {
     Stop,
 }
 
+impl Command {
+    /// The command as a recording's `/commands` message: the ones a replay
+    /// gives the engine again in full, the others named only
+    /// (`"replayed": false`).
+    pub fn recorded(&self) -> serde_json::Value {
+        use serde_json::json;
+        match self {
+            Command::AimAtPixel { pixel, depth_mm } => {
+                json!({"command": "aim_at_pixel", "pixel": [pixel.x, pixel.y], "depth_mm": depth_mm, "replayed": true})
+            }
+            Command::AimCodes(c) => {
+                json!({"command": "aim_codes", "codes": [c.x, c.y], "replayed": true})
+            }
+            Command::SelectScheme(s) => {
+                json!({"command": "select_scheme", "scheme": s.name(), "replayed": true})
+            }
+            Command::AcknowledgeAlarms => {
+                json!({"command": "acknowledge_alarms", "replayed": true})
+            }
+            Command::LoadLayout(l) => {
+                let id = l.identity();
+                json!({"command": "load_layout", "layout": id.file, "sha256": id.sha256, "replayed": false})
+            }
+            Command::Restart(c) => {
+                json!({"command": "restart", "station": c.name, "replayed": false})
+            }
+            Command::Calibrate(j) => {
+                json!({"command": "calibrate", "job": j.name(), "replayed": false})
+            }
+            Command::Continue => json!({"command": "continue", "replayed": false}),
+            Command::CancelCalibration => {
+                json!({"command": "cancel_calibration", "replayed": false})
+            }
+            Command::SaveCalibration { force } => {
+                json!({"command": "save_calibration", "force": force, "replayed": false})
+            }
+            Command::DiscardCalibration => {
+                json!({"command": "discard_calibration", "replayed": false})
+            }
+            Command::RunEvaluation(_) => json!({"command": "run_evaluation", "replayed": false}),
+            Command::Stop => json!({"command": "stop", "replayed": false}),
+        }
+    }
+
+    /// A recorded command the replay gives the engine again (`None` for
+    /// the ones it does not: layouts, restarts, calibrations, evaluations).
+    pub fn from_recorded(v: &serde_json::Value) -> Option<Command> {
+        let xy = |k: &str| -> Option<[f64; 2]> {
+            let a = v.get(k)?.as_array()?;
+            Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
+        };
+        match v.get("command")?.as_str()? {
+            "aim_at_pixel" => {
+                let [x, y] = xy("pixel")?;
+                Some(Command::AimAtPixel {
+                    pixel: Point2::new(x, y),
+                    depth_mm: v.get("depth_mm")?.as_f64()?,
+                })
+            }
+            "aim_codes" => {
+                let [x, y] = xy("codes")?;
+                Some(Command::AimCodes(GalvoCodes {
+                    x: u16::try_from(x as i64).ok()?,
+                    y: u16::try_from(y as i64).ok()?,
+                }))
+            }
+            "select_scheme" => {
+                let name = v.get("scheme")?.as_str()?;
+                Scheme::ALL
+                    .into_iter()
+                    .find(|s| s.name() == name)
+                    .map(Command::SelectScheme)
+            }
+            "acknowledge_alarms" => Some(Command::AcknowledgeAlarms),
+            _ => None,
+        }
+    }
+}
+
+/// Commands from elsewhere than the channel, taken at the start of each
+/// loop before the channel's (a replay's recorded commands).
+pub type CommandSource = Box<dyn FnMut() -> Vec<Command> + Send>;
+
 /// The engine could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
@@ -364,6 +447,9 @@ pub struct EngineSetup {
     /// devices so that every call's outcome, and its own estimates,
     /// detections and events, go to the recorder thread.
     pub recorder: Option<crate::record::Recorder>,
+    /// Commands to handle besides the channel's, asked for at the start of
+    /// each loop (`ylgs replay`: the recorded ones, before their frame).
+    pub command_source: Option<CommandSource>,
 }
 
 /// Handle to a running engine.
@@ -512,6 +598,7 @@ fn start_in(
             sim_technician,
             record: RecordContext::default(),
             recorder,
+            command_source: None,
         },
         repaint,
     )
@@ -541,4 +628,38 @@ pub fn start_with(
         stop,
         thread: Some(thread),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recorded_command_reads_back_as_itself_or_not_at_all() {
+        let replayed = [
+            Command::AimAtPixel {
+                pixel: Point2::new(640.25, 360.5),
+                depth_mm: 1200.125,
+            },
+            Command::AimCodes(GalvoCodes { x: 31000, y: 65535 }),
+            Command::SelectScheme(Scheme::YlgsPaperFormula),
+            Command::AcknowledgeAlarms,
+        ];
+        for c in replayed {
+            let v = c.recorded();
+            assert_eq!(v["replayed"], true, "{v}");
+            assert_eq!(Command::from_recorded(&v), Some(c), "{v}");
+        }
+        for c in [
+            Command::Continue,
+            Command::DiscardCalibration,
+            Command::Stop,
+        ] {
+            let v = c.recorded();
+            assert_eq!(v["replayed"], false, "{v}");
+            assert_eq!(Command::from_recorded(&v), None, "{v}");
+        }
+        let bad = serde_json::json!({"command": "aim_codes", "codes": [70000, 1]});
+        assert_eq!(Command::from_recorded(&bad), None);
+    }
 }

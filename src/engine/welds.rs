@@ -279,6 +279,7 @@ mod tests {
             sim_technician: None,
             record,
             recorder: None,
+            command_source: None,
         };
         let (tx, rx) = crossbeam_channel::unbounded();
         (Engine::new(station, setup, tx), rx)

@@ -82,11 +82,14 @@ pub enum Topic {
     Detections,
     /// `/events`: the engine's events, as `ylgs run --json` prints them.
     Events,
+    /// `/commands`: the commands the engine handled (aims, scheme changes,
+    /// acknowledgements, …), before the frame they preceded.
+    Commands,
 }
 
 impl Topic {
     /// Every channel, in channel-id order.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 8] = [
         Topic::Image,
         Topic::CameraStatus,
         Topic::Rangefinder,
@@ -94,6 +97,7 @@ impl Topic {
         Topic::Estimate,
         Topic::Detections,
         Topic::Events,
+        Topic::Commands,
     ];
 
     /// The channel's topic.
@@ -106,6 +110,7 @@ impl Topic {
             Topic::Estimate => "/engine/estimate",
             Topic::Detections => "/detections",
             Topic::Events => "/events",
+            Topic::Commands => "/commands",
         }
     }
 

@@ -125,6 +125,7 @@ pub struct ReplaySource {
     recording_id: String,
     reader: Option<PartReader>,
     queues: [VecDeque<Item>; 3],
+    commands: VecDeque<Vec<u8>>,
     messages: u64,
     desyncs: u64,
     problem: Option<String>,
@@ -165,6 +166,7 @@ impl ReplaySource {
             recording_id: String::new(),
             reader: None,
             queues: Default::default(),
+            commands: VecDeque::new(),
             messages: 0,
             desyncs: 0,
             problem: None,
@@ -228,6 +230,10 @@ impl ReplaySource {
         let Some(topic) = channels.get(&header.channel_id).copied() else {
             return;
         };
+        if topic == Topic::Commands {
+            self.commands.push_back(data.to_vec());
+            return;
+        }
         let Some(device) = device_of(topic) else {
             return;
         };
@@ -299,6 +305,7 @@ impl ReplaySource {
                 for (mine, theirs) in self.queues.iter_mut().zip(next.queues) {
                     mine.extend(theirs);
                 }
+                self.commands.extend(next.commands);
                 true
             }
             _ => false,
@@ -408,6 +415,21 @@ impl Tape {
             s.desyncs += 1;
         }
         parsed
+    }
+
+    /// The commands recorded before the next frame, as JSON, in order: the
+    /// engine handles them at the start of the loop that takes that frame,
+    /// as it did live. Reads ahead to that frame (no further).
+    pub fn commands_before_next_frame(&self) -> Vec<Vec<u8>> {
+        let Some(mut s) = self.lock() else {
+            return Vec::new();
+        };
+        while s.queues[q(Device::Camera)].is_empty() {
+            if !s.pump() {
+                break;
+            }
+        }
+        s.commands.drain(..).collect()
     }
 
     /// The three replay devices.

@@ -39,6 +39,9 @@ fn json_schema(topic: Topic) -> &'static str {
         Topic::Events => {
             r#"{"title":"ylgs.Event","type":"object","properties":{"event":{"type":"string"}},"required":["event"]}"#
         }
+        Topic::Commands => {
+            r#"{"title":"ylgs.Command","type":"object","properties":{"command":{"type":"string"},"replayed":{"type":"boolean"}},"required":["command"]}"#
+        }
     }
 }
 
@@ -48,7 +51,7 @@ pub(super) struct Part {
     path: PathBuf,
     index: u64,
     recording_id: String,
-    channels: [u16; 7],
+    channels: [u16; 8],
     started_ns: Option<u64>,
     frames: u64,
     messages: u64,
@@ -82,7 +85,7 @@ impl Part {
             .library(concat!("ylgs ", env!("CARGO_PKG_VERSION")));
         let e = mcap_err(&path);
         let mut writer = mcap::Writer::with_options(BufWriter::new(file), opts).map_err(&e)?;
-        let mut channels = [0u16; 7];
+        let mut channels = [0u16; 8];
         for t in Topic::ALL {
             let (schema, encoding) = match t {
                 Topic::Image => (

@@ -316,3 +316,55 @@ fn assert_a_cut_file_reads_up_to_the_cut(
         "the cut replay's welds are the live run's first"
     );
 }
+
+#[test]
+fn commands_sent_during_a_recording_are_replayed_before_the_same_frame() {
+    use ylgs::engine::{Command, pipeline::Scheme};
+    let dir = tmp_dir("recording-commands");
+    let file = dir.join("commands.mcap");
+    let (rec, thread) = ylgs::record::start(ylgs::record::RecordOptions {
+        path: file.clone(),
+        max_bytes: None,
+        split_ns: None,
+        attachments: vec![ylgs::record::Attachment {
+            name: "station.toml".into(),
+            media_type: "application/toml".into(),
+            data: ylgs::config::DEFAULT_SIM_TOML.as_bytes().to_vec(),
+        }],
+        session: vec![("scheme".into(), "ylgs".into())],
+    })
+    .unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let engine =
+        ylgs::engine::launch_recorded(config, dir.join("no-calib"), Box::new(|| {}), Some(rec))
+            .unwrap();
+    let at = |s: f64| {
+        support::wait_for("station time", std::time::Duration::from_secs(60), || {
+            engine.latest().is_some_and(|x| x.clock.as_secs_f64() >= s)
+        });
+    };
+    at(1.5);
+    engine.send(Command::SelectScheme(Scheme::Aruco));
+    at(3.0);
+    engine.send(Command::AcknowledgeAlarms);
+    engine.send(Command::SelectScheme(Scheme::Ylgs));
+    at(4.5);
+    drop(engine);
+    thread
+        .finish_within(std::time::Duration::from_secs(10))
+        .unwrap();
+    let out = replay(&file);
+    let l = lines(&out);
+    let rs = l.last().unwrap();
+    // Off the laser loop and back: without the commands the replayed
+    // engine would make other galvo and rangefinder calls.
+    assert_eq!(rs["replay"]["desyncs"], 0, "{rs}");
+    let schemes: Vec<&str> = l
+        .iter()
+        .filter(|v| v["event"] == "tip")
+        .filter_map(|v| v["scheme"].as_str())
+        .collect();
+    assert!(schemes.contains(&"aruco"), "{schemes:?}");
+    assert_eq!(schemes.last(), Some(&"ylgs"), "{schemes:?}");
+}

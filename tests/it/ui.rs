@@ -264,6 +264,7 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
             sim_technician: None,
             record: Default::default(),
             recorder: None,
+            command_source: None,
         },
         Box::new(|| {}),
     )
@@ -329,6 +330,7 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
             sim_technician: sim,
             record: Default::default(),
             recorder: None,
+            command_source: None,
         },
         Box::new(|| {}),
     )
