@@ -1,6 +1,9 @@
 //! Rangefinder calibration (§3.6): a robust fit of `Z = k·Z_meas + b` to
 //! (reference, reading) pairs — iteratively reweighted least squares with
-//! Huber weights — after rejecting readings outside 100–10 000 mm.
+//! Huber weights — after rejecting readings outside 100–10 000 mm. Where
+//! the pairs are dense enough, the fit also looks for the cyclic error of a
+//! phase-measuring rangefinder (a sinusoid in the reading, its period
+//! searched) and keeps it only where it is significant.
 
 use serde::{Deserialize, Serialize};
 
@@ -42,6 +45,70 @@ pub struct RangeCalibration {
     /// when the pairs were typed in.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shot_sigma_mm: Vec<[f64; 2]>,
+    /// The cyclic error found in the pairs and corrected, when one was
+    /// significant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cyclic: Option<CyclicError>,
+}
+
+/// A phase-measuring rangefinder's cyclic error as fitted: the correction
+/// adds `sin_mm·sin(2π (r − r₀)/P) + cos_mm·cos(2π (r − r₀)/P)` at reading
+/// `r`, period `P`, the phase counted from the pairs' mean reading `r₀` (so
+/// the coefficients hardly trade off against the period).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CyclicError {
+    /// Period `P` in the reading, mm.
+    pub period_mm: f64,
+    /// The reading `r₀` the phase is counted from, mm.
+    pub centre_mm: f64,
+    /// The sine term's coefficient, mm.
+    pub sin_mm: f64,
+    /// The cosine term's coefficient, mm.
+    pub cos_mm: f64,
+    /// The covariance of (`sin_mm`, `cos_mm`, `period_mm`), mm²: the period
+    /// is fitted too, and over a span of two or three periods it is the
+    /// least certain of the three.
+    pub covariance: [[f64; 3]; 3],
+}
+
+impl CyclicError {
+    /// The correction's cyclic part at a reading, mm.
+    pub fn at(&self, reading_mm: f64) -> f64 {
+        let (s, c) = cyclic_basis(reading_mm, self.wave());
+        self.sin_mm * s + self.cos_mm * c
+    }
+
+    /// Its amplitude, mm.
+    pub fn amplitude_mm(&self) -> f64 {
+        self.sin_mm.hypot(self.cos_mm)
+    }
+
+    /// Its period and phase origin.
+    pub fn wave(&self) -> Wave {
+        Wave {
+            period_mm: self.period_mm,
+            centre_mm: self.centre_mm,
+        }
+    }
+
+    /// σ of (`sin_mm`, `cos_mm`, `period_mm`), mm.
+    pub fn std_mm(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.covariance[i][i].max(0.0).sqrt())
+    }
+}
+
+/// A period and the reading its phase is counted from, mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wave {
+    /// The period, mm.
+    pub period_mm: f64,
+    /// The phase's origin, mm.
+    pub centre_mm: f64,
+}
+
+/// `(sin, cos)` of a reading's phase on a wave.
+pub fn cyclic_basis(reading_mm: f64, wave: Wave) -> (f64, f64) {
+    (std::f64::consts::TAU * (reading_mm - wave.centre_mm) / wave.period_mm).sin_cos()
 }
 
 impl RangeCalibration {
@@ -59,12 +126,36 @@ impl RangeCalibration {
                 format!("expected −500–500 mm, found {}", self.b_mm),
             ));
         }
+        if let Some(c) = &self.cyclic {
+            if !(c.period_mm.is_finite() && (10.0..=5000.0).contains(&c.period_mm)) {
+                return Err(FieldProblem::new(
+                    "cyclic.period_mm",
+                    format!("expected 10–5000 mm, found {}", c.period_mm),
+                ));
+            }
+            if ![c.sin_mm, c.cos_mm]
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= 50.0)
+            {
+                return Err(FieldProblem::new(
+                    "cyclic",
+                    "expected sin_mm and cos_mm within ±50 mm".to_string(),
+                ));
+            }
+            let diagonal_ok = (0..3).all(|i| c.covariance[i][i] >= 0.0);
+            if !diagonal_ok || !c.covariance.iter().flatten().all(|v| v.is_finite()) {
+                return Err(FieldProblem::new(
+                    "cyclic.covariance",
+                    "expected a finite covariance with a non-negative diagonal".to_string(),
+                ));
+            }
+        }
         Ok(())
     }
 
     /// The corrected distance of a raw reading.
     pub fn correct(&self, reading_mm: f64) -> f64 {
-        self.k * reading_mm + self.b_mm
+        self.k * reading_mm + self.b_mm + self.cyclic.map_or(0.0, |c| c.at(reading_mm))
     }
 }
 
@@ -78,7 +169,212 @@ pub enum RangeCalError {
     TooFew(usize),
 }
 
-/// Fits `reference = k·reading + b` robustly (Huber, δ = 3 mm).
+/// The shortest period searched for a cyclic error, mm (four samples a
+/// period at the simulated technician's 10 mm steps).
+const CYCLIC_MIN_PERIOD_MM: f64 = 40.0;
+/// The longest period searched, as a fraction of the readings' span: over
+/// fewer than 1.5 periods a sinusoid trades off against `k` and `b`.
+const CYCLIC_MAX_PERIOD_OF_SPAN: f64 = 1.0 / 1.5;
+/// The pairs needed before a cyclic error is looked for.
+const CYCLIC_MIN_PAIRS: usize = 24;
+/// The squared Wald statistic (2 degrees of freedom) a cyclic term must
+/// reach to be kept: a false alarm of about 1 % over the ~14 independent
+/// periods that 40–400 mm over a 600 mm span holds (e^(−14.5/2) × 14 ≈ 1 %).
+const CYCLIC_MIN_WALD: f64 = 14.5;
+
+/// One robust fit's result: the coefficients (k, b, then the cyclic sine
+/// and cosine terms when a period is given), the Huber weights, the
+/// residuals and the parameters' covariance (`None`: no degree of freedom).
+struct RobustFit {
+    coef: Vec<f64>,
+    weights: Vec<f64>,
+    residuals: Vec<f64>,
+    cov: Option<nalgebra::DMatrix<f64>>,
+}
+
+/// A design row: the reading, 1, and the cyclic basis at `period`.
+fn design_row(reading_mm: f64, wave: Option<Wave>) -> Vec<f64> {
+    let mut row = vec![reading_mm, 1.0];
+    if let Some(p) = wave {
+        let (s, c) = cyclic_basis(reading_mm, p);
+        row.extend([s, c]);
+    }
+    row
+}
+
+/// Weighted least squares of `reference` on the design rows (`None`: singular).
+fn weighted_solve(
+    usable: &[(f64, f64)],
+    w: &[f64],
+    wave: Option<Wave>,
+) -> Option<(Vec<f64>, nalgebra::DMatrix<f64>)> {
+    let n = if wave.is_some() { 4 } else { 2 };
+    let mut ata = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut atb = nalgebra::DVector::<f64>::zeros(n);
+    for ((r, m), wi) in usable.iter().zip(w) {
+        let row = design_row(*m, wave);
+        for i in 0..n {
+            atb[i] += wi * row[i] * r;
+            for j in 0..n {
+                ata[(i, j)] += wi * row[i] * row[j];
+            }
+        }
+    }
+    let inv = ata.try_inverse()?;
+    let coef = &inv * atb;
+    Some((coef.iter().copied().collect(), inv))
+}
+
+/// Iteratively reweighted least squares with Huber weights (δ = 3 mm).
+fn robust_fit(usable: &[(f64, f64)], wave: Option<Wave>) -> Option<RobustFit> {
+    let delta = 3.0;
+    let mut w = vec![1.0; usable.len()];
+    let mut coef: Vec<f64> = Vec::new();
+    let mut inv = None;
+    let residuals = |coef: &[f64]| -> Vec<f64> {
+        usable
+            .iter()
+            .map(|(r, m)| {
+                let row = design_row(*m, wave);
+                r - row.iter().zip(coef).map(|(a, c)| a * c).sum::<f64>()
+            })
+            .collect()
+    };
+    for _ in 0..50 {
+        let (next, next_inv) = weighted_solve(usable, &w, wave)?;
+        let done = !coef.is_empty()
+            && (next[0] - coef[0]).abs() < 1e-12
+            && next[1..]
+                .iter()
+                .zip(&coef[1..])
+                .all(|(a, b)| (a - b).abs() < 1e-9);
+        coef = next;
+        inv = Some(next_inv);
+        for (e, wi) in residuals(&coef).iter().zip(w.iter_mut()) {
+            *wi = if e.abs() <= delta {
+                1.0
+            } else {
+                delta / e.abs()
+            };
+        }
+        if done {
+            break;
+        }
+    }
+    let res = residuals(&coef);
+    // The residual variance from the inliers (full Huber weight): the
+    // down-weighted outliers say nothing of the noise.
+    let inliers: Vec<f64> = res
+        .iter()
+        .zip(&w)
+        .filter(|(_, wi)| **wi >= 1.0)
+        .map(|(e, _)| e * e)
+        .collect();
+    let dof = inliers.len().saturating_sub(coef.len());
+    let cov = inv.filter(|_| dof > 0).map(|inv| {
+        let s2 = inliers.iter().sum::<f64>() / dof as f64;
+        inv * s2
+    });
+    Some(RobustFit {
+        coef,
+        weights: w,
+        residuals: res,
+        cov,
+    })
+}
+
+/// The best cyclic fit over the searched periods, when its term is
+/// significant ([`CYCLIC_MIN_WALD`]); `None` otherwise.
+fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit)> {
+    if usable.len() < CYCLIC_MIN_PAIRS {
+        return None;
+    }
+    let longest = span_mm * CYCLIC_MAX_PERIOD_OF_SPAN;
+    // The linear fit's weights fix the outliers for the search.
+    let linear = robust_fit(usable, None)?;
+    let centre_mm = usable.iter().map(|p| p.1).sum::<f64>() / usable.len() as f64;
+    let wave = |period_mm: f64| Wave {
+        period_mm,
+        centre_mm,
+    };
+    let cost_at = |p: f64| -> f64 {
+        weighted_solve(usable, &linear.weights, Some(wave(p))).map_or(f64::INFINITY, |(coef, _)| {
+            usable
+                .iter()
+                .zip(&linear.weights)
+                .map(|((r, m), w)| {
+                    let row = design_row(*m, Some(wave(p)));
+                    let e = r - row.iter().zip(&coef).map(|(a, c)| a * c).sum::<f64>();
+                    w * e * e
+                })
+                .sum()
+        })
+    };
+    // Steps of 0.2 % keep the phase across the span within ~0.05 rad.
+    let mut best = (f64::INFINITY, CYCLIC_MIN_PERIOD_MM);
+    let mut p = CYCLIC_MIN_PERIOD_MM;
+    while p <= longest {
+        let c = cost_at(p);
+        if c < best.0 {
+            best = (c, p);
+        }
+        p *= 1.002;
+    }
+    // Golden-section refinement within one step either side.
+    let (mut lo, mut hi) = (best.1 / 1.002, best.1 * 1.002);
+    let g = 0.618_033_988_75;
+    for _ in 0..30 {
+        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if cost_at(a) < cost_at(b) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    let period = wave(0.5 * (lo + hi));
+    let fit = robust_fit(usable, Some(period))?;
+    let cov = fit.cov.as_ref()?;
+    let sub = nalgebra::Matrix2::new(cov[(2, 2)], cov[(2, 3)], cov[(3, 2)], cov[(3, 3)]);
+    let v = nalgebra::Vector2::new(fit.coef[2], fit.coef[3]);
+    let wald = (v.transpose() * sub.try_inverse()? * v)[(0, 0)];
+    (wald >= CYCLIC_MIN_WALD).then_some((period, fit))
+}
+
+/// The covariance of (k, b, sin, cos, period) of a cyclic fit at its
+/// solution: the Gauss–Newton normal matrix with the period's column
+/// (the model is nonlinear in it), the Huber weights and the inliers'
+/// residual variance.
+fn cyclic_covariance(
+    usable: &[(f64, f64)],
+    fit: &RobustFit,
+    wave: Wave,
+) -> Option<nalgebra::DMatrix<f64>> {
+    let period_mm = wave.period_mm;
+    let (sin_mm, cos_mm) = (fit.coef[2], fit.coef[3]);
+    let mut jtj = nalgebra::DMatrix::<f64>::zeros(5, 5);
+    let (mut ss, mut inliers) = (0.0, 0usize);
+    for (((_, m), w), e) in usable.iter().zip(&fit.weights).zip(&fit.residuals) {
+        let (s, c) = cyclic_basis(*m, wave);
+        let arm = m - wave.centre_mm;
+        let d_period =
+            -std::f64::consts::TAU * arm / (period_mm * period_mm) * (sin_mm * c - cos_mm * s);
+        let row = [*m, 1.0, s, c, d_period];
+        for i in 0..5 {
+            for j in 0..5 {
+                jtj[(i, j)] += w * row[i] * row[j];
+            }
+        }
+        if *w >= 1.0 {
+            ss += e * e;
+            inliers += 1;
+        }
+    }
+    let dof = inliers.checked_sub(5).filter(|d| *d > 0)?;
+    Some(jtj.try_inverse()? * (ss / dof as f64))
+}
+
+/// Fits `reference = k·reading + b` robustly (Huber, δ = 3 mm), with a
+/// cyclic term where the pairs show one.
 pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     let usable: Vec<(f64, f64)> = pairs
         .iter()
@@ -91,90 +387,48 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
     if usable.len() < 3 || span < 50.0 {
         return Err(RangeCalError::TooFew(usable.len()));
     }
-    let delta = 3.0;
-    let (mut k, mut b) = (1.0, 0.0);
-    let mut w = vec![1.0; usable.len()];
-    for _ in 0..50 {
-        let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for ((r, m), wi) in usable.iter().zip(&w) {
-            sw += wi;
-            sx += wi * m;
-            sy += wi * r;
-            sxx += wi * m * m;
-            sxy += wi * m * r;
-        }
-        let det = sw * sxx - sx * sx;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        let nk = (sw * sxy - sx * sy) / det;
-        let nb = (sy - nk * sx) / sw;
-        let done = (nk - k).abs() < 1e-12 && (nb - b).abs() < 1e-9;
-        (k, b) = (nk, nb);
-        for ((r, m), wi) in usable.iter().zip(w.iter_mut()) {
-            let e = (r - (k * m + b)).abs();
-            *wi = if e <= delta { 1.0 } else { delta / e };
-        }
-        if done {
-            break;
-        }
+    let (period, mut fit) = match search_cyclic(&usable, span) {
+        Some((p, f)) => (Some(p), f),
+        None => (
+            None,
+            robust_fit(&usable, None).ok_or(RangeCalError::TooFew(usable.len()))?,
+        ),
+    };
+    if let Some(p) = period {
+        fit.cov = cyclic_covariance(&usable, &fit, p);
     }
-    let res: Vec<f64> = usable.iter().map(|(r, m)| r - (k * m + b)).collect();
-    let (k_std, b_std, kb) = parameter_uncertainty(&usable, &w, &res);
+    let cov = fit.cov.clone();
+    let std = |i: usize| cov.as_ref().map(|c| c[(i, i)].sqrt());
+    let corr = |i: usize, j: usize| {
+        cov.as_ref()
+            .map(|c| c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt())
+            .filter(|r| r.is_finite())
+    };
+    let cyclic = period.map(|w| CyclicError {
+        period_mm: w.period_mm,
+        centre_mm: w.centre_mm,
+        sin_mm: fit.coef[2],
+        cos_mm: fit.coef[3],
+        covariance: std::array::from_fn(|i| {
+            std::array::from_fn(|j| cov.as_ref().map_or(0.0, |c| c[(2 + i, 2 + j)]))
+        }),
+    });
+    let res = &fit.residuals;
     Ok(RangeCalibration {
         schema_version: super::files::SCHEMA_VERSION,
         created: super::files::now_rfc3339(),
-        k,
-        b_mm: b,
+        k: fit.coef[0],
+        b_mm: fit.coef[1],
         rms_mm: (res.iter().map(|e| e * e).sum::<f64>() / res.len() as f64).sqrt(),
         worst_mm: res.iter().map(|e| e.abs()).fold(0.0, f64::max),
         pairs_used: usable.len(),
         pairs_rejected: rejected,
-        k_std,
-        b_std_mm: b_std,
-        kb_correlation: kb,
+        k_std: std(0),
+        b_std_mm: std(1),
+        kb_correlation: corr(0, 1),
         shot_sigma_mm: Vec::new(),
+        cyclic,
     })
-}
-
-/// The standard deviations of `k` and `b` and their correlation, from the
-/// weighted fit's normal equations and its residual variance; `None`s when
-/// too few pairs leave no degree of freedom.
-fn parameter_uncertainty(
-    usable: &[(f64, f64)],
-    w: &[f64],
-    res: &[f64],
-) -> (Option<f64>, Option<f64>, Option<f64>) {
-    if usable.len() <= 2 {
-        return (None, None, None);
-    }
-    // The residual variance from the inliers (full Huber weight): the
-    // down-weighted outliers say nothing of the noise.
-    let (mut sw, mut sx, mut sxx, mut srr, mut inliers) = (0.0, 0.0, 0.0, 0.0, 0usize);
-    for (((_, m), wi), e) in usable.iter().zip(w).zip(res) {
-        sw += wi;
-        sx += wi * m;
-        sxx += wi * m * m;
-        if *wi >= 1.0 {
-            srr += e * e;
-            inliers += 1;
-        }
-    }
-    let det = sw * sxx - sx * sx;
-    if det.abs() < 1e-12 || inliers <= 2 {
-        return (None, None, None);
-    }
-    let s2 = srr / (inliers - 2) as f64;
-    // (XᵀWX)⁻¹ for the columns (reading, 1).
-    let var_k = s2 * sw / det;
-    let var_b = s2 * sxx / det;
-    let cov_kb = -s2 * sx / det;
-    let corr = cov_kb / (var_k * var_b).sqrt();
-    (
-        Some(var_k.sqrt()),
-        Some(var_b.sqrt()),
-        corr.is_finite().then_some(corr),
-    )
 }
 
 /// The median of readings (`None` when there are none), mm.
@@ -232,12 +486,14 @@ pub const SIM_REFERENCE_SIGMA_MM: f64 = 0.5;
 const SIM_SHOTS: usize = 15;
 
 /// Reference/reading pairs measured on the simulated station: the plate is
-/// set at 900–1500 mm, the beam aimed (with the nominal galvo model) between
-/// the holes of the first ring, and each aim's median of 15 readings paired with the reference
+/// stepped along a rail from 900 to 1500 mm in 10 mm steps (dense enough to
+/// see a cyclic error of 40 mm period or more), the beam aimed (with the
+/// nominal galvo model) between the holes of the first ring, four aims a
+/// step, and each aim's median of 15 readings paired with the reference
 /// distance a technician's distance meter gives along the beam: the
 /// simulator's true optical path plus that meter's own error, drawn from
 /// its stated class ([`SIM_REFERENCE_SIGMA_MM`]; none on a noiseless
-/// station). At the first aim of each distance, the 15 raw readings also
+/// station). At the first aim of every 100 mm, the 15 raw readings also
 /// measure the shot σ. Aims that land in a hole give no pair.
 pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimPairsError> {
     use nalgebra::Point3;
@@ -264,12 +520,13 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimP
     // one gross error landed on the same aim seven times.
     let mut w = crate::sim::SimWorld::new(&c)?;
     w.torch_hidden = true;
-    for (step, distance) in (900..=1500).step_by(100).enumerate() {
+    for (step, distance) in (900..=1500).step_by(10).enumerate() {
         w.place_plate(f64::from(distance))?;
         let cam_from_plate = w.config.plate.cam_from_plate();
-        for k in 0..12 {
+        let sigma_here = distance % 100 == 0;
+        for k in 0..4 {
             // Between holes of the first ring (pitch 45 mm): bare metal.
-            let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * step as f64;
+            let a = std::f64::consts::TAU * (f64::from(k) + 0.5) / 6.0 + 0.1 * (step % 7) as f64;
             let target =
                 cam_from_plate.transform_point(&Point3::new(22.0 * a.cos(), 22.0 * a.sin(), 0.0));
             let codes = nominal.codes_for_target_in_cam(&target)?;
@@ -278,7 +535,11 @@ pub fn sim_pairs(base: &crate::config::StationConfig) -> Result<RangePairs, SimP
             let shots: Vec<f64> = (0..SIM_SHOTS)
                 .filter_map(|_| w.measure_range().distance_mm)
                 .collect();
-            if out.shot_sigma_mm.len() == step
+            if sigma_here
+                && out
+                    .shot_sigma_mm
+                    .last()
+                    .is_none_or(|l| l[0] != f64::from(distance))
                 && let Some(s) = robust_sigma(&shots)
             {
                 out.shot_sigma_mm.push([f64::from(distance), s]);
@@ -319,6 +580,113 @@ mod tests {
         assert!(bs > 0.05 && bs < 1.0, "b σ {bs}");
         assert!(c.kb_correlation.unwrap() < -0.5, "k and b trade off");
         assert!(fit(&pairs[..2]).is_err());
+    }
+
+    /// Pairs along a 10 mm rail with a 0.7 mm Gaussian pair noise (seeded).
+    fn rail(cyclic: impl Fn(f64) -> f64) -> Vec<(f64, f64)> {
+        use rand::SeedableRng;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let (k, b) = (1.0031, -4.2);
+        (0..244)
+            .map(|i| {
+                let reading = 900.0 + 10.0 * f64::from(i / 4);
+                let n: f64 =
+                    rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng);
+                (k * reading + b + cyclic(reading) + 0.7 * n, reading)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn finds_and_corrects_a_cyclic_error() {
+        let truth = |r: f64| 0.45 * (std::f64::consts::TAU * r / 237.0 + 1.1).sin();
+        let c = fit(&rail(truth)).unwrap();
+        let cyc = c
+            .cyclic
+            .expect("a 0.45 mm cyclic error over 600 mm is significant");
+        assert!((cyc.period_mm - 237.0).abs() < 5.0, "{cyc:?}");
+        assert!((cyc.amplitude_mm() - 0.45).abs() < 0.15, "{cyc:?}");
+        let [s_sin, _, s_period] = cyc.std_mm();
+        assert!(s_sin > 0.02 && s_sin < 0.2, "{cyc:?}");
+        assert!(s_period > 0.5 && s_period < 20.0, "{cyc:?}");
+        // The correction follows the truth to within the fit's noise.
+        let worst = (900..=1500)
+            .map(|r| {
+                let r = f64::from(r);
+                (c.correct(r) - (1.0031 * r - 4.2 + truth(r))).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.3, "worst {worst}");
+        // Without a cyclic error, none is claimed.
+        let plain = fit(&rail(|_| 0.0)).unwrap();
+        assert!(plain.cyclic.is_none(), "{:?}", plain.cyclic);
+        assert!((plain.k - 1.0031).abs() < 2e-4 && (plain.b_mm + 4.2).abs() < 0.3);
+    }
+
+    /// The simulated rail's pairs show the simulator's hidden cyclic error,
+    /// and the fit's term undoes it (the reading runs long by the error, so
+    /// the correction is its negative) to within a few σ.
+    #[test]
+    fn finds_the_simulators_cyclic_error() {
+        for seed in [2, 3] {
+            let mut config = crate::config::StationConfig::default_sim().unwrap();
+            config.sim.seed = seed;
+            let physics = crate::sim::realism::RangePhysics::new(&config.sim.realism, seed);
+            let (a, period, phase) = physics.cyclic.unwrap();
+            let pairs = sim_pairs(&config).unwrap().pairs;
+            let c = fit(&pairs).unwrap();
+            let cyc = c
+                .cyclic
+                .unwrap_or_else(|| panic!("seed {seed}: none found"));
+            assert!(
+                (cyc.period_mm / period - 1.0).abs() < 0.08,
+                "seed {seed}: {cyc:?} vs {period}"
+            );
+            // The truth at a reading: the error of the path it measures.
+            let truth = |r: f64| {
+                let path = c.k * r + c.b_mm;
+                -a * (std::f64::consts::TAU * path / period + phase).sin()
+            };
+            let rms = |f: &dyn Fn(f64) -> f64| {
+                let n = (900..=1500).step_by(5).count() as f64;
+                ((900..=1500)
+                    .step_by(5)
+                    .map(|r| f(f64::from(r)).powi(2))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt()
+            };
+            let left = rms(&|r| cyc.at(r) - truth(r));
+            let uncorrected = rms(&|r| truth(r));
+            // The fit's own σ of its correction (its covariance carried
+            // to each reading) accounts for what is left.
+            let stated = rms(&|r| {
+                let (sn, cs) = cyclic_basis(r, cyc.wave());
+                let arm = r - cyc.centre_mm;
+                let p = cyc.period_mm;
+                let d_period =
+                    -std::f64::consts::TAU * arm / (p * p) * (cyc.sin_mm * cs - cyc.cos_mm * sn);
+                let j = [sn, cs, d_period];
+                let mut v = 0.0;
+                for (a, row) in j.iter().zip(&cyc.covariance) {
+                    for (b, c) in j.iter().zip(row) {
+                        v += a * b * c;
+                    }
+                }
+                v.sqrt()
+            });
+            assert!(
+                left < 3.0 * stated,
+                "seed {seed}: {left} mm left, σ {stated} mm stated"
+            );
+            eprintln!(
+                "seed {seed}: left {left:.3} of {uncorrected:.3} mm RMS, σ {stated:.3} stated"
+            );
+            assert!(
+                left < 0.5 * uncorrected,
+                "seed {seed}: {left} mm RMS left of {uncorrected} ({cyc:?})"
+            );
+        }
     }
 
     #[test]
