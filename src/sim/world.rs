@@ -483,7 +483,7 @@ impl SimWorld {
             seq: self.frame_seq,
             timestamp: self.clock,
             image: std::sync::Arc::new(image),
-            jpeg: self.renderer.last_jpeg(),
+            jpeg: self.renderer.as_ref().and_then(Renderer::last_jpeg),
         }
     }
 
