@@ -21,7 +21,11 @@ impl Engine {
         commands: &Receiver<Command>,
         notes: &mut Vec<String>,
     ) -> bool {
-        let mut deferred = std::mem::take(&mut self.deferred).into_iter();
+        let mut queued = std::mem::take(&mut self.deferred);
+        if let Some(source) = self.command_source.as_mut() {
+            queued.extend(source());
+        }
+        let mut deferred = queued.into_iter();
         loop {
             let next = match deferred.next() {
                 Some(c) => Ok(c),
@@ -36,6 +40,13 @@ impl Engine {
     }
 
     fn handle(&mut self, command: Command, notes: &mut Vec<String>) {
+        if let Some(r) = &self.recorder {
+            r.json(
+                crate::record::Topic::Commands,
+                r.clock_ns(),
+                &command.recorded(),
+            );
+        }
         match command {
             Command::Stop => {}
             Command::Calibrate(job) => self.job = Some(job),
@@ -110,7 +121,10 @@ impl Engine {
                 return;
             }
         };
-        self.station = opened.station;
+        self.station = match &self.recorder {
+            Some(r) => r.wrap(opened.station),
+            None => opened.station,
+        };
         self.sim_technician = opened
             .control
             .map(|control| SimTechnician { control, config });

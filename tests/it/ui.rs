@@ -263,6 +263,8 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
             calib_dir: dir.clone(),
             sim_technician: None,
             record: Default::default(),
+            recorder: None,
+            command_source: None,
         },
         Box::new(|| {}),
     )
@@ -327,6 +329,8 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
             calib_dir: dir.to_path_buf(),
             sim_technician: sim,
             record: Default::default(),
+            recorder: None,
+            command_source: None,
         },
         Box::new(|| {}),
     )
@@ -628,6 +632,7 @@ fn bare_snapshot() -> Snapshot {
         holes: None,
         tip_pixel: None,
         loop_stats: Default::default(),
+        recording: None,
     }
 }
 
@@ -958,4 +963,37 @@ fn run_evaluation_runs_on_the_engine_plots_ours_and_keeps_the_result() {
         .with_settings(settings);
     again.settings.tab = ylgs::ui::Tab::ErrorPlot;
     run_app_until(&mut again, "5 evaluated scheme(s)", 5);
+}
+
+#[test]
+fn a_recorded_station_says_rec_in_the_status_bar_and_closes_its_file() {
+    let dir = std::env::temp_dir().join(format!("ylgs-ui-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("window.mcap");
+    let (rec, thread) = ylgs::record::start(ylgs::record::RecordOptions {
+        path: file.clone(),
+        max_bytes: None,
+        split_ns: None,
+        attachments: Vec::new(),
+        session: vec![("station".into(), "simulated station".into())],
+    })
+    .unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let engine =
+        ylgs::engine::launch_recorded(config, dir.clone(), Box::new(|| {}), Some(rec)).unwrap();
+    {
+        let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+        let mut harness = harness_for(&mut app);
+        run_until(&mut harness, "REC window.mcap", 30);
+        harness.get_by_label_contains("dropped");
+    }
+    // The window gone, its engine stopped: the recorder closes the file.
+    let status = thread
+        .finish_within(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(status.messages > 0 && status.error.is_none(), "{status:?}");
+    let (_, header) = ylgs::record::replay::ReplaySource::open(&file).unwrap();
+    assert_eq!(header.devices.camera, "sim camera");
+    assert_eq!(header.session["station"], "simulated station");
 }
