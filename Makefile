@@ -66,7 +66,10 @@ clean:
 	python3 -m venv .cache/venv
 	.cache/venv/bin/pip install -q numpy onnx .cache/wheels/onnxruntime-1.31.1-*.whl
 
+# On the calibrated simulated station: engine_frame_ms then times the
+# propagation of every calibration's uncertainty too.
 bench: build .cache/venv/bin/python
+	bash scripts/calibrate-sim.sh
 	./target/release/ylgs bench --peer .cache/venv/bin/python
 
 # The laser-spot detector (training/): a pinned PyTorch + Ultralytics

@@ -25,6 +25,10 @@ pub struct BenchArgs {
     /// Station file (default: the built-in simulated station).
     #[arg(long)]
     station: Option<PathBuf>,
+    /// Folder of the calibrations in force for `engine_frame_ms` (a
+    /// calibrated one times the propagation of their uncertainty too).
+    #[arg(long, default_value = "calib")]
+    calib_dir: PathBuf,
     /// Python with onnxruntime for the peer benchmark (e.g. .cache/venv/bin/python).
     #[arg(long)]
     peer: Option<PathBuf>,
@@ -36,6 +40,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut progress = Progress::new("bench");
     let report = crate::eval::bench::run(
         config,
+        &args.calib_dir,
         args.runs,
         args.peer.as_deref(),
         &mut |stage, i, n| progress.update(stage, i, n),

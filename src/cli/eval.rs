@@ -56,8 +56,8 @@ pub struct EvalArgs {
     calib_dir: PathBuf,
     /// Which reading of a trial is compared with the truth: `filtered`
     /// (the filtered estimate after the hold) or `paper` (each scheme's
-    /// first complete measurement after the hold starts, unfiltered; YLGS's
-    /// is its first with a laser fix).
+    /// first complete measurement after the hold starts, unfiltered; for
+    /// the laser schemes, once every fiducial was ranged).
     #[arg(long, value_enum, default_value_t = tables::Protocol::Filtered)]
     protocol: tables::Protocol,
     /// How the torch moves while held: `rest` (the nozzle in the hole:

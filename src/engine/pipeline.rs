@@ -324,6 +324,12 @@ impl Pipeline {
         lines
     }
 
+    /// The calibrations in force that state no uncertainty (their error is
+    /// in no σ, and its propagation costs nothing per frame), by name.
+    pub fn unstated_uncertainty(&self) -> &[&'static str] {
+        &self.systematic.unstated
+    }
+
     /// Which spot detector the closed loop uses, in one line.
     pub fn spot_detector(&self) -> String {
         self.ylgs.detector().describe()

@@ -97,6 +97,7 @@ fn machine() -> String {
 /// after each group of stages.
 pub fn run(
     mut config: StationConfig,
+    calib_dir: &Path,
     runs: usize,
     peer: Option<&Path>,
     progress: &mut dyn FnMut(&str, usize, usize),
@@ -110,7 +111,7 @@ pub fn run(
     progress("layout", 1, groups);
     layout_stages(runs, &mut details)?;
     progress("engine frame", 2, groups);
-    engine_stage(&config, runs, &mut details)?;
+    engine_stage(&config, calib_dir, runs, &mut details, &mut notes)?;
     record_stage(&config, runs, &mut details, &mut notes)?;
     plant_stage(runs, &mut details);
     for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
@@ -154,11 +155,16 @@ pub fn run(
 
 /// `engine_frame_ms`: one frame through the whole pipeline (colour, ArUco,
 /// the YLGS loop's spot detection, galvo command, ranging and fusion, the
-/// filters), the torch held still; the simulator's rendering is not timed.
+/// filters, and the propagation of every calibration's stated
+/// uncertainty), the torch held still, on the calibrations in `calib_dir`;
+/// the simulator's rendering is not timed. A note says which calibrations
+/// state no uncertainty (their propagation is then not timed).
 fn engine_stage(
     config: &StationConfig,
+    calib_dir: &Path,
     runs: usize,
     details: &mut BTreeMap<String, StageTiming>,
+    notes: &mut Vec<String>,
 ) -> Result<(), EvalError> {
     let opened = station::open(config.clone())?;
     let control = opened
@@ -166,8 +172,21 @@ fn engine_stage(
         .ok_or(EvalError::NotSimulated("the engine bench"))?;
     let mut st = opened.station;
     control.hold_tip_on_plate(&Point2::new(0.0, 0.0), [0.05, -0.05, 0.1])?;
-    let cal = crate::calibration::set::CalibrationSet::load(Path::new("calib"), config);
+    let cal = crate::calibration::set::CalibrationSet::load(calib_dir, config);
     let mut pipeline = crate::engine::pipeline::Pipeline::new(config, cal)?;
+    let unstated = pipeline.unstated_uncertainty();
+    notes.push(if unstated.is_empty() {
+        format!(
+            "engine_frame_ms: the calibrations in {} state every uncertainty; its propagation is timed",
+            calib_dir.display()
+        )
+    } else {
+        format!(
+            "engine_frame_ms: in {}, no uncertainty stated by {}: its propagation is not timed (calibrate first: scripts/calibrate-sim.sh)",
+            calib_dir.display(),
+            unstated.join(", ")
+        )
+    });
     let mut ms = Vec::new();
     for i in 0..runs.max(1) + 5 {
         let frame = st.camera.next_frame(Duration::from_secs(5))?;

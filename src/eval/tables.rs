@@ -246,14 +246,19 @@ pub fn run(
                     pipeline.reset();
                     // The paper protocol: each scheme's first measurement.
                     let mut first: Vec<Option<Estimate>> = vec![None; Scheme::ALL.len()];
+                    let mut cycle_done = false;
                     for _ in 0..params.hold_frames {
                         let frame = st.camera.next_frame(Duration::from_secs(2))?;
                         let out = pipeline.process(&mut st, &frame)?;
                         loop_stats.on_frame(&out, frame.timestamp, Scheme::Ylgs);
+                        cycle_done |= out.fixes.is_some();
                         for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
-                            // YLGS is complete with its laser: its camera-only
-                            // estimate while no fix is made is ArUco's pose.
-                            let complete = scheme != Scheme::Ylgs || out.laser.is_some();
+                            // YLGS is complete, as the paper formula and
+                            // fused are, once every fiducial was ranged (a
+                            // cycle), with its laser in the estimate: before
+                            // a fix its camera-only estimate is ArUco's pose.
+                            let complete =
+                                scheme != Scheme::Ylgs || (cycle_done && out.laser.is_some());
                             if first[k].is_none() && out.updated.contains(&scheme) && complete {
                                 first[k] = pipeline.estimate(scheme);
                             }
