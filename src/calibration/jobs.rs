@@ -612,6 +612,10 @@ fn run_galvo(
     })
 }
 
+/// The plate's plane RMS never needs to exceed this for an mm-class
+/// rangefinder, mm (the limit before it followed the class).
+const PLANE_RMS_FLOOR_MM: f64 = 2.0;
+
 fn run_plate(
     station: &mut Station,
     config: &StationConfig,
@@ -621,6 +625,8 @@ fn run_plate(
 ) -> Result<JobResult, JobError> {
     tech.clear_plate()?;
     let layout = config.plate.layout.build();
+    let plan = PlatePlan::default();
+    let nominal = config.plate.cam_from_plate();
     let fit = plate::run(
         station,
         &PlateInputs {
@@ -628,18 +634,28 @@ fn run_plate(
             range: &set.range,
             galvo: &set.galvo,
             layout: &layout,
-            nominal: config.plate.cam_from_plate(),
+            nominal,
         },
-        &PlatePlan::default(),
+        &plan,
         progress,
     )?;
+    // The plane's residuals are ranges: 4 σ of a median of the plan's
+    // readings at the plate for the rangefinder's class, and never below
+    // the 2 mm a flat plate and an mm-class rangefinder leave.
+    let class = config.rangefinder.noise;
+    let depth = nominal.translation.vector.norm();
+    let median_sigma = 1.2533 * class.datasheet_sigma_mm(depth) / (plan.shots.max(1) as f64).sqrt();
+    let plane_limit_mm = (4.0 * median_sigma).max(PLANE_RMS_FLOOR_MM);
     let cal = fit.to_file(now_rfc3339());
     let mut extra = serde_json::Map::new();
     extra.insert("holes_detected".into(), fit.holes_detected.into());
     extra.insert("worst_px".into(), fit.worst_px.into());
     Ok(JobResult {
-        pass: fit.rms_px <= 0.5 && fit.plane_rms_mm <= 2.0 && fit.pairs.len() >= 6,
-        threshold: "hole RMS ≤ 0.5 px, plane RMS ≤ 2 mm, 6 or more holes".into(),
+        pass: fit.rms_px <= 0.5 && fit.plane_rms_mm <= plane_limit_mm && fit.pairs.len() >= 6,
+        threshold: format!(
+            "hole RMS ≤ 0.5 px, plane RMS ≤ {plane_limit_mm:.2} mm ({} rangefinder), 6 or more holes",
+            class.name()
+        ),
         measured: format!(
             "hole RMS {:.3} px, plane RMS {:.3} mm, {} holes",
             fit.rms_px,

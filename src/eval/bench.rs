@@ -67,13 +67,21 @@ pub fn time_stage(warmup: usize, runs: usize, mut f: impl FnMut()) -> StageTimin
     for _ in 0..warmup {
         f();
     }
-    let mut ms: Vec<f64> = (0..runs.max(1))
+    let ms: Vec<f64> = (0..runs.max(1))
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64() * 1000.0
         })
         .collect();
+    ms_timing(ms)
+}
+
+/// The median and 90th percentile of timed samples, ms (at least one).
+fn ms_timing(mut ms: Vec<f64>) -> StageTiming {
+    if ms.is_empty() {
+        ms.push(f64::NAN);
+    }
     ms.sort_by(f64::total_cmp);
     StageTiming {
         median: ms[ms.len() / 2],
@@ -196,16 +204,7 @@ fn engine_stage(
             ms.push(t.elapsed().as_secs_f64() * 1000.0);
         }
     }
-    ms.sort_by(f64::total_cmp);
-    details.insert(
-        "engine_frame_ms".into(),
-        StageTiming {
-            median: ms[ms.len() / 2],
-            p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
-            runs: ms.len(),
-            unit: "ms",
-        },
-    );
+    details.insert("engine_frame_ms".into(), ms_timing(ms));
     Ok(())
 }
 
@@ -269,16 +268,7 @@ fn record_stage(
         status.messages,
         status.bytes as f64 / 1e6
     ));
-    ms.sort_by(f64::total_cmp);
-    details.insert(
-        "record_ms".into(),
-        StageTiming {
-            median: ms[ms.len() / 2],
-            p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
-            runs: ms.len(),
-            unit: "ms",
-        },
-    );
+    details.insert("record_ms".into(), ms_timing(ms));
     Ok(())
 }
 
