@@ -771,15 +771,21 @@ fn fit_unbiased(
     set: &CalibrationSet,
     rest: &Hole,
 ) -> Result<FittedTool, JobError> {
-    let (cal, pivot_point) = fit_tool(raw, pivot, set, rest)?;
+    let (cal, pivot_point_first) = fit_tool(raw, pivot, set, rest)?;
     let bias = tool::bias_in_force_mm(cal.sticker_range_bias_mm);
     if bias == 0.0 {
-        return Ok((raw.to_vec(), cal, pivot_point));
+        return Ok((raw.to_vec(), cal, pivot_point_first));
     }
     let head = nalgebra::Point3::from(set.galvo.cam_from_galvo.translation.vector);
     let corrected = tool::without_range_bias(raw, &head, bias);
     let (mut again, pivot_point) = fit_tool(&corrected, pivot, set, rest)?;
-    again.sticker_range_bias_mm = again.sticker_range_bias_mm.map(|[b, s]| [bias + b, s]);
+    let total = again.sticker_range_bias_mm.map(|[b, s]| [bias + b, s]);
+    if tool::bias_in_force_mm(total) == 0.0 {
+        // The refit's σ would leave the bias unapplied by the engine while
+        // the geometry was fitted without it: keep the first fit.
+        return Ok((raw.to_vec(), cal, pivot_point_first));
+    }
+    again.sticker_range_bias_mm = total;
     Ok((corrected, again, pivot_point))
 }
 

@@ -19,7 +19,8 @@ pub struct RangeCalibration {
     /// When it was made, RFC 3339 (UTC).
     #[serde(default)]
     pub created: String,
-    /// Scale of the correction: distance = `k` · reading + `b_mm`.
+    /// Scale of the correction: distance = `k` · reading + `b_mm` (+ the
+    /// cyclic term, when there is one).
     pub k: f64,
     /// Offset of the correction, mm.
     pub b_mm: f64,
@@ -133,6 +134,12 @@ impl RangeCalibration {
                     format!("expected 10–5000 mm, found {}", c.period_mm),
                 ));
             }
+            if !(c.centre_mm.is_finite() && RANGE_WINDOW_MM.contains(&c.centre_mm)) {
+                return Err(FieldProblem::new(
+                    "cyclic.centre_mm",
+                    format!("expected 100–10 000 mm, found {}", c.centre_mm),
+                ));
+            }
             if ![c.sin_mm, c.cos_mm]
                 .iter()
                 .all(|v| v.is_finite() && v.abs() <= 50.0)
@@ -177,10 +184,18 @@ const CYCLIC_MIN_PERIOD_MM: f64 = 40.0;
 const CYCLIC_MAX_PERIOD_OF_SPAN: f64 = 1.0 / 1.5;
 /// The pairs needed before a cyclic error is looked for.
 const CYCLIC_MIN_PAIRS: usize = 24;
+/// The chance of a false cyclic term the significance test allows, over
+/// all the periods searched.
+const CYCLIC_FALSE_ALARM: f64 = 0.01;
+
 /// The squared Wald statistic (2 degrees of freedom) a cyclic term must
-/// reach to be kept: a false alarm of about 1 % over the ~14 independent
-/// periods that 40–400 mm over a 600 mm span holds (e^(−14.5/2) × 14 ≈ 1 %).
-const CYCLIC_MIN_WALD: f64 = 14.5;
+/// reach to be kept: [`CYCLIC_FALSE_ALARM`] over the independent periods a
+/// span holds between the shortest and longest searched, `span·(1/Pmin −
+/// 1/Pmax)` of them (each `e^(−W/2)`). A 600 mm rail holds about 14: 14.5.
+fn cyclic_min_wald(span_mm: f64, longest_mm: f64) -> f64 {
+    let independent = (span_mm * (1.0 / CYCLIC_MIN_PERIOD_MM - 1.0 / longest_mm)).max(1.0);
+    2.0 * (independent / CYCLIC_FALSE_ALARM).ln()
+}
 
 /// One robust fit's result: the coefficients (k, b, then the cyclic sine
 /// and cosine terms when a period is given), the Huber weights, the
@@ -284,12 +299,15 @@ fn robust_fit(usable: &[(f64, f64)], wave: Option<Wave>) -> Option<RobustFit> {
 }
 
 /// The best cyclic fit over the searched periods, when its term is
-/// significant ([`CYCLIC_MIN_WALD`]); `None` otherwise.
+/// significant ([`cyclic_min_wald`]); `None` otherwise.
 fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit)> {
     if usable.len() < CYCLIC_MIN_PAIRS {
         return None;
     }
     let longest = span_mm * CYCLIC_MAX_PERIOD_OF_SPAN;
+    if longest <= CYCLIC_MIN_PERIOD_MM {
+        return None;
+    }
     // The linear fit's weights fix the outliers for the search.
     let linear = robust_fit(usable, None)?;
     let centre_mm = usable.iter().map(|p| p.1).sum::<f64>() / usable.len() as f64;
@@ -310,7 +328,9 @@ fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit
                 .sum()
         })
     };
-    // Steps of 0.2 % keep the phase across the span within ~0.05 rad.
+    // A step keeps the phase across the span within ~0.05 rad at the
+    // shortest period (0.05 % on a 600 mm rail).
+    let step = 1.0 + (0.05 / std::f64::consts::TAU) * CYCLIC_MIN_PERIOD_MM / span_mm;
     let mut best = (f64::INFINITY, CYCLIC_MIN_PERIOD_MM);
     let mut p = CYCLIC_MIN_PERIOD_MM;
     while p <= longest {
@@ -318,10 +338,10 @@ fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit
         if c < best.0 {
             best = (c, p);
         }
-        p *= 1.002;
+        p *= step;
     }
     // Golden-section refinement within one step either side.
-    let (mut lo, mut hi) = (best.1 / 1.002, best.1 * 1.002);
+    let (mut lo, mut hi) = (best.1 / step, best.1 * step);
     let g = 0.618_033_988_75;
     for _ in 0..30 {
         let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
@@ -337,7 +357,7 @@ fn search_cyclic(usable: &[(f64, f64)], span_mm: f64) -> Option<(Wave, RobustFit
     let sub = nalgebra::Matrix2::new(cov[(2, 2)], cov[(2, 3)], cov[(3, 2)], cov[(3, 3)]);
     let v = nalgebra::Vector2::new(fit.coef[2], fit.coef[3]);
     let wald = (v.transpose() * sub.try_inverse()? * v)[(0, 0)];
-    (wald >= CYCLIC_MIN_WALD).then_some((period, fit))
+    (wald >= cyclic_min_wald(span_mm, longest)).then_some((period, fit))
 }
 
 /// The covariance of (k, b, sin, cos, period) of a cyclic fit at its
@@ -394,11 +414,15 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
             robust_fit(&usable, None).ok_or(RangeCalError::TooFew(usable.len()))?,
         ),
     };
-    if let Some(p) = period {
-        fit.cov = cyclic_covariance(&usable, &fit, p);
+    if let Some(c) = period.and_then(|p| cyclic_covariance(&usable, &fit, p)) {
+        fit.cov = Some(c);
     }
     let cov = fit.cov.clone();
-    let std = |i: usize| cov.as_ref().map(|c| c[(i, i)].sqrt());
+    let std = |i: usize| {
+        cov.as_ref()
+            .map(|c| c[(i, i)].sqrt())
+            .filter(|v| v.is_finite())
+    };
     let corr = |i: usize, j: usize| {
         cov.as_ref()
             .map(|c| c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt())
@@ -410,7 +434,11 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
         sin_mm: fit.coef[2],
         cos_mm: fit.coef[3],
         covariance: std::array::from_fn(|i| {
-            std::array::from_fn(|j| cov.as_ref().map_or(0.0, |c| c[(2 + i, 2 + j)]))
+            std::array::from_fn(|j| {
+                cov.as_ref()
+                    .and_then(|c| c.get((2 + i, 2 + j)).copied())
+                    .unwrap_or(0.0)
+            })
         }),
     });
     let res = &fit.residuals;

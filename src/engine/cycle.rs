@@ -137,9 +137,9 @@ impl Cycle<'_> {
         // The formula's own approximation (it ignores the beam's origin
         // and takes the range along the pixel's ray): what the exact
         // ray–sphere points move the tip by, from the same observations.
-        let exact = self.exact_points(m, None, None)?;
         let approximation = self
-            .rigid_tip(m, &exact)
+            .exact_points(m, None, None)
+            .and_then(|exact| self.rigid_tip(m, &exact))
             .map_or(Matrix3::zeros(), |(t, _)| (tip - t) * (tip - t).transpose());
         let systematic = calibrations + approximation;
         Some((tip, MeasurementCovariance { random, systematic }))
@@ -198,7 +198,8 @@ impl Cycle<'_> {
         Some((s, agree))
     }
 
-    /// The pose rescaled about the camera centre; its tip.
+    /// The pose with its translation scaled by the depth scale (the body
+    /// keeps its size); its tip.
     fn rescaled_tip(
         &self,
         m: &CalibratedModel,
@@ -237,7 +238,7 @@ impl Cycle<'_> {
         let tip = self.rescaled_tip(m, &pose, &ranged)?;
         let random = self.fused_random(m, aruco, &ranged);
         let systematic = sys.covariance(Depends::LASER_AND_STICKERS, |model| {
-            // The tags' pose moves only with the camera, the tags or the tip.
+            // The tags' pose moves only with the camera or the tags.
             let pose = if model.camera == m.camera && model.tags == m.tags {
                 pose
             } else {

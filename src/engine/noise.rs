@@ -123,7 +123,9 @@ impl NoiseModel {
 /// corners' reprojection RMS over the pivot views (a 2D distance, so ÷√2
 /// per coordinate), pooled over the tags by their views. It holds each
 /// view's detector noise and what the view's pose fit left, as a frame of
-/// the live torch has both. `None` when no tag was measured.
+/// the live torch has both; against corners averaged from the same views
+/// it runs low by about √((k−1)/k) for k views (2 % at 24). `None` when no
+/// tag was measured or the figure is implausible (outside 0.05–3 px).
 fn measured_corner_sigma_px(tags: &[crate::calibration::tool::ToolTag]) -> Option<f64> {
     let (sum, n) = tags
         .iter()
@@ -131,8 +133,14 @@ fn measured_corner_sigma_px(tags: &[crate::calibration::tool::ToolTag]) -> Optio
         .fold((0.0, 0usize), |(s, n), t| {
             (s + t.rms_px * t.rms_px * t.views as f64, n + t.views)
         });
-    (n > 0).then(|| (sum / n as f64).sqrt() / std::f64::consts::SQRT_2)
+    let sigma = (n > 0).then(|| (sum / n as f64).sqrt() / std::f64::consts::SQRT_2)?;
+    // Outside this band a tag was mis-fitted or mis-identified, not
+    // measured: the prior stands.
+    PLAUSIBLE_CORNER_SIGMA_PX.contains(&sigma).then_some(sigma)
 }
+
+/// The measured ArUco corner σ believed, px.
+const PLAUSIBLE_CORNER_SIGMA_PX: std::ops::RangeInclusive<f64> = 0.05..=3.0;
 
 /// The class's datasheet σ as `a² + (c·r)²` (its linear form at 1.2 m).
 fn class_sigma(class: RangeNoise) -> RangeSigma {

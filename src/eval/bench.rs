@@ -79,13 +79,11 @@ pub fn time_stage(warmup: usize, runs: usize, mut f: impl FnMut()) -> StageTimin
 
 /// The median and 90th percentile of timed samples, ms (at least one).
 fn ms_timing(mut ms: Vec<f64>) -> StageTiming {
-    if ms.is_empty() {
-        ms.push(f64::NAN);
-    }
     ms.sort_by(f64::total_cmp);
+    let at = |q: usize| ms.get((ms.len() * q / 10).min(ms.len().saturating_sub(1)));
     StageTiming {
-        median: ms[ms.len() / 2],
-        p90: ms[(ms.len() * 9 / 10).min(ms.len() - 1)],
+        median: at(5).copied().unwrap_or(f64::NAN),
+        p90: at(9).copied().unwrap_or(f64::NAN),
         runs: ms.len(),
         unit: "ms",
     }

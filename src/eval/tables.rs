@@ -244,26 +244,7 @@ pub fn run(
                     let y = rng.random_range(-15.0..15.0);
                     control.hold_tip_on_plate(&Point2::new(x, y), rpy)?;
                     pipeline.reset();
-                    // The paper protocol: each scheme's first measurement.
-                    let mut first: Vec<Option<Estimate>> = vec![None; Scheme::ALL.len()];
-                    let mut cycle_done = false;
-                    for _ in 0..params.hold_frames {
-                        let frame = st.camera.next_frame(Duration::from_secs(2))?;
-                        let out = pipeline.process(&mut st, &frame)?;
-                        loop_stats.on_frame(&out, frame.timestamp, Scheme::Ylgs);
-                        cycle_done |= out.fixes.is_some();
-                        for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
-                            // YLGS is complete, as the paper formula and
-                            // fused are, once every fiducial was ranged (a
-                            // cycle), with its laser in the estimate: before
-                            // a fix its camera-only estimate is ArUco's pose.
-                            let complete =
-                                scheme != Scheme::Ylgs || (cycle_done && out.laser.is_some());
-                            if first[k].is_none() && out.updated.contains(&scheme) && complete {
-                                first[k] = pipeline.estimate(scheme);
-                            }
-                        }
-                    }
+                    let first = hold(&mut pipeline, &mut st, params, &mut loop_stats)?;
                     for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
                         let estimate = match params.protocol {
                             Protocol::Filtered => pipeline.estimate(scheme),
@@ -311,6 +292,34 @@ pub fn run(
         spot_detector,
         loop_stats: loop_stats.summary(),
     })
+}
+
+/// One trial's hold: `params.hold_frames` frames through the pipeline;
+/// each scheme's first complete measurement (the paper protocol's). YLGS
+/// is complete, as the paper formula and fused are, once every fiducial
+/// was ranged (a cycle), with its laser in the estimate: before a fix its
+/// camera-only estimate is ArUco's pose.
+fn hold(
+    pipeline: &mut Pipeline,
+    st: &mut crate::station::Station,
+    params: &EvalParams,
+    loop_stats: &mut crate::engine::stats::LoopStats,
+) -> Result<Vec<Option<Estimate>>, EvalError> {
+    let mut first: Vec<Option<Estimate>> = vec![None; Scheme::ALL.len()];
+    let mut cycle_done = false;
+    for _ in 0..params.hold_frames {
+        let frame = st.camera.next_frame(Duration::from_secs(2))?;
+        let out = pipeline.process(st, &frame)?;
+        loop_stats.on_frame(&out, frame.timestamp, Scheme::Ylgs);
+        cycle_done |= out.fixes.is_some();
+        for (k, scheme) in Scheme::ALL.into_iter().enumerate() {
+            let complete = scheme != Scheme::Ylgs || (cycle_done && out.laser.is_some());
+            if first[k].is_none() && out.updated.contains(&scheme) && complete {
+                first[k] = pipeline.estimate(scheme);
+            }
+        }
+    }
+    Ok(first)
 }
 
 /// The evaluation as the engine runs it for the window

@@ -8,8 +8,9 @@
 //! dominates a filtered estimate's covariance, so one station's NEES
 //! scatters like a χ² of few degrees of freedom about 3 even when every σ
 //! is right (docs/RESULTS.md). The bounds catch a σ that is wrong by a
-//! factor of about two, not one station's draw: measured at d664d45,
-//! seed 7 gave NEES 4.47 (within 2σ 0.50) and seed 8 4.90 (0.44).
+//! factor of about two, not one station's draw: measured after the
+//! review of issue 28's third round, seed 7 gave YLGS 0.70 mm, NEES 3.88
+//! (within 2σ 0.67) and seed 8 0.68 mm, NEES 4.90 (within 2σ 0.44).
 
 use crate::support;
 
