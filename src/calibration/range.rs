@@ -98,6 +98,12 @@ impl CyclicError {
     }
 }
 
+/// A raw reading corrected by `k`, `b` and a cyclic term, mm (the range
+/// calibration's correction, and the engine's under a moved calibration).
+pub fn corrected_mm(k: f64, b_mm: f64, cyclic: Option<&CyclicError>, reading_mm: f64) -> f64 {
+    k * reading_mm + b_mm + cyclic.map_or(0.0, |c| c.at(reading_mm))
+}
+
 /// A period and the reading its phase is counted from, mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Wave {
@@ -162,7 +168,7 @@ impl RangeCalibration {
 
     /// The corrected distance of a raw reading.
     pub fn correct(&self, reading_mm: f64) -> f64 {
-        self.k * reading_mm + self.b_mm + self.cyclic.map_or(0.0, |c| c.at(reading_mm))
+        corrected_mm(self.k, self.b_mm, self.cyclic.as_ref(), reading_mm)
     }
 }
 

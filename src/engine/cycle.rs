@@ -114,18 +114,24 @@ impl Cycle<'_> {
     /// ranged another surface (the rigid fit's RMS above
     /// [`MAX_RIGID_RMS_MM`]).
     pub fn paper(&self, sys: &SystematicModel) -> Option<(Point3<f64>, MeasurementCovariance)> {
+        // Under the calibrations in force, each fix already holds its
+        // formula point with its covariance, and its exact point.
         let m = sys.nominal();
-        let points = self.paper_points(m)?;
+        let points: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.paper.point_in_cam).collect();
         let (tip, rms) = self.rigid_tip(m, &points)?;
         if rms > MAX_RIGID_RMS_MM {
             return None;
         }
-        let mut columns = Vec::new();
-        for (i, f) in self.fixes.iter().enumerate() {
-            let (outside, _) = outside_mm(m, f)?;
-            let fused = fuse_paper(&m.camera, &f.pixel, outside, self.noise(f)).ok()?;
-            columns.extend(root_columns(&fused.covariance).into_iter().map(|c| (i, c)));
-        }
+        let columns: Vec<(usize, Vector3<f64>)> = self
+            .fixes
+            .iter()
+            .enumerate()
+            .flat_map(|(i, f)| {
+                root_columns(&f.paper.covariance)
+                    .into_iter()
+                    .map(move |c| (i, c))
+            })
+            .collect();
         let random = spread(columns, |(i, c), sign| {
             let mut moved = points.clone();
             moved[*i] += sign * c;
@@ -137,9 +143,9 @@ impl Cycle<'_> {
         // The formula's own approximation (it ignores the beam's origin
         // and takes the range along the pixel's ray): what the exact
         // ray–sphere points move the tip by, from the same observations.
+        let exact: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.exact.point_in_cam).collect();
         let approximation = self
-            .exact_points(m, None, None)
-            .and_then(|exact| self.rigid_tip(m, &exact))
+            .rigid_tip(m, &exact)
             .map_or(Matrix3::zeros(), |(t, _)| (tip - t) * (tip - t).transpose());
         let systematic = calibrations + approximation;
         Some((tip, MeasurementCovariance { random, systematic }))
@@ -226,7 +232,7 @@ impl Cycle<'_> {
     ) -> Option<(Point3<f64>, MeasurementCovariance)> {
         let m = sys.nominal();
         let pose = aruco.cam_from_body;
-        let ranged = self.exact_points(m, None, None)?;
+        let ranged: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.exact.point_in_cam).collect();
         // Only ranges that form the torch's rigid shape.
         if self.rigid_tip(m, &ranged)?.1 > MAX_RIGID_RMS_MM {
             return None;

@@ -61,9 +61,12 @@ impl CalibratedModel {
     /// A raw reading corrected by the range calibration under this model,
     /// mm (the sticker bias not subtracted).
     pub fn corrected_range_mm(&self, reading_mm: f64) -> f64 {
-        self.range_k * reading_mm
-            + self.range_b_mm
-            + self.range_cyclic.map_or(0.0, |c| c.at(reading_mm))
+        crate::calibration::range::corrected_mm(
+            self.range_k,
+            self.range_b_mm,
+            self.range_cyclic.as_ref(),
+            reading_mm,
+        )
     }
 }
 
