@@ -2,7 +2,7 @@
 //! the drivers share. A bottom module: it uses nothing of the crate.
 
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// An 8-bit BGR image (OpenCV's channel order), row-major, no padding.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -74,4 +74,8 @@ pub struct Frame {
     /// MJPG link, the simulated camera's included), shared; `None` when the
     /// camera gave raw pixels. A recording stores these, not a re-encoding.
     pub jpeg: Option<Arc<[u8]>>,
+    /// When the exposure began on this host's monotonic clock, for the
+    /// station's latency (exposure → published estimate); `None` when the
+    /// source cannot say (a replayed frame).
+    pub exposed_at: Option<Instant>,
 }

@@ -80,6 +80,17 @@ pub fn open(config: StationConfig) -> Result<OpenedStation, StationError> {
         DeviceKind::Serial => serial_galvo(&config)?,
     };
     let rangefinder: Box<dyn Rangefinder> = match d.rangefinder {
+        // In real time a simulated shot takes its time on the wall clock:
+        // on its own thread, as a serial rangefinder's, so that a burst
+        // never holds up the camera's frames.
+        DeviceKind::Sim if config.sim.realtime => Box::new(
+            ThreadedRangefinder::spawn(Box::new(sim_range)).map_err(|source| {
+                StationError::Thread {
+                    role: "rangefinder",
+                    source,
+                }
+            })?,
+        ),
         DeviceKind::Sim => Box::new(sim_range),
         DeviceKind::Opencv => {
             return Err(StationError::Devices(

@@ -45,6 +45,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         args.peer.as_deref(),
         &mut |stage, i, n| progress.update(stage, i, n),
     )?;
+    let mut report = report;
+    hole_map_stages(args.runs, &mut report)?;
     drop(progress);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -63,6 +65,50 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         for n in &report.notes {
             println!("note: {n}");
         }
+    }
+    Ok(())
+}
+
+/// Hole-map sizes timed, holes (about: the sheet is a disc).
+const HOLE_MAP_SIZES: [usize; 3] = [10_000, 100_000, 1_000_000];
+/// The window the hole map is drawn into, points.
+const HOLE_MAP_WINDOW: egui::Vec2 = egui::vec2(1600.0, 900.0);
+
+/// `hole_map_frame_<n>_ms`: one UI frame of the hole map, fitted to a
+/// 1600×900 window, every hole on it, laid out and tessellated (the
+/// window's GPU upload is not timed: it has no screen here). It lives here,
+/// above both the evaluation and the UI.
+fn hole_map_stages(runs: usize, report: &mut crate::eval::bench::BenchReport) -> anyhow::Result<()> {
+    use crate::engine::HoleMapState;
+    use crate::ui::hole_map::{HoleMapView, headless_frame};
+    for size in HOLE_MAP_SIZES {
+        let radius = 4200.0 * (size as f64 / 101_947.0).sqrt();
+        let layout = std::sync::Arc::new(crate::layout::generate::triangular_pitch(radius, 25.0, 19.0));
+        let n = layout.holes.len();
+        let state = HoleMapState {
+            welded: std::sync::Arc::new((0..n).map(|i| i % 3 == 0).collect()),
+            welded_count: n.div_ceil(3),
+            candidate: Some(n / 2),
+            next: Some(1),
+            last_welded: Some(0),
+            layout,
+        };
+        let ctx = egui::Context::default();
+        let mut view = HoleMapView::default();
+        let mut drawn = 0;
+        let t = crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(5, runs.max(5)), || {
+            drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW).0.drawn;
+        });
+        if drawn != n {
+            anyhow::bail!("hole map bench: {drawn} of {n} holes drawn in the fitted view");
+        }
+        let name = if size >= 1_000_000 {
+            format!("hole_map_frame_{}m_ms", size / 1_000_000)
+        } else {
+            format!("hole_map_frame_{}k_ms", size / 1000)
+        };
+        report.stages.insert(name.clone(), t.median);
+        report.details.insert(name, t);
     }
     Ok(())
 }

@@ -177,7 +177,10 @@ fn headless_run(
 /// What a headless session printed, for its summary line.
 pub(super) struct Session {
     tally: WeldTally,
-    loop_stats: Option<crate::engine::stats::LoopSummary>,
+    loop_stats: Option<(
+        crate::engine::stats::LoopSummary,
+        crate::engine::stats::FlowSummary,
+    )>,
     /// The station time of the last snapshot, s.
     pub last_t: f64,
 }
@@ -187,8 +190,9 @@ impl Session {
     pub(super) fn summarize(&self, summary: &mut serde_json::Value, simulated: bool) {
         summary["welds"] = self.tally.welds.into();
         self.tally.add_to(summary, simulated);
-        if let Some(l) = &self.loop_stats {
+        if let Some((l, f)) = &self.loop_stats {
             add_loop_stats(summary, l);
+            add_flow(summary, f);
         }
     }
 }
@@ -215,7 +219,7 @@ pub(super) fn print_session(
             emit_line(json, t, &v);
         }
         if let Some(s) = &snap {
-            loop_stats = Some(s.loop_stats);
+            loop_stats = Some((s.loop_stats, s.flow));
             if s.seq != last_seq.0 {
                 last_seq = (s.seq, std::time::Instant::now());
             } else if last_seq.1.elapsed() > std::time::Duration::from_secs(5) {
@@ -347,6 +351,21 @@ fn add_loop_stats(summary: &mut serde_json::Value, l: &crate::engine::stats::Loo
     summary["laser_share"] = serde_json::json!(l.laser_share);
     summary["cycle_restarts"] = l.cycle_restarts.into();
     summary["laser_estimates"] = l.laser_estimates.into();
+}
+
+/// The camera's frames on the summary line: taken, dropped (and their
+/// share of what the camera took), and the latency from exposure to the
+/// published estimate.
+fn add_flow(summary: &mut serde_json::Value, f: &crate::engine::stats::FlowSummary) {
+    summary["frames"] = f.frames.into();
+    summary["frames_dropped"] = f.dropped.into();
+    let taken = f.frames + f.dropped;
+    summary["dropped_share"] =
+        serde_json::json!((taken > 0).then(|| f.dropped as f64 / taken as f64));
+    summary["latency_ms"] = serde_json::json!({
+        "median": f.latency_median_ms,
+        "p95": f.latency_p95_ms,
+    });
 }
 
 /// Prints one JSON line (with the station time first in text mode).

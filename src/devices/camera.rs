@@ -264,6 +264,8 @@ impl Camera for OpenCvCamera {
             timestamp: self.started.elapsed(),
             image: Arc::new(image),
             jpeg: None,
+            // The driver's read returned now: the exposure began no later.
+            exposed_at: Some(std::time::Instant::now()),
         })
     }
 

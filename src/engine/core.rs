@@ -87,6 +87,8 @@ pub(super) struct Engine {
     galvo_state: Option<crate::devices::GalvoState>,
     /// How the laser loop serves the job.
     pub stats: super::stats::LoopStats,
+    /// The camera's frames as they came.
+    flow: super::stats::FrameFlow,
     /// An arc struck whose weld is named once its window has passed.
     pub pending_arc: Option<Duration>,
     /// The session's recorder, if it is recorded.
@@ -154,6 +156,7 @@ impl Engine {
             evaluation: None,
             seq: 0,
             arrivals: VecDeque::new(),
+            flow: super::stats::FrameFlow::default(),
             view: FrameView::default(),
             started: Instant::now(),
             spot_seen: Instant::now(),
@@ -288,6 +291,9 @@ impl Engine {
             self.poll_devices(None);
             let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
             if fresh || due {
+                if fresh && let Some(at) = self.view.frame.as_ref().and_then(|f| f.exposed_at) {
+                    self.flow.on_published(at.elapsed());
+                }
                 out.store(Some(Arc::new(self.snapshot(fresh, notes))));
                 last_publish = Some(Instant::now());
                 repaint();
@@ -328,6 +334,7 @@ impl Engine {
     /// One camera frame through the pipeline, attribution and alarms.
     fn on_frame(&mut self, frame: Frame, notes: &mut Vec<String>) {
         let t0 = Instant::now();
+        self.flow.on_frame(frame.seq);
         let output = match self.pipeline.process(&mut self.station, &frame) {
             Ok(o) => Some(o),
             Err(e) => {
@@ -535,6 +542,7 @@ impl Engine {
                 .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
             tip_pixel,
             loop_stats: self.stats.summary(),
+            flow: self.flow.summary(),
             recording: self.recorder.as_ref().map(crate::record::Recorder::status),
         }
     }

@@ -124,6 +124,8 @@ pub struct Snapshot {
     pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
     /// How the laser loop serves the job so far.
     pub loop_stats: stats::LoopSummary,
+    /// The camera's frames: taken, dropped, and their latency.
+    pub flow: stats::FlowSummary,
     /// The recording being written, if any: its file, messages and drops.
     pub recording: Option<crate::record::RecordingStatus>,
 }

@@ -251,6 +251,65 @@ impl LoopStats {
     }
 }
 
+/// Frames between two recomputations of the flow's latency quantiles.
+const FLOW_REFRESH_FRAMES: u64 = 30;
+
+/// The camera's frames as the engine took them: how many, how many the
+/// camera dropped (gaps in its `seq`, which counts the sensor's frames),
+/// and the latency from a frame's exposure to the snapshot published for it.
+#[derive(Debug, Default)]
+pub struct FrameFlow {
+    last_seq: Option<u64>,
+    latency: VecDeque<Duration>,
+    summary: FlowSummary,
+}
+
+/// The frame flow so far.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct FlowSummary {
+    /// Frames the engine took.
+    pub frames: u64,
+    /// Frames the camera took that never reached the engine.
+    pub dropped: u64,
+    /// Exposure → published snapshot: median and 95th percentile, ms,
+    /// over the newest frames (none when the camera gives no exposure time).
+    pub latency_median_ms: Option<f64>,
+    /// The 90th percentile, ms.
+    pub latency_p90_ms: Option<f64>,
+    /// The 95th percentile, ms.
+    pub latency_p95_ms: Option<f64>,
+}
+
+impl FrameFlow {
+    /// A frame taken with sensor number `seq`.
+    pub fn on_frame(&mut self, seq: u64) {
+        if let Some(last) = self.last_seq
+            && seq > last
+        {
+            self.summary.dropped += seq - last - 1;
+        }
+        self.last_seq = Some(seq);
+        self.summary.frames += 1;
+    }
+
+    /// A snapshot of a frame published `latency` after its exposure.
+    pub fn on_published(&mut self, latency: Duration) {
+        push(&mut self.latency, latency);
+        if self.summary.latency_median_ms.is_none()
+            || self.summary.frames % FLOW_REFRESH_FRAMES == 0
+        {
+            self.summary.latency_median_ms = quantile(self.latency.iter().copied(), 0.5);
+            self.summary.latency_p90_ms = quantile(self.latency.iter().copied(), 0.9);
+            self.summary.latency_p95_ms = quantile(self.latency.iter().copied(), 0.95);
+        }
+    }
+
+    /// The figures so far.
+    pub fn summary(&self) -> FlowSummary {
+        self.summary
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

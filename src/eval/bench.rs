@@ -28,6 +28,8 @@ pub struct StageTiming {
     pub median: f64,
     /// 90th percentile, in `unit`.
     pub p90: f64,
+    /// 95th percentile, in `unit`, where the stage has one (`latency_ms`).
+    pub p95: Option<f64>,
     /// Runs timed.
     pub runs: usize,
     /// "ms" or "us": the suffix of the stage's name and of these keys.
@@ -40,6 +42,9 @@ impl Serialize for StageTiming {
         let mut m = s.serialize_map(Some(3))?;
         m.serialize_entry(&format!("median_{}", self.unit), &self.median)?;
         m.serialize_entry(&format!("p90_{}", self.unit), &self.p90)?;
+        if let Some(p95) = self.p95 {
+            m.serialize_entry(&format!("p95_{}", self.unit), &p95)?;
+        }
         m.serialize_entry("runs", &self.runs)?;
         m.end()
     }
@@ -53,6 +58,8 @@ pub struct BenchReport {
     pub stages: BTreeMap<String, f64>,
     /// Per stage: median, 90th percentile and runs.
     pub details: BTreeMap<String, StageTiming>,
+    /// Time against size of the layout import and the journal replay.
+    pub curves: super::scaling::SizeCurves,
     /// OS, architecture and thread count of the machine that ran it.
     pub machine: String,
     /// Stages skipped or substituted, and why.
@@ -84,6 +91,7 @@ fn ms_timing(mut ms: Vec<f64>) -> StageTiming {
     StageTiming {
         median: at(5).copied().unwrap_or(f64::NAN),
         p90: at(9).copied().unwrap_or(f64::NAN),
+        p95: None,
         runs: ms.len(),
         unit: "ms",
     }
@@ -114,10 +122,14 @@ pub fn run(
     let groups = 3 + crate::config::Condition::ALL.len();
     progress("detectors", 0, groups);
     vision_stages(&config, runs, peer, &mut details, &mut notes)?;
-    progress("layout", 1, groups);
+    progress("layout and journal", 1, groups);
     layout_stages(runs, &mut details)?;
+    let mut curves = super::scaling::SizeCurves::default();
+    super::scaling::layout_import_stages(runs, &mut details, &mut curves)?;
+    super::scaling::journal_replay_stages(runs, &mut details, &mut curves)?;
     progress("engine frame", 2, groups);
     engine_stage(&config, calib_dir, runs, &mut details, &mut notes)?;
+    station_stage(&config, calib_dir, &mut details, &mut notes)?;
     record_stage(&config, runs, &mut details, &mut notes)?;
     plant_stage(runs, &mut details);
     for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
@@ -145,6 +157,9 @@ pub fn run(
     progress("done", groups, groups);
     let mut stages: BTreeMap<String, f64> =
         details.iter().map(|(k, v)| (k.clone(), v.median)).collect();
+    if let Some(l) = details.get("latency_ms").and_then(|l| l.p95) {
+        stages.insert("latency_p95_ms".into(), l);
+    }
     if let (Some(rust), Some(py)) = (
         details.get("spot_yolo_roi_ms"),
         details.get("peer_python_ort_roi_ms"),
@@ -154,6 +169,7 @@ pub fn run(
     Ok(BenchReport {
         stages,
         details,
+        curves,
         machine: machine(),
         notes,
     })
@@ -203,6 +219,85 @@ fn engine_stage(
         }
     }
     details.insert("engine_frame_ms".into(), ms_timing(ms));
+    Ok(())
+}
+
+/// How long `station_fps` and `latency_ms` run the station in real time,
+/// after [`STATION_WARMUP`].
+const STATION_RUN: Duration = Duration::from_secs(10);
+/// The station's start (the detectors' first runs, the first fixes), not timed.
+const STATION_WARMUP: Duration = Duration::from_secs(2);
+
+/// `station_fps` and `latency_ms`: the station of `config` (the simulated
+/// one by default) in real time, as `ylgs run --headless` runs it, with the
+/// calibrations in `calib_dir` and no window: the frames the engine
+/// publishes in each second (median and 90th percentile over ten seconds),
+/// and the time from a frame's exposure to the snapshot published for it.
+fn station_stage(
+    config: &StationConfig,
+    calib_dir: &Path,
+    details: &mut BTreeMap<String, StageTiming>,
+    notes: &mut Vec<String>,
+) -> Result<(), EvalError> {
+    use crate::engine::{self, EngineSetup, pipeline::Pipeline};
+    let mut config = config.clone();
+    config.sim.realtime = true;
+    let cal = crate::calibration::set::CalibrationSet::load(calib_dir, &config);
+    let pipeline = Pipeline::new(&config, cal)?;
+    let layout = config.plate.layout.build();
+    let opened = station::open(config)?;
+    let handle = engine::start_with(
+        opened.station,
+        EngineSetup {
+            pipeline,
+            scheme: crate::engine::pipeline::Scheme::Ylgs,
+            layout: Some(layout),
+            journal: None,
+            calib_dir: calib_dir.to_path_buf(),
+            sim_technician: None,
+            record: Default::default(),
+            recorder: None,
+            command_source: None,
+        },
+        Box::new(|| {}),
+    )?;
+    let frames = || handle.latest().map_or(0, |s| s.flow.frames);
+    std::thread::sleep(STATION_WARMUP);
+    let mut per_second = Vec::new();
+    let (mut last, mut at) = (frames(), Instant::now());
+    let start = handle.latest().map(|s| s.flow);
+    while per_second.len() < STATION_RUN.as_secs() as usize {
+        std::thread::sleep(Duration::from_millis(5));
+        if at.elapsed() >= Duration::from_secs(1) {
+            let now = frames();
+            per_second.push((now - last) as f64 / at.elapsed().as_secs_f64());
+            (last, at) = (now, Instant::now());
+        }
+    }
+    let flow = handle.latest().map(|s| s.flow).unwrap_or_default();
+    drop(handle);
+    let mut fps = ms_timing(per_second);
+    fps.unit = "fps";
+    details.insert("station_fps".into(), fps);
+    let dropped = flow.dropped - start.map_or(0, |s| s.dropped);
+    let taken = flow.frames - start.map_or(0, |s| s.frames) + dropped;
+    notes.push(format!(
+        "station_fps: {taken} frames from the camera in {} s, {dropped} dropped ({:.1} %)",
+        STATION_RUN.as_secs(),
+        100.0 * dropped as f64 / taken.max(1) as f64
+    ));
+    if let (Some(median), Some(p95)) = (flow.latency_median_ms, flow.latency_p95_ms) {
+        details.insert(
+            "latency_ms".into(),
+            StageTiming {
+                median,
+                p90: flow.latency_p90_ms.unwrap_or(f64::NAN),
+                p95: Some(p95),
+                runs: flow.frames as usize,
+                unit: "ms",
+            },
+        );
+    }
     Ok(())
 }
 
@@ -414,6 +509,7 @@ fn python_peer(
     Ok(StageTiming {
         median: median_ms,
         p90: f64::NAN,
+        p95: None,
         runs,
         unit: "ms",
     })
@@ -424,32 +520,8 @@ fn layout_stages(
     runs: usize,
     details: &mut BTreeMap<String, StageTiming>,
 ) -> Result<(), EvalError> {
-    use crate::layout::{csv_io, generate, index};
+    use crate::layout::{generate, index};
     let layout = generate::triangular_pitch(4200.0, 25.0, 19.0);
-    let path = std::env::temp_dir().join(format!("ylgs-bench-100k-{}.csv", std::process::id()));
-    csv_io::write_layout(&path, &layout).map_err(|e| EvalError::Layout {
-        path: path.clone(),
-        reason: e.to_string(),
-    })?;
-    let mut err = None;
-    details.insert(
-        "layout_import_100k_ms".into(),
-        time_stage(
-            1,
-            (runs / 10).max(5).min(runs),
-            || match csv_io::read_layout(&path) {
-                Ok((l, _)) => {
-                    std::hint::black_box(index::HoleIndex::new(&l));
-                }
-                Err(e) => err = Some(e.to_string()),
-            },
-        ),
-    );
-    // Best-effort cleanup of a temporary file.
-    std::fs::remove_file(&path).ok();
-    if let Some(reason) = err {
-        return Err(EvalError::Layout { path, reason });
-    }
     let idx = index::HoleIndex::new(&layout);
     let params = index::MatchParams::default();
     let mut k = 0usize;
@@ -498,6 +570,7 @@ mod tests {
         let t = StageTiming {
             median: 3.9,
             p90: 4.5,
+            p95: None,
             runs: 60,
             unit: "us",
         };

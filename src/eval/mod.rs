@@ -1,6 +1,7 @@
 //! Experiments and benchmarks: per-stage timings (`ylgs bench`).
 
 pub mod bench;
+pub mod scaling;
 pub mod tables;
 
 use std::path::PathBuf;
@@ -26,6 +27,9 @@ pub enum EvalError {
     /// A recording could not be written (the `record_ms` bench).
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
+    /// The engine could not start.
+    #[error(transparent)]
+    Engine(#[from] crate::engine::EngineError),
     /// It needs the simulated station (it compares with its truth).
     #[error("{0} needs the simulated station (it compares with its truth)")]
     NotSimulated(&'static str),

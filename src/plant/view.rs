@@ -371,6 +371,7 @@ pub fn fixture_snapshot() -> Snapshot {
         }),
         tip_pixel: None,
         loop_stats: Default::default(),
+        flow: Default::default(),
         recording: None,
     }
 }

@@ -519,6 +519,7 @@ impl Camera for ReplayCamera {
                         timestamp: Duration::from_nanos(t_ns),
                         image: Arc::new(image),
                         jpeg: Some(Arc::from(jpeg)),
+                        exposed_at: None,
                     });
                 }
                 Some(Item::Json(b)) => {

@@ -96,12 +96,19 @@ impl SimRig {
 
     /// The three devices.
     pub fn into_devices(self) -> (SimCamera, SimGalvo, SimRangefinder) {
+        let started = Instant::now();
+        if self.realtime
+            && let Ok(mut w) = self.world.lock()
+        {
+            w.start_wall_clock(started);
+        }
         (
             SimCamera {
                 world: self.world.clone(),
                 realtime: self.realtime,
-                started: Instant::now(),
+                started,
                 resolution: self.resolution,
+                feed: None,
             },
             SimGalvo {
                 world: self.world.clone(),
@@ -109,6 +116,7 @@ impl SimRig {
             },
             SimRangefinder {
                 world: self.world,
+                realtime: self.realtime,
                 continuous: false,
                 last: None,
             },

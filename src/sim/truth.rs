@@ -167,6 +167,6 @@ impl SimControl {
 
     /// The torch model (fiducial layout) the simulator uses.
     pub fn torch_model(&self) -> Option<super::scene::TorchModel> {
-        self.world.lock().ok().map(|w| w.torch.clone())
+        self.world.lock().ok().map(|w| (*w.torch).clone())
     }
 }

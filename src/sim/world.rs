@@ -2,7 +2,8 @@
 //! rangefinder physics and the per-frame conditions. Devices and the
 //! ground-truth handle share one world behind a mutex.
 
-use std::time::Duration;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -43,10 +44,11 @@ pub struct SimWorld {
     pub config: StationConfig,
     /// The hidden true parameters.
     pub truth: TrueParameters,
-    /// The plate, at its true pose.
-    pub plate: Plate,
-    /// The torch model with its true tip.
-    pub torch: TorchModel,
+    /// The plate, at its true pose (shared with a frame being rendered
+    /// outside the world's lock).
+    pub plate: Arc<Plate>,
+    /// The torch model with its true tip (shared like the plate).
+    pub torch: Arc<TorchModel>,
     trajectory: Trajectory,
     /// The scene condition the renderer draws.
     pub condition: Condition,
@@ -54,6 +56,13 @@ pub struct SimWorld {
     /// plate moved; built again at the next frame, so ranging a plate
     /// stepped along a rail does not pay for a background per step).
     renderer: Option<Renderer>,
+    /// Bumped whenever the renderer is invalidated, so that a renderer
+    /// lent to a frame outside the lock is not put back stale.
+    renderer_generation: u64,
+    /// In real time: the host instant of station time zero. Every device
+    /// brings the clock up to the wall clock before it acts, so a range
+    /// shot on its own thread and the camera's frames share one timeline.
+    wall_origin: Option<Instant>,
     clock: Duration,
     frame_seq: u64,
     /// The camera's exposure time.
@@ -139,11 +148,13 @@ impl SimWorld {
         let galvo_disc = truth.galvo_dynamics.discretize(GALVO_STEP).ok();
         Ok(Self {
             config: config.clone(),
-            plate,
-            torch,
+            plate: Arc::new(plate),
+            torch: Arc::new(torch),
             trajectory: Trajectory::new(seed),
             condition: config.sim.condition,
             renderer: Some(renderer),
+            renderer_generation: 0,
+            wall_origin: None,
             clock: Duration::ZERO,
             frame_seq: 0,
             exposure: Duration::from_secs_f64(config.camera.exposure_ms / 1000.0),
@@ -186,8 +197,9 @@ impl SimWorld {
         self.config.plate.distance_mm = distance_mm;
         let pose = TrueParameters::from_config(&self.config).cam_from_plate;
         self.truth.cam_from_plate = pose;
-        self.plate.cam_from_plate = pose;
+        Arc::make_mut(&mut self.plate).cam_from_plate = pose;
         self.renderer = None;
+        self.renderer_generation += 1;
         self.glints = glints(&self.plate, self.config.sim.seed);
         Ok(())
     }
@@ -452,6 +464,18 @@ impl SimWorld {
     /// Advances to the next frame time and renders it.
     pub fn render_next_frame(&mut self) -> Frame {
         let t = self.next_frame_time();
+        let prepared = self.prepare_frame(t);
+        let (frame, lent) = prepared.render();
+        self.return_renderer(lent);
+        frame
+    }
+
+    /// Fixes the scene of the frame at `t` (or now, when the clock is
+    /// already past it): the clock advanced, the torch posed, the light
+    /// and spot drawn up, the renderer lent out. Rendering it
+    /// ([`PreparedFrame::render`]) needs no access to the world, so a
+    /// camera thread does it without holding the world's lock.
+    pub(crate) fn prepare_frame(&mut self, t: Duration) -> PreparedFrame {
         self.advance_to(t);
         self.frame_seq += 1;
         let torch = self.torch_state();
@@ -468,23 +492,67 @@ impl SimWorld {
             inputs.spot = self.spot_look(&beam);
         }
         self.condition_inputs(torch.as_ref(), &mut inputs);
-        let mut image = Image::new(self.truth.camera.width, self.truth.camera.height);
-        let view = SceneView {
-            plate: &self.plate,
-            torch: &self.torch,
-            cam_from_torch: torch.map(|s| s.cam_from_torch),
-        };
         let (camera, seed) = (self.truth.camera, self.config.sim.seed);
         let format = sensor_format(&self.config);
-        self.renderer
-            .get_or_insert_with(|| Renderer::new(camera, &self.plate, seed, format))
-            .render(&view, &inputs, seed, &mut image);
-        Frame {
+        let renderer = self
+            .renderer
+            .take()
+            .unwrap_or_else(|| Renderer::new(camera, &self.plate, seed, format));
+        PreparedFrame {
             seq: self.frame_seq,
             timestamp: self.clock,
-            image: std::sync::Arc::new(image),
-            jpeg: self.renderer.as_ref().and_then(Renderer::last_jpeg),
+            exposed_at: self.wall_origin.map(|o| o + self.clock),
+            inputs,
+            plate: self.plate.clone(),
+            torch: self.torch.clone(),
+            cam_from_torch: torch.map(|s| s.cam_from_torch),
+            lent: LentRenderer {
+                renderer,
+                generation: self.renderer_generation,
+            },
+            size: (camera.width, camera.height),
+            seed,
         }
+    }
+
+    /// Takes back a renderer lent to a frame, unless the scene changed
+    /// (the plate moved) while it was out.
+    pub(crate) fn return_renderer(&mut self, lent: LentRenderer) {
+        if lent.generation == self.renderer_generation && self.renderer.is_none() {
+            self.renderer = Some(lent.renderer);
+        }
+    }
+
+    /// Runs the clock in real time from `origin` (station time zero) on:
+    /// see [`SimWorld::sync_to_wall`].
+    pub(crate) fn start_wall_clock(&mut self, origin: Instant) {
+        self.wall_origin = Some(origin);
+    }
+
+    /// In real time, brings the clock up to the wall clock (a device acts
+    /// now); without a wall clock, nothing.
+    pub(crate) fn sync_to_wall(&mut self) {
+        if let Some(o) = self.wall_origin {
+            self.advance_to(o.elapsed());
+        }
+    }
+
+    /// The rangefinder's measuring time, and a draw of its reporting
+    /// latency when the station has one.
+    pub(crate) fn range_times(&mut self) -> (Duration, Duration) {
+        let measure = Duration::from_secs_f64(self.config.rangefinder.measure_ms / 1000.0);
+        let latency = match self.range_physics.latency {
+            Some((lo, hi)) => self.range_rng.random_range(lo..=hi),
+            None => Duration::ZERO,
+        };
+        (measure, latency)
+    }
+
+    /// A real-time range shot after its measuring time has passed on the
+    /// wall clock: the beam as it is now, stamped now.
+    pub(crate) fn range_at_wall(&mut self) -> RangeReading {
+        self.sync_to_wall();
+        self.range_now()
     }
 
     /// One rangefinder measurement: takes `measure_ms` of world time and
@@ -651,6 +719,51 @@ impl SimWorld {
             .pixel_to_ray(px)
             .ok()
             .map(|r| r.into_inner())
+    }
+}
+
+/// A renderer lent to a frame outside the world's lock, with the
+/// generation of the scene it was built for.
+pub(crate) struct LentRenderer {
+    renderer: Renderer,
+    generation: u64,
+}
+
+/// A frame whose scene is fixed ([`SimWorld::prepare_frame`]), ready to
+/// render without the world.
+pub(crate) struct PreparedFrame {
+    seq: u64,
+    timestamp: Duration,
+    exposed_at: Option<Instant>,
+    inputs: FrameInputs,
+    plate: Arc<Plate>,
+    torch: Arc<TorchModel>,
+    cam_from_torch: Option<Isometry3<f64>>,
+    lent: LentRenderer,
+    size: (u32, u32),
+    seed: u64,
+}
+
+impl PreparedFrame {
+    /// Renders the frame; gives back the renderer for
+    /// [`SimWorld::return_renderer`].
+    pub(crate) fn render(mut self) -> (Frame, LentRenderer) {
+        let mut image = Image::new(self.size.0, self.size.1);
+        let view = SceneView {
+            plate: &self.plate,
+            torch: &self.torch,
+            cam_from_torch: self.cam_from_torch,
+        };
+        let r = &mut self.lent.renderer;
+        r.render(&view, &self.inputs, self.seed, &mut image);
+        let frame = Frame {
+            seq: self.seq,
+            timestamp: self.timestamp,
+            image: Arc::new(image),
+            jpeg: r.last_jpeg(),
+            exposed_at: self.exposed_at.or_else(|| Some(Instant::now())),
+        };
+        (frame, self.lent)
     }
 }
 

@@ -51,6 +51,35 @@ pub struct HoleMapStats {
     pub labels: usize,
 }
 
+/// One frame of the map of `state` in a `size` window, laid out and
+/// tessellated into triangles as a screen would get it, without one (the
+/// `ylgs bench` stage `hole_map_frame_<n>_ms`). Returns what was drawn and
+/// the triangles' vertex count.
+pub fn headless_frame(
+    ctx: &egui::Context,
+    view: &mut HoleMapView,
+    state: &HoleMapState,
+    size: Vec2,
+) -> (HoleMapStats, usize) {
+    let input = egui::RawInput {
+        screen_rect: Some(egui::Rect::from_min_size(Pos2::ZERO, size)),
+        ..Default::default()
+    };
+    let mut stats = HoleMapStats::default();
+    let out = ctx.run_ui(input, |ui| {
+        stats = view.show(ui, state);
+    });
+    let primitives = ctx.tessellate(out.shapes, out.pixels_per_point);
+    let vertices = primitives
+        .iter()
+        .map(|p| match &p.primitive {
+            egui::epaint::Primitive::Mesh(m) => m.vertices.len(),
+            egui::epaint::Primitive::Callback(_) => 0,
+        })
+        .sum();
+    (stats, vertices)
+}
+
 impl HoleMapView {
     /// The page: the map of the snapshot's layout, or why there is none.
     pub fn page(&mut self, ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {

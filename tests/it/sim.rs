@@ -256,3 +256,69 @@ fn the_camera_clock_always_moves_on() {
         assert!(next - before <= std::time::Duration::from_secs_f64(1.0 / 30.0 + 1e-6));
     }
 }
+
+/// In real time the simulated camera renders on its own thread at the
+/// camera's rate, ahead of its reader: each frame's `seq` counts the
+/// sensor's frame slots and its timestamp is its slot's time; a reader
+/// that stalls gets the newest frame, not a queue of old ones, and the
+/// frames it missed show as a gap in `seq`.
+#[test]
+fn the_real_time_camera_runs_ahead_and_a_stalled_reader_sees_the_gap() {
+    let mut c = StationConfig::default_sim().unwrap();
+    c.sim.realtime = true;
+    let period = Duration::from_secs_f64(1.0 / c.camera.fps);
+    let mut station = ylgs::station::open(c).unwrap().station;
+    let wait = Duration::from_secs(2);
+    let mut last = station.camera.next_frame(wait).unwrap().seq;
+    for _ in 0..5 {
+        let f = station.camera.next_frame(wait).unwrap();
+        assert!(f.seq > last, "frame {} after {last}", f.seq);
+        let slot = period.mul_f64(f.seq as f64);
+        assert!(
+            f.timestamp >= slot && f.timestamp < slot + period,
+            "frame {} at {:?}, its slot at {slot:?}",
+            f.seq,
+            f.timestamp
+        );
+        assert!(f.exposed_at.is_some(), "a real-time frame has its exposure instant");
+        last = f.seq;
+    }
+    std::thread::sleep(period * 10);
+    let f = station.camera.next_frame(wait).unwrap();
+    assert!(
+        f.seq >= last + 6,
+        "after a stall of 10 frame periods the reader got frame {} (last read {last}): old frames were queued",
+        f.seq
+    );
+}
+
+/// In real time a simulated range burst takes its time on the wall clock
+/// on the rangefinder's own thread: asking for it returns at once (in
+/// flight), the camera's frames keep coming meanwhile, and the readings
+/// arrive later, stamped in order.
+#[test]
+fn a_real_time_range_burst_runs_beside_the_camera() {
+    let mut c = StationConfig::default_sim().unwrap();
+    c.sim.realtime = true;
+    let mut station = ylgs::station::open(c).unwrap().station;
+    let wait = Duration::from_secs(2);
+    let first = station.camera.next_frame(wait).unwrap().seq;
+    let asked = std::time::Instant::now();
+    assert!(
+        station.rangefinder.burst(5, wait).is_none(),
+        "the burst returned before its shots were taken"
+    );
+    assert!(asked.elapsed() < Duration::from_millis(20));
+    let mut frames = 0;
+    let readings = loop {
+        if let Some(r) = station.rangefinder.burst(5, wait) {
+            break r.unwrap();
+        }
+        station.camera.next_frame(wait).unwrap();
+        frames += 1;
+        assert!(asked.elapsed() < Duration::from_secs(2), "the burst never came");
+    };
+    assert_eq!(readings.len(), 5);
+    assert!(readings.windows(2).all(|w| w[0].timestamp < w[1].timestamp));
+    assert!(frames >= 1, "no frame came during the burst (from frame {first})");
+}

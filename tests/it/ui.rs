@@ -632,6 +632,7 @@ fn bare_snapshot() -> Snapshot {
         holes: None,
         tip_pixel: None,
         loop_stats: Default::default(),
+        flow: Default::default(),
         recording: None,
     }
 }
