@@ -78,12 +78,17 @@ const HOLE_MAP_WINDOW: egui::Vec2 = egui::vec2(1600.0, 900.0);
 /// 1600×900 window, every hole on it, laid out and tessellated (the
 /// window's GPU upload is not timed: it has no screen here). It lives here,
 /// above both the evaluation and the UI.
-fn hole_map_stages(runs: usize, report: &mut crate::eval::bench::BenchReport) -> anyhow::Result<()> {
+fn hole_map_stages(
+    runs: usize,
+    report: &mut crate::eval::bench::BenchReport,
+) -> anyhow::Result<()> {
     use crate::engine::HoleMapState;
     use crate::ui::hole_map::{HoleMapView, headless_frame};
     for size in HOLE_MAP_SIZES {
         let radius = 4200.0 * (size as f64 / 101_947.0).sqrt();
-        let layout = std::sync::Arc::new(crate::layout::generate::triangular_pitch(radius, 25.0, 19.0));
+        let layout = std::sync::Arc::new(crate::layout::generate::triangular_pitch(
+            radius, 25.0, 19.0,
+        ));
         let n = layout.holes.len();
         let state = HoleMapState {
             welded: std::sync::Arc::new((0..n).map(|i| i % 3 == 0).collect()),
@@ -96,9 +101,12 @@ fn hole_map_stages(runs: usize, report: &mut crate::eval::bench::BenchReport) ->
         let ctx = egui::Context::default();
         let mut view = HoleMapView::default();
         let mut drawn = 0;
-        let t = crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(5, runs.max(5)), || {
-            drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW).0.drawn;
-        });
+        let t =
+            crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(5, runs.max(5)), || {
+                drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW)
+                    .0
+                    .drawn;
+            });
         if drawn != n {
             anyhow::bail!("hole map bench: {drawn} of {n} holes drawn in the fitted view");
         }

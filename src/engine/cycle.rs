@@ -18,10 +18,10 @@
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::filter::MeasurementCovariance;
-use super::uncertainty::{CalibratedModel, Depends, Sighting, SystematicModel, frame_pose};
+use super::uncertainty::{CalibratedModel, Depends, Sighting, SystematicModel, observations};
 use super::ylgs::FiducialFix;
 use crate::geometry::fusion::{FusionNoise, fuse_exact, fuse_paper};
-use crate::geometry::pose::{FaceInBody, PoseFit};
+use crate::geometry::pose::{FaceInBody, PoseFit, PoseSensitivity};
 use crate::geometry::torch::fit_rigid;
 
 /// Largest RMS (mm) of a rigid fit of fused points: beyond it one fiducial
@@ -243,12 +243,15 @@ impl Cycle<'_> {
         }
         let tip = self.rescaled_tip(m, &pose, &ranged)?;
         let random = self.fused_random(m, aruco, &ranged);
+        // The tags' pose moves with the camera or the tags only, to first
+        // order (one Gauss–Newton step from the fit, not a refit).
+        let (pixels, _) = observations(m, corners, &[])?;
+        let sensitivity = PoseSensitivity::new(aruco, &pixels, &[], face)?;
         let systematic = sys.covariance(Depends::LASER_AND_STICKERS, |model| {
-            // The tags' pose moves only with the camera or the tags.
             let pose = if model.camera == m.camera && model.tags == m.tags {
                 pose
             } else {
-                frame_pose(model, corners, &[], &pose, face)?.cam_from_body
+                sensitivity.refit(&observations(model, corners, &[])?.0, &[], face)?
             };
             let ranged = self.exact_points(model, None, None)?;
             self.rescaled_tip(model, &pose, &ranged)

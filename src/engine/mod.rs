@@ -21,6 +21,7 @@ pub mod motion;
 pub mod noise;
 pub mod pipeline;
 pub mod rest_batch;
+pub mod search;
 pub mod stats;
 pub mod torch;
 pub mod uncertainty;

@@ -19,7 +19,7 @@ use super::rest_batch::{DRIFT_PX, RestBatch, signed_s};
 use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
 use super::uncertainty::{
-    BodyPoint, Depends, Sighting, SystematicModel, frame_pose, range_observation,
+    BodyPoint, Depends, Sighting, SystematicModel, observations, range_observation,
 };
 use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
@@ -27,7 +27,7 @@ use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
 use crate::geometry::pivoting::PivotingFit;
-use crate::geometry::pose::{PoseFit, range_to_face};
+use crate::geometry::pose::{PoseFit, PoseSensitivity, fit_pose, range_to_face};
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
@@ -168,7 +168,7 @@ pub struct Pipeline {
     last_stickers: Option<Vec<Point2<f64>>>,
     /// Where the torch's markers were on the last frame (their bounding
     /// box, px): the next frame searches there first (§3.6).
-    torch_box: Option<[f64; 4]>,
+    search: super::search::SearchRegion,
     /// The loop's targets on the last frame.
     last_targets: Option<Vec<Point2<f64>>>,
     /// Schemes updated on the frame in progress.
@@ -201,37 +201,6 @@ const CAMERA_ONLY_AFTER: std::time::Duration = std::time::Duration::from_millis(
 const RANGE_AGREE_SIGMA: f64 = 4.0;
 /// …of the fix's σ and this floor (the hand's tremor), mm.
 const RANGE_AGREE_FLOOR_MM: f64 = 0.5;
-
-/// Margin around the markers' last bounding box, px (a hand moves the
-/// torch a few tens of pixels between frames).
-const ROI_MARGIN_PX: f64 = 80.0;
-
-/// The bounding box (x0, y0, x1, y1) of points, if any.
-fn bounding_box(points: &[[f64; 2]]) -> Option<[f64; 4]> {
-    let first = points.first()?;
-    Some(
-        points
-            .iter()
-            .fold([first[0], first[1], first[0], first[1]], |b, p| {
-                [
-                    b[0].min(p[0]),
-                    b[1].min(p[1]),
-                    b[2].max(p[0]),
-                    b[3].max(p[1]),
-                ]
-            }),
-    )
-}
-
-/// The search rectangle (x0, y0, width, height) around a box, in the image.
-fn roi_around(b: [f64; 4], img: &Image) -> (u32, u32, u32, u32) {
-    let (w, h) = (f64::from(img.width), f64::from(img.height));
-    let x0 = (b[0] - ROI_MARGIN_PX).clamp(0.0, w);
-    let y0 = (b[1] - ROI_MARGIN_PX).clamp(0.0, h);
-    let x1 = (b[2] + ROI_MARGIN_PX).clamp(0.0, w);
-    let y1 = (b[3] + ROI_MARGIN_PX).clamp(0.0, h);
-    (x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32)
-}
 
 fn pnp(
     cal: &CalibrationSet,
@@ -289,7 +258,7 @@ impl Pipeline {
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
             last_stickers: None,
-            torch_box: None,
+            search: Default::default(),
             last_targets: None,
             updated: Vec::new(),
             noise,
@@ -345,7 +314,7 @@ impl Pipeline {
         self.ylgs.reset();
         self.arc = ArcTrigger::new(self.arc.params);
         self.last_stickers = None;
-        self.torch_box = None;
+        self.search = Default::default();
         self.last_targets = None;
         self.last_fix_at = None;
         self.batch.clear();
@@ -471,14 +440,17 @@ impl Pipeline {
         let arc = self.arc.feed(frame.timestamp, frame.image.mean_luminance());
         let arc_on = self.arc.is_on();
         lap("arc", &mut timings);
-        // Search the torch's last region first; the whole frame when it is
-        // not there (§3.6).
-        let roi = self.torch_box.map(|b| roi_around(b, &frame.image));
-        let cropped = roi.map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
-        let (seen, stickers, color_pose) = self.colour_stage(frame, cropped.as_ref());
+        // Search the torch's last region first; the whole frame only now
+        // and then while markers are missing (§3.6, `search`).
+        let plan = self.search.plan(frame.image.width, frame.image.height);
+        let cropped = plan
+            .region
+            .map(|r| (frame.image.crop(r.0, r.1, r.2, r.3), (r.0, r.1)));
+        let (seen, stickers, color_pose) =
+            self.colour_stage(frame, cropped.as_ref(), plan.full_allowed);
         lap("color", &mut timings);
         let (tags, aruco_pose, aruco_fit, corners) =
-            self.aruco_stage(frame, cropped.as_ref(), &seen);
+            self.aruco_stage(frame, cropped.as_ref(), &seen, plan.full_allowed);
         lap("aruco", &mut timings);
         let stickers_seen = stickers.is_some();
         let camera_pose = aruco_pose.or(color_pose);
@@ -555,6 +527,7 @@ impl Pipeline {
         &mut self,
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
+        full_allowed: bool,
     ) -> ColourStage {
         let n = self.geom.fiducials.len();
         let detect_colour = |img: &Image, off: (u32, u32)| -> Vec<Point2<f64>> {
@@ -570,8 +543,9 @@ impl Pipeline {
             Some((img, off)) => detect_colour(img, *off),
             None => Vec::new(),
         };
-        if seen.len() + 1 < n {
+        if seen.len() + 1 < n && full_allowed {
             seen = detect_colour(&frame.image, (0, 0));
+            self.search.searched_full();
         }
         // The sticker under the laser spot: its centroid is pulled by the
         // spot, so it keeps the pixel it had before the spot arrived.
@@ -609,6 +583,7 @@ impl Pipeline {
         frame: &Frame,
         cropped: Option<&(Image, (u32, u32))>,
         seen: &[Point2<f64>],
+        full_allowed: bool,
     ) -> (
         Vec<ArucoMarker>,
         Option<Isometry3<f64>>,
@@ -629,13 +604,15 @@ impl Pipeline {
             }
             None => Vec::new(),
         };
-        if tags.len() < expected {
+        if tags.len() < expected && full_allowed {
             tags = self.aruco.detect(&frame.image).unwrap_or_default();
+            self.search.searched_full();
         }
         // The region for the next frame: around every marker seen now.
         let mut points: Vec<[f64; 2]> = seen.iter().map(|p| [p.x, p.y]).collect();
         points.extend(tags.iter().flat_map(|m| m.corners));
-        self.torch_box = bounding_box(&points);
+        let complete = seen.len() + 1 >= self.geom.fiducials.len() && tags.len() >= expected;
+        self.search.update(&points, complete);
         let (mut obj, mut img, mut points) = (Vec::new(), Vec::new(), Vec::new());
         for m in &tags {
             if let Some(tag) = self.geom.tags.iter().position(|g| g.id == m.id) {
@@ -900,12 +877,18 @@ impl Pipeline {
         max_whitened_rms: f64,
     ) -> Option<(PoseFit, Point3<f64>, MeasurementCovariance)> {
         let face = &self.geom.face;
-        let fit = frame_pose(self.systematic.nominal(), seen, fixes, start, face)
+        let (pixels, ranges) = observations(self.systematic.nominal(), seen, fixes)?;
+        let fit = fit_pose(start, &pixels, &ranges, face)
+            .ok()
             .filter(|f| f.whitened_rms <= max_whitened_rms)?;
         let (tip, random) = fit.point_with_covariance(&self.geom.tip);
+        // Each calibration direction moves the observations; the pose
+        // follows to first order (one Gauss–Newton step, not a refit).
+        let sensitivity = PoseSensitivity::new(&fit, &pixels, &ranges, face)?;
         let systematic = self.systematic.covariance(depends, |m| {
-            let f = frame_pose(m, seen, fixes, &fit.cam_from_body, face)?;
-            Some(f.cam_from_body.transform_point(&m.tip))
+            let (pixels, ranges) = observations(m, seen, fixes)?;
+            let pose = sensitivity.refit(&pixels, &ranges, face)?;
+            Some(pose.transform_point(&m.tip))
         });
         Some((fit, tip, MeasurementCovariance { random, systematic }))
     }

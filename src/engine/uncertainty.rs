@@ -9,14 +9,14 @@
 //! moves add up to the covariance. It does not average down over frames:
 //! the filter keeps it apart from the measurement noise.
 
-use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Point2, Point3, Vector3};
 
 use super::torch::TorchGeometry;
 use super::ylgs::FiducialFix;
 use crate::calibration::galvo::{N_PARAMS as GALVO_PARAMS, perturbed};
 use crate::calibration::range::CyclicError;
 use crate::calibration::set::CalibrationSet;
-use crate::geometry::pose::{FaceInBody, PixelObservation, PoseFit, RangeObservation, fit_pose};
+use crate::geometry::pose::{PixelObservation, RangeObservation};
 use crate::geometry::{CameraModel, GalvoModel};
 
 /// The calibrated quantities an estimate depends on.
@@ -458,21 +458,19 @@ fn pixel_observations(model: &CalibratedModel, seen: &[Sighting]) -> Option<Vec<
         .collect()
 }
 
-/// The torch pose from one frame's sightings and the ranges of `fixes`
-/// (none: the camera alone), started from `start`, under a model.
-pub fn frame_pose(
+/// One frame's sightings and the ranges of `fixes` as the pose fit's
+/// observations under a model.
+pub fn observations(
     model: &CalibratedModel,
     seen: &[Sighting],
     fixes: &[FiducialFix],
-    start: &Isometry3<f64>,
-    face: &FaceInBody,
-) -> Option<PoseFit> {
+) -> Option<(Vec<PixelObservation>, Vec<RangeObservation>)> {
     let pixels = pixel_observations(model, seen)?;
     let ranges: Vec<RangeObservation> = fixes
         .iter()
         .map(|fix| range_observation(model, fix))
         .collect::<Option<_>>()?;
-    fit_pose(start, &pixels, &ranges, face).ok()
+    Some((pixels, ranges))
 }
 
 /// A camera-only pose observation: a body point (a fiducial of the model

@@ -200,8 +200,14 @@ mod tests {
 
     #[test]
     fn stage_names_carry_the_size_and_the_unit() {
-        assert_eq!(stage_name("layout_import", 100_000), "layout_import_100k_ms");
-        assert_eq!(stage_name("layout_import", 1_000_000), "layout_import_1m_ms");
+        assert_eq!(
+            stage_name("layout_import", 100_000),
+            "layout_import_100k_ms"
+        );
+        assert_eq!(
+            stage_name("layout_import", 1_000_000),
+            "layout_import_1m_ms"
+        );
         assert_eq!(stage_name("journal_replay", 1_000), "journal_replay_1k_ms");
     }
 

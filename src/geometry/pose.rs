@@ -6,8 +6,8 @@
 //! ranges fix the depth; together they beat either alone.
 
 use nalgebra::{
-    DVector, Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2,
-    Vector3,
+    DMatrix, DVector, Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion,
+    Vector2, Vector3,
 };
 
 use super::{GeometryError, Result, ensure_finite};
@@ -74,6 +74,60 @@ impl PoseFit {
         j.fixed_view_mut::<3, 3>(0, 3)
             .copy_from(&Matrix3::identity());
         (p, j * self.covariance * j.transpose())
+    }
+}
+
+/// Finite-difference steps of the pose's parameters: rotation vector
+/// (rad), translation (mm).
+const STEPS: [f64; 6] = [1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4];
+
+/// How a fitted pose moves when its observations change a little (the
+/// model they are read under is perturbed by a calibration's σ): one
+/// Gauss–Newton step from the fit, which is the first-order answer of
+/// refitting (the implicit-function theorem at the optimum), for one
+/// evaluation of the residuals instead of a Levenberg–Marquardt run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseSensitivity {
+    cam_from_body: Isometry3<f64>,
+    /// −(JᵀJ)⁻¹Jᵀ at the fit: 6 × the residuals.
+    gain: DMatrix<f64>,
+    /// The whitened residuals at the fit.
+    at_fit: DVector<f64>,
+}
+
+impl PoseSensitivity {
+    /// At `fit`, the fit of these observations. `None` when its residuals
+    /// cannot be evaluated there.
+    pub fn new(
+        fit: &PoseFit,
+        pixels: &[PixelObservation],
+        ranges: &[RangeObservation],
+        face: &FaceInBody,
+    ) -> Option<Self> {
+        let g = |e: &[f64]| residuals(&perturbed(&fit.cam_from_body, e), pixels, ranges, face);
+        let j = super::lm::jacobian(g, &[0.0; 6], &STEPS)?;
+        let at_fit = g(&[0.0; 6])?;
+        Some(Self {
+            cam_from_body: fit.cam_from_body,
+            gain: -(DMatrix::from_column_slice(6, 6, fit.covariance.as_slice()) * j.transpose()),
+            at_fit,
+        })
+    }
+
+    /// The pose the fit moves to when the same points are observed as
+    /// `pixels` and `ranges` (same order and count), to first order.
+    pub fn refit(
+        &self,
+        pixels: &[PixelObservation],
+        ranges: &[RangeObservation],
+        face: &FaceInBody,
+    ) -> Option<Isometry3<f64>> {
+        let r = residuals(&self.cam_from_body, pixels, ranges, face)?;
+        if r.len() != self.at_fit.len() {
+            return None;
+        }
+        let d = &self.gain * (r - &self.at_fit);
+        Some(perturbed(&self.cam_from_body, d.as_slice()))
     }
 }
 
@@ -156,7 +210,7 @@ pub fn fit_pose(
         });
     }
     let f = |d: &[f64]| residuals(&perturbed(start, d), pixels, ranges, face);
-    let steps = [1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4];
+    let steps = STEPS;
     let d = super::lm::minimize(f, &[0.0; 6], &steps)
         .map_err(|_| GeometryError::Degenerate("pose fit did not converge"))?;
     let cam_from_body = perturbed(start, &d);
@@ -276,5 +330,48 @@ mod tests {
             let m = e.dot(&(c.try_inverse().unwrap() * e));
             prop_assert!(m < 25.0 * 3.0, "Mahalanobis² {m}");
         }
+    }
+
+    #[test]
+    fn the_linearized_refit_matches_a_refit_of_slightly_moved_observations() {
+        let truth = truth();
+        let (pixels, ranges, face) = scene(&truth);
+        let fit = fit_pose(&truth, &pixels, &ranges, &face).unwrap();
+        let sens = PoseSensitivity::new(&fit, &pixels, &ranges, &face).unwrap();
+        // About a σ: the points shifted by up to 0.18 px (their σ is 0.1 px),
+        // the ranges by 0.2 mm (σ 1 mm). First order: 5 % off a
+        // refit here (the depth of a four-point face is the nonlinear part).
+        let moved_px: Vec<PixelObservation> = pixels
+            .iter()
+            .enumerate()
+            .map(|(k, o)| PixelObservation {
+                normalized: o.normalized + Vector2::new(0.1, -0.05 * k as f64) / 1600.0,
+                ..*o
+            })
+            .collect();
+        let moved_r: Vec<RangeObservation> = ranges
+            .iter()
+            .map(|o| RangeObservation {
+                range_mm: o.range_mm + 0.2,
+                ..*o
+            })
+            .collect();
+        let refit = fit_pose(&fit.cam_from_body, &moved_px, &moved_r, &face).unwrap();
+        let linear = sens.refit(&moved_px, &moved_r, &face).unwrap();
+        let tip = Point3::new(0.0, 160.0, -40.0);
+        let (a, b, c) = (
+            fit.cam_from_body.transform_point(&tip),
+            refit.cam_from_body.transform_point(&tip),
+            linear.transform_point(&tip),
+        );
+        let moved = (b - a).norm();
+        assert!(moved > 0.01, "the observations moved the tip {moved} mm");
+        assert!(
+            (c - b).norm() < 0.08 * moved,
+            "refit {b:?}, linearized {c:?}, from {a:?}"
+        );
+        let same = sens.refit(&pixels, &ranges, &face).unwrap();
+        let e = same.inverse() * fit.cam_from_body;
+        assert!(e.translation.vector.norm() < 1e-12 && e.rotation.angle() < 1e-12);
     }
 }

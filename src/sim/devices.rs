@@ -63,12 +63,8 @@ impl SimCamera {
         if self.feed.is_none() {
             let (tx, rx) = crossbeam_channel::bounded(FRAMES_AHEAD);
             let stop = Arc::new(AtomicBool::new(false));
-            let (world, started, drain, halt) = (
-                self.world.clone(),
-                self.started,
-                rx.clone(),
-                stop.clone(),
-            );
+            let (world, started, drain, halt) =
+                (self.world.clone(), self.started, rx.clone(), stop.clone());
             let thread = std::thread::Builder::new()
                 .name("ylgs-sim-camera".into())
                 .spawn(move || run_feed(&world, started, &tx, &drain, &halt))

@@ -280,7 +280,10 @@ fn the_real_time_camera_runs_ahead_and_a_stalled_reader_sees_the_gap() {
             f.seq,
             f.timestamp
         );
-        assert!(f.exposed_at.is_some(), "a real-time frame has its exposure instant");
+        assert!(
+            f.exposed_at.is_some(),
+            "a real-time frame has its exposure instant"
+        );
         last = f.seq;
     }
     std::thread::sleep(period * 10);
@@ -316,9 +319,15 @@ fn a_real_time_range_burst_runs_beside_the_camera() {
         }
         station.camera.next_frame(wait).unwrap();
         frames += 1;
-        assert!(asked.elapsed() < Duration::from_secs(2), "the burst never came");
+        assert!(
+            asked.elapsed() < Duration::from_secs(2),
+            "the burst never came"
+        );
     };
     assert_eq!(readings.len(), 5);
     assert!(readings.windows(2).all(|w| w[0].timestamp < w[1].timestamp));
-    assert!(frames >= 1, "no frame came during the burst (from frame {first})");
+    assert!(
+        frames >= 1,
+        "no frame came during the burst (from frame {first})"
+    );
 }
