@@ -32,6 +32,10 @@ pub struct BenchArgs {
     /// Python with onnxruntime for the peer benchmark (e.g. .cache/venv/bin/python).
     #[arg(long)]
     peer: Option<PathBuf>,
+    /// Also draw time against size of the layout import, the journal
+    /// replay and the hole map's frame into this PNG file (log-log).
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
 }
 
 /// Times every stage and prints the report.
@@ -48,6 +52,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let mut report = report;
     hole_map_stages(args.runs, &mut report)?;
     drop(progress);
+    if let Some(path) = &args.plot {
+        plot_curves(path, &report.curves)
+            .map_err(|e| anyhow::anyhow!("--plot {}: {e}", path.display()))?;
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -115,8 +123,117 @@ fn hole_map_stages(
         } else {
             format!("hole_map_frame_{}k_ms", size / 1000)
         };
+        report
+            .curves
+            .hole_map_frame
+            .push(crate::eval::scaling::SizePoint {
+                size: n,
+                median_ms: t.median,
+            });
         report.stages.insert(name.clone(), t.median);
         report.details.insert(name, t);
     }
+    Ok(())
+}
+
+/// The size curves as a log-log chart (PNG), with each stage's budget.
+fn plot_curves(
+    path: &std::path::Path,
+    curves: &crate::eval::scaling::SizeCurves,
+) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    // The chart's labels are laid out with egui's own font (no system fonts).
+    plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        epaint_default_fonts::UBUNTU_LIGHT,
+    )
+    .map_err(|_| anyhow::anyhow!("the chart font does not load"))?;
+    let series = [
+        (
+            "layout import: read, check, index (budget 3 s at 1 M)",
+            &curves.layout_import,
+            RED,
+        ),
+        (
+            "journal replay: read, parse, hash (budget 1 s at 100 k)",
+            &curves.journal_replay,
+            BLUE,
+        ),
+        (
+            "hole map UI frame: lay out, tessellate (budget 10 ms at 100 k)",
+            &curves.hole_map_frame,
+            GREEN,
+        ),
+    ];
+    let ms = || series.iter().flat_map(|s| s.1.iter().map(|p| p.median_ms));
+    let (lo, hi) = (
+        ms().fold(f64::INFINITY, f64::min).max(1e-3),
+        ms().fold(0.0, f64::max).max(1e-2),
+    );
+    let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "ylgs bench: time against size (medians)",
+            ("sans-serif", 22),
+        )
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(
+            (500.0f64..2.0e6).log_scale(),
+            (lo / 2.0..hi * 3.0).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("holes in the layout, or weld records in the journal")
+        .y_desc("median, ms")
+        .x_label_formatter(&|x| match *x {
+            x if x >= 1e6 => format!("{} M", (x / 1e6).round()),
+            x if x >= 1e3 => format!("{} k", (x / 1e3).round()),
+            x => format!("{x:.0}"),
+        })
+        .y_label_formatter(&|y| {
+            if *y >= 1.0 {
+                format!("{y:.0}")
+            } else {
+                format!("{y:.1}")
+            }
+        })
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    for (name, points, color) in series {
+        let xy = |p: &crate::eval::scaling::SizePoint| (p.size as f64, p.median_ms);
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(xy),
+                color.stroke_width(2),
+            ))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+            });
+        chart.draw_series(points.iter().map(|p| Circle::new(xy(p), 4, color.filled())))?;
+    }
+    for (size, budget_ms, color) in [
+        (1.0e6, 3000.0, RED),
+        (1.0e5, 1000.0, BLUE),
+        (1.0e5, 10.0, GREEN),
+    ] {
+        chart.draw_series(std::iter::once(Cross::new(
+            (size, budget_ms),
+            7,
+            color.stroke_width(2),
+        )))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
     Ok(())
 }

@@ -296,7 +296,7 @@ impl FrameFlow {
     pub fn on_published(&mut self, latency: Duration) {
         push(&mut self.latency, latency);
         if self.summary.latency_median_ms.is_none()
-            || self.summary.frames % FLOW_REFRESH_FRAMES == 0
+            || self.summary.frames.is_multiple_of(FLOW_REFRESH_FRAMES)
         {
             self.summary.latency_median_ms = quantile(self.latency.iter().copied(), 0.5);
             self.summary.latency_p90_ms = quantile(self.latency.iter().copied(), 0.9);

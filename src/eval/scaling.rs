@@ -38,6 +38,9 @@ pub struct SizeCurves {
     pub layout_import: Vec<SizePoint>,
     /// Journal replay (read + parse + hash + count) by weld records.
     pub journal_replay: Vec<SizePoint>,
+    /// The hole map's UI frame (laid out and tessellated) by holes
+    /// (measured by `cli/bench`, which sits above the UI).
+    pub hole_map_frame: Vec<SizePoint>,
 }
 
 /// A temporary file removed when dropped.
@@ -61,7 +64,7 @@ fn runs_for(runs: usize, size: usize) -> usize {
 
 /// The stage's name for a size: `layout_import_100k_ms`, `…_1m_ms`.
 fn stage_name(what: &str, size: usize) -> String {
-    let n = if size >= 1_000_000 && size % 1_000_000 == 0 {
+    let n = if size >= 1_000_000 && size.is_multiple_of(1_000_000) {
         format!("{}m", size / 1_000_000)
     } else {
         format!("{}k", size / 1000)

@@ -52,7 +52,8 @@ impl Drop for Feed {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            // A camera thread that panicked has nothing left to give.
+            t.join().ok();
         }
     }
 }
@@ -100,7 +101,8 @@ fn run_feed(
         let period = match lock(world, "sim camera") {
             Ok(w) => w.frame_period(),
             Err(e) => {
-                let _ = tx.send(Err(e));
+                // The reader may be gone; there is no one else to tell.
+                tx.send(Err(e)).ok();
                 return;
             }
         };
@@ -118,7 +120,8 @@ fn run_feed(
         let prepared = match lock(world, "sim camera") {
             Ok(mut w) => w.prepare_frame(due),
             Err(e) => {
-                let _ = tx.send(Err(e));
+                // The reader may be gone; there is no one else to tell.
+                tx.send(Err(e)).ok();
                 return;
             }
         };
@@ -135,7 +138,7 @@ fn run_feed(
                 Ok(()) => break,
                 Err(TrySendError::Full(back)) => {
                     // The engine is behind: the oldest frame goes.
-                    let _ = drain.try_recv();
+                    drain.try_recv().ok();
                     item = back;
                 }
                 Err(TrySendError::Disconnected(_)) => return,

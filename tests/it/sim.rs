@@ -287,11 +287,15 @@ fn the_real_time_camera_runs_ahead_and_a_stalled_reader_sees_the_gap() {
         last = f.seq;
     }
     std::thread::sleep(period * 10);
-    let f = station.camera.next_frame(wait).unwrap();
+    // A queue of old frames would hand them over one period apart; the
+    // camera keeps only the newest, so the reader is back at the present
+    // within a read or two (three, on a machine too busy to render at once).
+    let seqs: Vec<u64> = (0..3)
+        .map(|_| station.camera.next_frame(wait).unwrap().seq)
+        .collect();
     assert!(
-        f.seq >= last + 6,
-        "after a stall of 10 frame periods the reader got frame {} (last read {last}): old frames were queued",
-        f.seq
+        seqs.iter().any(|&s| s >= last + 6),
+        "after a stall of 10 frame periods (last read {last}) the reader got frames {seqs:?}: old frames were queued"
     );
 }
 
