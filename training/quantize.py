@@ -25,9 +25,13 @@ Calibration data is a ``ylgs dataset`` output folder (``images/*/*.jpg``; its
 crops should be the model's input size, e.g. ``--size 128``), read in sorted
 order, converted to RGB float 0-1 with Pillow; crops of another size are
 letterboxed (grey 114) to the model's input, as the Rust detector does. Same
-inputs, same ONNX Runtime and Pillow versions: same output bytes.
+inputs and the same onnxruntime, onnx and Pillow versions give the same output
+bytes (checked: two runs, onnxruntime 1.31.1, onnx 1.24.0, Pillow 13.0.0).
 
-Example (repository root, the station's venv plus Pillow)::
+Needs onnxruntime, onnx, numpy and Pillow: ``.cache/train-venv``
+(training/requirements.txt) has them all; ``.cache/venv`` lacks Pillow.
+
+Example (repository root)::
 
     ylgs dataset --out .cache/calib-s21 --n 400 --seed 21 --size 128 \\
         --composites 0.5 --val-fraction 0

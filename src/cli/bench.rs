@@ -15,10 +15,12 @@ pub struct BenchArgs {
     /// "machine","notes"}` (every key ends in its unit).
     #[arg(long)]
     json: bool,
-    /// Timed runs per stage, after a warm-up. Two stages run fewer: the
-    /// 100 000-hole layout import a tenth as many (at least 5, at most
-    /// --runs) and the full-frame YOLO at most 60. Each stage's count is
-    /// printed beside it (`runs` in the JSON).
+    /// Timed runs per stage, after a warm-up. Some stages run fewer: the
+    /// layout import, journal replay and hole-map frame of n thousand
+    /// items 10/n as many (at least 3), the full-frame YOLO at most 60,
+    /// and `station_fps` at most 10 one-second windows; `latency_ms`
+    /// counts the frames of those windows. Each stage's count is printed
+    /// beside it (`runs` in the JSON).
     #[arg(long, default_value_t = 60,
           value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     runs: usize,
@@ -110,7 +112,7 @@ fn hole_map_stages(
         let mut view = HoleMapView::default();
         let mut drawn = 0;
         let t =
-            crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(5, runs.max(5)), || {
+            crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(3, runs.max(3)), || {
                 drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW)
                     .0
                     .drawn;

@@ -129,7 +129,13 @@ pub fn run(
     super::scaling::journal_replay_stages(runs, &mut details, &mut curves)?;
     progress("engine frame", 2, groups);
     engine_stage(&config, calib_dir, runs, &mut details, &mut notes)?;
-    station_stage(&config, calib_dir, &mut details, &mut notes)?;
+    station_stage(
+        &config,
+        calib_dir,
+        runs.clamp(3, STATION_WINDOWS),
+        &mut details,
+        &mut notes,
+    )?;
     record_stage(&config, runs, &mut details, &mut notes)?;
     plant_stage(runs, &mut details);
     for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
@@ -222,20 +228,22 @@ fn engine_stage(
     Ok(())
 }
 
-/// How long `station_fps` and `latency_ms` run the station in real time,
-/// after [`STATION_WARMUP`].
-const STATION_RUN: Duration = Duration::from_secs(10);
+/// The most one-second windows `station_fps` counts (`--runs` of them, at
+/// least 3), after [`STATION_WARMUP`].
+const STATION_WINDOWS: usize = 10;
 /// The station's start (the detectors' first runs, the first fixes), not timed.
 const STATION_WARMUP: Duration = Duration::from_secs(2);
 
 /// `station_fps` and `latency_ms`: the station of `config` (the simulated
 /// one by default) in real time, as `ylgs run --headless` runs it, with the
 /// calibrations in `calib_dir` and no window: the frames the engine
-/// publishes in each second (median and 90th percentile over ten seconds),
-/// and the time from a frame's exposure to the snapshot published for it.
+/// publishes in each of `windows` seconds (median and 90th percentile),
+/// and the time from a frame's exposure to the snapshot published for it
+/// (its `runs` are the frames).
 fn station_stage(
     config: &StationConfig,
     calib_dir: &Path,
+    windows: usize,
     details: &mut BTreeMap<String, StageTiming>,
     notes: &mut Vec<String>,
 ) -> Result<(), EvalError> {
@@ -266,7 +274,7 @@ fn station_stage(
     let mut per_second = Vec::new();
     let (mut last, mut at) = (frames(), Instant::now());
     let start = handle.latest().map(|s| s.flow);
-    while per_second.len() < STATION_RUN.as_secs() as usize {
+    while per_second.len() < windows {
         std::thread::sleep(Duration::from_millis(5));
         if at.elapsed() >= Duration::from_secs(1) {
             let now = frames();
@@ -282,8 +290,7 @@ fn station_stage(
     let dropped = flow.dropped - start.map_or(0, |s| s.dropped);
     let taken = flow.frames - start.map_or(0, |s| s.frames) + dropped;
     notes.push(format!(
-        "station_fps: {taken} frames from the camera in {} s, {dropped} dropped ({:.1} %)",
-        STATION_RUN.as_secs(),
+        "station_fps: {taken} frames from the camera in {windows} s, {dropped} dropped ({:.1} %)",
         100.0 * dropped as f64 / taken.max(1) as f64
     ));
     if let (Some(median), Some(p95)) = (flow.latency_median_ms, flow.latency_p95_ms) {

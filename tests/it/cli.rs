@@ -542,7 +542,8 @@ fn bench_honours_runs_and_says_each_stage_count() {
     let ms = v["stages"]["sim_frame_ms"].as_f64().unwrap();
     assert!(ms > 0.0 && ms.is_finite(), "{v}");
     for (stage, d) in details {
-        if stage.starts_with("peer_") {
+        // The peer times itself; the station's latency counts its frames.
+        if stage.starts_with("peer_") || stage == "latency_ms" {
             continue;
         }
         assert_eq!(d["runs"], 3, "{stage}: {d}");
