@@ -1,6 +1,7 @@
 //! `--record FILE.mcap` of `ylgs run` (and `ylgs gui`): the recorder's
 //! options from the command line — rotation, the station file, the
-//! calibrations in force and the layout attached, the session's facts.
+//! calibrations in force and the layout attached, the session's facts;
+//! `--weld-clips DIR` and the clips' length.
 
 use std::path::{Path, PathBuf};
 
@@ -8,6 +9,7 @@ use clap::Args;
 
 use crate::calibration::set::CalibrationSet;
 use crate::layout::Layout;
+use crate::record::clips::ClipOptions;
 use crate::record::{Attachment, RecordOptions};
 
 /// The recording flags.
@@ -24,6 +26,17 @@ pub struct RecordFlags {
     /// Start a new part after this many seconds of station time.
     #[arg(long, value_name = "S", requires = "record")]
     pub record_split_s: Option<f64>,
+    /// Write an MCAP clip of each weld into this folder (the seconds
+    /// around its arc start; the journal record names the clip and its
+    /// SHA-256); replay one with `ylgs replay CLIP`.
+    #[arg(long, value_name = "DIR")]
+    pub weld_clips: Option<PathBuf>,
+    /// Seconds of station time a weld clip keeps before the arc start.
+    #[arg(long, value_name = "S", default_value_t = 2.0, requires = "weld_clips")]
+    pub clip_before_s: f64,
+    /// Seconds of station time a weld clip keeps after the arc start.
+    #[arg(long, value_name = "S", default_value_t = 1.0, requires = "weld_clips")]
+    pub clip_after_s: f64,
 }
 
 /// What a recording attaches and says about its session.
@@ -64,11 +77,30 @@ fn media_type(path: &Path) -> &'static str {
     }
 }
 
-/// The recorder's options, or `None` without `--record`.
-pub fn options(flags: &RecordFlags, facts: &SessionFacts) -> anyhow::Result<Option<RecordOptions>> {
-    let Some(path) = &flags.record else {
+/// The weld clips' options, or `None` without `--weld-clips`.
+fn clip_options(flags: &RecordFlags) -> anyhow::Result<Option<ClipOptions>> {
+    let Some(dir) = &flags.weld_clips else {
         return Ok(None);
     };
+    let secs = |v: f64, flag: &str| -> anyhow::Result<std::time::Duration> {
+        if !(0.0..=60.0).contains(&v) {
+            anyhow::bail!("{flag}: expected seconds from 0 to 60, found {v}");
+        }
+        Ok(std::time::Duration::from_secs_f64(v))
+    };
+    Ok(Some(ClipOptions {
+        dir: dir.clone(),
+        before: secs(flags.clip_before_s, "--clip-before-s")?,
+        after: secs(flags.clip_after_s, "--clip-after-s")?,
+    }))
+}
+
+/// The recorder's options, or `None` without `--record` and `--weld-clips`.
+pub fn options(flags: &RecordFlags, facts: &SessionFacts) -> anyhow::Result<Option<RecordOptions>> {
+    let clips = clip_options(flags)?;
+    if flags.record.is_none() && clips.is_none() {
+        return Ok(None);
+    }
     let positive = |v: Option<f64>, flag: &str| -> anyhow::Result<Option<f64>> {
         match v {
             Some(x) if !(x > 0.0 && x.is_finite()) => {
@@ -136,10 +168,11 @@ pub fn options(flags: &RecordFlags, facts: &SessionFacts) -> anyhow::Result<Opti
         }
     }
     Ok(Some(RecordOptions {
-        path: path.clone(),
+        path: flags.record.clone(),
         max_bytes: max_mb.map(|mb| (mb * 1e6) as u64),
         split_ns: split_s.map(|s| (s * 1e9) as u64),
         attachments,
         session,
+        clips,
     }))
 }

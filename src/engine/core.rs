@@ -93,6 +93,8 @@ pub(super) struct Engine {
     pub recorder: Option<crate::record::Recorder>,
     /// Commands besides the channel's (a replay's).
     pub command_source: Option<super::CommandSource>,
+    /// Welds waiting for their clips (`--weld-clips`).
+    pub clips: super::clips::ClipWaits,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -163,6 +165,7 @@ impl Engine {
             pending_arc: None,
             recorder: setup.recorder,
             command_source: setup.command_source,
+            clips: super::clips::ClipWaits::default(),
         }
     }
 
@@ -286,6 +289,7 @@ impl Engine {
                 }
             };
             self.poll_devices(None);
+            self.poll_clips();
             let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
             if fresh || due {
                 out.store(Some(Arc::new(self.snapshot(fresh, notes))));
@@ -304,6 +308,7 @@ impl Engine {
         if let Some(at) = self.pending_arc.take() {
             self.name_weld(at);
         }
+        self.finish_clips();
     }
 
     /// Galvo and rangefinder health: their newest state without waiting,

@@ -11,6 +11,7 @@ pub mod alarms;
 pub mod arc;
 pub mod book;
 pub mod calibrate;
+mod clips;
 mod commands;
 mod core;
 pub mod cycle;
@@ -184,6 +185,9 @@ pub enum Event {
         estimate_at_s: f64,
         /// Which estimate named the hole, in words (also the journal's note).
         named_by: String,
+        /// The weld's clip file (`--weld-clips`), when one was written.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        clip: Option<String>,
     },
     /// An arc struck but no hole could be named.
     WeldUnattributed {

@@ -13,7 +13,7 @@ use super::book::{HoleUnderTip, NoHole};
 use super::core::Engine;
 use super::pipeline::Estimate;
 use crate::calibration::set::CalibrationSet;
-use crate::layout::journal::{CalibrationHash, WeldFacts};
+use crate::layout::journal::{CalibrationHash, ClipRef, WeldFacts, WeldRecord};
 
 /// Older than this before the arc, the estimate may be of the previous hole.
 const OLDEST: Duration = Duration::from_millis(900);
@@ -153,7 +153,7 @@ impl Engine {
             offset_s.abs(),
             if offset_s > 0.0 { "after" } else { "before" }
         );
-        if let Some(j) = self.journal.as_mut() {
+        let record = self.journal.is_some().then(|| {
             let t = est.tip_in_cam;
             let p = self.pipeline.cal.cam_from_plate.inverse_transform_point(&t);
             let mut record = self.record.weld_record(WeldFacts {
@@ -170,6 +170,57 @@ impl Engine {
                 unverified,
             });
             record.note = Some(format!("named by the {named_by}"));
+            record
+        });
+        let event = Event::WeldRecorded {
+            at_s,
+            hole: hole.id.clone(),
+            hole_index: hole.index,
+            tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
+            sigma_mm: sigma,
+            scheme: est.scheme.name(),
+            distance_mm: hole.distance_mm,
+            unverified,
+            estimate_at_s: est.at.as_secs_f64(),
+            named_by,
+            clip: None,
+        };
+        let weld = NamedWeld {
+            at,
+            hole,
+            record,
+            event,
+        };
+        if self.recorder.as_ref().is_some_and(|r| r.keeps_clips()) {
+            self.ask_clip(weld);
+        } else {
+            self.record_weld(weld, None);
+        }
+    }
+
+    /// Journals a named weld (with its clip, if one was written), counts
+    /// it, marks its hole and says so.
+    pub(super) fn record_weld(
+        &mut self,
+        mut weld: NamedWeld,
+        clip: Option<Result<ClipRef, String>>,
+    ) {
+        let at_s = weld.at.as_secs_f64();
+        let clip_file = match &clip {
+            Some(Ok(c)) => Some(c.file.clone()),
+            _ => None,
+        };
+        if let Some(mut record) = weld.record.take()
+            && let Some(j) = self.journal.as_mut()
+        {
+            match clip {
+                Some(Ok(c)) => record.clip = Some(c),
+                Some(Err(why)) => {
+                    let note = record.note.take().unwrap_or_default();
+                    record.note = Some(format!("{note}; no clip: {why}"));
+                }
+                None => {}
+            }
             if let Err(e) = j.append(record) {
                 tracing::error!("{e}");
                 self.emit(Event::WeldUnattributed {
@@ -179,6 +230,7 @@ impl Engine {
                 return;
             }
         }
+        let hole = weld.hole;
         let again = self.holes.as_ref().is_some_and(|b| b.is_welded(hole.index));
         if again {
             self.occur_alarm(
@@ -193,19 +245,24 @@ impl Engine {
         if let Some(book) = self.holes.as_mut() {
             book.mark_welded(hole.index);
         }
-        self.emit(Event::WeldRecorded {
-            at_s,
-            hole: hole.id,
-            hole_index: hole.index,
-            tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
-            sigma_mm: sigma,
-            scheme: est.scheme.name(),
-            distance_mm: hole.distance_mm,
-            unverified,
-            estimate_at_s: est.at.as_secs_f64(),
-            named_by,
-        });
+        if let Event::WeldRecorded { clip, .. } = &mut weld.event {
+            *clip = clip_file;
+        }
+        self.emit(weld.event);
     }
+}
+
+/// A weld named (its hole, journal record and event made) but not yet
+/// recorded: with weld clips, it waits for its clip.
+pub(super) struct NamedWeld {
+    /// The arc start.
+    pub at: Duration,
+    /// The hole it was attributed to.
+    pub hole: HoleUnderTip,
+    /// Its journal record, when a journal is kept.
+    pub record: Option<WeldRecord>,
+    /// Its `weld_recorded` event.
+    pub event: Event,
 }
 
 #[cfg(test)]

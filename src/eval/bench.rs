@@ -221,11 +221,12 @@ fn record_stage(
     let mut camera = opened.station.camera;
     let path = std::env::temp_dir().join(format!("ylgs-bench-{}.mcap", std::process::id()));
     let (rec, thread) = crate::record::start(RecordOptions {
-        path: path.clone(),
+        path: Some(path.clone()),
         max_bytes: None,
         split_ns: None,
         attachments: Vec::new(),
         session: Vec::new(),
+        clips: None,
     })?;
     let frames: Vec<_> = (0..8)
         .map(|_| camera.next_frame(Duration::from_secs(5)))

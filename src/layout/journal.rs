@@ -45,6 +45,16 @@ pub struct RecordingRef {
     pub time_s: f64,
 }
 
+/// A weld's clip (`--weld-clips`): an MCAP recording of the seconds
+/// around its arc start.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClipRef {
+    /// The clip's file, as the station wrote it.
+    pub file: String,
+    /// SHA-256 of the clip's bytes.
+    pub sha256: String,
+}
+
 /// One welded hole (a journal line of kind `weld`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WeldRecord {
@@ -88,6 +98,10 @@ pub struct WeldRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     /// Where in a recording the weld is, if one was being made.
     pub recording: Option<RecordingRef>,
+    /// The weld's clip, if clips were kept (records without one, as every
+    /// record written before clips existed, read as `None`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip: Option<ClipRef>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     /// Free text.
     pub note: Option<String>,
@@ -124,6 +138,7 @@ impl From<WeldRecordV1> for WeldRecord {
             scheme: r.scheme,
             unverified: false,
             recording: None,
+            clip: None,
             note: r.note,
         }
     }
@@ -253,6 +268,7 @@ impl RecordContext {
                 file: file.clone(),
                 time_s: station_time_s,
             }),
+            clip: None,
             note: None,
         }
     }

@@ -12,6 +12,7 @@
 //! In the layers it sits between `engine` (which feeds it) and `station`
 //! (whose devices it wraps); it knows nothing of the engine's types.
 
+pub mod clips;
 pub mod proto;
 pub mod replay;
 pub mod tape;
@@ -138,8 +139,9 @@ pub struct Attachment {
 /// What to record and where.
 #[derive(Debug, Clone)]
 pub struct RecordOptions {
-    /// The first part's file (`run.mcap`; later parts `run-001.mcap`, …).
-    pub path: PathBuf,
+    /// The first part's file (`run.mcap`; later parts `run-001.mcap`, …);
+    /// none when only weld clips are kept.
+    pub path: Option<PathBuf>,
     /// Start a new part once a part's file reaches this many bytes.
     pub max_bytes: Option<u64>,
     /// Start a new part after this much station time, ns.
@@ -149,6 +151,8 @@ pub struct RecordOptions {
     /// Facts written into every part's `ylgs.session` metadata record
     /// (station, layout identity, job, …).
     pub session: Vec<(String, String)>,
+    /// Keep a clip of each weld (`--weld-clips`).
+    pub clips: Option<clips::ClipOptions>,
 }
 
 /// How a recording goes, for the status bar and the run's summary.
@@ -166,6 +170,8 @@ pub struct RecordingStatus {
     pub bytes: u64,
     /// Why the recorder stopped, if it failed.
     pub error: Option<String>,
+    /// Weld clips written, when clips are kept (`--weld-clips`).
+    pub clips: Option<u64>,
 }
 
 /// Counters shared by the engine's side and the recorder thread.
@@ -177,6 +183,8 @@ struct Shared {
     parts: AtomicU64,
     queued_frames: AtomicUsize,
     clock_ns: AtomicU64,
+    clips: AtomicU64,
+    clips_on: std::sync::atomic::AtomicBool,
     file: Mutex<String>,
     error: Mutex<Option<String>>,
 }
@@ -196,6 +204,10 @@ enum Message {
     },
     /// The devices' facts, written once per part as metadata.
     Devices(tape::DeviceFacts),
+    /// Cut a weld's clip once its seconds have come.
+    Clip(clips::ClipRequest),
+    /// Cut every clip asked for now, with what came (the station stops).
+    FlushClips,
 }
 
 /// The engine's side of a recording: cheap to clone, never blocks.
@@ -203,6 +215,8 @@ enum Message {
 pub struct Recorder {
     tx: SyncSender<Message>,
     shared: Arc<Shared>,
+    /// The clips written, when weld clips are kept.
+    clips: Option<crossbeam_channel::Receiver<clips::ClipDone>>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -262,6 +276,43 @@ impl Recorder {
         self.shared.clock_ns.load(Ordering::Relaxed)
     }
 
+    /// Whether each weld gets a clip (`--weld-clips`).
+    pub fn keeps_clips(&self) -> bool {
+        self.clips.is_some()
+    }
+
+    /// Asks for a weld's clip without waiting; a full queue gives the
+    /// request back (ask again on a later frame).
+    pub fn request_clip(&self, r: clips::ClipRequest) -> Result<(), clips::ClipRequest> {
+        match self.tx.try_send(Message::Clip(r)) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(Message::Clip(r)) | TrySendError::Disconnected(Message::Clip(r))) => {
+                Err(r)
+            }
+            Err(_) => Ok(()),
+        }
+    }
+
+    /// Every clip asked for is cut now with what came (the station stops;
+    /// this waits for room in the queue).
+    pub fn flush_clips(&self) {
+        // A recorder that stopped has nothing to flush.
+        self.tx.send(Message::FlushClips).ok();
+    }
+
+    /// The clips written (or failed) since the last call.
+    pub fn clips_done(&self) -> Vec<clips::ClipDone> {
+        self.clips
+            .as_ref()
+            .map(|rx| rx.try_iter().collect())
+            .unwrap_or_default()
+    }
+
+    /// Waits up to `limit` for the next clip written.
+    pub fn clip_done_within(&self, limit: std::time::Duration) -> Option<clips::ClipDone> {
+        self.clips.as_ref()?.recv_timeout(limit).ok()
+    }
+
     /// Where the recording stands.
     pub fn status(&self) -> RecordingStatus {
         status(&self.shared)
@@ -292,6 +343,10 @@ fn status(s: &Shared) -> RecordingStatus {
         drops: s.drops.load(Ordering::Relaxed),
         bytes: s.bytes.load(Ordering::Relaxed),
         error: s.error.lock().ok().and_then(|e| e.clone()),
+        clips: s
+            .clips_on
+            .load(Ordering::Relaxed)
+            .then(|| s.clips.load(Ordering::Relaxed)),
     }
 }
 
@@ -329,16 +384,43 @@ impl RecorderThread {
     }
 }
 
-/// Creates the first part and starts the recorder thread.
+/// Creates the first part (when a file is recorded), starts the clips'
+/// writer (when clips are kept) and the recorder thread.
 pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), RecordError> {
     let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
     let shared = Arc::new(Shared::default());
-    let first = writer::Part::create(&options, 0, &uuid::Uuid::new_v4().to_string())?;
+    shared
+        .clips_on
+        .store(options.clips.is_some(), Ordering::Relaxed);
+    let first = match &options.path {
+        Some(p) => Some(writer::Part::create(
+            &options,
+            p,
+            0,
+            &uuid::Uuid::new_v4().to_string(),
+        )?),
+        None => None,
+    };
+    let (clipper, clips_rx) = match &options.clips {
+        Some(c) => {
+            let (done_tx, done_rx) = crossbeam_channel::unbounded();
+            let scheme = options
+                .session
+                .iter()
+                .find(|(k, _)| k == "scheme")
+                .map(|(_, v)| v.clone())
+                .unwrap_or_default();
+            let clipper = clips::Clipper::start(c.clone(), scheme, done_tx, shared.clone())?;
+            (Some(clipper), Some(done_rx))
+        }
+        None => (None, None),
+    };
     let s2 = shared.clone();
     let join = std::thread::Builder::new()
         .name("ylgs-recorder".into())
         .spawn(move || {
-            let r = writer::run(first, &rx, &options, &s2);
+            let sink = writer::Sink::new(first, clipper, &options, &s2);
+            let r = writer::run(sink, &rx);
             if let Err(e) = &r
                 && let Ok(mut slot) = s2.error.lock()
             {
@@ -352,6 +434,7 @@ pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), Recor
         Recorder {
             tx,
             shared: shared.clone(),
+            clips: clips_rx,
         },
         RecorderThread { join, shared },
     ))

@@ -5,11 +5,13 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::Receiver;
 
-use super::{Message, RecordError, RecordOptions, Shared, Topic, part_path, proto, tape};
+use super::{
+    Attachment, Message, RecordError, RecordOptions, Shared, Topic, clips, part_path, proto, tape,
+};
 
 /// Uncompressed bytes per chunk: at 30 fps about a second of a session, so
 /// a file cut off loses at most that.
@@ -45,6 +47,32 @@ fn json_schema(topic: Topic) -> &'static str {
     }
 }
 
+/// The schemas and channels of every topic, in [`Topic::ALL`] order.
+fn add_channels(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+) -> Result<[u16; 8], mcap::McapError> {
+    let mut channels = [0u16; 8];
+    for t in Topic::ALL {
+        let (schema, encoding) = match t {
+            Topic::Image => (
+                writer.add_schema(proto::SCHEMA_NAME, "protobuf", &proto::descriptor_set())?,
+                "protobuf",
+            ),
+            _ => {
+                let s = json_schema(t);
+                let name = s
+                    .split("\"title\":\"")
+                    .nth(1)
+                    .and_then(|r| r.split('"').next())
+                    .unwrap_or("ylgs.Json");
+                (writer.add_schema(name, "jsonschema", s.as_bytes())?, "json")
+            }
+        };
+        channels[t.index()] = writer.add_channel(schema, t.name(), encoding, &BTreeMap::new())?;
+    }
+    Ok(channels)
+}
+
 /// One part being written.
 pub(super) struct Part {
     writer: mcap::Writer<BufWriter<File>>,
@@ -66,14 +94,30 @@ fn mcap_err(path: &std::path::Path) -> impl Fn(mcap::McapError) -> RecordError +
 }
 
 impl Part {
-    /// Creates part `index`: header, schemas, channels, the session's
-    /// metadata and the attachments.
+    /// Creates part `index` of a recording: header, schemas, channels,
+    /// the session's metadata and the attachments.
     pub(super) fn create(
         options: &RecordOptions,
+        first: &Path,
         index: u64,
         recording_id: &str,
     ) -> Result<Self, RecordError> {
-        let path = part_path(&options.path, index);
+        let mut session: BTreeMap<String, String> = options.session.iter().cloned().collect();
+        session.insert("recording_id".into(), recording_id.to_owned());
+        session.insert("part".into(), index.to_string());
+        Self::create_at(&part_path(first, index), &options.attachments, session, index)
+    }
+
+    /// Creates an MCAP file at `path` with the recording's schemas and
+    /// channels, the `ylgs.session` record `session` and the attachments.
+    pub(super) fn create_at(
+        path: &Path,
+        attachments: &[Attachment],
+        session: BTreeMap<String, String>,
+        index: u64,
+    ) -> Result<Self, RecordError> {
+        let path = path.to_path_buf();
+        let recording_id = session.get("recording_id").cloned().unwrap_or_default();
         let file = File::create(&path).map_err(|source| RecordError::Io {
             path: path.clone(),
             source,
@@ -85,44 +129,14 @@ impl Part {
             .library(concat!("ylgs ", env!("CARGO_PKG_VERSION")));
         let e = mcap_err(&path);
         let mut writer = mcap::Writer::with_options(BufWriter::new(file), opts).map_err(&e)?;
-        let mut channels = [0u16; 8];
-        for t in Topic::ALL {
-            let (schema, encoding) = match t {
-                Topic::Image => (
-                    writer
-                        .add_schema(proto::SCHEMA_NAME, "protobuf", &proto::descriptor_set())
-                        .map_err(&e)?,
-                    "protobuf",
-                ),
-                _ => {
-                    let s = json_schema(t);
-                    let name = s
-                        .split("\"title\":\"")
-                        .nth(1)
-                        .and_then(|r| r.split('"').next())
-                        .unwrap_or("ylgs.Json");
-                    (
-                        writer
-                            .add_schema(name, "jsonschema", s.as_bytes())
-                            .map_err(&e)?,
-                        "json",
-                    )
-                }
-            };
-            channels[t.index()] = writer
-                .add_channel(schema, t.name(), encoding, &BTreeMap::new())
-                .map_err(&e)?;
-        }
-        let mut session: BTreeMap<String, String> = options.session.iter().cloned().collect();
-        session.insert("recording_id".into(), recording_id.to_owned());
-        session.insert("part".into(), index.to_string());
+        let channels = add_channels(&mut writer).map_err(&e)?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "ylgs.session".into(),
                 metadata: session,
             })
             .map_err(&e)?;
-        for a in &options.attachments {
+        for a in attachments {
             writer
                 .attach(&mcap::Attachment {
                     log_time: 0,
@@ -138,13 +152,22 @@ impl Part {
             writer,
             path,
             index,
-            recording_id: recording_id.to_owned(),
+            recording_id,
             channels,
             started_ns: None,
             frames: 0,
             messages: 0,
             recoded_frames: 0,
         })
+    }
+
+    /// A message as the recorder wrote it (a clip's).
+    pub(super) fn write_item(&mut self, i: &clips::Item) -> Result<(), RecordError> {
+        self.write(i.topic, i.seq, i.t_ns, &i.data)?;
+        if i.topic == Topic::Image {
+            self.frames += 1;
+        }
+        Ok(())
     }
 
     fn write(&mut self, topic: Topic, seq: u32, t_ns: u64, data: &[u8]) -> Result<(), RecordError> {
@@ -164,7 +187,7 @@ impl Part {
         Ok(())
     }
 
-    fn devices(&mut self, facts: &tape::DeviceFacts) -> Result<(), RecordError> {
+    pub(super) fn devices(&mut self, facts: &tape::DeviceFacts) -> Result<(), RecordError> {
         let json = serde_json::to_string(facts).map_err(|e| RecordError::Invalid {
             path: self.path.clone(),
             message: e.to_string(),
@@ -190,7 +213,7 @@ impl Part {
     }
 
     /// The closing `ylgs.recording` metadata record, then the summary.
-    fn close(mut self, shared: &Shared, next: bool) -> Result<u64, RecordError> {
+    pub(super) fn close(mut self, shared: &Shared, next: bool) -> Result<u64, RecordError> {
         let image_source = if self.recoded_frames == 0 {
             "the camera link's own JPEG bytes, not re-encoded".to_owned()
         } else {
@@ -225,20 +248,110 @@ impl Part {
     }
 }
 
-/// The thread's loop: every message into the current part, a new part when
-/// one is due, the last part closed when the engine's side is gone.
-pub(super) fn run(
-    first: Part,
-    rx: &Receiver<Message>,
-    options: &RecordOptions,
-    shared: &Shared,
-) -> Result<(), RecordError> {
-    let mut part = first;
-    let mut done_bytes = 0u64;
-    let mut facts: Option<tape::DeviceFacts> = None;
-    set_file(shared, &part.path);
-    shared.parts.store(1, Ordering::Relaxed);
-    for m in rx.iter() {
+/// The recorder thread's state: the part being written (none when only
+/// clips are kept), the clips' ring, the devices' facts.
+pub(super) struct Sink<'a> {
+    pub part: Option<Part>,
+    pub clipper: Option<clips::Clipper>,
+    pub options: &'a RecordOptions,
+    pub shared: &'a Shared,
+    done_bytes: u64,
+    facts: Option<tape::DeviceFacts>,
+}
+
+impl<'a> Sink<'a> {
+    pub(super) fn new(
+        part: Option<Part>,
+        clipper: Option<clips::Clipper>,
+        options: &'a RecordOptions,
+        shared: &'a Shared,
+    ) -> Self {
+        Self {
+            part,
+            clipper,
+            options,
+            shared,
+            done_bytes: 0,
+            facts: None,
+        }
+    }
+
+    /// A new part when one is due at a frame of `t_ns`.
+    fn rotate(&mut self, t_ns: u64) -> Result<(), RecordError> {
+        let (Some(part), Some(first)) = (self.part.take(), &self.options.path) else {
+            return Ok(());
+        };
+        if !part.due(t_ns, self.options) {
+            self.part = Some(part);
+            return Ok(());
+        }
+        let next = part.index + 1;
+        let id = part.recording_id.clone();
+        self.done_bytes += part.close(self.shared, true)?;
+        let mut part = Part::create(self.options, first, next, &id)?;
+        if let Some(f) = &self.facts {
+            part.devices(f)?;
+        }
+        set_file(self.shared, &part.path);
+        self.shared.parts.store(next + 1, Ordering::Relaxed);
+        self.part = Some(part);
+        Ok(())
+    }
+
+    /// One message into the part and the clips' ring.
+    fn write(&mut self, topic: Topic, seq: u32, t_ns: u64, data: Vec<u8>) -> Result<(), RecordError> {
+        if let Some(p) = self.part.as_mut() {
+            p.write(topic, seq, t_ns, &data)?;
+            if topic == Topic::Image {
+                p.frames += 1;
+            }
+        }
+        if let Some(c) = self.clipper.as_mut() {
+            let item = clips::Item {
+                topic,
+                seq,
+                t_ns,
+                data: data.into(),
+            };
+            c.push(item, self.options, self.facts.as_ref());
+        }
+        Ok(())
+    }
+
+    fn frame(
+        &mut self,
+        t_ns: u64,
+        seq: u64,
+        jpeg: Option<&[u8]>,
+        raw: &crate::frame::Image,
+    ) -> Result<(), RecordError> {
+        self.rotate(t_ns)?;
+        let bytes: std::borrow::Cow<[u8]> = match jpeg {
+            Some(b) => std::borrow::Cow::Borrowed(b),
+            None => {
+                if let Some(p) = self.part.as_mut() {
+                    p.recoded_frames += 1;
+                }
+                match crate::vision::composite::encode_jpeg(raw, RAW_JPEG_QUALITY) {
+                    Ok(b) => std::borrow::Cow::Owned(b),
+                    Err(_) => {
+                        self.shared.drops.fetch_add(1, Ordering::Relaxed);
+                        return Ok(());
+                    }
+                }
+            }
+        };
+        let msg = proto::CompressedImage {
+            timestamp_ns: t_ns,
+            frame_id: "camera",
+            data: &bytes,
+            format: "jpeg",
+        }
+        .encode();
+        self.write(Topic::Image, seq as u32, t_ns, msg)
+    }
+
+    fn handle(&mut self, m: Message) -> Result<(), RecordError> {
         match m {
             Message::Frame {
                 t_ns,
@@ -246,56 +359,70 @@ pub(super) fn run(
                 jpeg,
                 raw,
             } => {
-                shared.queued_frames.fetch_sub(1, Ordering::Relaxed);
-                if part.due(t_ns, options) {
-                    let next = part.index + 1;
-                    let id = part.recording_id.clone();
-                    done_bytes += part.close(shared, true)?;
-                    part = Part::create(options, next, &id)?;
-                    if let Some(f) = &facts {
-                        part.devices(f)?;
-                    }
-                    set_file(shared, &part.path);
-                    shared.parts.store(next + 1, Ordering::Relaxed);
-                }
-                let bytes: std::borrow::Cow<[u8]> = match &jpeg {
-                    Some(b) => std::borrow::Cow::Borrowed(b),
-                    None => {
-                        part.recoded_frames += 1;
-                        match crate::vision::composite::encode_jpeg(&raw, RAW_JPEG_QUALITY) {
-                            Ok(b) => std::borrow::Cow::Owned(b),
-                            Err(_) => {
-                                shared.drops.fetch_add(1, Ordering::Relaxed);
-                                continue;
-                            }
-                        }
-                    }
-                };
-                let msg = proto::CompressedImage {
-                    timestamp_ns: t_ns,
-                    frame_id: "camera",
-                    data: &bytes,
-                    format: "jpeg",
-                }
-                .encode();
-                part.write(Topic::Image, seq as u32, t_ns, &msg)?;
-                part.frames += 1;
+                self.shared.queued_frames.fetch_sub(1, Ordering::Relaxed);
+                self.frame(t_ns, seq, jpeg.as_deref(), &raw)?;
             }
-            Message::Json { topic, t_ns, data } => part.write(topic, 0, t_ns, &data)?,
+            Message::Json { topic, t_ns, data } => self.write(topic, 0, t_ns, data)?,
             Message::Devices(f) => {
-                part.devices(&f)?;
-                facts = Some(f);
+                if let Some(p) = self.part.as_mut() {
+                    p.devices(&f)?;
+                }
+                self.facts = Some(f);
+            }
+            Message::Clip(r) => {
+                if let Some(c) = self.clipper.as_mut() {
+                    c.request(r, self.options, self.facts.as_ref());
+                }
+            }
+            Message::FlushClips => {
+                if let Some(c) = self.clipper.as_mut() {
+                    c.cut(true, self.options, self.facts.as_ref());
+                }
             }
         }
-        shared.messages.fetch_add(1, Ordering::Relaxed);
-        if part.messages.is_multiple_of(64) {
-            let open = std::fs::metadata(&part.path).map_or(0, |m| m.len());
-            shared.bytes.store(done_bytes + open, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// The clips still waiting cut, the last part closed.
+    fn close(mut self) -> Result<(), RecordError> {
+        if let Some(c) = self.clipper.take() {
+            c.finish(self.options, self.facts.as_ref());
+        }
+        if let Some(p) = self.part.take() {
+            self.done_bytes += p.close(self.shared, false)?;
+        }
+        self.shared.bytes.store(self.done_bytes, Ordering::Relaxed);
+        Ok(())
+    }
+}
+
+/// The thread's loop: every message into the current part (a new part
+/// when one is due) and the clips' ring; the last part closed when the
+/// engine's side is gone.
+pub(super) fn run(mut sink: Sink<'_>, rx: &Receiver<Message>) -> Result<(), RecordError> {
+    if let Some(p) = &sink.part {
+        set_file(sink.shared, &p.path);
+        sink.shared.parts.store(1, Ordering::Relaxed);
+    }
+    for m in rx.iter() {
+        if let Err(e) = sink.handle(m) {
+            // The clips still get their seconds before the failure.
+            if let Some(c) = sink.clipper.take() {
+                c.finish(sink.options, sink.facts.as_ref());
+            }
+            return Err(e);
+        }
+        sink.shared.messages.fetch_add(1, Ordering::Relaxed);
+        if let Some(p) = &sink.part
+            && p.messages.is_multiple_of(64)
+        {
+            let open = std::fs::metadata(&p.path).map_or(0, |m| m.len());
+            sink.shared
+                .bytes
+                .store(sink.done_bytes + open, Ordering::Relaxed);
         }
     }
-    done_bytes += part.close(shared, false)?;
-    shared.bytes.store(done_bytes, Ordering::Relaxed);
-    Ok(())
+    sink.close()
 }
 
 fn set_file(shared: &Shared, path: &std::path::Path) {

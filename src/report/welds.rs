@@ -14,7 +14,7 @@ use serde::Serialize;
 use super::pdf::{self, Color, Document, Flow, ScaleMap, Typeface};
 use crate::layout::Layout;
 use crate::layout::journal::{
-    CalibrationHash, ChainReport, ChainStatus, Contents, JournalError, WeldRecord, verify_bytes,
+    CalibrationHash, ClipRef, ChainReport, ChainStatus, Contents, JournalError, WeldRecord, verify_bytes,
 };
 use crate::util::FileIdentity;
 
@@ -119,6 +119,8 @@ pub struct HoleRow {
     pub scheme: Option<String>,
     /// Why it is suspect.
     pub why: Option<String>,
+    /// The clips of its welds (`--weld-clips`), in weld order.
+    pub clips: Vec<ClipRef>,
 }
 
 /// How many holes are in each state.
@@ -391,6 +393,7 @@ fn hole_row(layout: &Layout, i: usize, welds: &[&WeldRecord], p: ReportParams) -
         sigma_mm,
         scheme: welds.last().map(|r| r.scheme.clone()),
         why: (!why.is_empty()).then(|| why.join(", ")),
+        clips: welds.iter().filter_map(|r| r.clip.clone()).collect(),
     }
 }
 
@@ -412,6 +415,7 @@ pub fn csv(report: &WeldReport) -> Result<Vec<u8>, ReportError> {
         "sigma_mm",
         "scheme",
         "why",
+        "clips",
     ])?;
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.2}"));
     for h in &report.holes {
@@ -429,10 +433,15 @@ pub fn csv(report: &WeldReport) -> Result<Vec<u8>, ReportError> {
             f(h.sigma_mm),
             h.scheme.clone().unwrap_or_default(),
             h.why.clone().unwrap_or_default(),
+            h.clips
+                .iter()
+                .map(|c| c.file.as_str())
+                .collect::<Vec<_>>()
+                .join(";"),
         ])?;
     }
     for (id, n) in &report.not_in_layout {
-        let mut row = vec![String::new(); 13];
+        let mut row = vec![String::new(); 14];
         row[1] = id.clone();
         row[5] = "not_in_layout".into();
         row[6] = n.to_string();
@@ -730,6 +739,26 @@ fn table(doc: &mut Document, r: &WeldReport) {
             flow.page()
                 .text_colored(x, top + SIZE, SIZE, Typeface::Mono, color, &row);
         }
+    }
+    clips(&mut flow, r);
+}
+
+/// The welds' clips, one line each: the hole, the clip's SHA-256, its file.
+fn clips(flow: &mut Flow<'_>, r: &WeldReport) {
+    const SIZE: f32 = 7.0;
+    let clips: Vec<(&str, &ClipRef)> = r
+        .holes
+        .iter()
+        .flat_map(|h| h.clips.iter().map(move |c| (h.id.as_str(), c)))
+        .collect();
+    if clips.is_empty() {
+        return;
+    }
+    flow.gap(10.0);
+    flow.line(11.0, Typeface::Sans, "Weld clips (SHA-256, file)");
+    for (id, c) in clips {
+        let text = format!("{id:<8} {} {}", c.sha256, c.file);
+        flow.paragraph(SIZE, Typeface::Mono, Color::BLACK, &text, "         ");
     }
 }
 

@@ -101,11 +101,17 @@ fn recording_label(ui: &mut egui::Ui, r: &crate::record::RecordingStatus) {
     let name = std::path::Path::new(&r.file)
         .file_name()
         .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
-    let text = format!(
-        "REC {name} · {:.1} MB · {} dropped",
-        r.bytes as f64 / 1e6,
-        r.drops
-    );
+    let clips = r.clips.map(|n| format!("{n} weld clips · "));
+    let text = if r.file.is_empty() {
+        format!("{}{} dropped", clips.unwrap_or_default(), r.drops)
+    } else {
+        format!(
+            "REC {name} · {:.1} MB · {}{} dropped",
+            r.bytes as f64 / 1e6,
+            clips.unwrap_or_default(),
+            r.drops
+        )
+    };
     let mut rich = egui::RichText::new(text).strong();
     if r.drops > 0 || r.error.is_some() {
         rich = rich.color(ui.visuals().warn_fg_color);

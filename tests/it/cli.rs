@@ -327,6 +327,7 @@ fn one_weld(tag: &str, sigma_mm: f64) -> (std::path::PathBuf, std::path::PathBuf
         scheme: "aruco".into(),
         unverified: false,
         recording: None,
+        clip: None,
         note: None,
     })
     .unwrap();
@@ -352,7 +353,7 @@ fn one_weld_report_with_its_documented_columns_and_an_alias() {
     let text = std::fs::read_to_string(&csv).unwrap();
     let header = text.lines().next().unwrap();
     let columns = "sequence,id,x_mm,y_mm,diameter_mm,state,welds,first_weld,last_weld,\
-                   distance_mm,sigma_mm,scheme,why";
+                   distance_mm,sigma_mm,scheme,why,clips";
     assert_eq!(header, columns);
     assert!(
         text.lines()

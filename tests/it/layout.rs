@@ -144,6 +144,7 @@ fn record(id: &str, k: usize) -> WeldRecord {
         scheme: "ylgs".into(),
         unverified: false,
         recording: None,
+        clip: None,
         note: Some("x".repeat(200)),
     }
 }

@@ -323,7 +323,7 @@ fn commands_sent_during_a_recording_are_replayed_before_the_same_frame() {
     let dir = tmp_dir("recording-commands");
     let file = dir.join("commands.mcap");
     let (rec, thread) = ylgs::record::start(ylgs::record::RecordOptions {
-        path: file.clone(),
+        path: Some(file.clone()),
         max_bytes: None,
         split_ns: None,
         attachments: vec![ylgs::record::Attachment {
@@ -332,6 +332,7 @@ fn commands_sent_during_a_recording_are_replayed_before_the_same_frame() {
             data: ylgs::config::DEFAULT_SIM_TOML.as_bytes().to_vec(),
         }],
         session: vec![("scheme".into(), "ylgs".into())],
+        clips: None,
     })
     .unwrap();
     let mut config = ylgs::config::StationConfig::default_sim().unwrap();
@@ -367,4 +368,92 @@ fn commands_sent_during_a_recording_are_replayed_before_the_same_frame() {
         .collect();
     assert!(schemes.contains(&"aruco"), "{schemes:?}");
     assert_eq!(schemes.last(), Some(&"ylgs"), "{schemes:?}");
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn each_weld_writes_a_clip_the_journal_names_and_the_clip_replays_to_that_hole() {
+    let cal = calibrated_station();
+    let dir = tmp_dir("recording-clips");
+    let clips = dir.join("clips");
+    std::fs::remove_dir_all(&clips).ok();
+    let journal = dir.join("welds.jsonl");
+    std::fs::remove_file(&journal).ok();
+    let live = run_ok(
+        ylgs()
+            .args(["run", "--headless", "--fast", "--seconds", "12", "--json"])
+            .args(["--calib-dir", cal.dir_str()])
+            .arg("--journal")
+            .arg(&journal)
+            .arg("--weld-clips")
+            .arg(&clips),
+    );
+    let live = lines(&live);
+    let live_welds = welds(&live);
+    assert!(live_welds.len() >= 2, "12 s weld two holes: {live_welds:?}");
+    // Each journal record names its clip, whose bytes hash to the record's SHA-256.
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let records: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|v| v["kind"] == "weld")
+        .collect();
+    assert_eq!(records.len(), live_welds.len(), "{text}");
+    for (r, (hole, _)) in records.iter().zip(&live_welds) {
+        assert_eq!(r["hole_id"], hole.as_str());
+        let file = std::path::PathBuf::from(r["clip"]["file"].as_str().unwrap());
+        let bytes = std::fs::read(&file).unwrap();
+        assert_eq!(
+            r["clip"]["sha256"].as_str().unwrap(),
+            ylgs::util::sha256_hex(&bytes),
+            "{}",
+            file.display()
+        );
+    }
+    let n = std::fs::read_dir(&clips).unwrap().count();
+    assert_eq!(n, live_welds.len(), "one clip per weld");
+    let summary = live.last().unwrap();
+    assert_eq!(summary["recording"]["clips"], live_welds.len(), "{summary}");
+    // The chain still verifies with the clip fields in it.
+    run_ok(ylgs().args(["journal", "verify"]).arg(&journal));
+    // Replaying the second weld's clip names that weld's hole, once.
+    let clip = records[1]["clip"]["file"].as_str().unwrap();
+    let out = replay(Path::new(clip));
+    let replayed = welds(&lines(&out));
+    assert_eq!(replayed.len(), 1, "{replayed:?}");
+    assert_eq!(replayed[0].0, live_welds[1].0, "the clip replays its weld");
+    assert!(
+        (replayed[0].1 - live_welds[1].1).abs() < 0.1,
+        "at its arc start: {replayed:?} vs {live_welds:?}"
+    );
+    // The report lists the clips.
+    let csv = dir.join("report.csv");
+    let layout = dir.join("layout.csv");
+    std::fs::write(
+        &layout,
+        ylgs::layout::csv_io::layout_csv(
+            &ylgs::config::StationConfig::default_sim()
+                .unwrap()
+                .plate
+                .layout
+                .build(),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let report = ylgs()
+        .args(["report", "--layout"])
+        .arg(&layout)
+        .arg("--journal")
+        .arg(&journal)
+        .arg("--out")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let report_text = std::fs::read_to_string(&csv).unwrap_or_default();
+    assert!(
+        report_text.contains(clip),
+        "{report_text}\n{}",
+        String::from_utf8_lossy(&report.stderr)
+    );
 }

@@ -971,11 +971,12 @@ fn a_recorded_station_says_rec_in_the_status_bar_and_closes_its_file() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("window.mcap");
     let (rec, thread) = ylgs::record::start(ylgs::record::RecordOptions {
-        path: file.clone(),
+        path: Some(file.clone()),
         max_bytes: None,
         split_ns: None,
         attachments: Vec::new(),
         session: vec![("station".into(), "simulated station".into())],
+        clips: None,
     })
     .unwrap();
     let mut config = ylgs::config::StationConfig::default_sim().unwrap();

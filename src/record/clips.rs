@@ -1,0 +1,333 @@
+//! Weld clips (`--weld-clips DIR`): the recorder thread keeps a ring of
+//! the session's newest messages (a few seconds of station time), and for
+//! each weld the engine names it cuts the seconds around the arc start out
+//! of it into a small MCAP recording of its own — the same channels,
+//! attachments and metadata as a whole recording, so `ylgs replay CLIP`
+//! and the window's replay play it. The clip is written and hashed on the
+//! `ylgs-clips` thread; the engine gets back its file and SHA-256 for the
+//! weld's journal record.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::Receiver;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam_channel::Sender;
+
+use super::{Attachment, RecordError, RecordOptions, Shared, Topic, tape, writer};
+
+/// Seconds of station time the ring keeps beyond a clip's own span (the
+/// engine asks for a clip about a second after the arc start, later when
+/// the recorder's queue was full).
+const RING_MARGIN: Duration = Duration::from_secs(6);
+
+/// Where clips go and how long they are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipOptions {
+    /// The folder the clips are written into (created if missing).
+    pub dir: PathBuf,
+    /// Station time kept before the arc start.
+    pub before: Duration,
+    /// Station time kept after the arc start.
+    pub after: Duration,
+}
+
+/// What the engine asks a clip of: one weld.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipRequest {
+    /// The engine's token for the weld, given back with the clip.
+    pub id: u64,
+    /// The arc start on the station clock, ns.
+    pub arc_start_ns: u64,
+    /// The hole the weld was attributed to.
+    pub hole: String,
+    /// The layout in force (it replaces the recording's `layout.csv`
+    /// attachment): its file name, SHA-256 and CSV bytes.
+    pub layout: Option<ClipLayout>,
+}
+
+/// The layout in force when a weld was named.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipLayout {
+    /// The layout's file name (or generated name).
+    pub file: String,
+    /// Its identity's SHA-256.
+    pub sha256: String,
+    /// The layout as CSV.
+    pub csv: Vec<u8>,
+}
+
+/// A clip written: its file and the SHA-256 of its bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClipFile {
+    /// The clip's path.
+    pub file: PathBuf,
+    /// SHA-256 of the file's bytes, hex.
+    pub sha256: String,
+}
+
+/// The answer to a [`ClipRequest`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipDone {
+    /// The request's token.
+    pub id: u64,
+    /// The clip, or why there is none (one sentence naming the file).
+    pub result: Result<ClipFile, String>,
+}
+
+/// One message as the recorder wrote it (an image already a
+/// `foxglove.CompressedImage`).
+#[derive(Debug, Clone)]
+pub(super) struct Item {
+    pub topic: Topic,
+    pub seq: u32,
+    pub t_ns: u64,
+    pub data: Arc<[u8]>,
+}
+
+/// What the `ylgs-clips` thread writes.
+struct Job {
+    request: ClipRequest,
+    path: PathBuf,
+    items: Vec<Item>,
+    attachments: Vec<Attachment>,
+    session: BTreeMap<String, String>,
+    devices: Option<tape::DeviceFacts>,
+}
+
+/// The recorder thread's side of the clips: the ring, the requests
+/// waiting for their last second, the writer thread.
+pub(super) struct Clipper {
+    options: ClipOptions,
+    ring: VecDeque<Item>,
+    newest_frame_ns: Option<u64>,
+    /// The scheme in force at the ring's oldest message.
+    scheme: String,
+    pending: Vec<ClipRequest>,
+    jobs: Option<std::sync::mpsc::Sender<Job>>,
+    thread: Option<JoinHandle<()>>,
+    done: Sender<ClipDone>,
+}
+
+impl Clipper {
+    /// Starts the `ylgs-clips` writer thread.
+    pub(super) fn start(
+        options: ClipOptions,
+        scheme: String,
+        done: Sender<ClipDone>,
+        shared: Arc<Shared>,
+    ) -> Result<Self, RecordError> {
+        std::fs::create_dir_all(&options.dir).map_err(|source| RecordError::Io {
+            path: options.dir.clone(),
+            source,
+        })?;
+        let (tx, rx) = std::sync::mpsc::channel::<Job>();
+        let done2 = done.clone();
+        let thread = std::thread::Builder::new()
+            .name("ylgs-clips".into())
+            .spawn(move || write_jobs(&rx, &done2, &shared))
+            .map_err(|e| RecordError::Thread(e.to_string()))?;
+        Ok(Self {
+            options,
+            ring: VecDeque::new(),
+            newest_frame_ns: None,
+            scheme,
+            pending: Vec::new(),
+            jobs: Some(tx),
+            thread: Some(thread),
+            done,
+        })
+    }
+
+    /// A message the recorder handled, into the ring (the oldest beyond
+    /// the ring's span out); clips whose last second came are cut.
+    pub(super) fn push(&mut self, item: Item, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+        if item.topic == Topic::Image {
+            self.newest_frame_ns = Some(item.t_ns);
+        }
+        self.ring.push_back(item);
+        let span = self.options.before + self.options.after + RING_MARGIN;
+        let keep_from = self
+            .newest_frame_ns
+            .unwrap_or(0)
+            .saturating_sub(super::tape::ns(span));
+        while self.ring.front().is_some_and(|i| i.t_ns < keep_from) {
+            if let Some(old) = self.ring.pop_front()
+                && let Some(s) = selected_scheme(&old)
+            {
+                self.scheme = s;
+            }
+        }
+        self.cut(false, record, devices);
+    }
+
+    /// A weld's clip, cut once a frame past its end has come.
+    pub(super) fn request(&mut self, r: ClipRequest, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+        self.pending.push(r);
+        self.cut(false, record, devices);
+    }
+
+    /// Cuts the clips that are due (`all`: every one, with what came: the
+    /// station stops).
+    pub(super) fn cut(&mut self, all: bool, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+        let after = super::tape::ns(self.options.after);
+        let newest = self.newest_frame_ns;
+        let (due, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.pending)
+            .into_iter()
+            .partition(|r| all || newest.is_some_and(|t| t > r.arc_start_ns + after));
+        self.pending = waiting;
+        for r in due {
+            let job = self.job(r, record, devices);
+            let sent = self.jobs.as_ref().map(|tx| tx.send(job));
+            if let Some(Err(e)) = sent {
+                let j = e.0;
+                self.done
+                    .send(ClipDone {
+                        id: j.request.id,
+                        result: Err(format!("{}: the clip writer stopped", j.path.display())),
+                    })
+                    .ok();
+            }
+        }
+    }
+
+    /// The clip of one request: the messages from the first frame at or
+    /// after `before` the arc start up to the last before the first frame
+    /// past `after` it, in the order they were recorded.
+    fn job(&self, r: ClipRequest, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) -> Job {
+        let from = r.arc_start_ns.saturating_sub(super::tape::ns(self.options.before));
+        let to = r.arc_start_ns + super::tape::ns(self.options.after);
+        let start = self
+            .ring
+            .iter()
+            .position(|i| i.topic == Topic::Image && i.t_ns >= from)
+            .unwrap_or(self.ring.len());
+        let end = self
+            .ring
+            .iter()
+            .skip(start)
+            .position(|i| i.topic == Topic::Image && i.t_ns > to)
+            .map_or(self.ring.len(), |n| start + n);
+        let mut scheme = self.scheme.clone();
+        for i in self.ring.iter().take(start) {
+            if let Some(s) = selected_scheme(i) {
+                scheme = s;
+            }
+        }
+        let items: Vec<Item> = self.ring.iter().skip(start).take(end - start).cloned().collect();
+        let mut session: BTreeMap<String, String> = record.session.iter().cloned().collect();
+        let s = |x: u64| format!("{:.3}", x as f64 / 1e9);
+        session.insert("scheme".into(), scheme);
+        session.insert("clip_hole".into(), r.hole.clone());
+        session.insert("clip_arc_start_s".into(), s(r.arc_start_ns));
+        session.insert("clip_before_s".into(), s(super::tape::ns(self.options.before)));
+        session.insert("clip_after_s".into(), s(super::tape::ns(self.options.after)));
+        let mut attachments = record.attachments.clone();
+        if let Some(l) = &r.layout {
+            attachments.retain(|a| a.name != "layout.csv");
+            attachments.push(Attachment {
+                name: "layout.csv".into(),
+                media_type: "text/csv".into(),
+                data: l.csv.clone(),
+            });
+            session.insert("layout_source".into(), "file".into());
+            session.insert("layout_file".into(), l.file.clone());
+            session.insert("layout_sha256".into(), l.sha256.clone());
+        }
+        Job {
+            path: clip_path(&self.options.dir, &r.hole, r.arc_start_ns),
+            request: r,
+            items,
+            attachments,
+            session,
+            devices: devices.cloned(),
+        }
+    }
+
+    /// Cuts every clip still waiting and waits for the writer to finish them.
+    pub(super) fn finish(mut self, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+        self.cut(true, record, devices);
+        self.jobs = None;
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::error!("the clip writer thread panicked");
+        }
+    }
+}
+
+/// The scheme a recorded `select_scheme` command put in force.
+fn selected_scheme(item: &Item) -> Option<String> {
+    if item.topic != Topic::Commands {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_slice(&item.data).ok()?;
+    (v.get("command")?.as_str()? == "select_scheme")
+        .then(|| v.get("scheme")?.as_str().map(str::to_owned))
+        .flatten()
+}
+
+/// `DIR/weld-<UTC time>-<hole>-<arc start>s.mcap`, the hole's id made safe
+/// for a file name.
+fn clip_path(dir: &Path, hole: &str, arc_start_ns: u64) -> PathBuf {
+    let safe: String = hole
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect();
+    let utc = humantime::format_rfc3339_millis(std::time::SystemTime::now())
+        .to_string()
+        .replace([':', '-', '.'], "");
+    let at = arc_start_ns as f64 / 1e9;
+    let base = format!("weld-{utc}-{safe}-{at:.2}s");
+    let mut path = dir.join(format!("{base}.mcap"));
+    let mut n = 1;
+    while path.exists() {
+        path = dir.join(format!("{base}-{n}.mcap"));
+        n += 1;
+    }
+    path
+}
+
+/// The `ylgs-clips` thread: each job into its file, hashed, answered.
+fn write_jobs(rx: &Receiver<Job>, done: &Sender<ClipDone>, shared: &Shared) {
+    for job in rx.iter() {
+        let id = job.request.id;
+        let result = write_clip(&job, shared).map_err(|e| e.to_string());
+        if result.is_ok() {
+            shared.clips.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        // The engine may have stopped waiting (it journals without the clip).
+        done.send(ClipDone { id, result }).ok();
+    }
+}
+
+fn write_clip(job: &Job, shared: &Shared) -> Result<ClipFile, RecordError> {
+    if !job.items.iter().any(|i| i.topic == Topic::Image) {
+        return Err(RecordError::Invalid {
+            path: job.path.clone(),
+            message: "no frame of the weld's seconds was recorded (dropped, or before the start)"
+                .into(),
+        });
+    }
+    let mut session = job.session.clone();
+    session.insert("recording_id".into(), uuid::Uuid::new_v4().to_string());
+    session.insert("part".into(), "0".into());
+    let mut part = writer::Part::create_at(&job.path, &job.attachments, session, 0)?;
+    if let Some(f) = &job.devices {
+        part.devices(f)?;
+    }
+    for i in &job.items {
+        part.write_item(i)?;
+    }
+    part.close(shared, false)?;
+    let bytes = std::fs::read(&job.path).map_err(|source| RecordError::Io {
+        path: job.path.clone(),
+        source,
+    })?;
+    Ok(ClipFile {
+        file: job.path.clone(),
+        sha256: crate::util::sha256_hex(&bytes),
+    })
+}
