@@ -33,6 +33,13 @@ pub struct GuiArgs {
     run_eval: bool,
     #[command(flatten)]
     recording: super::recording::RecordFlags,
+    /// Replay this recording (or weld clip) at start, as File ▸ Open
+    /// recording… does; the live station runs on behind it.
+    #[arg(long, value_name = "FILE.mcap")]
+    replay: Option<PathBuf>,
+    /// With --replay: go to this frame (for scripts/screenshot.sh).
+    #[arg(long, hide = true, requires = "replay")]
+    replay_frame: Option<u64>,
 }
 
 /// Opens the window on the station.
@@ -80,15 +87,22 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
             dark: args.theme.map(|t| t == "dark"),
             run_eval: args.run_eval,
             recorder,
+            replay: args.replay,
+            replay_frame: args.replay_frame,
         },
     )
     .map_err(|e| anyhow::anyhow!("{}", without_source_location(&format!("{e:#}"))));
     if let Some(t) = recorder_thread {
         let status = t.finish_within(std::time::Duration::from_secs(10))?;
-        eprintln!(
-            "recorded {} ({} part(s), {} messages, {} dropped)",
-            status.file, status.parts, status.messages, status.drops
-        );
+        if !status.file.is_empty() {
+            eprintln!(
+                "recorded {} ({} part(s), {} messages, {} dropped)",
+                status.file, status.parts, status.messages, status.drops
+            );
+        }
+        if let Some(n) = status.clips {
+            eprintln!("{n} weld clip(s) written");
+        }
     }
     shown
 }

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 
-use crate::config::StationConfig;
 use crate::engine::pipeline::{Pipeline, Scheme};
-use crate::record::replay::{Header, ReplaySource, Tape};
+use crate::record::replay::{ReplaySource, Tape};
+use crate::record::session::ReplaySession;
 
 /// `ylgs replay`.
 #[derive(Debug, Args)]
@@ -65,90 +65,23 @@ fn save_frame(args: &ReplayArgs, at: f64, out: &Path) -> anyhow::Result<()> {
     }
 }
 
-/// The station file a recording carries.
-fn station(header: &Header, file: &Path) -> anyhow::Result<StationConfig> {
-    let a = header.attachment("station.toml").ok_or_else(|| {
-        anyhow::anyhow!(
-            "{} has no station.toml attachment: not a ylgs recording",
-            file.display()
-        )
-    })?;
-    let text = String::from_utf8(a.data.clone()).map_err(|_| {
-        anyhow::anyhow!(
-            "{}: its station.toml attachment is not UTF-8",
-            file.display()
-        )
-    })?;
-    let name = format!("{} (attached station.toml)", file.display());
-    Ok(StationConfig::parse(&text, Path::new(&name))?)
-}
-
-/// The calibration files a recording carries, written into `dir`.
-fn calibrations(header: &Header, dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    for a in &header.attachments {
-        if let Some(name) = a.name.strip_prefix("calib/")
-            && !name.contains('/')
-            && !name.starts_with('.')
-        {
-            std::fs::write(dir.join(name), &a.data)?;
-        }
-    }
-    Ok(())
-}
-
-/// The layout in force when the recording was made.
-fn layout(
-    header: &Header,
-    config: &StationConfig,
-    file: &Path,
-) -> anyhow::Result<crate::layout::Layout> {
-    let s = &header.session;
-    if s.get("layout_source").map(String::as_str) != Some("file") {
-        let mut l = config.plate.layout.build();
-        l.source = Some(l.identity());
-        return Ok(l);
-    }
-    let a = header
-        .attachment("layout.csv")
-        .ok_or_else(|| anyhow::anyhow!("{} has no layout.csv attachment", file.display()))?;
-    let text = String::from_utf8_lossy(&a.data);
-    let name = s
-        .get("layout_file")
-        .cloned()
-        .unwrap_or_else(|| "layout.csv".into());
-    let (mut l, _) = crate::layout::csv_io::parse_layout(&text, &name).map_err(|issues| {
-        let first = issues
-            .first()
-            .map(|i| format!("line {}: {}", i.line, i.message))
-            .unwrap_or_default();
-        anyhow::anyhow!(
-            "{}: its layout.csv attachment does not read ({first})",
-            file.display()
-        )
-    })?;
-    l.source = Some(crate::util::FileIdentity {
-        file: name,
-        sha256: s.get("layout_sha256").cloned().unwrap_or_default(),
-    });
-    Ok(l)
-}
-
 /// Runs the replay.
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     use crate::engine::{self, EngineSetup};
     if let (Some(at), Some(out)) = (args.at, &args.out) {
         return save_frame(&args, at, out);
     }
-    let (source, header) = ReplaySource::open(&args.file)?;
-    let config = station(&header, &args.file)?;
-    let dir = std::env::temp_dir().join(format!("ylgs-replay-calib-{}", std::process::id()));
-    calibrations(&header, &dir)?;
+    let ReplaySession {
+        source,
+        header,
+        config,
+        calib_dir: dir,
+        layout,
+        scheme,
+    } = ReplaySession::open(&args.file)?;
     let cal = crate::calibration::set::CalibrationSet::load(&dir, &config);
-    let layout = layout(&header, &config, &args.file)?;
-    let scheme = header
-        .session
-        .get("scheme")
+    ReplaySession::remove_calibrations(&dir);
+    let scheme = scheme
         .and_then(|n| Scheme::ALL.into_iter().find(|s| s.name() == n))
         .unwrap_or(Scheme::Ylgs);
     let tape = Tape::new(source);
@@ -183,12 +116,12 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
                     .filter_map(|v| engine::Command::from_recorded(&v))
                     .collect()
             })),
+            replay: None,
         },
         Box::new(|| {}),
     )?;
     let t2 = tape.clone();
     let session = super::run::print_session(handle, args.json, None, &move |_| t2.finished())?;
-    std::fs::remove_dir_all(&dir).ok();
     let report = tape.report();
     let mut summary = serde_json::json!({
         "event": "summary",

@@ -151,6 +151,7 @@ fn headless_run(
             record: context,
             recorder,
             command_source: None,
+            replay: None,
         },
         Box::new(|| {}),
     )?;

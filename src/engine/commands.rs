@@ -14,6 +14,13 @@ use crate::calibration::jobs::{self, Job, SimTechnician};
 use crate::calibration::set::CalibrationSet;
 use crate::config::StationConfig;
 
+/// What an engine that replays takes from its channel besides Stop: what
+/// the window may change while watching (the recorded commands come from
+/// the recording).
+fn taken_in_replay(c: &Command) -> bool {
+    matches!(c, Command::SelectScheme(_) | Command::AcknowledgeAlarms)
+}
+
 impl Engine {
     /// Handles the commands waiting; false when the engine must stop.
     pub(super) fn handle_commands(
@@ -26,13 +33,20 @@ impl Engine {
             queued.extend(source());
         }
         let mut deferred = queued.into_iter();
+        let replaying = self.command_source.is_some();
         loop {
-            let next = match deferred.next() {
-                Some(c) => Ok(c),
-                None => commands.try_recv(),
+            let (next, from_channel) = match deferred.next() {
+                Some(c) => (Ok(c), false),
+                None => (commands.try_recv(), true),
             };
             match next {
                 Ok(Command::Stop) | Err(TryRecvError::Disconnected) => return false,
+                Ok(c) if from_channel && replaying && !taken_in_replay(&c) => {
+                    notes.push(format!(
+                        "{} is not available in a replay",
+                        c.recorded()["command"].as_str().unwrap_or("that command")
+                    ));
+                }
                 Ok(c) => self.handle(c, notes),
                 Err(TryRecvError::Empty) => return true,
             }
@@ -71,6 +85,9 @@ impl Engine {
                 }
             }
             Command::Restart(config) => self.restart(*config),
+            Command::OpenReplay(file) => self.open_replay(&file, None, false, 1.0),
+            Command::LeaveReplay => self.leave_replay(),
+            Command::Replay(c) => self.control_replay(c, notes),
             Command::RunEvaluation(request) => self.start_evaluation(request),
             Command::AimCodes(c) => {
                 self.pipeline.run_loop = false;

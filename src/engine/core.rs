@@ -95,6 +95,14 @@ pub(super) struct Engine {
     pub command_source: Option<super::CommandSource>,
     /// Welds waiting for their clips (`--weld-clips`).
     pub clips: super::clips::ClipWaits,
+    /// Where the window finds the replay this engine runs for it.
+    pub replay_link: Arc<ArcSwapOption<super::ReplayLink>>,
+    /// The replay this engine runs for the window, if one.
+    pub replay_run: Option<super::replay::ReplayRun>,
+    /// Replays started (each step back starts one).
+    pub replay_generation: u64,
+    /// This engine replays for the window: its play control.
+    pub replay: Option<crate::record::play::PlayFeed>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -166,6 +174,10 @@ impl Engine {
             recorder: setup.recorder,
             command_source: setup.command_source,
             clips: super::clips::ClipWaits::default(),
+            replay_link: Arc::new(ArcSwapOption::empty()),
+            replay_run: None,
+            replay_generation: 0,
+            replay: setup.replay,
         }
     }
 
@@ -541,6 +553,7 @@ impl Engine {
             tip_pixel,
             loop_stats: self.stats.summary(),
             recording: self.recorder.as_ref().map(crate::record::Recorder::status),
+            replay: self.replay.as_ref().map(crate::record::play::PlayFeed::status),
         }
     }
 }

@@ -21,6 +21,7 @@ pub mod health;
 pub mod motion;
 pub mod noise;
 pub mod pipeline;
+mod replay;
 pub mod rest_batch;
 pub mod stats;
 pub mod torch;
@@ -127,6 +128,8 @@ pub struct Snapshot {
     pub loop_stats: stats::LoopSummary,
     /// The recording being written, if any: its file, messages and drops.
     pub recording: Option<crate::record::RecordingStatus>,
+    /// This engine replays a recording in the window: where it stands.
+    pub replay: Option<crate::record::play::ReplayStatus>,
 }
 
 impl Snapshot {
@@ -292,6 +295,41 @@ pub enum Event {
         /// Why.
         reason: String,
     },
+    /// The window shows a recording's replay (the live station runs on).
+    ReplayOpened {
+        /// The recording.
+        file: String,
+    },
+    /// A recording could not be replayed; the window shows what it showed.
+    ReplayFailed {
+        /// The recording.
+        file: String,
+        /// Why, in one sentence.
+        reason: String,
+    },
+    /// The window left the replay and shows the live station again.
+    ReplayClosed {
+        /// The recording.
+        file: String,
+    },
+}
+
+/// The window's control of a replay ([`Command::Replay`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReplayControl {
+    /// Play at the speed set.
+    Play,
+    /// Pause on the frame shown.
+    Pause,
+    /// Play at this many times the recorded pace (0.25–4).
+    Speed(f64),
+    /// One frame forward (and pause).
+    Step,
+    /// One frame back: replayed from the start, fast, to the frame before.
+    StepBack,
+    /// To this frame (1-based): forward fast from here, backward replayed
+    /// from the start.
+    Seek(u64),
 }
 
 /// Commands to the engine.
@@ -330,6 +368,13 @@ pub enum Command {
     /// Run an evaluation on its own thread (tracking goes on), with
     /// progress and the report as events.
     RunEvaluation(EvaluationRequest),
+    /// Replay this recording for the window beside the live station (the
+    /// engine opens the replay devices and runs a second engine on them).
+    OpenReplay(PathBuf),
+    /// Stop the window's replay: the window shows the live station.
+    LeaveReplay,
+    /// Play, pause, step or seek the window's replay.
+    Replay(ReplayControl),
     /// Stop the engine.
     Stop,
 }
@@ -374,6 +419,13 @@ impl Command {
                 json!({"command": "discard_calibration", "replayed": false})
             }
             Command::RunEvaluation(_) => json!({"command": "run_evaluation", "replayed": false}),
+            Command::OpenReplay(p) => {
+                json!({"command": "open_replay", "file": p.display().to_string(), "replayed": false})
+            }
+            Command::LeaveReplay => json!({"command": "leave_replay", "replayed": false}),
+            Command::Replay(c) => {
+                json!({"command": "replay", "control": format!("{c:?}"), "replayed": false})
+            }
             Command::Stop => json!({"command": "stop", "replayed": false}),
         }
     }
@@ -454,12 +506,17 @@ pub struct EngineSetup {
     pub recorder: Option<crate::record::Recorder>,
     /// Commands to handle besides the channel's, asked for at the start of
     /// each loop (`ylgs replay`: the recorded ones, before their frame).
+    /// An engine with a command source replays: of the channel's commands
+    /// it takes only scheme changes and acknowledgements.
     pub command_source: Option<CommandSource>,
+    /// The window's play control, when this engine replays for the window.
+    pub replay: Option<crate::record::play::PlayFeed>,
 }
 
 /// Handle to a running engine.
 pub struct EngineHandle {
     snapshot: Arc<ArcSwapOption<Snapshot>>,
+    replay: Arc<ArcSwapOption<ReplayLink>>,
     commands: Sender<Command>,
     events: Receiver<Event>,
     stop: Arc<AtomicBool>,
@@ -481,6 +538,12 @@ impl EngineHandle {
     /// A sender for commands, for the pages of a UI.
     pub fn sender(&self) -> Sender<Command> {
         self.commands.clone()
+    }
+
+    /// The replay the window shows instead of the live station, if one
+    /// runs ([`Command::OpenReplay`]).
+    pub fn replay(&self) -> Option<Arc<ReplayLink>> {
+        self.replay.load_full()
     }
 
     /// The event stream.
@@ -512,6 +575,38 @@ impl EngineHandle {
                 }
             })?;
         Ok(tap_rx)
+    }
+}
+
+/// The window's side of a replay: the replaying engine's snapshots,
+/// events and a sender for the commands it takes (scheme changes,
+/// acknowledgements). Play, pause, step and seek go to the live engine
+/// that owns it ([`Command::Replay`]).
+pub struct ReplayLink {
+    /// The recording replayed.
+    pub file: PathBuf,
+    /// +1 each time the replay starts over (a step back, a seek back): the
+    /// window clears what it kept of the previous run (the event log).
+    pub generation: u64,
+    snapshot: Arc<ArcSwapOption<Snapshot>>,
+    commands: Sender<Command>,
+    events: Receiver<Event>,
+}
+
+impl ReplayLink {
+    /// The replaying engine's newest snapshot.
+    pub fn latest(&self) -> Option<Arc<Snapshot>> {
+        self.snapshot.load_full()
+    }
+
+    /// A sender to the replaying engine.
+    pub fn sender(&self) -> Sender<Command> {
+        self.commands.clone()
+    }
+
+    /// The replaying engine's events.
+    pub fn events(&self) -> &Receiver<Event> {
+        &self.events
     }
 }
 
@@ -604,6 +699,7 @@ fn start_in(
             record: RecordContext::default(),
             recorder,
             command_source: None,
+            replay: None,
         },
         repaint,
     )
@@ -616,18 +712,26 @@ pub fn start_with(
     repaint: Box<dyn Fn() + Send>,
 ) -> Result<EngineHandle, EngineError> {
     let snapshot = Arc::new(ArcSwapOption::empty());
+    let replay = Arc::new(ArcSwapOption::empty());
     let (tx, rx) = crossbeam_channel::unbounded();
     let (etx, erx) = crossbeam_channel::unbounded();
     let stop = Arc::new(AtomicBool::new(false));
-    let (s2, stop2) = (snapshot.clone(), stop.clone());
+    let (s2, stop2, link) = (snapshot.clone(), stop.clone(), replay.clone());
+    let name = if setup.command_source.is_some() {
+        "ylgs-replay-engine"
+    } else {
+        "ylgs-engine"
+    };
     let thread = std::thread::Builder::new()
-        .name("ylgs-engine".into())
+        .name(name.into())
         .spawn(move || {
             let mut engine = core::Engine::new(station, setup, etx);
+            engine.replay_link = link;
             engine.run(&s2, &rx, &stop2, &*repaint);
         })?;
     Ok(EngineHandle {
         snapshot,
+        replay,
         commands: tx,
         events: erx,
         stop,

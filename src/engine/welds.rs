@@ -337,6 +337,7 @@ mod tests {
             record,
             recorder: None,
             command_source: None,
+            replay: None,
         };
         let (tx, rx) = crossbeam_channel::unbounded();
         (Engine::new(station, setup, tx), rx)

@@ -372,6 +372,7 @@ pub fn fixture_snapshot() -> Snapshot {
         tip_pixel: None,
         loop_stats: Default::default(),
         recording: None,
+        replay: None,
     }
 }
 

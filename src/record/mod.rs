@@ -13,8 +13,10 @@
 //! (whose devices it wraps); it knows nothing of the engine's types.
 
 pub mod clips;
+pub mod play;
 pub mod proto;
 pub mod replay;
+pub mod session;
 pub mod tape;
 mod writer;
 

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
+use super::play::{Go, PlayFeed};
 use super::tape::{CameraCall, DeviceFacts, GalvoCall, RangeCall, ReadingRec, StateRec};
 use super::{Attachment, RecordError, Topic, part_path, proto};
 use crate::devices::{
@@ -129,6 +130,12 @@ pub struct ReplaySource {
     messages: u64,
     desyncs: u64,
     problem: Option<String>,
+    /// The window's replay holds the next frame back (paused): the calls
+    /// the engine makes meanwhile are not desyncs.
+    held: bool,
+    /// Keep the `/events` messages read (for [`ReplaySource::each_message`]).
+    tap_events: bool,
+    tapped: Vec<(Topic, u64, Vec<u8>)>,
 }
 
 fn q(d: Device) -> usize {
@@ -170,6 +177,9 @@ impl ReplaySource {
             messages: 0,
             desyncs: 0,
             problem: None,
+            held: false,
+            tap_events: false,
+            tapped: Vec::new(),
         };
         let mut first_message = false;
         while !first_message {
@@ -232,6 +242,10 @@ impl ReplaySource {
         };
         if topic == Topic::Commands {
             self.commands.push_back(data.to_vec());
+            return;
+        }
+        if topic == Topic::Events && self.tap_events {
+            self.tapped.push((topic, header.log_time, data.to_vec()));
             return;
         }
         let Some(device) = device_of(topic) else {
@@ -332,6 +346,29 @@ impl ReplaySource {
     fn unpop(&mut self, d: Device, item: Item) {
         self.queues[q(d)].push_front(item);
     }
+
+    /// Every frame's time and every `/events` message of the recording (all
+    /// its parts), in order, to `on` (topic, log time ns, bytes; a frame's
+    /// bytes are not given); the device calls are skipped.
+    pub fn each_message(&mut self, on: &mut dyn FnMut(Topic, u64, &[u8])) {
+        self.tap_events = true;
+        loop {
+            for queue in &mut self.queues {
+                for item in queue.drain(..) {
+                    if let Item::Frame { t_ns, .. } = item {
+                        on(Topic::Image, t_ns, &[]);
+                    }
+                }
+            }
+            self.commands.clear();
+            for (topic, t_ns, data) in self.tapped.drain(..) {
+                on(topic, t_ns, &data);
+            }
+            if !self.pump() {
+                break;
+            }
+        }
+    }
 }
 
 /// What a replay found, for the end of `ylgs replay`.
@@ -400,8 +437,9 @@ impl Tape {
     ) -> Option<T> {
         let mut s = self.lock()?;
         let Some(item) = s.pop(d) else {
-            // Mid-recording (a frame waits), the recording made no such call here.
-            if !s.queues[q(Device::Camera)].is_empty() {
+            // Mid-recording (a frame waits), the recording made no such call
+            // here — unless the window's replay holds that frame back.
+            if !s.queues[q(Device::Camera)].is_empty() && !s.held {
                 s.desyncs += 1;
             }
             return None;
@@ -438,11 +476,23 @@ impl Tape {
         facts: &DeviceFacts,
         pace: bool,
     ) -> (ReplayCamera, ReplayGalvo, ReplayRangefinder) {
+        self.devices_with(facts, pace, None)
+    }
+
+    /// The three replay devices, the camera obeying the window's play
+    /// control when one is given (instead of `pace`).
+    pub fn devices_with(
+        &self,
+        facts: &DeviceFacts,
+        pace: bool,
+        control: Option<PlayFeed>,
+    ) -> (ReplayCamera, ReplayGalvo, ReplayRangefinder) {
         (
             ReplayCamera {
                 tape: self.clone(),
                 facts: facts.clone(),
-                pace: pace.then_some(None),
+                pace: (pace && control.is_none()).then_some(None),
+                control,
             },
             ReplayGalvo {
                 tape: self.clone(),
@@ -466,9 +516,39 @@ pub struct ReplayCamera {
     facts: DeviceFacts,
     /// `Some`: paced, from (wall start, first frame time).
     pace: Option<Option<(Instant, u64)>>,
+    /// The window's play control, if the window plays it.
+    control: Option<PlayFeed>,
 }
 
 impl ReplayCamera {
+    /// Waits (at most `timeout`) until the play control lets the frame
+    /// recorded at `t_ns` go; false: not yet (paused, or not due).
+    fn let_go(&self, t_ns: u64, timeout: Duration) -> bool {
+        let Some(c) = &self.control else {
+            return true;
+        };
+        let end = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let until = match c.go(t_ns) {
+                Go::Now => return true,
+                Go::At(due) if due <= now => return true,
+                Go::At(due) => due.min(end),
+                Go::Wait => end,
+            };
+            if now >= end {
+                return false;
+            }
+            c.wait(until.saturating_duration_since(now));
+        }
+    }
+
+    fn hold(&self, held: bool) {
+        if let Some(mut s) = self.tape.lock() {
+            s.held = held;
+        }
+    }
+
     fn wait_until(&mut self, t_ns: u64) {
         if let Some(p) = &mut self.pace {
             let (start, t0) = *p.get_or_insert((Instant::now(), t_ns));
@@ -506,6 +586,17 @@ impl Camera for ReplayCamera {
             });
             match item {
                 Some(Item::Frame { seq, t_ns, jpeg }) => {
+                    if !self.let_go(t_ns, timeout) {
+                        self.hold(true);
+                        if let Some(mut s) = self.tape.lock() {
+                            s.unpop(Device::Camera, Item::Frame { seq, t_ns, jpeg });
+                        }
+                        return Err(DeviceError::Timeout {
+                            device: self.facts.camera.clone(),
+                            timeout,
+                        });
+                    }
+                    self.hold(false);
                     let image = crate::vision::composite::decode_jpeg(&jpeg).map_err(|e| {
                         DeviceError::Failed {
                             device: self.facts.camera.clone(),
@@ -514,6 +605,9 @@ impl Camera for ReplayCamera {
                     })?;
                     self.wait_until(t_ns);
                     self.tape.frames.fetch_add(1, Ordering::Relaxed);
+                    if let Some(c) = &self.control {
+                        c.shown(t_ns);
+                    }
                     return Ok(Frame {
                         seq,
                         timestamp: Duration::from_nanos(t_ns),
@@ -528,6 +622,9 @@ impl Camera for ReplayCamera {
                 }
                 None => {
                     self.tape.done.store(true, Ordering::Relaxed);
+                    if let Some(c) = &self.control {
+                        c.set_finished();
+                    }
                     std::thread::sleep(timeout.min(Duration::from_millis(20)));
                     return Err(DeviceError::Timeout {
                         device: self.facts.camera.clone(),

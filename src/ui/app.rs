@@ -136,6 +136,10 @@ pub struct StartOptions {
     pub run_eval: bool,
     /// Record the session (`ylgs gui --record`): the engine feeds it.
     pub recorder: Option<crate::record::Recorder>,
+    /// Replay this recording at start (`ylgs gui --replay`).
+    pub replay: Option<std::path::PathBuf>,
+    /// And go to this frame of it.
+    pub replay_frame: Option<u64>,
 }
 
 /// UI frames whose time the frame timer keeps.
@@ -156,6 +160,10 @@ pub struct YlgsApp {
     pub settings: Settings,
     hole_map: HoleMapView,
     events: EventLog,
+    /// The replay's events while the window replays (the live ones stay in
+    /// `events`), and the replay run they are of.
+    replay_events: EventLog,
+    replay_generation: Option<u64>,
     plot: ErrorPlot,
     import: LayoutImport,
     wizard: Wizard,
@@ -187,6 +195,8 @@ impl YlgsApp {
             settings: Settings::default(),
             hole_map: HoleMapView::default(),
             events: EventLog::default(),
+            replay_events: EventLog::default(),
+            replay_generation: None,
             plot: ErrorPlot::new(super::error_plot::default_store()),
             import: LayoutImport::default(),
             wizard: Wizard::default(),
@@ -278,6 +288,12 @@ impl YlgsApp {
             }));
             self.plot.running = Some((0, 0));
         }
+        if let Some(p) = &start.replay {
+            self.send(Command::OpenReplay(p.clone()));
+            if let Some(n) = start.replay_frame {
+                self.send(Command::Replay(engine::ReplayControl::Seek(n)));
+            }
+        }
         self.frame_log = start
             .frame_log_s
             .filter(|s| *s > 0.0)
@@ -341,14 +357,34 @@ impl YlgsApp {
         }
         self.window.fit(ui.ctx());
         self.follow_events();
-        let snap = self.engine.as_ref().and_then(EngineHandle::latest);
-        let commands = self.commands.clone();
+        self.open_dropped_recording(ui);
+        // While a replay runs every page shows it: its snapshots, and the
+        // commands the pages send go to the replaying engine.
+        let link = self.engine.as_ref().and_then(EngineHandle::replay);
+        let snap = match &link {
+            Some(l) => l.latest(),
+            None => self.engine.as_ref().and_then(EngineHandle::latest),
+        };
+        let commands = link.as_ref().map_or_else(|| self.commands.clone(), |l| l.sender());
         let ctx = ViewerContext {
             snapshot: snap.as_deref(),
             commands: &commands,
         };
         self.shortcuts(ui, &ctx);
         self.title_bar(ui, &ctx);
+        if let Some(r) = snap.as_ref().and_then(|s| s.replay.as_ref()) {
+            let live = self.commands.clone();
+            egui::Panel::top("replay_bar").show(ui, |ui| {
+                super::replay_bar::show(ui, r, &|c| {
+                    if live.send(c).is_err() {
+                        tracing::debug!("no engine takes commands: one was dropped");
+                    }
+                });
+            });
+            // The replaying engine does not wake the window: it looks again.
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(30));
+        }
         ui.ctx().set_theme(if self.settings.dark {
             egui::Theme::Dark
         } else {
@@ -388,9 +424,22 @@ impl YlgsApp {
         self.time_frame(started, snap.as_deref());
     }
 
-    /// The engine's events: the log, the wizard and the error plot follow them.
+    /// The engine's events: the log, the wizard and the error plot follow
+    /// them; a replay's go to the replay's log (started over with its run).
     fn follow_events(&mut self) {
         let Some(e) = &self.engine else { return };
+        match e.replay() {
+            Some(link) => {
+                if self.replay_generation != Some(link.generation) {
+                    self.replay_generation = Some(link.generation);
+                    self.replay_events.clear();
+                }
+                for ev in link.events().try_iter() {
+                    self.replay_events.log(&ev);
+                }
+            }
+            None => self.replay_generation = None,
+        }
         for ev in e.events().try_iter() {
             self.events.log(&ev);
             self.wizard.on_event(&ev);
@@ -442,6 +491,7 @@ impl YlgsApp {
                 ui.heading("YLGS");
                 ui.label("torch-tip localization station");
                 ui.separator();
+                self.file_menu(ui);
                 if let Some(s) = ctx.snapshot
                     && let Some(pick) = super::scheme_selector::show(ui, s.scheme)
                 {
@@ -464,6 +514,48 @@ impl YlgsApp {
                 }
             });
         });
+    }
+
+    /// File ▸ Open recording… (a dialog) and Leave replay.
+    fn file_menu(&mut self, ui: &mut egui::Ui) {
+        let replaying = self.replay_generation.is_some();
+        ui.menu_button("File", |ui| {
+            if ui
+                .button("Open recording…")
+                .on_hover_text("replay an .mcap recording or weld clip (or drop it on the window)")
+                .clicked()
+            {
+                ui.close();
+                if let Some(p) = rfd::FileDialog::new()
+                    .add_filter("MCAP recording", &["mcap"])
+                    .pick_file()
+                {
+                    self.send(Command::OpenReplay(p));
+                }
+            }
+            if ui
+                .add_enabled(replaying, egui::Button::new("Leave replay"))
+                .clicked()
+            {
+                ui.close();
+                self.send(Command::LeaveReplay);
+            }
+        });
+    }
+
+    /// An `.mcap` file dropped on the window is replayed.
+    fn open_dropped_recording(&mut self, ui: &egui::Ui) {
+        let dropped: Vec<std::path::PathBuf> = ui.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_path_buf())
+                .filter(|p| super::layout_import::is_recording(p))
+                .collect()
+        });
+        if let Some(p) = dropped.into_iter().next() {
+            self.send(Command::OpenReplay(p));
+        }
     }
 
     /// The live picture above the operator view and the alarm strip.
@@ -539,6 +631,7 @@ impl YlgsApp {
     fn side_page(&mut self, ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
         match self.settings.tab {
             Tab::HoleMap => self.hole_map.page(ui, ctx),
+            Tab::Events if self.replay_generation.is_some() => self.replay_events.show(ui, ctx),
             Tab::Events => self.events.show(ui, ctx),
             Tab::ErrorPlot => {
                 self.plot.show(ui, ctx);

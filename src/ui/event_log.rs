@@ -77,6 +77,9 @@ pub fn describe(e: &Event) -> String {
             format!("evaluation finished in {seconds:.0} s: see the Error plot page")
         }
         Event::EvaluationFailed { reason } => format!("evaluation failed: {reason}"),
+        Event::ReplayOpened { file } => format!("replay of {file} opened"),
+        Event::ReplayFailed { reason, .. } => format!("replay refused: {reason}"),
+        Event::ReplayClosed { file } => format!("replay of {file} closed: the live station"),
     }
 }
 
@@ -88,6 +91,11 @@ impl EventLog {
         if !progress {
             self.push(describe(e));
         }
+    }
+
+    /// Forgets every line (a replay that starts over).
+    pub fn clear(&mut self) {
+        self.lines.clear();
     }
 
     pub fn push(&mut self, line: String) {

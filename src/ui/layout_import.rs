@@ -89,8 +89,14 @@ impl LayoutImport {
             }
             go |= ui.button("Import").clicked();
         });
-        // A file dropped anywhere on the window.
-        if let Some(p) = ui.input(|i| i.raw.dropped_files.first().map(|f| f.path().to_path_buf())) {
+        // A file dropped anywhere on the window (a recording is replayed instead).
+        if let Some(p) = ui.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_path_buf())
+                .find(|p| !is_recording(p))
+        }) {
             self.path = p.display().to_string();
             go = true;
         }
@@ -121,4 +127,10 @@ impl LayoutImport {
         ctx.send(Command::LoadLayout(layout));
         Some(line)
     }
+}
+
+/// Whether a file is a recording (`.mcap`), to replay rather than import.
+pub fn is_recording(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }

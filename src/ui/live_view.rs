@@ -53,8 +53,9 @@ impl LiveView {
         } else {
             egui::vec2(avail.x, avail.x / aspect)
         };
-        // A stale frame is greyed and says since when.
-        let tint = if snap.frame_fresh || is_recent(snap) {
+        // A stale frame is greyed and says since when (a replay's frame
+        // stays while it is paused: that is not stale).
+        let tint = if snap.frame_fresh || is_recent(snap) || snap.replay.is_some() {
             egui::Color32::WHITE
         } else {
             egui::Color32::from_gray(90)

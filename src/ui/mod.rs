@@ -12,6 +12,7 @@ mod live_view;
 pub mod operator_view;
 pub mod overlays;
 mod plant_page;
+mod replay_bar;
 mod scheme_selector;
 mod settings_panel;
 mod status;

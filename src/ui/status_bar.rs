@@ -86,6 +86,18 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             ui.separator();
             recording_label(ui, r);
         }
+        if let Some(r) = &snap.replay {
+            ui.separator();
+            let name = std::path::Path::new(&r.file)
+                .file_name()
+                .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
+            ui.label(
+                egui::RichText::new(format!("REPLAY {name}"))
+                    .strong()
+                    .color(egui::Color32::from_rgb(120, 180, 255)),
+            )
+            .on_hover_text(format!("{}: the live station runs on behind it", r.file));
+        }
     });
     // One line cut at the window's width; every line on hover.
     let lines = snap.calibration.lines.join("  ·  ");

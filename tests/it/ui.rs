@@ -265,6 +265,7 @@ fn a_simulated_weld_highlights_its_hole_and_names_it_last_welded() {
             record: Default::default(),
             recorder: None,
             command_source: None,
+            replay: None,
         },
         Box::new(|| {}),
     )
@@ -331,6 +332,7 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
             record: Default::default(),
             recorder: None,
             command_source: None,
+            replay: None,
         },
         Box::new(|| {}),
     )
@@ -633,6 +635,7 @@ fn bare_snapshot() -> Snapshot {
         tip_pixel: None,
         loop_stats: Default::default(),
         recording: None,
+        replay: None,
     }
 }
 
@@ -997,4 +1000,90 @@ fn a_recorded_station_says_rec_in_the_status_bar_and_closes_its_file() {
     let (_, header) = ylgs::record::replay::ReplaySource::open(&file).unwrap();
     assert_eq!(header.devices.camera, "sim camera");
     assert_eq!(header.session["station"], "simulated station");
+}
+
+/// A file dropped on the window, as the window system hands it to egui.
+#[derive(Debug)]
+struct DroppedPath(std::path::PathBuf);
+
+impl egui::DroppedFile for DroppedPath {
+    fn path(&self) -> &std::path::Path {
+        &self.0
+    }
+
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        std::fs::read(&self.0).map_err(|e| e.to_string())
+    }
+}
+
+/// Runs the harness until no label containing `text` shows (or panics).
+fn run_until_gone(harness: &mut Harness<'_>, text: &str, secs: u64) {
+    let started = std::time::Instant::now();
+    loop {
+        harness.run();
+        if harness.query_by_label_contains(text).is_none() {
+            return;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(secs),
+            "{text:?} never went"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_hole_map() {
+    let cal = support::calibrated_station();
+    let dir = support::tmp_dir("ui-replay");
+    let file = dir.join("session.mcap");
+    let live = support::run_ok(
+        support::ylgs()
+            .args(["run", "--headless", "--fast", "--seconds", "5", "--json"])
+            .args(["--calib-dir", cal.dir_str()])
+            .arg("--record")
+            .arg(&file),
+    );
+    let hole = String::from_utf8_lossy(&live.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["event"] == "weld_recorded")
+        .map(|v| v["hole"].as_str().unwrap().to_owned())
+        .expect("the 5 s run welds a hole");
+    let engine = sim_engine();
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    let mut harness = harness_for(&mut app);
+    harness.run();
+    harness
+        .input_mut()
+        .dropped_files
+        .push(std::sync::Arc::new(DroppedPath(file.clone())));
+    run_until(&mut harness, "REPLAY session.mcap", 30);
+    // Paused on the first frame; a frame at a time, forward and back.
+    run_until(&mut harness, "frame 1 /", 30);
+    for n in 2..=4 {
+        harness.get_by_label("Step forward").click();
+        run_until(&mut harness, &format!("frame {n} /"), 30);
+    }
+    harness.get_by_label("Step back").click();
+    run_until(&mut harness, "frame 3 /", 30);
+    // Nothing welded yet in the replayed session.
+    harness.get_by_label("Hole map").click();
+    run_until(&mut harness, "0 / 95", 10);
+    // Played on: the recorded weld shows on the hole map and in the
+    // operator view (the big last-welded index, the progress).
+    harness.get_by_label("Play").click();
+    run_until(&mut harness, "1 / 95", 60);
+    assert!(harness.query_all_by_label(&hole).count() >= 2, "hole {hole}");
+    harness.get_by_label("Events").click();
+    run_until(&mut harness, &format!("weld recorded: hole {hole} "), 10);
+    // Leaving the replay gives the live station back.
+    harness.get_by_label("Leave replay").click();
+    run_until_gone(&mut harness, "REPLAY", 30);
+    drop(harness);
+    let engine = app.into_engine().unwrap();
+    assert!(engine.replay().is_none());
+    assert!(engine.latest().unwrap().replay.is_none());
 }
