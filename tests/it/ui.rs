@@ -1016,17 +1016,19 @@ impl egui::DroppedFile for DroppedPath {
     }
 }
 
-/// Runs the harness until no label containing `text` shows (or panics).
-fn run_until_gone(harness: &mut Harness<'_>, text: &str, secs: u64) {
+/// Runs the harness until one label or more containing `text` show
+/// (`shown`), or none does (or panics).
+fn run_until_shown(harness: &mut Harness<'_>, text: &str, shown: bool, secs: u64) {
     let started = std::time::Instant::now();
     loop {
         harness.run();
-        if harness.query_by_label_contains(text).is_none() {
+        if harness.query_all_by_label_contains(text).next().is_some() == shown {
             return;
         }
         assert!(
             started.elapsed() < std::time::Duration::from_secs(secs),
-            "{text:?} never went"
+            "{text:?} never {}",
+            if shown { "showed" } else { "went" }
         );
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
@@ -1060,7 +1062,7 @@ fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_h
         .input_mut()
         .dropped_files
         .push(std::sync::Arc::new(DroppedPath(file.clone())));
-    run_until(&mut harness, "REPLAY session.mcap", 30);
+    run_until_shown(&mut harness, "REPLAY session.mcap", true, 30);
     // Paused on the first frame; a frame at a time, forward and back.
     run_until(&mut harness, "frame 1 /", 30);
     for n in 2..=4 {
@@ -1071,17 +1073,17 @@ fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_h
     run_until(&mut harness, "frame 3 /", 30);
     // Nothing welded yet in the replayed session.
     harness.get_by_label("Hole map").click();
-    run_until(&mut harness, "0 / 95", 10);
+    run_until_shown(&mut harness, "0 / 95", true, 10);
     // Played on: the recorded weld shows on the hole map and in the
     // operator view (the big last-welded index, the progress).
     harness.get_by_label("Play").click();
-    run_until(&mut harness, "1 / 95", 60);
+    run_until_shown(&mut harness, "1 / 95", true, 60);
     assert!(harness.query_all_by_label(&hole).count() >= 2, "hole {hole}");
     harness.get_by_label("Events").click();
     run_until(&mut harness, &format!("weld recorded: hole {hole} "), 10);
     // Leaving the replay gives the live station back.
     harness.get_by_label("Leave replay").click();
-    run_until_gone(&mut harness, "REPLAY", 30);
+    run_until_shown(&mut harness, "REPLAY", false, 30);
     drop(harness);
     let engine = app.into_engine().unwrap();
     assert!(engine.replay().is_none());
