@@ -6,7 +6,9 @@
 #   operator-light.png  the operator view, light theme, on a 1920×1080 display
 #   alarm-strip.png     the rangefinder unplugged: its alarm in the strip (1366×768)
 #   evaluation.png      the error plot after "Run evaluation" (1920×1080)
-# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all four)
+#   replay.png          an 8 s recording replayed in the window, paused on a
+#                       frame after its first weld (1366×768)
+# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all five)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/docs}
@@ -75,3 +77,11 @@ shot operator-dark 1366x768 25 --theme dark
 shot operator-light 1920x1080 25 --theme light
 shot alarm-strip 1366x768 15 --theme dark --station "$work/unplugged.toml"
 shot evaluation 1920x1080 file:ylgs/eval.json --theme light --page error-plot --run-eval
+
+# A recording of the calibrated simulated station, replayed in the window
+# and paused on frame 110 (after the first weld, named about 3.1 s in).
+if ((${#only[@]} == 0)) || [[ " ${only[*]} " == *" replay "* ]]; then
+    "$ylgs" run --headless --fast --seconds 8 --record "$work/session.mcap" >"$work/record.log" 2>&1 ||
+        { echo "screenshot: the recording failed; see below" >&2; cat "$work/record.log" >&2; exit 1; }
+fi
+shot replay 1366x768 30 --theme dark --replay "$work/session.mcap" --replay-frame 110

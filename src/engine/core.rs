@@ -553,7 +553,10 @@ impl Engine {
             tip_pixel,
             loop_stats: self.stats.summary(),
             recording: self.recorder.as_ref().map(crate::record::Recorder::status),
-            replay: self.replay.as_ref().map(crate::record::play::PlayFeed::status),
+            replay: self
+                .replay
+                .as_ref()
+                .map(crate::record::play::PlayFeed::status),
         }
     }
 }

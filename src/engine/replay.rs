@@ -13,9 +13,7 @@ use std::sync::Arc;
 
 use super::core::Engine;
 use super::pipeline::{Pipeline, Scheme};
-use super::{
-    Command, EngineHandle, EngineSetup, Event, ReplayControl, ReplayLink, start_with,
-};
+use super::{Command, EngineHandle, EngineSetup, Event, ReplayControl, ReplayLink, start_with};
 use crate::calibration::set::CalibrationSet;
 use crate::record::play::PlayFeed;
 use crate::record::replay::Tape;

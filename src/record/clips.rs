@@ -106,7 +106,7 @@ pub(super) struct Clipper {
     /// The scheme in force at the ring's oldest message.
     scheme: String,
     pending: Vec<ClipRequest>,
-    jobs: Option<std::sync::mpsc::Sender<Job>>,
+    jobs: Option<std::sync::mpsc::Sender<Box<Job>>>,
     thread: Option<JoinHandle<()>>,
     done: Sender<ClipDone>,
 }
@@ -123,7 +123,7 @@ impl Clipper {
             path: options.dir.clone(),
             source,
         })?;
-        let (tx, rx) = std::sync::mpsc::channel::<Job>();
+        let (tx, rx) = std::sync::mpsc::channel::<Box<Job>>();
         let done2 = done.clone();
         let thread = std::thread::Builder::new()
             .name("ylgs-clips".into())
@@ -143,7 +143,12 @@ impl Clipper {
 
     /// A message the recorder handled, into the ring (the oldest beyond
     /// the ring's span out); clips whose last second came are cut.
-    pub(super) fn push(&mut self, item: Item, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+    pub(super) fn push(
+        &mut self,
+        item: Item,
+        record: &RecordOptions,
+        devices: Option<&tape::DeviceFacts>,
+    ) {
         if item.topic == Topic::Image {
             self.newest_frame_ns = Some(item.t_ns);
         }
@@ -164,14 +169,24 @@ impl Clipper {
     }
 
     /// A weld's clip, cut once a frame past its end has come.
-    pub(super) fn request(&mut self, r: ClipRequest, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+    pub(super) fn request(
+        &mut self,
+        r: ClipRequest,
+        record: &RecordOptions,
+        devices: Option<&tape::DeviceFacts>,
+    ) {
         self.pending.push(r);
         self.cut(false, record, devices);
     }
 
     /// Cuts the clips that are due (`all`: every one, with what came: the
     /// station stops).
-    pub(super) fn cut(&mut self, all: bool, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) {
+    pub(super) fn cut(
+        &mut self,
+        all: bool,
+        record: &RecordOptions,
+        devices: Option<&tape::DeviceFacts>,
+    ) {
         let after = super::tape::ns(self.options.after);
         let newest = self.newest_frame_ns;
         let (due, waiting): (Vec<_>, Vec<_>) = std::mem::take(&mut self.pending)
@@ -179,7 +194,7 @@ impl Clipper {
             .partition(|r| all || newest.is_some_and(|t| t > r.arc_start_ns + after));
         self.pending = waiting;
         for r in due {
-            let job = self.job(r, record, devices);
+            let job = Box::new(self.job(r, record, devices));
             let sent = self.jobs.as_ref().map(|tx| tx.send(job));
             if let Some(Err(e)) = sent {
                 let j = e.0;
@@ -196,8 +211,15 @@ impl Clipper {
     /// The clip of one request: the messages from the first frame at or
     /// after `before` the arc start up to the last before the first frame
     /// past `after` it, in the order they were recorded.
-    fn job(&self, r: ClipRequest, record: &RecordOptions, devices: Option<&tape::DeviceFacts>) -> Job {
-        let from = r.arc_start_ns.saturating_sub(super::tape::ns(self.options.before));
+    fn job(
+        &self,
+        r: ClipRequest,
+        record: &RecordOptions,
+        devices: Option<&tape::DeviceFacts>,
+    ) -> Job {
+        let from = r
+            .arc_start_ns
+            .saturating_sub(super::tape::ns(self.options.before));
         let to = r.arc_start_ns + super::tape::ns(self.options.after);
         let start = self
             .ring
@@ -216,14 +238,26 @@ impl Clipper {
                 scheme = s;
             }
         }
-        let items: Vec<Item> = self.ring.iter().skip(start).take(end - start).cloned().collect();
+        let items: Vec<Item> = self
+            .ring
+            .iter()
+            .skip(start)
+            .take(end - start)
+            .cloned()
+            .collect();
         let mut session: BTreeMap<String, String> = record.session.iter().cloned().collect();
         let s = |x: u64| format!("{:.3}", x as f64 / 1e9);
         session.insert("scheme".into(), scheme);
         session.insert("clip_hole".into(), r.hole.clone());
         session.insert("clip_arc_start_s".into(), s(r.arc_start_ns));
-        session.insert("clip_before_s".into(), s(super::tape::ns(self.options.before)));
-        session.insert("clip_after_s".into(), s(super::tape::ns(self.options.after)));
+        session.insert(
+            "clip_before_s".into(),
+            s(super::tape::ns(self.options.before)),
+        );
+        session.insert(
+            "clip_after_s".into(),
+            s(super::tape::ns(self.options.after)),
+        );
         let mut attachments = record.attachments.clone();
         if let Some(l) = &r.layout {
             attachments.retain(|a| a.name != "layout.csv");
@@ -274,7 +308,13 @@ fn selected_scheme(item: &Item) -> Option<String> {
 fn clip_path(dir: &Path, hole: &str, arc_start_ns: u64) -> PathBuf {
     let safe: String = hole
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     let utc = humantime::format_rfc3339_millis(std::time::SystemTime::now())
         .to_string()
@@ -291,12 +331,14 @@ fn clip_path(dir: &Path, hole: &str, arc_start_ns: u64) -> PathBuf {
 }
 
 /// The `ylgs-clips` thread: each job into its file, hashed, answered.
-fn write_jobs(rx: &Receiver<Job>, done: &Sender<ClipDone>, shared: &Shared) {
+fn write_jobs(rx: &Receiver<Box<Job>>, done: &Sender<ClipDone>, shared: &Shared) {
     for job in rx.iter() {
         let id = job.request.id;
         let result = write_clip(&job, shared).map_err(|e| e.to_string());
         if result.is_ok() {
-            shared.clips.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            shared
+                .clips
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
         // The engine may have stopped waiting (it journals without the clip).
         done.send(ClipDone { id, result }).ok();

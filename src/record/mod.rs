@@ -288,9 +288,9 @@ impl Recorder {
     pub fn request_clip(&self, r: clips::ClipRequest) -> Result<(), clips::ClipRequest> {
         match self.tx.try_send(Message::Clip(r)) {
             Ok(()) => Ok(()),
-            Err(TrySendError::Full(Message::Clip(r)) | TrySendError::Disconnected(Message::Clip(r))) => {
-                Err(r)
-            }
+            Err(
+                TrySendError::Full(Message::Clip(r)) | TrySendError::Disconnected(Message::Clip(r)),
+            ) => Err(r),
             Err(_) => Ok(()),
         }
     }

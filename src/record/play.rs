@@ -93,7 +93,9 @@ pub struct PlayFeed {
 
 impl std::fmt::Debug for PlayFeed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PlayFeed").field("file", &self.file).finish()
+        f.debug_struct("PlayFeed")
+            .field("file", &self.file)
+            .finish()
     }
 }
 

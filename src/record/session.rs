@@ -39,10 +39,8 @@ impl ReplaySession {
         let (source, header) = ReplaySource::open(file)?;
         let config = station(&header, file)?;
         let n = FOLDERS.fetch_add(1, Ordering::Relaxed);
-        let calib_dir = std::env::temp_dir().join(format!(
-            "ylgs-replay-calib-{}-{n}",
-            std::process::id()
-        ));
+        let calib_dir =
+            std::env::temp_dir().join(format!("ylgs-replay-calib-{}-{n}", std::process::id()));
         calibrations(&header, &calib_dir)?;
         let layout = layout(&header, &config, file)?;
         let scheme = header.session.get("scheme").cloned();

@@ -48,9 +48,7 @@ fn json_schema(topic: Topic) -> &'static str {
 }
 
 /// The schemas and channels of every topic, in [`Topic::ALL`] order.
-fn add_channels(
-    writer: &mut mcap::Writer<BufWriter<File>>,
-) -> Result<[u16; 8], mcap::McapError> {
+fn add_channels(writer: &mut mcap::Writer<BufWriter<File>>) -> Result<[u16; 8], mcap::McapError> {
     let mut channels = [0u16; 8];
     for t in Topic::ALL {
         let (schema, encoding) = match t {
@@ -105,7 +103,12 @@ impl Part {
         let mut session: BTreeMap<String, String> = options.session.iter().cloned().collect();
         session.insert("recording_id".into(), recording_id.to_owned());
         session.insert("part".into(), index.to_string());
-        Self::create_at(&part_path(first, index), &options.attachments, session, index)
+        Self::create_at(
+            &part_path(first, index),
+            &options.attachments,
+            session,
+            index,
+        )
     }
 
     /// Creates an MCAP file at `path` with the recording's schemas and
@@ -299,7 +302,13 @@ impl<'a> Sink<'a> {
     }
 
     /// One message into the part and the clips' ring.
-    fn write(&mut self, topic: Topic, seq: u32, t_ns: u64, data: Vec<u8>) -> Result<(), RecordError> {
+    fn write(
+        &mut self,
+        topic: Topic,
+        seq: u32,
+        t_ns: u64,
+        data: Vec<u8>,
+    ) -> Result<(), RecordError> {
         if let Some(p) = self.part.as_mut() {
             p.write(topic, seq, t_ns, &data)?;
             if topic == Topic::Image {

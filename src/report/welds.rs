@@ -14,7 +14,8 @@ use serde::Serialize;
 use super::pdf::{self, Color, Document, Flow, ScaleMap, Typeface};
 use crate::layout::Layout;
 use crate::layout::journal::{
-    CalibrationHash, ClipRef, ChainReport, ChainStatus, Contents, JournalError, WeldRecord, verify_bytes,
+    CalibrationHash, ChainReport, ChainStatus, ClipRef, Contents, JournalError, WeldRecord,
+    verify_bytes,
 };
 use crate::util::FileIdentity;
 

@@ -365,7 +365,9 @@ impl YlgsApp {
             Some(l) => l.latest(),
             None => self.engine.as_ref().and_then(EngineHandle::latest),
         };
-        let commands = link.as_ref().map_or_else(|| self.commands.clone(), |l| l.sender());
+        let commands = link
+            .as_ref()
+            .map_or_else(|| self.commands.clone(), |l| l.sender());
         let ctx = ViewerContext {
             snapshot: snap.as_deref(),
             commands: &commands,

@@ -107,7 +107,10 @@ fn timeline(ui: &mut egui::Ui, t: &Timeline, s: &ReplayStatus) -> Option<u64> {
     let weak = super::theme::weak(ui);
     let mid = rect.center().y + 4.0;
     p.line_segment(
-        [egui::pos2(track.left(), mid), egui::pos2(track.right(), mid)],
+        [
+            egui::pos2(track.left(), mid),
+            egui::pos2(track.right(), mid),
+        ],
         egui::Stroke::new(3.0, weak),
     );
     for m in &t.marks {
@@ -134,7 +137,10 @@ fn timeline(ui: &mut egui::Ui, t: &Timeline, s: &ReplayStatus) -> Option<u64> {
     let head = x_of((s.at_s * 1e9) as u64);
     let text = ui.visuals().strong_text_color();
     p.line_segment(
-        [egui::pos2(head, rect.top() + 10.0), egui::pos2(head, rect.bottom())],
+        [
+            egui::pos2(head, rect.top() + 10.0),
+            egui::pos2(head, rect.bottom()),
+        ],
         egui::Stroke::new(2.5, text),
     );
     let ns_at = |x: f32| {

@@ -418,6 +418,17 @@ fn each_weld_writes_a_clip_the_journal_names_and_the_clip_replays_to_that_hole()
     run_ok(ylgs().args(["journal", "verify"]).arg(&journal));
     // Replaying the second weld's clip names that weld's hole, once.
     let clip = records[1]["clip"]["file"].as_str().unwrap();
+    // A reader nobody here wrote opens the clip: its frames, its weld's seconds.
+    if let Some(py) = support::test_python("each_weld_writes_a_clip (Python's mcap reader)") {
+        let v = python_read(&py, Path::new(clip), false);
+        let frames = v["topics"]["/camera/image"].as_u64().unwrap_or(0);
+        assert!((60..=100).contains(&frames), "3 s at 30 fps: {v}");
+        assert_eq!(
+            v["metadata"]["ylgs.session"]["clip_hole"],
+            live_welds[1].0.as_str(),
+            "{v}"
+        );
+    }
     let out = replay(Path::new(clip));
     let replayed = welds(&lines(&out));
     assert_eq!(replayed.len(), 1, "{replayed:?}");

@@ -1078,7 +1078,10 @@ fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_h
     // operator view (the big last-welded index, the progress).
     harness.get_by_label("Play").click();
     run_until_shown(&mut harness, "1 / 95", true, 60);
-    assert!(harness.query_all_by_label(&hole).count() >= 2, "hole {hole}");
+    assert!(
+        harness.query_all_by_label(&hole).count() >= 2,
+        "hole {hole}"
+    );
     harness.get_by_label("Events").click();
     run_until(&mut harness, &format!("weld recorded: hole {hole} "), 10);
     // Leaving the replay gives the live station back.
