@@ -373,3 +373,95 @@ fn write_clip(job: &Job, shared: &Shared) -> Result<ClipFile, RecordError> {
         sha256: crate::util::sha256_hex(&bytes),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::frame::{Frame, Image};
+
+    /// The topics and log times of a clip's messages, in file order.
+    fn messages(path: &Path) -> Vec<(String, u64)> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (m.channel.topic.clone(), m.log_time)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_clip_holds_the_seconds_around_its_arc_start_and_hashes_to_its_sha256() {
+        let dir = std::env::temp_dir().join(format!("ylgs-clips-unit-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        let (rec, thread) = super::super::start(RecordOptions {
+            path: None,
+            max_bytes: None,
+            split_ns: None,
+            attachments: Vec::new(),
+            session: vec![("scheme".into(), "ylgs".into())],
+            clips: Some(ClipOptions {
+                dir: dir.clone(),
+                before: Duration::from_millis(500),
+                after: Duration::from_millis(300),
+            }),
+        })
+        .unwrap();
+        let image = Arc::new(Image::new(4, 4));
+        let jpeg: Arc<[u8]> = Arc::from(&b"not a real jpeg"[..]);
+        let ms = |n: u64| n * 1_000_000;
+        // Frames every 100 ms from 0 to 3 s, an estimate after each.
+        for k in 0..=30u64 {
+            let t = Duration::from_millis(k * 100);
+            rec.frame(&Frame {
+                seq: k,
+                timestamp: t,
+                image: image.clone(),
+                jpeg: Some(jpeg.clone()),
+            });
+            rec.json(Topic::Estimate, ms(k * 100), &serde_json::json!({"seq": k}));
+            if k == 20 {
+                let asked = rec.request_clip(ClipRequest {
+                    id: 7,
+                    arc_start_ns: ms(1500),
+                    hole: "A/1".into(),
+                    layout: None,
+                });
+                assert!(asked.is_ok());
+            }
+            // Room for the recorder thread (the queue holds 16 frames).
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let done = rec.clip_done_within(Duration::from_secs(10)).unwrap();
+        assert_eq!(done.id, 7);
+        let clip = done.result.unwrap();
+        assert!(clip.file.starts_with(&dir), "{}", clip.file.display());
+        let name = clip
+            .file
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
+        assert!(name.contains("-A_1-1.50s"), "{name}");
+        let bytes = std::fs::read(&clip.file).unwrap();
+        assert_eq!(clip.sha256, crate::util::sha256_hex(&bytes));
+        let m = messages(&clip.file);
+        let frames: Vec<u64> = m
+            .iter()
+            .filter(|(t, _)| t == "/camera/image")
+            .map(|(_, ns)| *ns)
+            .collect();
+        // 1.0 s to 1.8 s: 500 ms before the 1.5 s arc start, 300 ms after.
+        assert_eq!(frames, (10..=18).map(|k| ms(k * 100)).collect::<Vec<_>>());
+        assert_eq!(m.first().map(|(t, _)| t.as_str()), Some("/camera/image"));
+        assert_eq!(m.len(), 18, "each frame with its estimate");
+        drop(rec);
+        let status = thread.finish().unwrap();
+        assert_eq!(status.clips, Some(1));
+        assert_eq!(status.file, "");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

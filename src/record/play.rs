@@ -302,3 +302,54 @@ pub fn scan(file: &Path) -> Result<Timeline, RecordError> {
     });
     Ok(t)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paused_it_gives_a_frame_per_step_and_runs_fast_to_a_frame() {
+        let f = PlayFeed::new(Path::new("x.mcap"), false, 1.0, Some(2));
+        for t in [10, 20] {
+            assert!(matches!(f.go(t), Go::Now));
+            f.shown(t);
+        }
+        assert!(matches!(f.go(30), Go::Wait), "paused after frame 2");
+        f.step();
+        assert!(matches!(f.go(30), Go::Now));
+        f.shown(30);
+        assert!(matches!(f.go(40), Go::Wait), "one frame per step");
+        assert_eq!(f.status().frame, 3);
+        assert!((f.status().at_s - 30e-9).abs() < 1e-15);
+    }
+
+    #[test]
+    fn playing_it_paces_the_recorded_times_by_the_speed() {
+        let f = PlayFeed::new(Path::new("x.mcap"), true, 2.0, None);
+        let Go::At(first) = f.go(1_000_000_000) else {
+            panic!("a playing replay paces")
+        };
+        f.shown(1_000_000_000);
+        let Go::At(next) = f.go(2_000_000_000) else {
+            panic!("a playing replay paces")
+        };
+        let gap = next.duration_since(first).as_secs_f64();
+        assert!((gap - 0.5).abs() < 1e-6, "1 s at 2x: {gap}");
+        f.set_speed(10.0);
+        assert_eq!(f.speed(), 4.0, "at most 4x");
+        f.set_playing(false);
+        assert!(matches!(f.go(3_000_000_000), Go::Wait));
+    }
+
+    #[test]
+    fn the_frame_at_a_time_is_the_last_at_or_before_it() {
+        let t = Timeline {
+            frames_ns: vec![100, 200, 300],
+            marks: Vec::new(),
+        };
+        assert_eq!(t.frame_at(0), 1);
+        assert_eq!(t.frame_at(250), 2);
+        assert_eq!(t.frame_at(300), 3);
+        assert_eq!(t.frame_at(9999), 3);
+    }
+}

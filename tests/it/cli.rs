@@ -409,7 +409,7 @@ fn the_pdf_says_why_a_hole_is_suspect_as_the_csv_does() {
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert!(
         rows.lines().nth(1).unwrap().ends_with(
-            ",suspect,1,2025-12-06T05:46:40.000Z,2025-12-06T05:46:40.000Z,0.40,2.50,aruco,σ 2.50 mm"
+            ",suspect,1,2025-12-06T05:46:40.000Z,2025-12-06T05:46:40.000Z,0.40,2.50,aruco,σ 2.50 mm,"
         ),
         "{rows}"
     );

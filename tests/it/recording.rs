@@ -468,3 +468,32 @@ fn each_weld_writes_a_clip_the_journal_names_and_the_clip_replays_to_that_hole()
         String::from_utf8_lossy(&report.stderr)
     );
 }
+
+#[test]
+fn the_window_refuses_to_replay_a_file_that_is_not_a_recording_in_one_sentence() {
+    use ylgs::engine::{Command, Event};
+    let dir = tmp_dir("recording-bad-window");
+    let bad = dir.join("layout.mcap");
+    std::fs::write(&bad, b"id,x_mm,y_mm\n1,0,0\n").unwrap();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let engine = ylgs::engine::launch(config, dir.join("no-calib"), Box::new(|| {})).unwrap();
+    for file in [bad.clone(), dir.join("missing.mcap")] {
+        engine.send(Command::OpenReplay(file.clone()));
+        let reason = loop {
+            match engine
+                .events()
+                .recv_timeout(std::time::Duration::from_secs(30))
+                .unwrap()
+            {
+                Event::ReplayFailed { reason, .. } => break reason,
+                Event::ReplayOpened { file } => panic!("{file} opened"),
+                _ => {}
+            }
+        };
+        assert!(reason.contains(&file.display().to_string()), "{reason}");
+        assert!(!reason.contains('\n'), "{reason}");
+        assert!(engine.replay().is_none(), "the window shows the live station");
+    }
+    assert!(engine.latest().is_some_and(|s| s.replay.is_none()));
+}
