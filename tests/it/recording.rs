@@ -493,7 +493,10 @@ fn the_window_refuses_to_replay_a_file_that_is_not_a_recording_in_one_sentence()
         };
         assert!(reason.contains(&file.display().to_string()), "{reason}");
         assert!(!reason.contains('\n'), "{reason}");
-        assert!(engine.replay().is_none(), "the window shows the live station");
+        assert!(
+            engine.replay().is_none(),
+            "the window shows the live station"
+        );
     }
     assert!(engine.latest().is_some_and(|s| s.replay.is_none()));
 }
