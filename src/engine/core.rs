@@ -95,6 +95,16 @@ pub(super) struct Engine {
     pub recorder: Option<crate::record::Recorder>,
     /// Commands besides the channel's (a replay's).
     pub command_source: Option<super::CommandSource>,
+    /// Welds waiting for their clips (`--weld-clips`).
+    pub clips: super::clips::ClipWaits,
+    /// Where the window finds the replay this engine runs for it.
+    pub replay_link: Arc<ArcSwapOption<super::ReplayLink>>,
+    /// The replay this engine runs for the window, if one.
+    pub replay_run: Option<super::replay::ReplayRun>,
+    /// Replays started (each step back starts one).
+    pub replay_generation: u64,
+    /// This engine replays for the window: its play control.
+    pub replay: Option<crate::record::play::PlayFeed>,
 }
 
 /// The devices' names and whether each role is simulated.
@@ -166,6 +176,11 @@ impl Engine {
             pending_arc: None,
             recorder: setup.recorder,
             command_source: setup.command_source,
+            clips: super::clips::ClipWaits::default(),
+            replay_link: Arc::new(ArcSwapOption::empty()),
+            replay_run: None,
+            replay_generation: 0,
+            replay: setup.replay,
         }
     }
 
@@ -289,6 +304,7 @@ impl Engine {
                 }
             };
             self.poll_devices(None);
+            self.poll_clips();
             let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
             if fresh || due {
                 if fresh && let Some(at) = self.view.frame.as_ref().and_then(|f| f.exposed_at) {
@@ -310,6 +326,7 @@ impl Engine {
         if let Some(at) = self.pending_arc.take() {
             self.name_weld(at);
         }
+        self.finish_clips();
     }
 
     /// Galvo and rangefinder health: their newest state without waiting,
@@ -544,6 +561,10 @@ impl Engine {
             loop_stats: self.stats.summary(),
             flow: self.flow.summary(),
             recording: self.recorder.as_ref().map(crate::record::Recorder::status),
+            replay: self
+                .replay
+                .as_ref()
+                .map(crate::record::play::PlayFeed::status),
         }
     }
 }

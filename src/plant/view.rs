@@ -373,6 +373,7 @@ pub fn fixture_snapshot() -> Snapshot {
         loop_stats: Default::default(),
         flow: Default::default(),
         recording: None,
+        replay: None,
     }
 }
 

@@ -86,6 +86,18 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             ui.separator();
             recording_label(ui, r);
         }
+        if let Some(r) = &snap.replay {
+            ui.separator();
+            let name = std::path::Path::new(&r.file)
+                .file_name()
+                .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
+            ui.label(
+                egui::RichText::new(format!("REPLAY {name}"))
+                    .strong()
+                    .color(egui::Color32::from_rgb(120, 180, 255)),
+            )
+            .on_hover_text(format!("{}: the live station runs on behind it", r.file));
+        }
     });
     // One line cut at the window's width; every line on hover.
     let lines = snap.calibration.lines.join("  ·  ");
@@ -101,11 +113,17 @@ fn recording_label(ui: &mut egui::Ui, r: &crate::record::RecordingStatus) {
     let name = std::path::Path::new(&r.file)
         .file_name()
         .map_or_else(|| r.file.clone(), |n| n.to_string_lossy().into_owned());
-    let text = format!(
-        "REC {name} · {:.1} MB · {} dropped",
-        r.bytes as f64 / 1e6,
-        r.drops
-    );
+    let clips = r.clips.map(|n| format!("{n} weld clips · "));
+    let text = if r.file.is_empty() {
+        format!("{}{} dropped", clips.unwrap_or_default(), r.drops)
+    } else {
+        format!(
+            "REC {name} · {:.1} MB · {}{} dropped",
+            r.bytes as f64 / 1e6,
+            clips.unwrap_or_default(),
+            r.drops
+        )
+    };
     let mut rich = egui::RichText::new(text).strong();
     if r.drops > 0 || r.error.is_some() {
         rich = rich.color(ui.visuals().warn_fg_color);
