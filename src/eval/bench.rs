@@ -266,6 +266,7 @@ fn station_stage(
             record: Default::default(),
             recorder: None,
             command_source: None,
+            replay: None,
         },
         Box::new(|| {}),
     )?;

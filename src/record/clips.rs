@@ -421,6 +421,7 @@ mod tests {
                 timestamp: t,
                 image: image.clone(),
                 jpeg: Some(jpeg.clone()),
+                exposed_at: None,
             });
             rec.json(Topic::Estimate, ms(k * 100), &serde_json::json!({"seq": k}));
             if k == 20 {
