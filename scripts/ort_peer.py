@@ -19,9 +19,14 @@ def main():
     model, frame, w, h, x0, y0, size, runs = sys.argv[1:9]
     w, h, x0, y0, size, runs = map(int, (w, h, x0, y0, size, runs))
     img = np.fromfile(frame, dtype=np.uint8).reshape(h, w, 3)
+    # The Rust detector's session (src/vision/yolo.rs YoloParams): one
+    # intra-op thread, one inter-op thread, no spin-waiting between runs,
+    # every graph optimization (Python's default level).
     so = ort.SessionOptions()
-    so.intra_op_num_threads = 2
+    so.intra_op_num_threads = 1
     so.inter_op_num_threads = 1
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.add_session_config_entry("session.inter_op.allow_spinning", "0")
     sess = ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
     name = sess.get_inputs()[0].name
     _, _, mh, mw = sess.get_inputs()[0].shape

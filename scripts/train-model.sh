@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # `make model`: renders the laser-spot dataset with `ylgs dataset`, trains
 # the paper's improved YOLO11 (CBAM + DySample + ASFF) on the CPU, offline,
-# and exports the shipped model to assets/models/laser-spot.onnx with its
+# and exports the float model to assets/models/laser-spot-float.onnx with its
 # model card beside it. `make ablation` runs the four variants of Table 2 on
 # a smaller budget. Sizes can be overridden: TRAIN_N=… VAL_N=… EPOCHS=….
 set -euo pipefail
@@ -50,5 +50,16 @@ else
   # convolutional) on a smaller tracking ROI, 0.64× the work per frame.
   "$py" training/train.py --data "$yaml" --variant full --imgsz "${EXPORT_IMGSZ:-128}" \
     --out .cache/runs/full --weights .cache/runs/full/train/weights/best.pt \
-    --export assets/models/laser-spot.onnx
+    --export assets/models/laser-spot-float.onnx
+  # The shipped default: the same model with INT8 static quantization
+  # (QDQ, calibrated on 400 crops of their own seed; the head's tail stays
+  # float), 0.7x the float model's time on the station's CPU with the same
+  # held-out accuracy (docs/PERFORMANCE.md). The float model stays beside it.
+  calib=$data/calib-s21-${EXPORT_IMGSZ:-128}
+  if [[ ! -f $calib/data.yaml ]]; then
+    "$ylgs" dataset --out "$calib" --n 400 --seed 21 --size "${EXPORT_IMGSZ:-128}" \
+      --composites 0.5 --val-fraction 0
+  fi
+  "$py" training/quantize.py assets/models/laser-spot-float.onnx "$calib" \
+    assets/models/laser-spot.onnx
 fi

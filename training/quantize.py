@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """INT8 static quantization of the laser-spot detector (issue 30).
 
-Takes the float ONNX export (``assets/models/laser-spot.onnx``: input ``images``
+Takes the float ONNX export (``assets/models/laser-spot-float.onnx``: input ``images``
 [1, 3, H, W] float RGB 0-1, output ``output0`` [1, 4+nc, N] with cx, cy, w, h
 in input pixels then the class scores, no NMS) and writes a QDQ INT8 model for
 ONNX Runtime's CPU provider:
@@ -11,8 +11,8 @@ ONNX Runtime's CPU provider:
   the symbolic pass is skipped: it gives the same bytes and needs no sympy);
 - ``quantize_static``, QDQ format, per-channel symmetric INT8 weights, QUInt8
   (asymmetric) activations, MinMax calibration. U8 activations x S8 weights is
-  MLAS's fast path on x86 (AVX2/AVX-512 VNNI); QInt8 activations measured ~4x
-  slower than the float model on the station's CPU;
+  MLAS's fast path on x86 (AVX2/AVX-512 VNNI); QInt8 activations measured 2.5x
+  slower than QUInt8 (and slower than float) on the station's CPU;
 - the detection head's tail stays float: every node of the Detect module
   (``/model.N/``, the module whose node writes the output) outside its
   per-level ``cv2``/``cv3`` branches and the ASFF blocks (the DFL softmax and
@@ -35,8 +35,8 @@ Example (repository root)::
 
     ylgs dataset --out .cache/calib-s21 --n 400 --seed 21 --size 128 \\
         --composites 0.5 --val-fraction 0
-    python training/quantize.py assets/models/laser-spot.onnx .cache/calib-s21 \\
-        assets/models/laser-spot-int8.onnx
+    python training/quantize.py assets/models/laser-spot-float.onnx .cache/calib-s21 \\
+        assets/models/laser-spot.onnx
 
 Prints one JSON line: {"out", "sha256", "calibration_images", ...}.
 """
@@ -124,7 +124,7 @@ def float_nodes(model, keep_last_convs_float=True):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("model", help="float ONNX model (e.g. assets/models/laser-spot.onnx)")
+    ap.add_argument("model", help="float ONNX model (e.g. assets/models/laser-spot-float.onnx)")
     ap.add_argument("calib", help="calibration folder: a `ylgs dataset` output")
     ap.add_argument("out", help="path of the INT8 model to write")
     ap.add_argument("--max-images", type=int, default=0, help="use at most this many images (0: all)")

@@ -53,6 +53,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     )?;
     let mut report = report;
     hole_map_stages(args.runs, &mut report)?;
+    progress.update("replay", 1, 1);
+    replay_stage(&args, &mut report)?;
     drop(progress);
     if let Some(path) = &args.plot {
         plot_curves(path, &report.curves)
@@ -237,5 +239,66 @@ fn plot_curves(
         .border_style(BLACK)
         .draw()?;
     root.present()?;
+    Ok(())
+}
+
+/// Station time recorded for `replay_speed_x`, s.
+const REPLAY_RECORDED_S: f64 = 20.0;
+
+/// `replay_speed_x`: `ylgs replay FILE --json --fast` on a recording of
+/// [`REPLAY_RECORDED_S`] of the station (`ylgs run --headless --fast
+/// --record`, with the same station and calibrations), as seconds of
+/// station time replayed per second of wall time, process start included:
+/// the two commands are run as a user runs them.
+fn replay_stage(
+    args: &BenchArgs,
+    report: &mut crate::eval::bench::BenchReport,
+) -> anyhow::Result<()> {
+    let exe = std::env::current_exe()?;
+    let file = std::env::temp_dir().join(format!("ylgs-bench-replay-{}.mcap", std::process::id()));
+    let mut record = std::process::Command::new(&exe);
+    record.args(["run", "--headless", "--fast", "--seconds"]);
+    record
+        .arg(REPLAY_RECORDED_S.to_string())
+        .arg("--record")
+        .arg(&file);
+    record.arg("--calib-dir").arg(&args.calib_dir);
+    if let Some(s) = &args.station {
+        record.arg("--station").arg(s);
+    }
+    let recorded = record.output()?;
+    if !recorded.status.success() {
+        anyhow::bail!(
+            "replay_speed_x: the recording run failed: {}",
+            String::from_utf8_lossy(&recorded.stderr).trim()
+        );
+    }
+    let started = std::time::Instant::now();
+    let replayed = std::process::Command::new(&exe)
+        .arg("replay")
+        .arg(&file)
+        .args(["--json", "--fast"])
+        .output()?;
+    let wall_s = started.elapsed().as_secs_f64();
+    // Best-effort cleanup of a temporary file.
+    std::fs::remove_file(&file).ok();
+    let summary = String::from_utf8_lossy(&replayed.stdout)
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["event"] == "summary");
+    let seconds = summary.as_ref().and_then(|v| v["seconds"].as_f64());
+    let (true, Some(seconds)) = (replayed.status.success(), seconds) else {
+        anyhow::bail!(
+            "replay_speed_x: ylgs replay gave no summary: {}",
+            String::from_utf8_lossy(&replayed.stderr).trim()
+        );
+    };
+    report
+        .stages
+        .insert("replay_speed_x".into(), seconds / wall_s);
+    report.notes.push(format!(
+        "replay_speed_x: {seconds:.1} s of a recording replayed in {wall_s:.1} s of wall time (ylgs replay --json --fast, process start included)"
+    ));
     Ok(())
 }

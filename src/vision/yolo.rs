@@ -56,7 +56,7 @@ impl Default for YoloParams {
             confidence: 0.25,
             iou: 0.45,
             class: Some(0),
-            threads: 2,
+            threads: 1,
         }
     }
 }
