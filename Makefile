@@ -70,7 +70,7 @@ clean:
 # propagation of every calibration's uncertainty too.
 bench: build .cache/venv/bin/python
 	bash scripts/calibrate-sim.sh
-	./target/release/ylgs bench --peer .cache/venv/bin/python
+	./target/release/ylgs bench --peer .cache/venv/bin/python --plot docs/scaling.png
 
 # The laser-spot detector (training/): a pinned PyTorch + Ultralytics
 # environment (about 6 GB), then `ylgs dataset` and training on the CPU.
