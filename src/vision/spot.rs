@@ -111,12 +111,17 @@ pub fn refine_centroid(img: &Image, approx: Point2<f64>, radius: f64) -> Option<
 }
 
 /// Keeps the best-scoring detections, dropping any whose box overlaps a
-/// better one by more than `iou` (greedy non-maximum suppression).
+/// better one by more than `iou`, or whose centre lies inside a better
+/// one's box (greedy non-maximum suppression). A laser spot is a point: a
+/// box centred inside another is the same spot seen again, e.g. cut by
+/// the edge of one of the full-frame search's overlapping tiles.
 pub fn nms(mut dets: Vec<SpotDetection>, iou: f64) -> Vec<SpotDetection> {
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut kept: Vec<SpotDetection> = Vec::new();
     for d in dets {
-        if kept.iter().all(|k| box_iou(k, &d) <= iou) {
+        let centred_in =
+            |k: &SpotDetection| (d.x - k.x).abs() <= k.w / 2.0 && (d.y - k.y).abs() <= k.h / 2.0;
+        if kept.iter().all(|k| box_iou(k, &d) <= iou && !centred_in(k)) {
             kept.push(d);
         }
     }
@@ -158,6 +163,14 @@ mod tests {
         let kept = nms(vec![d(10.0, 0.5), d(11.0, 0.9), d(40.0, 0.3)], 0.5);
         assert_eq!(kept.len(), 2);
         assert_eq!(kept[0].score, 0.9);
+        // A narrow box on the same centre (a tile's edge cut it) overlaps
+        // less than the IoU limit but is the same spot.
+        let cut = SpotDetection {
+            w: 4.0,
+            ..d(11.5, 0.6)
+        };
+        assert!(box_iou(&d(11.0, 0.9), &cut) < 0.5);
+        assert_eq!(nms(vec![d(11.0, 0.9), cut], 0.5).len(), 1);
         assert!((box_iou(&d(0.0, 1.0), &d(0.0, 1.0)) - 1.0).abs() < 1e-12);
     }
 
