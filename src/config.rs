@@ -628,6 +628,40 @@ pub struct StationConfig {
     /// The plant link (MQTT); none unless configured.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<PlantLinkConfig>,
+    /// The daily verification: how long a PASS holds, and the station's
+    /// journal it is recorded in.
+    #[serde(default)]
+    pub verification: VerificationConfig,
+}
+
+/// `[verification]`: the daily check of the station against the plate
+/// (`ylgs calibrate verify`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VerificationConfig {
+    /// A PASS holds this long, hours (0–168; 8 by default): after it the
+    /// window warns and raises the `unverified` alarm.
+    #[serde(default = "default_verification_hours")]
+    pub interval_h: f64,
+    /// The station's weld journal, where `ylgs calibrate verify` records
+    /// its result unless `--journal` names another (relative to the
+    /// working folder); none: the flag is needed to record one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub journal: Option<PathBuf>,
+}
+
+impl Default for VerificationConfig {
+    fn default() -> Self {
+        Self {
+            interval_h: default_verification_hours(),
+            journal: None,
+        }
+    }
+}
+
+/// A verification's PASS holds 8 hours (a shift) by default.
+fn default_verification_hours() -> f64 {
+    8.0
 }
 
 /// `[plc]`: the Modbus TCP server for the cell's PLC (see
@@ -807,6 +841,13 @@ impl StationConfig {
                 format!("expected mqtt://HOST:PORT/PREFIX or mqtts://…, found {url:?}"),
             ));
         }
+        let h = self.verification.interval_h;
+        if !(h > 0.0 && h <= 168.0) {
+            return Err(invalid(
+                "verification.interval_h",
+                format!("expected hours, 0 < interval ≤ 168, found {h}"),
+            ));
+        }
         Ok(())
     }
 
@@ -930,6 +971,28 @@ mod tests {
         assert!(e.to_string().contains("`plant.mqtt`"), "{e}");
         let e = StationConfig::parse(&with.replace("modbus =", "modbuss ="), p).unwrap_err();
         assert!(e.to_string().contains("modbuss"), "{e}");
+    }
+
+    #[test]
+    fn the_verification_interval_defaults_to_8_h_and_is_checked() {
+        let good = include_str!("../calib/sim-station.toml");
+        let p = Path::new("calib/v.toml");
+        let plain = StationConfig::parse(good, p).unwrap();
+        assert_eq!(plain.verification, VerificationConfig::default());
+        assert_eq!(plain.verification.interval_h, 8.0);
+        let with = format!("{good}\n[verification]\ninterval_h = 12\njournal = \"welds.jsonl\"\n");
+        let c = StationConfig::parse(&with, p).unwrap();
+        assert_eq!(c.verification.interval_h, 12.0);
+        assert_eq!(
+            c.verification.journal.as_deref(),
+            Some(Path::new("welds.jsonl"))
+        );
+        assert_eq!(StationConfig::parse(&toml::to_string(&c).unwrap(), p).unwrap(), c);
+        let e = StationConfig::parse(&with.replace("= 12", "= 0"), p).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "calib/v.toml: field `verification.interval_h`: expected hours, 0 < interval ≤ 168, found 0"
+        );
     }
 
     #[test]

@@ -23,10 +23,10 @@ use crate::station::{self, OpenedStation};
 pub struct StationArgs {
     /// Station file (default: the built-in simulated station).
     #[arg(long)]
-    station: Option<PathBuf>,
+    pub(super) station: Option<PathBuf>,
     /// Folder of the calibrations in force; results are saved here.
     #[arg(long, default_value = "calib")]
-    calib_dir: PathBuf,
+    pub(super) calib_dir: PathBuf,
 }
 
 /// What to do with the result.
@@ -169,15 +169,27 @@ pub enum CalibrateCommand {
         #[command(flatten)]
         save: SaveArgs,
     },
+    /// Daily verification: the laser ranges bare plate next to N holes
+    /// spread over the sheet, each point is compared with where the
+    /// calibrations put it (the galvo's beam on the plate calibration's
+    /// plane); PASS when every residual is within k × the largest σ the
+    /// calibrations' stated uncertainty and the measurement noise predict.
+    /// The result is appended to the weld journal as a chained
+    /// `verification` record. Exit 0 on PASS, 1 on FAIL.
+    #[command(after_help = "Defaults: 8 holes, 60 readings per point (the median's noise under the calibrations' own), k = 3; the journal         is --journal, else the station file's [verification] journal, else none (the         result is then only printed).\n\nExamples:\n  \
+        ylgs calibrate verify --journal welds.jsonl\n  \
+        ylgs calibrate verify --holes 12 --json --journal welds.jsonl --operator ana")]
+    Verify(super::verify::VerifyArgs),
 }
 
-fn config_of(st: &StationArgs) -> anyhow::Result<StationConfig> {
+
+pub(super) fn config_of(st: &StationArgs) -> anyhow::Result<StationConfig> {
     super::station_config(st.station.as_deref())
 }
 
 /// Opens the station for a calibration: a simulated one runs as fast as it
 /// can (nothing waits on its clock) with the torch out of view.
-fn open_station(config: &StationConfig) -> anyhow::Result<OpenedStation> {
+pub(super) fn open_station(config: &StationConfig) -> anyhow::Result<OpenedStation> {
     let mut c = config.clone();
     c.sim.realtime = false;
     let opened = station::open(c).map_err(anyhow::Error::msg)?;
@@ -334,6 +346,7 @@ pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
             };
             run_job(&job, None, &station, &save)
         }
+        CalibrateCommand::Verify(args) => super::verify::run(&args),
     }
 }
 
@@ -394,14 +407,14 @@ fn calibrate_camera(a: &CameraArgs) -> anyhow::Result<()> {
 
 /// The technician at the command line: the simulator's scenario on a
 /// simulated station, otherwise a prompt on stdin for each step.
-struct CliTechnician {
+pub(super) struct CliTechnician {
     sim: Option<SimTechnician>,
     /// Reference pairs from `--pairs`.
     pairs: Option<Vec<(f64, f64)>>,
 }
 
 impl CliTechnician {
-    fn new(opened: &OpenedStation, config: &StationConfig) -> Self {
+    pub(super) fn new(opened: &OpenedStation, config: &StationConfig) -> Self {
         Self {
             sim: opened.control.clone().map(|control| SimTechnician {
                 control,
@@ -516,7 +529,7 @@ fn run_job(
     })
 }
 
-fn warn_nominal(set: &CalibrationSet, needed: &[&str]) {
+pub(super) fn warn_nominal(set: &CalibrationSet, needed: &[&str]) {
     for p in &set.provenance {
         if needed.contains(&p.name) {
             if p.file.is_none() {

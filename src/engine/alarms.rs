@@ -31,6 +31,9 @@ pub enum AlarmKind {
     },
     /// A calibration is on nominal values.
     Uncalibrated,
+    /// The station's journal holds no verification, its last PASS is older
+    /// than `[verification] interval_h`, or its last verification failed.
+    Unverified,
 }
 
 /// One alarm.

@@ -105,7 +105,15 @@ pub(super) struct Engine {
     pub replay_generation: u64,
     /// This engine replays for the window: its play control.
     pub replay: Option<crate::record::play::PlayFeed>,
+    /// The journal's last verification, as last read.
+    pub verification: super::verify::VerificationStatus,
+    /// When the journal was last looked at for new verifications.
+    verification_polled: Option<Instant>,
 }
+
+/// How often the journal is looked at for lines another writer appended
+/// (a verification run beside the station).
+const VERIFICATION_POLL: Duration = Duration::from_secs(2);
 
 /// The devices' names and whether each role is simulated.
 pub(super) fn device_board(station: &Station) -> DeviceBoard {
@@ -181,7 +189,38 @@ impl Engine {
             replay_run: None,
             replay_generation: 0,
             replay: setup.replay,
+            verification: super::verify::VerificationStatus::default(),
+            verification_polled: None,
         }
+    }
+
+    /// Every [`VERIFICATION_POLL`] (and at start): the journal's lines
+    /// another writer appended read in, the last verification's status
+    /// taken from it, and the `unverified` alarm held on while the
+    /// station needs a verification.
+    pub fn poll_verification(&mut self) {
+        if self
+            .verification_polled
+            .is_some_and(|t| t.elapsed() < VERIFICATION_POLL)
+        {
+            return;
+        }
+        self.verification_polled = Some(Instant::now());
+        let hours = self.station.config.verification.interval_h;
+        if let Some(j) = self.journal.as_mut() {
+            if let Err(e) = j.refresh() {
+                tracing::warn!("{e}");
+            }
+            let records = j.contents().verifications();
+            self.verification = super::verify::VerificationStatus::from_records(records, hours);
+        }
+        let now = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        let message = self.verification.alarm(now);
+        self.hold_alarm(AlarmKind::Unverified, message.is_some(), || {
+            message.unwrap_or_default()
+        });
     }
 
     pub fn emit(&self, e: Event) {
@@ -279,6 +318,7 @@ impl Engine {
         repaint: &dyn Fn(),
     ) {
         self.announce_calibration();
+        self.poll_verification();
         let mut last_publish: Option<Instant> = None;
         while !stop.load(Ordering::Relaxed) {
             let mut notes = Vec::new();
@@ -305,6 +345,7 @@ impl Engine {
             };
             self.poll_devices(None);
             self.poll_clips();
+            self.poll_verification();
             let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
             if fresh || due {
                 if fresh && let Some(at) = self.view.frame.as_ref().and_then(|f| f.exposed_at) {
@@ -565,6 +606,7 @@ impl Engine {
                 .replay
                 .as_ref()
                 .map(crate::record::play::PlayFeed::status),
+            verification: self.verification.clone(),
         }
     }
 }

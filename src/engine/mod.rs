@@ -27,6 +27,7 @@ pub mod search;
 pub mod stats;
 pub mod torch;
 pub mod uncertainty;
+pub mod verify;
 mod welds;
 pub mod ylgs;
 
@@ -133,6 +134,9 @@ pub struct Snapshot {
     pub recording: Option<crate::record::RecordingStatus>,
     /// This engine replays a recording in the window: where it stands.
     pub replay: Option<crate::record::play::ReplayStatus>,
+    /// The journal's last verification (`ylgs calibrate verify`) and how
+    /// long a PASS holds.
+    pub verification: verify::VerificationStatus,
 }
 
 impl Snapshot {

@@ -22,7 +22,7 @@ const OLDEST: Duration = Duration::from_millis(900);
 pub(super) const AFTER_ARC: Duration = Duration::from_millis(1000);
 
 /// Each calibration in force and the SHA-256 of its file, for the journal.
-fn calibration_hashes(cal: &CalibrationSet) -> Vec<CalibrationHash> {
+pub(super) fn calibration_hashes(cal: &CalibrationSet) -> Vec<CalibrationHash> {
     cal.provenance
         .iter()
         .map(|p| CalibrationHash {

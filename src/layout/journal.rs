@@ -477,6 +477,10 @@ pub struct Journal {
     path: PathBuf,
     file: File,
     contents: Contents,
+    /// The file's length as last read or written: a longer file holds
+    /// lines another writer appended (`ylgs calibrate verify` beside a
+    /// running station), read in before the next append.
+    known_len: u64,
 }
 
 impl Journal {
@@ -513,11 +517,13 @@ impl Journal {
             .open(path)
             .map_err(io)?;
         let report = contents.report.clone();
+        let known_len = contents.complete_len as u64;
         Ok((
             Self {
                 path: path.to_path_buf(),
                 file,
                 contents,
+                known_len,
             },
             report,
         ))
@@ -550,8 +556,76 @@ impl Journal {
         Ok(appended)
     }
 
-    /// Writes one chained line: the whole line in one write, then fsync.
+    /// Reads in the lines another writer appended since this journal last
+    /// read or wrote; true when there were any. Under the file's lock, so
+    /// a line being written is not read half.
+    pub fn refresh(&mut self) -> Result<bool, JournalError> {
+        let path = self.path.clone();
+        let io = |source| JournalError::Io {
+            path: path.clone(),
+            source,
+        };
+        let len = self.file.metadata().map_err(io)?.len();
+        if len == self.known_len {
+            return Ok(false);
+        }
+        if let Err(e) = self.file.lock_shared() {
+            return Err(io(e));
+        }
+        let read = self.reread();
+        self.file.unlock().map_err(io)?;
+        read.map(|_| true)
+    }
+
+    /// Parses the whole file again (the lock held).
+    fn reread(&mut self) -> Result<(), JournalError> {
+        let data = std::fs::read(&self.path).map_err(|source| JournalError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
+        let contents = Contents::parse(&data);
+        if contents.report.torn_tail.is_some() {
+            return Err(JournalError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::other(
+                    "another writer left a partial last line; reopen the journal to set it aside",
+                ),
+            });
+        }
+        self.known_len = contents.complete_len as u64;
+        self.contents = contents;
+        Ok(())
+    }
+
+    /// Writes one chained line under the file's exclusive lock (after the
+    /// lines another writer appended, chained to the last of them).
     fn write(&mut self, entry: &Entry) -> Result<Appended, JournalError> {
+        let path = self.path.clone();
+        let io = |source| JournalError::Io {
+            path: path.clone(),
+            source,
+        };
+        if let Err(e) = self.file.lock() {
+            return Err(io(e));
+        }
+        let written = self.write_locked(entry);
+        self.file.unlock().map_err(io)?;
+        written
+    }
+
+    /// The whole line in one write, then fsync.
+    fn write_locked(&mut self, entry: &Entry) -> Result<Appended, JournalError> {
+        let len = self
+            .file
+            .metadata()
+            .map_err(|source| JournalError::Io {
+                path: self.path.clone(),
+                source,
+            })?
+            .len();
+        if len != self.known_len {
+            self.reread()?;
+        }
         let id = uuid::Uuid::new_v4().to_string();
         let seq = self.contents.lines + 1;
         let header = chain::Header {
@@ -573,6 +647,7 @@ impl Journal {
         self.file.write_all(&bytes).map_err(io)?;
         self.file.flush().map_err(io)?;
         self.file.sync_data().map_err(io)?;
+        self.known_len += bytes.len() as u64;
         self.contents.lines = seq;
         self.contents.file_lines += 1;
         self.contents.last_sha256 = Some(crate::util::sha256_hex(line.as_bytes()));
@@ -826,6 +901,42 @@ mod tests {
         );
         let report = verify_bytes(&std::fs::read(&path).unwrap());
         assert_eq!((report.status, report.chained), (ChainStatus::Verified, 3));
+    }
+
+    #[test]
+    fn two_writers_take_turns_and_the_chain_holds() {
+        let path = tmp("two-writers.jsonl");
+        std::fs::remove_file(&path).ok();
+        let (mut station, _) = Journal::open(&path).unwrap();
+        let (mut check, _) = Journal::open(&path).unwrap();
+        station.append(rec("1")).unwrap();
+        // The other writer appends after the station's line, chained to it.
+        let v = VerificationRecord {
+            time: iso8601(SystemTime::now()),
+            station: None,
+            operator: None,
+            layout: None,
+            calibrations: Vec::new(),
+            pass: true,
+            tolerance_mm: 1.0,
+            rms_mm: None,
+            worst_mm: None,
+            holes: Vec::new(),
+            note: None,
+        };
+        assert_eq!(check.append_verification(v).unwrap().seq, 2);
+        // The station sees it before its next append, and chains after it.
+        assert!(station.refresh().unwrap());
+        assert!(!station.refresh().unwrap());
+        assert_eq!(station.contents().verifications().len(), 1);
+        assert_eq!(station.append(rec("2")).unwrap().seq, 3);
+        assert_eq!(check.append(rec("3")).unwrap().seq, 4);
+        let report = verify_bytes(&std::fs::read(&path).unwrap());
+        assert_eq!(
+            (report.status, report.chained),
+            (ChainStatus::Verified, 4),
+            "{report:?}"
+        );
     }
 
     #[test]

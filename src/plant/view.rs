@@ -374,6 +374,7 @@ pub fn fixture_snapshot() -> Snapshot {
         flow: Default::default(),
         recording: None,
         replay: None,
+        verification: Default::default(),
     }
 }
 
