@@ -401,6 +401,11 @@ impl YlgsApp {
                     super::status_bar::calibration_banner(ui, s);
                 });
             }
+            if super::status_bar::needs_verification(s) {
+                egui::Panel::top("verification_banner").show(ui, |ui| {
+                    super::status_bar::verification_banner(ui, s);
+                });
+            }
             if let Some(t) = &s.tip {
                 self.plot
                     .record(s.clock.as_secs_f64(), t.covariance.trace().max(0.0).sqrt());

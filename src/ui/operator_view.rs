@@ -1,7 +1,8 @@
 //! The operator view under the live picture: what a welder reads from two
 //! metres, in large type — the tip in plate coordinates (X, Y and the
 //! standoff Z from the plate), its σ, the hole under the tip with the tip's
-//! distance from its centre, the last welded hole and the progress. σ and
+//! distance from its centre, the last welded hole, the progress and the
+//! daily verification ("verified 2 h ago" or "NOT VERIFIED"). σ and
 //! the distance are coloured against the hole's tolerance; a tip estimate
 //! older than half a second is greyed and says so.
 
@@ -23,6 +24,8 @@ struct Tile {
     value: String,
     color: Option<Color32>,
     note: Option<(String, Color32)>,
+    /// The value's size against the large type.
+    scale: f32,
 }
 
 impl Tile {
@@ -32,6 +35,7 @@ impl Tile {
             value,
             color: None,
             note: None,
+            scale: 1.0,
         }
     }
 }
@@ -39,7 +43,7 @@ impl Tile {
 /// Draws the view; without a snapshot, every value is a dash.
 pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
     let big = (ui.available_width() / 4.0 / 4.4).clamp(24.0, 56.0);
-    let (first, second) = match ctx.snapshot {
+    let (first, second, third) = match ctx.snapshot {
         Some(s) => tiles(ui, s),
         None => {
             let dash = || "—".to_owned();
@@ -55,10 +59,11 @@ pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
                     Tile::new("LAST WELDED", dash()),
                     Tile::new("PROGRESS", dash()),
                 ],
+                vec![Tile::new("VERIFICATION", dash())],
             )
         }
     };
-    for row in [first, second] {
+    for row in [first, second, third] {
         ui.columns(row.len(), |cols| {
             for (ui, t) in cols.iter_mut().zip(&row) {
                 tile(ui, t, big);
@@ -80,8 +85,11 @@ fn held_because(s: &Snapshot) -> &'static str {
     }
 }
 
-/// The two rows of tiles for a snapshot.
-fn tiles(ui: &egui::Ui, s: &Snapshot) -> (Vec<Tile>, Vec<Tile>) {
+/// The rows of tiles for a snapshot (the verification alone on the last).
+type Rows = (Vec<Tile>, Vec<Tile>, Vec<Tile>);
+
+/// The three rows of tiles for a snapshot.
+fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
     let stale = s
         .tip
         .is_some_and(|t| s.clock.saturating_sub(t.at) > STALE_AFTER);
@@ -144,7 +152,59 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> (Vec<Tile>, Vec<Tile>) {
         let pct = 100.0 * s.welded as f64 / s.total_holes as f64;
         progress.note = Some((format!("{pct:.0} % welded"), weak));
     }
-    (vec![x, y, z, sigma], vec![hole, last, progress])
+    let verified = verification_tile(ui, s);
+    (
+        vec![x, y, z, sigma],
+        vec![hole, last, progress],
+        vec![verified],
+    )
+}
+
+/// "verified 2 h ago" while the last PASS holds; "NOT VERIFIED" when it is
+/// older than the station's interval, the last check failed, there was
+/// none, or there is no journal to know from.
+fn verification_tile(ui: &egui::Ui, s: &Snapshot) -> Tile {
+    use crate::engine::verify::{Verified, age_text};
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let v = &s.verification;
+    let hours = v.interval_s / 3600.0;
+    let (value, note, good) = match v.state(now) {
+        Verified::Fresh(age) => (
+            format!("verified {} ago", age_text(age)),
+            format!("holds {hours} h"),
+            true,
+        ),
+        Verified::Stale(age) => (
+            "NOT VERIFIED".to_owned(),
+            format!("last PASS {} ago (> {hours} h)", age_text(age)),
+            false,
+        ),
+        Verified::Failed(age) => (
+            "NOT VERIFIED".to_owned(),
+            format!("last check FAILED {} ago", age_text(age)),
+            false,
+        ),
+        Verified::Never => (
+            "NOT VERIFIED".to_owned(),
+            "no verification in the journal".to_owned(),
+            false,
+        ),
+        Verified::NoJournal => (
+            "NOT VERIFIED".to_owned(),
+            "no journal to know from".to_owned(),
+            false,
+        ),
+    };
+    let color = if good { theme::good(ui) } else { theme::bad(ui) };
+    Tile {
+        caption: "VERIFICATION",
+        value,
+        color: Some(color),
+        note: Some((note, color)),
+        scale: 0.55,
+    }
 }
 
 /// One tile in its frame.
@@ -157,7 +217,10 @@ fn tile(ui: &mut egui::Ui, t: &Tile, big: f32) {
         .show(ui, |ui| {
             ui.set_width(ui.available_width());
             ui.label(RichText::new(t.caption).size(15.0).strong());
-            let mut value = RichText::new(&t.value).monospace().size(big).strong();
+            let mut value = RichText::new(&t.value)
+                .monospace()
+                .size(big * t.scale)
+                .strong();
             if let Some(c) = t.color {
                 value = value.color(c);
             }

@@ -163,3 +163,35 @@ pub fn calibration_banner(ui: &mut egui::Ui, snap: &Snapshot) {
             }
         });
 }
+
+fn now_unix_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The station needs a verification now (see [`verification_banner`]).
+pub fn needs_verification(snap: &Snapshot) -> bool {
+    snap.verification.alarm(now_unix_s()).is_some()
+}
+
+/// The window's warning while the station needs a verification (its
+/// journal holds none, the last PASS is older than the interval, or the
+/// last check failed): the alarm's sentence; nothing otherwise.
+pub fn verification_banner(ui: &mut egui::Ui, snap: &Snapshot) {
+    let Some(message) = snap.verification.alarm(now_unix_s()) else {
+        return;
+    };
+    egui::Frame::new()
+        .fill(egui::Color32::from_rgb(190, 110, 0))
+        .inner_margin(6.0)
+        .show(ui, |ui| {
+            ui.set_width(ui.available_width());
+            ui.label(
+                egui::RichText::new(format!("NOT VERIFIED — {message}"))
+                    .strong()
+                    .size(16.0)
+                    .color(egui::Color32::WHITE),
+            );
+        });
+}

@@ -29,4 +29,5 @@ mod station;
 mod stations;
 mod trust;
 mod ui;
+mod verification;
 mod vision;

@@ -637,6 +637,7 @@ fn bare_snapshot() -> Snapshot {
         flow: Default::default(),
         recording: None,
         replay: None,
+        verification: Default::default(),
     }
 }
 
@@ -699,8 +700,18 @@ fn page_harness<'a>(
     tx: &'a crossbeam_channel::Sender<Command>,
     page: fn(&mut egui::Ui, &ylgs::ui::ViewerContext<'_>),
 ) -> Harness<'a> {
+    page_harness_sized(snap, tx, page, 260.0)
+}
+
+/// [`page_harness`] `height` px tall (the operator view's three rows).
+fn page_harness_sized<'a>(
+    snap: &'a Snapshot,
+    tx: &'a crossbeam_channel::Sender<Command>,
+    page: fn(&mut egui::Ui, &ylgs::ui::ViewerContext<'_>),
+    height: f32,
+) -> Harness<'a> {
     Harness::builder()
-        .with_size(egui::vec2(1000.0, 260.0))
+        .with_size(egui::vec2(1000.0, height))
         .wgpu()
         .build_ui(move |ui| {
             let ctx = ylgs::ui::ViewerContext {
@@ -715,7 +726,7 @@ fn page_harness<'a>(
 fn the_operator_view_shows_the_tip_on_the_plate_its_sigma_and_the_hole() {
     let snap = operator_snapshot(2.0);
     let (tx, _rx) = crossbeam_channel::unbounded();
-    let mut harness = page_harness(&snap, &tx, ylgs::ui::operator_view::show);
+    let mut harness = page_harness_sized(&snap, &tx, ylgs::ui::operator_view::show, 340.0);
     harness.run();
     for text in ["12.3", "-56.8", "3.2", "±2.0", "B7", "B6", "12 / 95"] {
         harness.get_by_label(text);
@@ -728,7 +739,7 @@ fn the_operator_view_shows_the_tip_on_the_plate_its_sigma_and_the_hole() {
     drop(harness);
     // σ above the hole's tolerance says so.
     let snap = operator_snapshot(6.0);
-    let mut harness = page_harness(&snap, &tx, ylgs::ui::operator_view::show);
+    let mut harness = page_harness_sized(&snap, &tx, ylgs::ui::operator_view::show, 340.0);
     harness.run();
     harness.get_by_label("±6.0");
     harness.get_by_label("ABOVE tolerance 4.8");
@@ -738,7 +749,7 @@ fn the_operator_view_shows_the_tip_on_the_plate_its_sigma_and_the_hole() {
 fn an_old_tip_estimate_is_shown_as_held_and_says_why() {
     let (tx, _rx) = crossbeam_channel::unbounded();
     let held = |snap: &Snapshot, why: &str| {
-        let mut harness = page_harness(snap, &tx, ylgs::ui::operator_view::show);
+        let mut harness = page_harness_sized(snap, &tx, ylgs::ui::operator_view::show, 340.0);
         harness.run();
         assert!(
             harness.query_all_by_label(why).count() >= 4,
@@ -1092,4 +1103,136 @@ fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_h
     let engine = app.into_engine().unwrap();
     assert!(engine.replay().is_none());
     assert!(engine.latest().unwrap().replay.is_none());
+}
+
+// ----- The daily verification: the window reads the journal -----
+
+/// A verification record made `ago_s` seconds ago.
+fn verification_record(pass: bool, ago_s: u64) -> ylgs::layout::journal::VerificationRecord {
+    use ylgs::layout::journal::{HoleResidual, VerificationRecord, iso8601};
+    let at = std::time::SystemTime::now() - std::time::Duration::from_secs(ago_s);
+    let worst = if pass { 0.6 } else { 3.4 };
+    VerificationRecord {
+        time: iso8601(at),
+        station: Some("sim".into()),
+        operator: None,
+        layout: None,
+        calibrations: Vec::new(),
+        pass,
+        tolerance_mm: 2.3,
+        rms_mm: Some(worst * 0.8),
+        worst_mm: Some(worst),
+        holes: vec![HoleResidual {
+            hole_id: "58".into(),
+            residual_mm: worst,
+        }],
+        note: None,
+    }
+}
+
+/// The simulated station's engine recording to `journal` (calibrations
+/// nominal: the test is about the journal).
+fn engine_with_journal(journal: &std::path::Path) -> ylgs::engine::EngineHandle {
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let dir = journal.with_extension("calib");
+    let cal = ylgs::calibration::set::CalibrationSet::load(&dir, &config);
+    let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
+    let opened = ylgs::station::open(config).unwrap();
+    let (journal, _) = ylgs::layout::journal::Journal::open(journal).unwrap();
+    ylgs::engine::start_with(
+        opened.station,
+        ylgs::engine::EngineSetup {
+            pipeline,
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            layout: None,
+            journal: Some(journal),
+            calib_dir: dir,
+            sim_technician: None,
+            record: Default::default(),
+            recorder: None,
+            command_source: None,
+            replay: None,
+        },
+        Box::new(|| {}),
+    )
+    .unwrap()
+}
+
+/// A journal holding `records`, made afresh.
+fn journal_of(tag: &str, records: Vec<ylgs::layout::journal::VerificationRecord>) -> std::path::PathBuf {
+    let path = support::tmp("ui-verify", &format!("{tag}.jsonl"));
+    std::fs::remove_file(&path).ok();
+    let (mut j, _) = ylgs::layout::journal::Journal::open(&path).unwrap();
+    for r in records {
+        j.append_verification(r).unwrap();
+    }
+    path
+}
+
+#[test]
+fn a_failed_verification_shows_not_verified_and_an_alarm_and_a_fresh_pass_clears_it() {
+    let path = journal_of("failed", vec![verification_record(true, 3600), verification_record(false, 600)]);
+    let engine = engine_with_journal(&path);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    let mut harness = harness_for(&mut app);
+    run_until_shown(&mut harness, "NOT VERIFIED", true, 20);
+    harness.get_by_label("last check FAILED 10 min ago");
+    // The alarm strip and the window's warning name the failure.
+    let alarm = "not verified: the last verification, 10 min ago, FAILED (hole 58: 3.40 mm against 2.30 mm)";
+    run_until_shown(&mut harness, alarm, true, 20);
+    assert!(harness.query_all_by_label_contains(alarm).count() >= 2, "strip and banner");
+    // A verification run beside the station (another writer) is read in:
+    // a PASS now clears the warning.
+    let (mut other, _) = ylgs::layout::journal::Journal::open(&path).unwrap();
+    other.append_verification(verification_record(true, 0)).unwrap();
+    run_until_shown(&mut harness, "NOT VERIFIED", false, 20);
+    let labels: Vec<String> = harness
+        .query_all_by_label_contains("verified ")
+        .filter_map(|n| n.accesskit_node().label().or_else(|| n.value()))
+        .collect();
+    assert!(
+        labels
+            .iter()
+            .any(|l| l.starts_with("verified ") && l.ends_with(" s ago")),
+        "the tile says how long ago the PASS was: {labels:?}"
+    );
+    drop(harness);
+    // The chain holds with both writers' lines.
+    let report = ylgs::layout::journal::verify_bytes(&std::fs::read(&path).unwrap());
+    assert_eq!((report.status, report.chained), (ylgs::layout::journal::ChainStatus::Verified, 3));
+}
+
+#[test]
+fn a_stale_pass_or_none_is_not_verified_and_a_fresh_one_says_how_long_ago() {
+    let cases = [
+        ("stale", vec![verification_record(true, 9 * 3600)], "last PASS 9 h ago (> 8 h)", true),
+        ("never", vec![], "no verification in the journal", true),
+        ("fresh", vec![verification_record(true, 2 * 3600)], "verified 2 h ago", false),
+    ];
+    for (tag, records, text, alarmed) in cases {
+        let engine = engine_with_journal(&journal_of(tag, records));
+        let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+        let mut harness = harness_for(&mut app);
+        run_until_shown(&mut harness, text, true, 20);
+        let shown = harness.query_all_by_label_contains("not verified: ").count();
+        if alarmed {
+            harness.get_by_label("NOT VERIFIED");
+            assert!(shown >= 2, "{tag}: the alarm in the strip and the banner");
+        } else {
+            assert_eq!(shown, 0, "{tag}: no alarm");
+            assert!(harness.query_by_label("NOT VERIFIED").is_none(), "{tag}");
+        }
+    }
+}
+
+#[test]
+fn the_operator_view_without_a_journal_is_not_verified_and_raises_no_alarm() {
+    let snap = operator_snapshot(2.0);
+    let (tx, _rx) = crossbeam_channel::unbounded();
+    let mut harness = page_harness_sized(&snap, &tx, ylgs::ui::operator_view::show, 340.0);
+    harness.run();
+    harness.get_by_label("NOT VERIFIED");
+    harness.get_by_label("no journal to know from");
+    assert_eq!(snap.verification.alarm(0.0), None);
 }
