@@ -987,8 +987,12 @@ mod tests {
             c.verification.journal.as_deref(),
             Some(Path::new("welds.jsonl"))
         );
-        assert_eq!(StationConfig::parse(&toml::to_string(&c).unwrap(), p).unwrap(), c);
-        let e = StationConfig::parse(&with.replace("= 12", "= 0"), p).unwrap_err();
+        assert_eq!(
+            StationConfig::parse(&toml::to_string(&c).unwrap(), p).unwrap(),
+            c
+        );
+        let e = StationConfig::parse(&with.replace("interval_h = 12", "interval_h = 0"), p)
+            .unwrap_err();
         assert_eq!(
             e.to_string(),
             "calib/v.toml: field `verification.interval_h`: expected hours, 0 < interval ≤ 168, found 0"

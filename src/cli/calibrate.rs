@@ -176,12 +176,13 @@ pub enum CalibrateCommand {
     /// calibrations' stated uncertainty and the measurement noise predict.
     /// The result is appended to the weld journal as a chained
     /// `verification` record. Exit 0 on PASS, 1 on FAIL.
-    #[command(after_help = "Defaults: 8 holes, 60 readings per point (the median's noise under the calibrations' own), k = 3; the journal         is --journal, else the station file's [verification] journal, else none (the         result is then only printed).\n\nExamples:\n  \
+    #[command(
+        after_help = "Defaults: 8 holes, 60 readings per point (the median's noise under the calibrations' own), k = 3; the journal         is --journal, else the station file's [verification] journal, else none (the         result is then only printed).\n\nExamples:\n  \
         ylgs calibrate verify --journal welds.jsonl\n  \
-        ylgs calibrate verify --holes 12 --json --journal welds.jsonl --operator ana")]
+        ylgs calibrate verify --holes 12 --json --journal welds.jsonl --operator ana"
+    )]
     Verify(super::verify::VerifyArgs),
 }
-
 
 pub(super) fn config_of(st: &StationArgs) -> anyhow::Result<StationConfig> {
     super::station_config(st.station.as_deref())

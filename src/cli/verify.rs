@@ -45,7 +45,10 @@ const NEEDS: [&str; 4] = ["camera", "range", "galvo", "plate"];
 /// Runs the check, prints it, records it; a FAIL exits 1.
 pub fn run(a: &VerifyArgs) -> anyhow::Result<()> {
     if !(1..=200).contains(&a.shots) {
-        anyhow::bail!("--shots: expected 1–200 readings per point, found {}", a.shots);
+        anyhow::bail!(
+            "--shots: expected 1–200 readings per point, found {}",
+            a.shots
+        );
     }
     if !(a.k_sigma >= 1.0 && a.k_sigma <= 10.0) {
         anyhow::bail!("--k-sigma: expected 1–10, found {}", a.k_sigma);
@@ -126,9 +129,10 @@ fn print(
         Some((hole, mm)) => serde_json::json!({ "hole_id": hole, "residual_mm": mm }),
         None => serde_json::Value::Null,
     };
-    v["journal"] = recorded.map_or(serde_json::Value::Null, |(p, seq)| {
-        serde_json::json!({ "file": p.display().to_string(), "seq": seq })
-    });
+    v["journal"] = recorded.map_or(
+        serde_json::Value::Null,
+        |(p, seq)| serde_json::json!({ "file": p.display().to_string(), "seq": seq }),
+    );
     if recorded.is_none() {
         eprintln!(
             "note: no journal (--journal FILE or the station file's [verification] journal): \

@@ -255,8 +255,8 @@ fn plan_targets(inputs: &VerifyInputs<'_>, n: usize) -> Result<Vec<Target>, Veri
                     .fold(f64::INFINITY, f64::min)
             }
         };
-        let Some(k) =
-            (0..candidates.len()).max_by(|&a, &b| far(candidates[a]).total_cmp(&far(candidates[b])))
+        let Some(k) = (0..candidates.len())
+            .max_by(|&a, &b| far(candidates[a]).total_cmp(&far(candidates[b])))
         else {
             break;
         };
@@ -722,10 +722,9 @@ impl VerificationStatus {
             Verified::Failed(age) => {
                 let worst = self.last.as_ref().map_or(String::new(), |l| {
                     match (&l.worst_hole, l.worst_mm) {
-                        (Some(h), Some(mm)) => format!(
-                            " (hole {h}: {mm:.2} mm against {:.2} mm)",
-                            l.tolerance_mm
-                        ),
+                        (Some(h), Some(mm)) => {
+                            format!(" (hole {h}: {mm:.2} mm against {:.2} mm)", l.tolerance_mm)
+                        }
                         _ => String::new(),
                     }
                 });
@@ -793,8 +792,14 @@ mod tests {
         let failed = VerificationStatus::from_records(&[rec(true, 600), rec(false, 60)], 8.0);
         assert!(matches!(failed.state(now()), Verified::Failed(_)));
         let m = failed.alarm(now()).unwrap();
-        assert!(m.contains("FAILED (hole R3C4: 3.10 mm against 1.50 mm)"), "{m}");
-        assert_eq!(failed.last_pass_unix_s.map(|t| (now() - t).round()), Some(600.0));
+        assert!(
+            m.contains("FAILED (hole R3C4: 3.10 mm against 1.50 mm)"),
+            "{m}"
+        );
+        assert_eq!(
+            failed.last_pass_unix_s.map(|t| (now() - t).round()),
+            Some(600.0)
+        );
         // A pass after a failure clears it.
         let again = VerificationStatus::from_records(&[rec(false, 600), rec(true, 60)], 8.0);
         assert!(matches!(again.state(now()), Verified::Fresh(_)));
@@ -848,7 +853,8 @@ mod tests {
             // between four holes clears each rim by 32/√2 − 12.5 ≈ 10.1 mm.
             assert!(clear > 9.0, "hole {i}: {q} clears by {clear}");
             let h = &l.holes[i];
-            assert!((Point2::new(h.x_mm, h.y_mm) - q).norm() < 32.0);
+            // Within the nearest neighbour's distance (the search's reach).
+            assert!((Point2::new(h.x_mm, h.y_mm) - q).norm() <= 32.0 + 1e-9);
         }
         // Holes so wide that the gaps between four are under 2 mm
         // (22.6 mm from each centre, 22 mm radius): none.

@@ -197,7 +197,11 @@ fn verification_tile(ui: &egui::Ui, s: &Snapshot) -> Tile {
             false,
         ),
     };
-    let color = if good { theme::good(ui) } else { theme::bad(ui) };
+    let color = if good {
+        theme::good(ui)
+    } else {
+        theme::bad(ui)
+    };
     Tile {
         caption: "VERIFICATION",
         value,

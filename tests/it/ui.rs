@@ -1160,7 +1160,10 @@ fn engine_with_journal(journal: &std::path::Path) -> ylgs::engine::EngineHandle 
 }
 
 /// A journal holding `records`, made afresh.
-fn journal_of(tag: &str, records: Vec<ylgs::layout::journal::VerificationRecord>) -> std::path::PathBuf {
+fn journal_of(
+    tag: &str,
+    records: Vec<ylgs::layout::journal::VerificationRecord>,
+) -> std::path::PathBuf {
     let path = support::tmp("ui-verify", &format!("{tag}.jsonl"));
     std::fs::remove_file(&path).ok();
     let (mut j, _) = ylgs::layout::journal::Journal::open(&path).unwrap();
@@ -1172,7 +1175,13 @@ fn journal_of(tag: &str, records: Vec<ylgs::layout::journal::VerificationRecord>
 
 #[test]
 fn a_failed_verification_shows_not_verified_and_an_alarm_and_a_fresh_pass_clears_it() {
-    let path = journal_of("failed", vec![verification_record(true, 3600), verification_record(false, 600)]);
+    let path = journal_of(
+        "failed",
+        vec![
+            verification_record(true, 3600),
+            verification_record(false, 600),
+        ],
+    );
     let engine = engine_with_journal(&path);
     let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
     let mut harness = harness_for(&mut app);
@@ -1181,11 +1190,16 @@ fn a_failed_verification_shows_not_verified_and_an_alarm_and_a_fresh_pass_clears
     // The alarm strip and the window's warning name the failure.
     let alarm = "not verified: the last verification, 10 min ago, FAILED (hole 58: 3.40 mm against 2.30 mm)";
     run_until_shown(&mut harness, alarm, true, 20);
-    assert!(harness.query_all_by_label_contains(alarm).count() >= 2, "strip and banner");
+    assert!(
+        harness.query_all_by_label_contains(alarm).count() >= 2,
+        "strip and banner"
+    );
     // A verification run beside the station (another writer) is read in:
     // a PASS now clears the warning.
     let (mut other, _) = ylgs::layout::journal::Journal::open(&path).unwrap();
-    other.append_verification(verification_record(true, 0)).unwrap();
+    other
+        .append_verification(verification_record(true, 0))
+        .unwrap();
     run_until_shown(&mut harness, "NOT VERIFIED", false, 20);
     let labels: Vec<String> = harness
         .query_all_by_label_contains("verified ")
@@ -1200,22 +1214,37 @@ fn a_failed_verification_shows_not_verified_and_an_alarm_and_a_fresh_pass_clears
     drop(harness);
     // The chain holds with both writers' lines.
     let report = ylgs::layout::journal::verify_bytes(&std::fs::read(&path).unwrap());
-    assert_eq!((report.status, report.chained), (ylgs::layout::journal::ChainStatus::Verified, 3));
+    assert_eq!(
+        (report.status, report.chained),
+        (ylgs::layout::journal::ChainStatus::Verified, 3)
+    );
 }
 
 #[test]
 fn a_stale_pass_or_none_is_not_verified_and_a_fresh_one_says_how_long_ago() {
     let cases = [
-        ("stale", vec![verification_record(true, 9 * 3600)], "last PASS 9 h ago (> 8 h)", true),
+        (
+            "stale",
+            vec![verification_record(true, 9 * 3600)],
+            "last PASS 9 h ago (> 8 h)",
+            true,
+        ),
         ("never", vec![], "no verification in the journal", true),
-        ("fresh", vec![verification_record(true, 2 * 3600)], "verified 2 h ago", false),
+        (
+            "fresh",
+            vec![verification_record(true, 2 * 3600)],
+            "verified 2 h ago",
+            false,
+        ),
     ];
     for (tag, records, text, alarmed) in cases {
         let engine = engine_with_journal(&journal_of(tag, records));
         let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
         let mut harness = harness_for(&mut app);
         run_until_shown(&mut harness, text, true, 20);
-        let shown = harness.query_all_by_label_contains("not verified: ").count();
+        let shown = harness
+            .query_all_by_label_contains("not verified: ")
+            .count();
         if alarmed {
             harness.get_by_label("NOT VERIFIED");
             assert!(shown >= 2, "{tag}: the alarm in the strip and the banner");

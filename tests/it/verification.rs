@@ -70,7 +70,10 @@ fn verify_passes_on_the_calibrated_station_and_fails_with_the_galvo_moved_3_mm()
     let tol = pass["tolerance_mm"].as_f64().unwrap();
     // The tolerance follows from the stated uncertainty: k × the largest σ.
     let sigma = pass["sigma_mm"].as_f64().unwrap();
-    assert!((tol - 3.0 * sigma).abs() < 1e-9 && tol > 0.3 && tol < 3.0, "{pass}");
+    assert!(
+        (tol - 3.0 * sigma).abs() < 1e-9 && tol > 0.3 && tol < 3.0,
+        "{pass}"
+    );
     for p in points {
         assert!(p["residual_mm"].as_f64().unwrap() <= tol, "{p}");
         assert!(!p["sigma_parts_mm"].as_array().unwrap().is_empty(), "{p}");
@@ -80,7 +83,8 @@ fn verify_passes_on_the_calibrated_station_and_fails_with_the_galvo_moved_3_mm()
         .iter()
         .map(|p| p["aim_in_plate_mm"][0].as_f64().unwrap())
         .collect();
-    let span = xs.iter().copied().fold(f64::MIN, f64::max) - xs.iter().copied().fold(f64::MAX, f64::min);
+    let span =
+        xs.iter().copied().fold(f64::MIN, f64::max) - xs.iter().copied().fold(f64::MAX, f64::min);
     assert!(span > 100.0, "aim points span only {span} mm in x: {xs:?}");
     // The galvo's mount moved 3 mm: FAIL, exit 1, the largest named.
     let moved = station.copy("verify-moved");
@@ -97,16 +101,29 @@ fn verify_passes_on_the_calibrated_station_and_fails_with_the_galvo_moved_3_mm()
     assert!(reason.contains(&format!("hole {hole}'s")), "{reason}");
     // Both records are chained in the journal, the failure naming its hole.
     let report = journal_verify(&journal);
-    assert_eq!((report["status"].as_str(), report["chained"].as_u64()), (Some("verified"), Some(2)), "{report}");
+    assert_eq!(
+        (report["status"].as_str(), report["chained"].as_u64()),
+        (Some("verified"), Some(2)),
+        "{report}"
+    );
     let lines: Vec<Value> = std::fs::read_to_string(&journal)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines[0]["kind"], "verification");
-    assert_eq!((lines[0]["pass"].as_bool(), lines[1]["pass"].as_bool()), (Some(true), Some(false)));
+    assert_eq!(
+        (lines[0]["pass"].as_bool(), lines[1]["pass"].as_bool()),
+        (Some(true), Some(false))
+    );
     assert_eq!(lines[1]["worst_mm"].as_f64(), Some(worst_mm));
-    assert!(lines[1]["holes"].as_array().unwrap().iter().any(|h| h["hole_id"] == hole));
+    assert!(
+        lines[1]["holes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|h| h["hole_id"] == hole)
+    );
     assert_eq!(lines[1]["calibrations"].as_array().unwrap().len(), 5);
 }
 
@@ -122,7 +139,8 @@ fn verify_refuses_a_station_without_its_calibrations_and_bad_flags() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("cannot verify: no camera calibration in") && err.contains("calibrate the station first"),
+        err.contains("cannot verify: no camera calibration in")
+            && err.contains("calibrate the station first"),
         "{err}"
     );
     let out = ylgs()
@@ -140,5 +158,8 @@ fn verify_refuses_a_station_without_its_calibrations_and_bad_flags() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("`verification.interval_h`: expected hours"), "{err}");
+    assert!(
+        err.contains("`verification.interval_h`: expected hours"),
+        "{err}"
+    );
 }
