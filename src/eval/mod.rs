@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod scaling;
 pub mod tables;
+pub mod timing;
 
 use std::path::PathBuf;
 

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use super::EvalError;
-use super::bench::{StageTiming, time_stage};
+use super::timing::{StageTiming, time_stage};
 use crate::layout::journal::{self, Entry, RecordContext, WeldFacts};
 use crate::layout::{csv_io, generate, index};
 
