@@ -30,6 +30,7 @@ mod replay;
 mod report;
 mod run;
 mod snapshot;
+mod station_setup;
 mod verify;
 
 /// YLGS — torch-tip localization station.

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use super::calibrate::{CliTechnician, StationArgs, config_of, open_station};
+use super::station_setup::{CliTechnician, StationArgs, config_of, open_station};
 use crate::calibration::jobs::Technician;
 use crate::calibration::set::CalibrationSet;
 use crate::engine::verify::{self, VerifyInputs, VerifyPlan};
