@@ -8,7 +8,9 @@
 #   evaluation.png      the error plot after "Run evaluation" (1920×1080)
 #   replay.png          an 8 s recording replayed in the window, paused on a
 #                       frame after its first weld (1366×768)
-# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all five)
+#   verification.png    the calibration wizard's Verification page after a
+#                       run: PASS, the tolerance, the residual table (1920×1080)
+# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all six)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/docs}
@@ -76,6 +78,11 @@ sed 's|^rangefinder = "sim"|rangefinder = "serial"\nrangefinder_port = "/dev/tty
 shot operator-dark 1366x768 25 --theme dark
 shot operator-light 1920x1080 25 --theme light
 shot alarm-strip 1366x768 15 --theme dark --station "$work/unplugged.toml"
+# The station with a journal in the run's data directory: the page's
+# verification is recorded there, and its line is what the shot waits for.
+cp calib/sim-station.toml "$work/verify.toml"
+printf '\n[verification]\njournal = "%s"\n' "$work/verification/data/verify.jsonl" >>"$work/verify.toml"
+shot verification 1920x1080 file:verify.jsonl --theme light --station "$work/verify.toml" --run-verify
 shot evaluation 1920x1080 file:ylgs/eval.json --theme light --page error-plot --run-eval
 
 # A recording of the calibrated simulated station, replayed in the window

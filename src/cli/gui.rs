@@ -31,6 +31,9 @@ pub struct GuiArgs {
     /// Run the window's evaluation at start (for scripts/screenshot.sh).
     #[arg(long, hide = true)]
     run_eval: bool,
+    /// Run the wizard's verification at start (for scripts/screenshot.sh).
+    #[arg(long, hide = true)]
+    run_verify: bool,
     #[command(flatten)]
     recording: super::recording::RecordFlags,
     /// Replay this recording (or weld clip) at start, as File ▸ Open
@@ -86,6 +89,7 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
             page,
             dark: args.theme.map(|t| t == "dark"),
             run_eval: args.run_eval,
+            run_verify: args.run_verify,
             recorder,
             replay: args.replay,
             replay_frame: args.replay_frame,

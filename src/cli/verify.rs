@@ -39,9 +39,6 @@ pub struct VerifyArgs {
     pub station: StationArgs,
 }
 
-/// The calibrations the check rests on: each must come from its own file.
-const NEEDS: [&str; 4] = ["camera", "range", "galvo", "plate"];
-
 /// Runs the check, prints it, records it; a FAIL exits 1.
 pub fn run(a: &VerifyArgs) -> anyhow::Result<()> {
     if !(1..=200).contains(&a.shots) {
@@ -58,19 +55,7 @@ pub fn run(a: &VerifyArgs) -> anyhow::Result<()> {
     }
     let config = config_of(&a.station)?;
     let cal = CalibrationSet::load(&a.station.calib_dir, &config);
-    for p in cal.provenance.iter().filter(|p| NEEDS.contains(&p.name)) {
-        if let Some(problem) = &p.problem {
-            anyhow::bail!("cannot verify: {problem}");
-        }
-        if p.file.is_none() {
-            anyhow::bail!(
-                "cannot verify: no {} calibration in {} (expected {}); calibrate the station first",
-                p.name,
-                a.station.calib_dir.display(),
-                p.expected.display()
-            );
-        }
-    }
+    verify::ready(&cal, &a.station.calib_dir)?;
     let journal_path = a.journal.clone().or(config.verification.journal.clone());
     let mut layout = config.plate.layout.build();
     layout.source = Some(layout.identity());

@@ -1,6 +1,7 @@
 //! The engine's commands: aiming, scheme and layout changes, alarms
 //! acknowledged, a station restart (the only place devices are reopened
-//! while running), and calibration jobs with Save/Discard.
+//! while running), calibration jobs with Save/Discard, and the daily
+//! verification (`engine::verify`) with its journal record.
 
 use crossbeam_channel::{Receiver, TryRecvError};
 use nalgebra::Point3;
@@ -9,8 +10,9 @@ use super::book::HoleBook;
 use super::calibrate;
 use super::core::{Engine, device_board};
 use super::pipeline::Pipeline;
+use super::verify::{self, Verification, VerifyInputs, VerifyPlan};
 use super::{AlarmChange, Command, Event};
-use crate::calibration::jobs::{self, Job, SimTechnician};
+use crate::calibration::jobs::{self, Job, SimTechnician, Technician};
 use crate::calibration::set::CalibrationSet;
 use crate::config::StationConfig;
 
@@ -67,6 +69,7 @@ impl Engine {
             Command::Continue | Command::CancelCalibration => {}
             Command::SaveCalibration { force } => self.save_calibration(force),
             Command::DiscardCalibration => self.finished = None,
+            Command::Verify(plan) => self.verify = Some(plan),
             Command::LoadLayout(layout) => {
                 self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
             }
@@ -148,6 +151,8 @@ impl Engine {
         self.pipeline = pipeline;
         self.pipeline.run_loop = self.scheme.uses_laser();
         self.devices = device_board(&self.station);
+        // The new station file may name another verification journal.
+        self.verification_journal = None;
         self.history.clear();
         self.emit(Event::StationRestarted {
             station: self.station.config.name.clone(),
@@ -183,13 +188,7 @@ impl Engine {
                 &mut |stage, i, n| desk.progress(stage, i, n),
             )
         };
-        if let Some(s) = &self.sim_technician {
-            s.control.set_static_torch(None);
-            s.control.set_torch_hidden(false);
-            if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
-                tracing::error!("simulator: the plate could not go back: {e}");
-            }
-        }
+        self.scene_back(&config);
         self.deferred = desk.deferred.into_inner();
         self.pipeline.reset();
         match result {
@@ -208,6 +207,138 @@ impl Engine {
                 reason: e.to_string(),
             }),
         }
+    }
+
+    /// After a job or a verification: the simulated welder and the plate
+    /// back where the station file has them.
+    fn scene_back(&self, config: &StationConfig) {
+        if let Some(s) = &self.sim_technician {
+            s.control.set_static_torch(None);
+            s.control.set_torch_hidden(false);
+            if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
+                tracing::error!("simulator: the plate could not go back: {e}");
+            }
+        }
+    }
+
+    /// Runs the daily verification on the engine's devices (tracking
+    /// paused): progress and prompts as the calibration events of job
+    /// [`verify::JOB`], the result as `VerificationFinished`, its record
+    /// appended to the station's journal.
+    pub(super) fn run_verification(&mut self, plan: &VerifyPlan, commands: &Receiver<Command>) {
+        let config = self.station.config.clone();
+        let mut layout = config.plate.layout.build();
+        layout.source = Some(layout.identity());
+        let desk = calibrate::Desk {
+            job: verify::JOB,
+            commands,
+            events: &self.events,
+            deferred: Default::default(),
+            cancelled: Default::default(),
+        };
+        if let Some(s) = &self.sim_technician {
+            // The simulated welder steps back while the plate is checked.
+            s.control.set_torch_hidden(true);
+        }
+        let result = verify::ready(&self.pipeline.cal, &self.calib_dir)
+            .map_err(|e| e.to_string())
+            .and_then(|()| {
+                let mut tech = calibrate::WizardTechnician {
+                    desk: &desk,
+                    sim: self.sim_technician.as_mut(),
+                };
+                tech.clear_plate()
+                    .map_err(|e| format!("the plate's view must be clear: {e}"))
+            })
+            .and_then(|()| {
+                let inputs = VerifyInputs {
+                    config: &config,
+                    cal: &self.pipeline.cal,
+                    layout: &layout,
+                };
+                let mut progress = |stage: &str, i: usize, n: usize| desk.progress(stage, i, n);
+                verify::run(&mut self.station, &inputs, plan, &mut progress)
+                    .map_err(|e| e.to_string())
+            })
+            .and_then(|v| {
+                desk.poll();
+                if desk.cancelled.get() {
+                    Err("cancelled by the technician; nothing was recorded".to_owned())
+                } else {
+                    Ok(v)
+                }
+            });
+        self.scene_back(&config);
+        self.deferred = desk.deferred.into_inner();
+        self.pipeline.reset();
+        match result {
+            Ok(v) => {
+                let (recorded, note) = match self.record_verification(&v, &config, &layout) {
+                    Ok(r) => (r, None),
+                    Err(e) => (None, Some(e)),
+                };
+                self.emit(Event::VerificationFinished {
+                    result: Box::new(v),
+                    recorded,
+                    note,
+                });
+            }
+            Err(reason) => self.emit(Event::CalibrationFailed {
+                job: verify::JOB,
+                reason,
+            }),
+        }
+    }
+
+    /// Appends a verification's record to the station's journal: the
+    /// engine's own (its status in the snapshot follows at once), else the
+    /// station file's `[verification] journal`; the file and line, or
+    /// `None` when no journal is configured.
+    fn record_verification(
+        &mut self,
+        v: &Verification,
+        config: &StationConfig,
+        layout: &crate::layout::Layout,
+    ) -> Result<Option<(String, u64)>, String> {
+        let inputs = VerifyInputs {
+            config,
+            cal: &self.pipeline.cal,
+            layout,
+        };
+        let record = v.record(&inputs, self.record.operator.clone());
+        let hours = config.verification.interval_h;
+        if let Some(j) = self.journal.as_mut() {
+            let a = j.append_verification(record).map_err(|e| e.to_string())?;
+            self.verification =
+                verify::VerificationStatus::from_records(j.contents().verifications(), hours);
+            return Ok(Some((j.path().display().to_string(), a.seq)));
+        }
+        let Some(path) = &config.verification.journal else {
+            return Ok(None);
+        };
+        let mut j = match self.verification_journal.take() {
+            Some(j) if j.path() == path.as_path() => j,
+            _ => {
+                crate::layout::journal::Journal::open(path)
+                    .map_err(|e| e.to_string())?
+                    .0
+            }
+        };
+        let id = layout.identity();
+        if let Some((line, other)) = j.contents().other_layout(&id) {
+            return Err(format!(
+                "the verification was not recorded: journal {} (line {line}) holds welds of \
+                 layout {}, not of {}",
+                path.display(),
+                other.file,
+                id.file
+            ));
+        }
+        let a = j.append_verification(record).map_err(|e| e.to_string())?;
+        self.verification =
+            verify::VerificationStatus::from_records(j.contents().verifications(), hours);
+        self.verification_journal = Some(j);
+        Ok(Some((path.display().to_string(), a.seq)))
     }
 
     /// Writes the finished job's result and puts it in force.

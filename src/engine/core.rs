@@ -65,6 +65,8 @@ pub(super) struct Engine {
     pub sim_technician: Option<SimTechnician>,
     /// A job asked for, run after the commands of this frame.
     pub job: Option<Job>,
+    /// A verification asked for, run after the commands of this frame.
+    pub verify: Option<super::verify::VerifyPlan>,
     /// A finished job's result awaiting Save or Discard.
     pub finished: Option<(&'static str, JobResult)>,
     /// Commands that arrived during a job, handled after it.
@@ -107,6 +109,9 @@ pub(super) struct Engine {
     pub replay: Option<crate::record::play::PlayFeed>,
     /// The journal's last verification, as last read.
     pub verification: super::verify::VerificationStatus,
+    /// Without a weld journal: the station file's `[verification]
+    /// journal`, once it exists (the window's verifications go there).
+    pub verification_journal: Option<Journal>,
     /// When the journal was last looked at for new verifications.
     verification_polled: Option<Instant>,
 }
@@ -168,6 +173,7 @@ impl Engine {
             calib_dir: setup.calib_dir,
             sim_technician: setup.sim_technician,
             job: None,
+            verify: None,
             finished: None,
             deferred: Vec::new(),
             record: setup.record,
@@ -190,6 +196,7 @@ impl Engine {
             replay_generation: 0,
             replay: setup.replay,
             verification: super::verify::VerificationStatus::default(),
+            verification_journal: None,
             verification_polled: None,
         }
     }
@@ -207,7 +214,17 @@ impl Engine {
         }
         self.verification_polled = Some(Instant::now());
         let hours = self.station.config.verification.interval_h;
-        if let Some(j) = self.journal.as_mut() {
+        if self.journal.is_none()
+            && self.verification_journal.is_none()
+            && let Some(p) = &self.station.config.verification.journal
+            && p.is_file()
+        {
+            match Journal::open(p) {
+                Ok((j, _)) => self.verification_journal = Some(j),
+                Err(e) => tracing::warn!("{e}"),
+            }
+        }
+        if let Some(j) = self.journal.as_mut().or(self.verification_journal.as_mut()) {
             if let Err(e) = j.refresh() {
                 tracing::warn!("{e}");
             }
@@ -327,6 +344,10 @@ impl Engine {
             }
             if let Some(job) = self.job.take() {
                 self.run_job(&job, commands);
+                continue;
+            }
+            if let Some(plan) = self.verify.take() {
+                self.run_verification(&plan, commands);
                 continue;
             }
             let asked = Instant::now();

@@ -283,6 +283,18 @@ pub enum Event {
         /// The file written.
         path: String,
     },
+    /// The daily verification finished, PASS or FAIL (its progress,
+    /// prompts and a stop are the calibration events of job
+    /// [`verify::JOB`]).
+    VerificationFinished {
+        /// Its result.
+        result: Box<verify::Verification>,
+        /// Where its record was appended: the journal's file and line
+        /// (`None`: no journal is configured, or the append failed).
+        recorded: Option<(String, u64)>,
+        /// Why the record was not appended, when that failed.
+        note: Option<String>,
+    },
     /// An evaluation's progress (0 of 0 as it starts).
     EvaluationProgress {
         /// Trials done.
@@ -372,6 +384,9 @@ pub enum Command {
     },
     /// Drop the finished job's result.
     DiscardCalibration,
+    /// Run the daily verification on the engine's devices (tracking
+    /// pauses until it ends) and append its record to the station's journal.
+    Verify(verify::VerifyPlan),
     /// Run an evaluation on its own thread (tracking goes on), with
     /// progress and the report as events.
     RunEvaluation(EvaluationRequest),
@@ -424,6 +439,9 @@ impl Command {
             }
             Command::DiscardCalibration => {
                 json!({"command": "discard_calibration", "replayed": false})
+            }
+            Command::Verify(p) => {
+                json!({"command": "verify", "holes": p.holes, "replayed": false})
             }
             Command::RunEvaluation(_) => json!({"command": "run_evaluation", "replayed": false}),
             Command::OpenReplay(p) => {
@@ -769,6 +787,7 @@ mod tests {
         for c in [
             Command::Continue,
             Command::DiscardCalibration,
+            Command::Verify(verify::VerifyPlan::default()),
             Command::Stop,
         ] {
             let v = c.recorded();

@@ -64,6 +64,35 @@ pub enum VerifyError {
     /// The check cannot be planned (named in the message).
     #[error("verification: {0}")]
     Plan(String),
+    /// A calibration the check rests on is not from its own file.
+    #[error("cannot verify: {0}")]
+    NotCalibrated(String),
+}
+
+/// The job's name in the engine's progress, prompt and failure events
+/// (the wizard's Verification page follows those).
+pub const JOB: &str = "verification";
+
+/// The calibrations the check rests on: each must come from its own file.
+const NEEDS: [&str; 4] = ["camera", "range", "galvo", "plate"];
+
+/// Refuses a check on calibrations that are not from their own files in
+/// `calib_dir` (nominal values or a `.bak`): it would verify nothing.
+pub fn ready(cal: &CalibrationSet, calib_dir: &std::path::Path) -> Result<(), VerifyError> {
+    for p in cal.provenance.iter().filter(|p| NEEDS.contains(&p.name)) {
+        if let Some(problem) = &p.problem {
+            return Err(VerifyError::NotCalibrated(problem.clone()));
+        }
+        if p.file.is_none() {
+            return Err(VerifyError::NotCalibrated(format!(
+                "no {} calibration in {} (expected {}); calibrate the station first",
+                p.name,
+                calib_dir.display(),
+                p.expected.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// What to measure.

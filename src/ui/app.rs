@@ -134,6 +134,9 @@ pub struct StartOptions {
     pub dark: Option<bool>,
     /// Ask the engine for an evaluation at start (as "Run evaluation").
     pub run_eval: bool,
+    /// Open the calibration wizard's Verification page and run a check
+    /// at start (as "Run verification").
+    pub run_verify: bool,
     /// Record the session (`ylgs gui --record`): the engine feeds it.
     pub recorder: Option<crate::record::Recorder>,
     /// Replay this recording at start (`ylgs gui --replay`).
@@ -287,6 +290,11 @@ impl YlgsApp {
                 run: crate::eval::tables::evaluate,
             }));
             self.plot.running = Some((0, 0));
+        }
+        if start.run_verify {
+            self.settings.tab = Tab::Calibration;
+            let c = self.wizard.start_verification();
+            self.send(c);
         }
         if let Some(p) = &start.replay {
             self.send(Command::OpenReplay(p.clone()));

@@ -71,6 +71,15 @@ pub fn describe(e: &Event) -> String {
         ),
         Event::CalibrationFailed { job, reason } => format!("calibration {job} stopped: {reason}"),
         Event::CalibrationSaved { job, path } => format!("calibration {job} saved to {path}"),
+        Event::VerificationFinished {
+            result, recorded, ..
+        } => format!(
+            "verification: {}{}",
+            if result.pass { "PASS" } else { "FAIL" },
+            recorded.as_ref().map_or(String::new(), |(f, seq)| format!(
+                ", recorded in {f} (line {seq})"
+            ))
+        ),
         Event::EvaluationProgress { total: 0, .. } => "evaluation started".to_owned(),
         Event::EvaluationProgress { done, total } => format!("evaluation: {done}/{total} trials"),
         Event::EvaluationFinished { seconds, .. } => {

@@ -18,6 +18,7 @@ mod settings_panel;
 mod status;
 pub mod status_bar;
 pub mod theme;
+mod verify_page;
 mod wizard;
 
 pub use app::{Settings, StartOptions, Tab, YlgsApp, run_native};

@@ -2,9 +2,11 @@
 //! to do, run it on the station with a progress bar, answer its prompts
 //! (Continue) or cancel at any point, see its residuals against the pass
 //! threshold (the camera's with every view's error), then save (the previous file kept as `.bak`) or discard.
-//! Numbered steps; nothing is written until Save.
+//! Numbered steps; nothing is written until Save. Its Verification page
+//! (`ui/verify_page`) runs the daily verification.
 
 use super::context::ViewerContext;
+use super::verify_page::VerifyPage;
 use crate::calibration::jobs::{Job, PER_VIEW_HEADING};
 use crate::engine::{Command, Event};
 
@@ -75,16 +77,39 @@ pub enum Stage {
     Stopped(String),
 }
 
+/// The wizard's pages: the calibrations, and the daily verification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WizardPage {
+    #[default]
+    Calibrate,
+    Verification,
+}
+
 /// The wizard's state (it mirrors the engine's events; the engine owns the job).
 #[derive(Debug, Default)]
 pub struct Wizard {
     pub choice: usize,
     pub stage: Stage,
+    /// The page shown.
+    pub page: WizardPage,
+    /// The Verification page.
+    pub verification: VerifyPage,
 }
 
 impl Wizard {
-    /// Follows the engine's calibration events.
+    /// Opens the Verification page and starts a check (the command
+    /// returned goes to the engine).
+    pub fn start_verification(&mut self) -> Command {
+        self.page = WizardPage::Verification;
+        self.verification.start()
+    }
+
+    /// Follows the engine's calibration and verification events.
     pub fn on_event(&mut self, e: &Event) {
+        if VerifyPage::wants(e) {
+            self.verification.on_event(e);
+            return;
+        }
         match e {
             Event::CalibrationProgress {
                 stage, done, total, ..
@@ -133,7 +158,16 @@ impl Wizard {
 
     /// Draws the wizard and sends its commands to the engine.
     pub fn show(&mut self, ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
-        for c in self.draw(ui) {
+        ui.horizontal(|ui| {
+            ui.selectable_value(&mut self.page, WizardPage::Calibrate, "Calibrate");
+            ui.selectable_value(&mut self.page, WizardPage::Verification, "Verification");
+        });
+        ui.separator();
+        let commands = match self.page {
+            WizardPage::Calibrate => self.draw(ui),
+            WizardPage::Verification => self.verification.draw(ui),
+        };
+        for c in commands {
             ctx.send(c);
         }
     }

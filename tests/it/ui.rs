@@ -1265,3 +1265,106 @@ fn the_operator_view_without_a_journal_is_not_verified_and_raises_no_alarm() {
     harness.get_by_label("no journal to know from");
     assert_eq!(snap.verification.alarm(0.0), None);
 }
+
+/// An engine on the calibrated simulated station (a private copy of the
+/// shared calibrations) with the simulator's scenario as the technician's
+/// hands and a weld journal in that folder.
+fn calibrated_engine_with_journal(tag: &str) -> (std::path::PathBuf, ylgs::engine::EngineHandle) {
+    let dir = support::calibrated_station().copy(tag);
+    let journal = dir.join("welds.jsonl");
+    std::fs::remove_file(&journal).ok();
+    let mut config = ylgs::config::StationConfig::default_sim().unwrap();
+    config.sim.realtime = false;
+    let cal = ylgs::calibration::set::CalibrationSet::load(&dir, &config);
+    let pipeline = ylgs::engine::pipeline::Pipeline::new(&config, cal).unwrap();
+    let mut layout = config.plate.layout.build();
+    layout.source = Some(layout.identity());
+    let opened = ylgs::station::open(config.clone()).unwrap();
+    let sim = opened
+        .control
+        .map(|control| ylgs::calibration::jobs::SimTechnician { control, config });
+    let (journal, _) = ylgs::layout::journal::Journal::open(&journal).unwrap();
+    let engine = ylgs::engine::start_with(
+        opened.station,
+        ylgs::engine::EngineSetup {
+            pipeline,
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            layout: Some(layout),
+            journal: Some(journal),
+            calib_dir: dir.clone(),
+            sim_technician: sim,
+            record: Default::default(),
+            recorder: None,
+            command_source: None,
+            replay: None,
+        },
+        Box::new(|| {}),
+    )
+    .unwrap();
+    (dir, engine)
+}
+
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn the_verification_page_passes_on_the_calibrated_station_and_journals_the_record() {
+    let (dir, engine) = calibrated_engine_with_journal("ui-verify");
+    wait_for_snapshot(&engine);
+    let mut app = YlgsApp::with_engine(info(), engine, 1200.0);
+    app.settings.tab = ylgs::ui::Tab::Calibration;
+    {
+        let mut harness = harness_for(&mut app);
+        harness.run();
+        harness.get_by_label("Verification").click();
+        harness.run();
+        harness.get_by_label("Run verification").click();
+        run_until(&mut harness, "Recorded in ", 300);
+        harness.get_by_label("PASS");
+        assert!(harness.query_by_label("FAIL").is_none());
+        harness.get_by_label_contains("× the largest predicted σ");
+        // The residual table: its header, a row per hole (8 by default),
+        // the largest named and marked in its row.
+        harness.get_by_label("Residual, mm");
+        assert!(
+            harness
+                .query_by_label_contains("8 of 8 holes measured")
+                .is_some()
+        );
+        let named = harness.get_by_label_contains("Largest: hole ");
+        let text = named
+            .accesskit_node()
+            .label()
+            .or_else(|| named.value())
+            .unwrap_or_default();
+        let hole = text
+            .trim_start_matches("Largest: hole ")
+            .split(',')
+            .next()
+            .unwrap()
+            .to_owned();
+        assert!(
+            harness.query_all_by_label(&hole).count() >= 1,
+            "no row of hole {hole}"
+        );
+        harness.get_by_label("largest");
+        assert!(
+            harness.query_by_label("over").is_none(),
+            "a PASS has no row over"
+        );
+    }
+    // The record is chained in the journal, and the snapshot's status reads it.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("welds.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert_eq!(lines[0]["kind"], "verification");
+    assert_eq!(lines[0]["pass"], true);
+    assert_eq!(lines[0]["holes"].as_array().map(Vec::len), Some(8));
+    let engine = app.into_engine().unwrap();
+    support::wait_for("the snapshot to hold the PASS", SECS_30, || {
+        engine
+            .latest()
+            .is_some_and(|s| s.verification.last.as_ref().is_some_and(|l| l.pass))
+    });
+}
