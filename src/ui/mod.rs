@@ -7,6 +7,7 @@ mod device_panel;
 pub mod error_plot;
 mod event_log;
 pub mod hole_map;
+mod job_progress;
 pub mod layout_import;
 mod live_view;
 pub mod operator_view;

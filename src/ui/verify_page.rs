@@ -134,22 +134,7 @@ impl VerifyPage {
             prompt,
         } = &self.stage
         {
-            ui.label(format!("Now: {stage}"));
-            let f = if *total > 0 {
-                *done as f32 / *total as f32
-            } else {
-                0.0
-            };
-            ui.add(egui::ProgressBar::new(f).show_percentage());
-            if let Some(p) = prompt {
-                ui.strong(p);
-                if ui.button("Continue").clicked() {
-                    out.push(Command::Continue);
-                }
-            }
-            if ui.button("Cancel").clicked() {
-                out.push(Command::CancelCalibration);
-            }
+            super::job_progress::show(ui, stage, *done, *total, prompt.as_deref(), &mut out);
             return out;
         }
         ui.horizontal(|ui| {
