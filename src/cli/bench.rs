@@ -97,10 +97,7 @@ fn hole_map_stages(
     use crate::engine::HoleMapState;
     use crate::ui::hole_map::{HoleMapView, headless_frame};
     for size in HOLE_MAP_SIZES {
-        let radius = 4200.0 * (size as f64 / 101_947.0).sqrt();
-        let layout = std::sync::Arc::new(crate::layout::generate::triangular_pitch(
-            radius, 25.0, 19.0,
-        ));
+        let layout = std::sync::Arc::new(crate::eval::scaling::layout_of_size(size));
         let n = layout.holes.len();
         let state = HoleMapState {
             welded: std::sync::Arc::new((0..n).map(|i| i % 3 == 0).collect()),
@@ -114,7 +111,7 @@ fn hole_map_stages(
         let mut view = HoleMapView::default();
         let mut drawn = 0;
         let t =
-            crate::eval::bench::time_stage(3, (runs * 10_000 / size).clamp(3, runs.max(3)), || {
+            crate::eval::bench::time_stage(3, crate::eval::scaling::runs_for(runs, size), || {
                 drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW)
                     .0
                     .drawn;
@@ -122,11 +119,7 @@ fn hole_map_stages(
         if drawn != n {
             anyhow::bail!("hole map bench: {drawn} of {n} holes drawn in the fitted view");
         }
-        let name = if size >= 1_000_000 {
-            format!("hole_map_frame_{}m_ms", size / 1_000_000)
-        } else {
-            format!("hole_map_frame_{}k_ms", size / 1000)
-        };
+        let name = crate::eval::scaling::stage_name("hole_map_frame", size);
         report
             .curves
             .hole_map_frame

@@ -538,6 +538,26 @@ pub struct EngineSetup {
     pub replay: Option<crate::record::play::PlayFeed>,
 }
 
+impl EngineSetup {
+    /// A live engine on `pipeline` with `scheme` in force, saving
+    /// calibrations into `calib_dir`: no layout, journal, simulated
+    /// technician, recorder or replay (set those fields as needed).
+    pub fn new(pipeline: Pipeline, scheme: Scheme, calib_dir: PathBuf) -> Self {
+        Self {
+            pipeline,
+            scheme,
+            layout: None,
+            journal: None,
+            calib_dir,
+            sim_technician: None,
+            record: RecordContext::default(),
+            recorder: None,
+            command_source: None,
+            replay: None,
+        }
+    }
+}
+
 /// Handle to a running engine.
 pub struct EngineHandle {
     snapshot: Arc<ArcSwapOption<Snapshot>>,

@@ -202,16 +202,12 @@ fn station_stage(
     let handle = engine::start_with(
         opened.station,
         EngineSetup {
-            pipeline,
-            scheme: crate::engine::pipeline::Scheme::Ylgs,
             layout: Some(layout),
-            journal: None,
-            calib_dir: calib_dir.to_path_buf(),
-            sim_technician: None,
-            record: Default::default(),
-            recorder: None,
-            command_source: None,
-            replay: None,
+            ..EngineSetup::new(
+                pipeline,
+                crate::engine::pipeline::Scheme::Ylgs,
+                calib_dir.to_path_buf(),
+            )
         },
         Box::new(|| {}),
     )?;

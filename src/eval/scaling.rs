@@ -58,18 +58,25 @@ fn temp(name: &str) -> TempFile {
 }
 
 /// Runs for a stage of `size` items: fewer for the large ones (at least 3).
-fn runs_for(runs: usize, size: usize) -> usize {
+pub fn runs_for(runs: usize, size: usize) -> usize {
     (runs * 10_000 / size.max(1)).clamp(3, runs.max(3))
 }
 
 /// The stage's name for a size: `layout_import_100k_ms`, `…_1m_ms`.
-fn stage_name(what: &str, size: usize) -> String {
+pub fn stage_name(what: &str, size: usize) -> String {
     let n = if size >= 1_000_000 && size.is_multiple_of(1_000_000) {
         format!("{}m", size / 1_000_000)
     } else {
         format!("{}k", size / 1000)
     };
     format!("{what}_{n}_ms")
+}
+
+/// A triangular-pitch tube sheet of about `size` holes (a disc, so not
+/// exactly), as every size stage draws it.
+pub fn layout_of_size(size: usize) -> crate::layout::Layout {
+    let radius = RADIUS_100K_MM * (size as f64 / 101_947.0).sqrt();
+    generate::triangular_pitch(radius, PITCH_MM, 19.0)
 }
 
 /// `layout_import_<n>_ms` for every size of [`LAYOUT_SIZES`].
@@ -79,8 +86,7 @@ pub fn layout_import_stages(
     curves: &mut SizeCurves,
 ) -> Result<(), EvalError> {
     for size in LAYOUT_SIZES {
-        let radius = RADIUS_100K_MM * (size as f64 / 101_947.0).sqrt();
-        let layout = generate::triangular_pitch(radius, PITCH_MM, 19.0);
+        let layout = layout_of_size(size);
         let file = temp(&format!("layout-{size}.csv"));
         csv_io::write_layout(&file.0, &layout).map_err(|e| EvalError::Layout {
             path: file.0.clone(),

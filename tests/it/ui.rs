@@ -323,16 +323,12 @@ fn engine_calibrating_into(dir: &std::path::Path) -> ylgs::engine::EngineHandle 
     ylgs::engine::start_with(
         opened.station,
         ylgs::engine::EngineSetup {
-            pipeline,
-            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
-            layout: None,
-            journal: None,
-            calib_dir: dir.to_path_buf(),
             sim_technician: sim,
-            record: Default::default(),
-            recorder: None,
-            command_source: None,
-            replay: None,
+            ..ylgs::engine::EngineSetup::new(
+                pipeline,
+                ylgs::engine::pipeline::Scheme::Ylgs,
+                dir.to_path_buf(),
+            )
         },
         Box::new(|| {}),
     )
@@ -1143,16 +1139,8 @@ fn engine_with_journal(journal: &std::path::Path) -> ylgs::engine::EngineHandle 
     ylgs::engine::start_with(
         opened.station,
         ylgs::engine::EngineSetup {
-            pipeline,
-            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
-            layout: None,
             journal: Some(journal),
-            calib_dir: dir,
-            sim_technician: None,
-            record: Default::default(),
-            recorder: None,
-            command_source: None,
-            replay: None,
+            ..ylgs::engine::EngineSetup::new(pipeline, ylgs::engine::pipeline::Scheme::Ylgs, dir)
         },
         Box::new(|| {}),
     )
@@ -1287,16 +1275,14 @@ fn calibrated_engine_with_journal(tag: &str) -> (std::path::PathBuf, ylgs::engin
     let engine = ylgs::engine::start_with(
         opened.station,
         ylgs::engine::EngineSetup {
-            pipeline,
-            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
             layout: Some(layout),
             journal: Some(journal),
-            calib_dir: dir.clone(),
             sim_technician: sim,
-            record: Default::default(),
-            recorder: None,
-            command_source: None,
-            replay: None,
+            ..ylgs::engine::EngineSetup::new(
+                pipeline,
+                ylgs::engine::pipeline::Scheme::Ylgs,
+                dir.clone(),
+            )
         },
         Box::new(|| {}),
     )
