@@ -1,6 +1,6 @@
 //! Calibration files: camera intrinsics as OpenCV FileStorage YAML (written
-//! and read by OpenCV itself, with each intrinsic's standard deviation and
-//! every view's error when the calibration had them; ROS `camera_info`
+//! and read by OpenCV itself, with each intrinsic's standard deviation,
+//! every view's error and the coverage grid when the calibration had them; ROS `camera_info`
 //! YAML and files without those fields are read too), the other
 //! calibrations as TOML with a `schema_version`. Writes are atomic (a temp
 //! file renamed into place) and keep the previous file as `.bak`; a corrupt
@@ -137,6 +137,7 @@ pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), Cal
             fs.write_mat("covariance_intrinsics", &m).map_err(fail)?;
         }
         fs.write_str("board", &cal.board.describe()).map_err(fail)?;
+        write_coverage(&mut fs, &cal.coverage_grid).map_err(fail)?;
         write_views(&mut fs, &cal.per_view).map_err(fail)?;
         fs.write_str("calibration_time", &now_rfc3339())
             .map_err(fail)?;
@@ -151,6 +152,55 @@ pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), Cal
         });
     }
     commit(&tmp, path)
+}
+
+/// The coverage grid (corners per cell, row by row) as an integer matrix
+/// `coverage_grid`; nothing when it is empty.
+fn write_coverage(fs: &mut FileStorage, grid: &[Vec<usize>]) -> Result<(), opencv::Error> {
+    let rows: Vec<Vec<i32>> = grid
+        .iter()
+        .map(|r| {
+            r.iter()
+                .map(|&n| i32::try_from(n).unwrap_or(i32::MAX))
+                .collect()
+        })
+        .collect();
+    if rows.is_empty() || rows[0].is_empty() || rows.iter().any(|r| r.len() != rows[0].len()) {
+        return Ok(());
+    }
+    let m = Mat::from_slice_2d(&rows)?;
+    fs.write_mat("coverage_grid", &m)
+}
+
+/// The coverage grid a file holds (`None` in files written before it was
+/// kept).
+fn read_coverage(fs: &FileStorage, p: &str) -> Result<Option<Vec<Vec<usize>>>, CalibFileError> {
+    let bad = |message: String| CalibFileError::Field {
+        path: p.to_owned(),
+        field: "coverage_grid",
+        message,
+    };
+    let node = top_node(fs, p, "coverage_grid")?;
+    if node.is_none().unwrap_or(true) {
+        return Ok(None);
+    }
+    let m = node
+        .mat()
+        .map_err(|e| bad(format!("expected an integer matrix ({})", e.message)))?;
+    let mut m32 = Mat::default();
+    m.convert_to_def(&mut m32, opencv::core::CV_32S)
+        .map_err(|e| bad(e.message))?;
+    let (rows, cols) = (m32.rows().max(0) as usize, m32.cols().max(0) as usize);
+    let cont = m32.try_clone().map_err(|e| bad(e.message))?;
+    let v = cont.data_typed::<i32>().map_err(|e| bad(e.message))?;
+    if rows == 0 || cols == 0 || v.len() != rows * cols || v.iter().any(|&n| n < 0) {
+        return Err(bad("expected a matrix of corner counts (0 or more)".into()));
+    }
+    Ok(Some(
+        v.chunks(cols)
+            .map(|r| r.iter().map(|&n| n as usize).collect())
+            .collect(),
+    ))
 }
 
 /// Every view as a sequence of maps: `file`, `corners`, `error_px` (where
@@ -248,6 +298,8 @@ pub struct CameraFile {
     pub per_view: Vec<ViewReport>,
     /// The intrinsics' covariance (fx fy cx cy k1 k2 p1 p2 k3), row by row.
     pub covariance: Option<[[f64; 9]; 9]>,
+    /// Board corners per coverage cell, row by row (older files have none).
+    pub coverage_grid: Option<Vec<Vec<usize>>>,
 }
 
 fn node_numbers(
@@ -305,8 +357,10 @@ pub fn read_camera_yaml(path: &Path) -> Result<CameraFile, CalibFileError> {
         .and_then(|n| n.to_string().ok());
     let std = read_std(&fs, &p)?;
     let covariance = read_covariance(&fs, &p)?;
+    let coverage_grid = read_coverage(&fs, &p)?;
     let views = top_node(&fs, &p, "per_view")?;
     Ok(CameraFile {
+        coverage_grid,
         camera,
         avg_reprojection_error: avg,
         calibration_time,

@@ -156,6 +156,7 @@ fn capture_views(
 
 fn run_camera(
     station: &mut Station,
+    set: &CalibrationSet,
     n: usize,
     board: &Board,
     tech: &mut dyn Technician,
@@ -168,13 +169,31 @@ fn run_camera(
     };
     progress("fitting the lens", n, n);
     let cal = camera::calibrate_grays(views, board)?;
+    // Before Save: what the new lens changes against the one in force,
+    // above the per-view lines.
+    let change = super::change::camera_change(
+        &set.camera,
+        set.camera_covariance.as_ref(),
+        &cal.camera,
+        cal.covariance.as_deref(),
+    );
+    let mut summary = camera_summary(&cal);
+    let at = summary
+        .iter()
+        .position(|l| l == PER_VIEW_HEADING)
+        .unwrap_or(summary.len());
+    summary.splice(at..at, change.lines());
+    let mut extra = serde_json::Map::new();
+    if let Ok(v) = serde_json::to_value(change) {
+        extra.insert("change".into(), v);
+    }
     Ok(JobResult {
         pass: cal.rms_px <= CAMERA_RMS_PX,
         threshold: "RMS ≤ 0.5 px".into(),
         measured: format!("RMS {:.3} px", cal.rms_px),
-        summary: camera_summary(&cal),
+        summary,
         calibration: Calibration::Camera(Box::new(cal)),
-        extra: Default::default(),
+        extra,
     })
 }
 
@@ -431,7 +450,7 @@ pub fn run(
     progress: Progress<'_>,
 ) -> Result<JobResult, JobError> {
     match job {
-        Job::Camera { views, board } => run_camera(station, *views, board, tech, progress),
+        Job::Camera { views, board } => run_camera(station, set, *views, board, tech, progress),
         Job::Range => run_range(station, config, tech, progress),
         Job::Galvo { distances_mm, plan } => {
             run_galvo(station, set, distances_mm, plan, tech, progress)

@@ -4,6 +4,7 @@
 //! three-fiducial method and pivot calibration), and the files they write.
 
 pub mod camera;
+pub mod change;
 pub mod charuco;
 pub mod files;
 pub mod galvo;

@@ -186,7 +186,7 @@ fn read_station_camera(
 }
 
 /// Reads a TOML calibration and checks its values, naming the field.
-fn read_checked<T: serde::de::DeserializeOwned>(
+pub fn read_checked<T: serde::de::DeserializeOwned>(
     path: &Path,
     check: impl Fn(&T) -> Result<(), files::FieldProblem>,
 ) -> Result<T, CalibFileError> {

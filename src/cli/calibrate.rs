@@ -1,7 +1,8 @@
 //! `ylgs calibrate camera|range|galvo|tool|plate`: each procedure on the
 //! configured station (the simulator by default), with progress on stderr,
 //! a pass/fail check against its threshold, and the result saved into the
-//! calibration folder (atomically, previous file kept as `.bak`).
+//! calibration folder (atomically, previous file kept as `.bak`); and
+//! `verify` and `report` (their own files).
 
 use std::path::{Path, PathBuf};
 
@@ -170,6 +171,16 @@ pub enum CalibrateCommand {
         ylgs calibrate verify --holes 12 --json --journal welds.jsonl --operator ana"
     )]
     Verify(super::verify::VerifyArgs),
+    /// The calibration report of a calibration folder: each calibration's
+    /// numbers with their standard deviations (or "not calibrated"), the
+    /// camera's per-view errors, coverage and uncertainty maps and residual
+    /// plot, the station and calibration files with their SHA-256, and the
+    /// date, as a PDF (and as JSON with --json). A malformed file is an
+    /// error naming it.
+    #[command(after_help = "Examples:\n  \
+        ylgs calibrate report --calib-dir calib --out calibration-report.pdf\n  \
+        ylgs calibrate report --calib-dir calib --json")]
+    Report(super::calib_report::CalibReportArgs),
 }
 /// Saves when asked, unless the result failed its threshold (and not
 /// forced); `verdict` gives the measured values and the threshold.
@@ -306,6 +317,7 @@ pub fn calibrate(what: CalibrateCommand) -> anyhow::Result<()> {
             run_job(&job, None, &station, &save)
         }
         CalibrateCommand::Verify(args) => super::verify::run(&args),
+        CalibrateCommand::Report(args) => super::calib_report::run(&args),
     }
 }
 

@@ -12,6 +12,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use crate::config::StationConfig;
 
 mod bench;
+mod calib_report;
 mod calibrate;
 mod dataset;
 mod detect;

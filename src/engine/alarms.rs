@@ -1,7 +1,8 @@
 //! Alarms for the operator, the PLC and the plant: raised by a condition
 //! (a device lost, the spot lost for more than a second, σ above the hole's
 //! tolerance, an uncalibrated station) or by an occurrence (an ambiguous
-//! hole at arc start, a second weld of a hole). An alarm stays listed until
+//! hole at arc start, a second weld of a hole, a calibration report that
+//! could not be written). An alarm stays listed until
 //! it has both cleared and been acknowledged (ISA-18.2's states).
 
 use std::time::SystemTime;
@@ -34,6 +35,9 @@ pub enum AlarmKind {
     /// The station's journal holds no verification, its last PASS is older
     /// than `[verification] interval_h`, or its last verification failed.
     Unverified,
+    /// A calibration was saved but its report (`calib/report-….pdf`) could
+    /// not be written.
+    CalibrationReportNotWritten,
 }
 
 /// One alarm.

@@ -341,7 +341,28 @@ impl Engine {
         Ok(Some((path.display().to_string(), a.seq)))
     }
 
-    /// Writes the finished job's result and puts it in force.
+    /// Writes the calibration report of the calibration folder next to its
+    /// files (`report-<time>.pdf`); a failure raises an alarm and never
+    /// undoes the Save.
+    fn write_calibration_report(&mut self) -> Option<String> {
+        use crate::report::calibration as report;
+        let out = report::path_in(&self.calib_dir, &crate::calibration::files::now_rfc3339());
+        let written = report::StationEntry::of_config(&self.station.config)
+            .and_then(|station| report::write_pdf(&self.calib_dir, station, &out));
+        match written {
+            Ok(_) => Some(out.display().to_string()),
+            Err(e) => {
+                self.occur_alarm(
+                    super::AlarmKind::CalibrationReportNotWritten,
+                    format!("the calibration was saved, but its report was not written: {e}"),
+                );
+                None
+            }
+        }
+    }
+
+    /// Writes the finished job's result and puts it in force, with the
+    /// calibration report beside it.
     fn save_calibration(&mut self, force: bool) {
         let Some((job, r)) = self.finished.take() else {
             return;
@@ -370,9 +391,11 @@ impl Engine {
             Ok(mut p) => {
                 p.run_loop = self.scheme.uses_laser();
                 self.pipeline = p;
+                let report = self.write_calibration_report();
                 self.emit(Event::CalibrationSaved {
                     job,
                     path: path.display().to_string(),
+                    report,
                 });
                 self.announce_calibration();
             }
@@ -381,5 +404,106 @@ impl Engine {
                 reason: format!("saved to {}, but it cannot be used: {e}", path.display()),
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+
+    use super::*;
+    use crate::calibration::jobs::{Calibration, JobResult};
+    use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
+    use crate::engine::pipeline::Scheme;
+    use crate::engine::{AlarmKind, EngineSetup};
+    use crate::station::Station;
+
+    /// An engine on fakes saving into `dir`, with a finished range
+    /// calibration waiting to be saved.
+    fn engine_with_result(dir: &std::path::Path) -> (Engine, crossbeam_channel::Receiver<Event>) {
+        let mut config = StationConfig::default_sim().unwrap();
+        config.vision.spot_detector = crate::config::SpotChoice::Classic;
+        let (galvo, _) = FakeGalvo::accepting();
+        let station = Station {
+            camera: Box::new(FakeCamera {
+                script: VecDeque::new(),
+                resolution: (1280, 720),
+            }),
+            galvo: Box::new(galvo),
+            rangefinder: Box::new(FakeRangefinder::constant(1200.0)),
+            config: config.clone(),
+        };
+        let cal = CalibrationSet::nominal(&config);
+        let mut range = cal.range.clone();
+        range.created = crate::calibration::files::now_rfc3339();
+        let setup = EngineSetup::new(
+            Pipeline::new(&config, cal).unwrap(),
+            Scheme::Ylgs,
+            dir.to_path_buf(),
+        );
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let mut e = Engine::new(station, setup, tx);
+        e.finished = Some((
+            "range",
+            JobResult {
+                calibration: Calibration::Range(range),
+                pass: true,
+                threshold: String::new(),
+                measured: String::new(),
+                summary: Vec::new(),
+                extra: Default::default(),
+            },
+        ));
+        (e, rx)
+    }
+
+    fn saved_report(rx: &crossbeam_channel::Receiver<Event>) -> Option<Option<String>> {
+        rx.try_iter().find_map(|ev| match ev {
+            Event::CalibrationSaved { report, .. } => Some(report),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn a_save_writes_the_calibration_report_beside_the_files() {
+        let dir = std::env::temp_dir().join(format!("ylgs-save-report-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        let (mut e, rx) = engine_with_result(&dir);
+        e.save_calibration(false);
+        let report = saved_report(&rx).flatten().expect("a report path");
+        assert!(report.contains("report-"), "{report}");
+        assert!(std::fs::read(&report).unwrap().starts_with(b"%PDF-"));
+        assert!(dir.join("range.toml").is_file());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_report_that_cannot_be_written_is_an_alarm_and_the_save_stands() {
+        let dir = std::env::temp_dir().join(format!("ylgs-save-noreport-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("galvo.toml"),
+            "schema_version = 1\ncreated = \"2026",
+        )
+        .unwrap();
+        let (mut e, rx) = engine_with_result(&dir);
+        e.save_calibration(false);
+        let events: Vec<Event> = rx.try_iter().collect();
+        let saved = events.iter().find_map(|ev| match ev {
+            Event::CalibrationSaved { report, .. } => Some(report.clone()),
+            _ => None,
+        });
+        assert_eq!(saved, Some(None), "{events:?}");
+        let alarm = events.iter().find_map(|ev| match ev {
+            Event::Alarm { alarm, .. } if alarm.kind == AlarmKind::CalibrationReportNotWritten => {
+                Some(alarm.message.clone())
+            }
+            _ => None,
+        });
+        let message = alarm.expect("an alarm");
+        assert!(message.contains("galvo.toml"), "{message}");
+        assert!(dir.join("range.toml").is_file());
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -282,6 +282,9 @@ pub enum Event {
         job: &'static str,
         /// The file written.
         path: String,
+        /// The calibration report written with it (`None`: it could not
+        /// be written, and a `calibration_report_not_written` alarm says why).
+        report: Option<String>,
     },
     /// The daily verification finished, PASS or FAIL (its progress,
     /// prompts and a stop are the calibration events of job

@@ -70,7 +70,10 @@ pub fn describe(e: &Event) -> String {
             crate::calibration::jobs::verdict(measured, threshold)
         ),
         Event::CalibrationFailed { job, reason } => format!("calibration {job} stopped: {reason}"),
-        Event::CalibrationSaved { job, path } => format!("calibration {job} saved to {path}"),
+        Event::CalibrationSaved { job, path, report } => match report {
+            Some(r) => format!("calibration {job} saved to {path}; report {r}"),
+            None => format!("calibration {job} saved to {path}; no report"),
+        },
         Event::VerificationFinished {
             result, recorded, ..
         } => format!(

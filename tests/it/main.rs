@@ -13,6 +13,7 @@
 mod support;
 
 mod calibration;
+mod calibration_report;
 mod cli;
 mod detect_cli;
 mod geometry_vs_opencv;
