@@ -12,7 +12,9 @@ use crate::geometry::CameraModel;
 /// The distance the point's move is stated at, mm.
 pub const AT_MM: f64 = 1200.0;
 
-/// Pixels across and down the image at which the move is evaluated.
+/// Cells across and down the image at whose centres the move is
+/// evaluated (the uncertainty map's: the image's very corners, which no
+/// board view reaches, are extrapolation).
 const GRID: (usize, usize) = (16, 9);
 
 /// A new camera calibration against the one in force.
@@ -22,9 +24,9 @@ pub struct CameraChange {
     pub fx_percent: f64,
     /// The principal point's move (new − old), x and y, px.
     pub principal_point_px: [f64; 2],
-    /// The largest distance, over a grid of the image, between the points
-    /// at depth [`AT_MM`] the old and the new calibration put on one
-    /// pixel's ray, mm.
+    /// The largest distance, over the centres of a 16 × 9 grid of the
+    /// image, between the points at depth [`AT_MM`] the old and the new
+    /// calibration put on one pixel's ray, mm.
     pub move_at_1200_mm: f64,
     /// The same at the image centre, mm.
     pub move_at_centre_mm: f64,
@@ -68,11 +70,11 @@ pub fn camera_change(
     };
     let (cols, rows) = GRID;
     let mut worst = 0.0f64;
-    for r in 0..=rows {
-        for c in 0..=cols {
+    for r in 0..rows {
+        for c in 0..cols {
             let px = Point2::new(
-                c as f64 * (w - 1.0) / cols as f64,
-                r as f64 * (h - 1.0) / rows as f64,
+                (c as f64 + 0.5) * w / cols as f64 - 0.5,
+                (r as f64 + 0.5) * h / rows as f64 - 0.5,
             );
             worst = worst.max(moved(px));
         }
@@ -131,10 +133,10 @@ mod tests {
         let c = camera_change(&old, None, &new, None);
         assert!((c.fx_percent - 1.0).abs() < 1e-9);
         assert_eq!(c.principal_point_px, [1.0, 0.0]);
-        // At the image's corner (767 mm, 431 mm off the axis at 1.2 m) 1 %
-        // of f and the pixel are about 9.8 mm; at the centre, the pixel's
-        // 1.2 mm.
-        assert!((9.0..10.5).contains(&c.move_at_1200_mm), "{c:?}");
+        // At the corner cell's centre (719 mm, 383 mm off the axis at
+        // 1.2 m) 1 % of f and the pixel are 9.1 mm; at the centre, the
+        // pixel's 1.2 mm.
+        assert!((9.0..9.3).contains(&c.move_at_1200_mm), "{c:?}");
         assert!((c.move_at_centre_mm - 1.2).abs() < 0.1, "{c:?}");
         assert!(c.uncertainty_before_px.is_none());
         assert_eq!(c.lines().len(), 4);

@@ -10,6 +10,7 @@ use std::process::Command;
 
 use opencv::prelude::*;
 use ylgs::calibration::files;
+use ylgs::calibration::jobs::{Technician, TechnicianError};
 use ylgs::report::calibration::number;
 
 use crate::support::{self, run_json, run_ok, ylgs};
@@ -144,6 +145,41 @@ fn a_camera_only_folder_reports_fx_its_maps_and_the_rest_not_calibrated() {
     assert!(v["camera"]["uncertainty"]["worst_px"].as_f64().unwrap() > 0.0);
     assert!(v["station"]["file"]["sha256"].as_str().unwrap().len() == 64);
     assert_camera_pictures(&pdf);
+    assert!(v["camera"]["change_from_previous"].is_null());
+    // Calibrated again on fewer views: the report says what changed
+    // against the previous calibration, kept as camera.yaml.bak.
+    run_ok(
+        ylgs()
+            .args(["calibrate", "camera", "--images"])
+            .arg(format!("{DATA}/left0[1-9].jpg"))
+            .args([
+                "--board",
+                "9x6",
+                "--square-mm",
+                "25",
+                "--min-views",
+                "5",
+                "--out",
+            ])
+            .arg(dir.join("camera.yaml")),
+    );
+    assert!(dir.join("camera.yaml.bak").is_file());
+    let (pdf, v) = report(&dir);
+    let change = &v["camera"]["change_from_previous"];
+    assert!(
+        change["fx_percent"].as_f64().unwrap().abs() < 2.0,
+        "{change}"
+    );
+    assert!(
+        change["uncertainty_before_px"].as_f64().unwrap() > 0.0,
+        "{change}"
+    );
+    let text = pdftotext(&pdf);
+    assert!(
+        text.contains("change from the previous calibration"),
+        "{text}"
+    );
+    assert!(text.contains("Δfx"), "{text}");
 }
 
 #[test]
@@ -216,4 +252,101 @@ fn the_calibrated_station_reports_every_calibration_with_its_sigma() {
         );
     }
     assert_camera_pictures(&pdf);
+}
+
+/// The technician of the camera job: opencv-doc's chessboard photographs.
+struct Photographs;
+
+impl Technician for Photographs {
+    fn place_plate(&mut self, _: f64) -> Result<(), TechnicianError> {
+        Ok(())
+    }
+    fn clear_plate(&mut self) -> Result<(), TechnicianError> {
+        Ok(())
+    }
+    fn hold_tip(
+        &mut self,
+        _: &ylgs::layout::Hole,
+        _: usize,
+        _: usize,
+        _: [f64; 3],
+    ) -> Result<(), TechnicianError> {
+        Ok(())
+    }
+    fn range_pairs(
+        &mut self,
+    ) -> Option<Result<ylgs::calibration::range::RangePairs, TechnicianError>> {
+        None
+    }
+    fn board_views(
+        &mut self,
+        _: usize,
+        _: &ylgs::calibration::camera::Board,
+    ) -> Option<Result<Vec<(PathBuf, opencv::core::Mat)>, TechnicianError>> {
+        let files =
+            ylgs::calibration::camera::list_images(&format!("{DATA}/left[0-9]*.jpg")).unwrap();
+        let grays = files
+            .into_iter()
+            .map(|f| {
+                let m = opencv::imgcodecs::imread(
+                    f.to_str().unwrap(),
+                    opencv::imgcodecs::IMREAD_GRAYSCALE,
+                )
+                .unwrap();
+                (f, m)
+            })
+            .collect();
+        Some(Ok(grays))
+    }
+}
+
+/// Before Save, the camera job's verdict says what it changes against the
+/// calibration in force (here OpenCV's own of the same photographs, which
+/// holds no covariance): Δfx in %, the principal point's move, a point at
+/// 1.2 m, the uncertainty before (unknown) and after.
+#[test]
+fn the_camera_verdict_states_what_it_changes_against_the_calibration_in_force() {
+    use ylgs::calibration::jobs::{self, Job, PER_VIEW_HEADING};
+    let config = ylgs::config::StationConfig::default_sim().unwrap();
+    let mut set = ylgs::calibration::set::CalibrationSet::nominal(&config);
+    set.camera = files::read_camera_yaml(Path::new(&format!("{DATA}/left_intrinsics.yml")))
+        .unwrap()
+        .camera;
+    set.camera_covariance = None;
+    let (galvo, _) = ylgs::devices::fake::FakeGalvo::accepting();
+    let mut station = ylgs::station::Station {
+        camera: Box::new(ylgs::devices::fake::FakeCamera {
+            script: Default::default(),
+            resolution: (640, 480),
+        }),
+        galvo: Box::new(galvo),
+        rangefinder: Box::new(ylgs::devices::fake::FakeRangefinder::constant(1200.0)),
+        config: config.clone(),
+    };
+    let job = Job::Camera {
+        views: 13,
+        board: ylgs::calibration::camera::Board::parse("9x6", 25.0).unwrap(),
+    };
+    let r = jobs::run(
+        &job,
+        &mut station,
+        &config,
+        &set,
+        &mut Photographs,
+        &mut |_, _, _| {},
+    )
+    .unwrap();
+    let at = r
+        .summary
+        .iter()
+        .position(|l| l == "against the calibration in force:");
+    let views = r.summary.iter().position(|l| l == PER_VIEW_HEADING);
+    assert!(at.is_some() && at < views, "{:#?}", r.summary);
+    let c = &r.extra["change"];
+    assert!(c["fx_percent"].as_f64().unwrap().abs() < 0.5, "{c}");
+    let pp = c["principal_point_px"].as_array().unwrap();
+    assert!(pp.iter().all(|v| v.as_f64().unwrap().abs() < 2.0), "{c}");
+    assert!(c["move_at_1200_mm"].as_f64().unwrap() > 0.0, "{c}");
+    assert!(c["uncertainty_before_px"].is_null(), "{c}");
+    assert!(c["uncertainty_after_px"].as_f64().unwrap() > 0.0, "{c}");
 }
