@@ -73,7 +73,9 @@ pub enum Stage {
         /// Why a save did not happen (the result stays on screen).
         note: Option<String>,
     },
-    Saved(String),
+    /// Saved: the file, and the calibration report written with it
+    /// (`None`: it could not be, and an alarm says why).
+    Saved(String, Option<String>),
     Stopped(String),
 }
 
@@ -151,7 +153,9 @@ impl Wizard {
                 Stage::Result { note, .. } => *note = Some(reason.clone()),
                 _ => self.stage = Stage::Stopped(reason.clone()),
             },
-            Event::CalibrationSaved { path, .. } => self.stage = Stage::Saved(path.clone()),
+            Event::CalibrationSaved { path, report, .. } => {
+                self.stage = Stage::Saved(path.clone(), report.clone());
+            }
             _ => {}
         }
     }
@@ -183,7 +187,7 @@ impl Wizard {
             Stage::Choose | Stage::Stopped(_) => 1,
             Stage::Running { .. } => 2,
             Stage::Result { .. } => 3,
-            Stage::Saved(_) => 4,
+            Stage::Saved(..) => 4,
         };
         step(ui, 1, "Choose the calibration and prepare", at == 1);
         step(ui, 2, "Run it on the station", at == 2);
@@ -196,15 +200,22 @@ impl Wizard {
         );
         ui.separator();
         match &self.stage {
-            Stage::Choose | Stage::Stopped(_) | Stage::Saved(_) => {
+            Stage::Choose | Stage::Stopped(_) | Stage::Saved(..) => {
                 if let Stage::Stopped(r) = &self.stage {
                     ui.colored_label(super::theme::bad(ui), format!("Stopped: {r}"));
                 }
-                if let Stage::Saved(p) = &self.stage {
+                if let Stage::Saved(p, report) = &self.stage {
                     ui.colored_label(
                         super::theme::good(ui),
                         format!("Saved to {p}; it is in force."),
                     );
+                    match report {
+                        Some(r) => ui.label(format!("Calibration report: {r}")),
+                        None => ui.colored_label(
+                            super::theme::bad(ui),
+                            "The calibration report was not written (see the alarm).",
+                        ),
+                    };
                 }
                 for (i, (name, _)) in CHOICES.iter().enumerate() {
                     ui.radio_value(&mut self.choice, i, *name);

@@ -386,7 +386,22 @@ fn the_rangefinder_wizard_runs_on_the_simulated_station_and_saves_with_a_backup(
         harness.get_by_label("Save").click();
         run_until(&mut harness, "Saved to", 30);
         assert!(file.is_file(), "round {round}: no range.toml written");
+        // The calibration report is written beside it, and named.
+        run_until(&mut harness, "Calibration report: ", 5);
     }
+    let reports: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with("report-") && name.ends_with(".pdf")
+        })
+        .collect();
+    assert!(
+        !reports.is_empty(),
+        "no calibration report in {}",
+        dir.display()
+    );
     // The second save kept the first as the backup.
     assert!(dir.join("range.toml.bak").is_file());
 }
