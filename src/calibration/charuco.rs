@@ -17,6 +17,10 @@ use super::camera::{
 /// Fewest ChArUco corners a view needs to be used.
 pub const MIN_CORNERS: usize = 6;
 
+/// Half-size of the window that refines the marker corners (OpenCV 4.6's
+/// default of 5 lets it reach the chessboard corner next to the marker).
+const MARKER_REFINE_WIN_PX: i32 = 2;
+
 fn dictionary_index(name: &str) -> Result<i32, CameraCalError> {
     crate::vision::aruco::DICTIONARIES
         .iter()
@@ -47,7 +51,17 @@ pub(super) fn detect(path: &Path, gray: &Mat, board: &Board) -> Result<Detection
     let mut cv_board = opencv_board(board)?;
     let dictionary = cv_board.dictionary();
     let mut params = opencv::aruco::DetectorParameters::create()?;
+    // Marker corners only seed the ChArUco corners (which
+    // `interpolateCornersCharuco` refines itself), and a marker corner lies
+    // (square - marker) / 2 per axis from its square's corner (4 mm on a
+    // 30/22 mm board). OpenCV 4.6's default 5 px window (11 x 11) reaches
+    // that saddle on a small or far board and snaps the marker corner onto
+    // it: the interpolated corner starts px away and its own cornerSubPix
+    // window, sized by the distance to that marker corner, shrinks to 1 px,
+    // so it stays there (issue 31). A 2 px window keeps the saddle out
+    // while the gap is over 2 px.
     params.set_corner_refinement_method(opencv::aruco::CORNER_REFINE_SUBPIX);
+    params.set_corner_refinement_win_size(MARKER_REFINE_WIN_PX);
     let mut marker_corners: Vector<Vector<Point2f>> = Vector::new();
     let mut marker_ids: Vector<i32> = Vector::new();
     let mut rejected: Vector<Vector<Point2f>> = Vector::new();

@@ -316,6 +316,11 @@ fn charuco_views_from_independent_code_recover_the_known_camera() {
         })
         .collect();
     assert!(partial.len() >= 4);
+    // Every view is drawn from the known camera, so none may be thrown away
+    // as an outlier (issue 31: at least 19 of the 20).
+    let used = per_view.iter().filter(|p| p["used"] == true).count();
+    assert_eq!(per_view.len(), 20, "{v}");
+    assert!(used >= 19, "{used} of 20 views used: {v}");
     for p in partial {
         assert_eq!(p["used"], true, "{p}");
         assert!(p["corners"].as_u64().unwrap() < 24, "{p}");

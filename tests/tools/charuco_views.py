@@ -112,7 +112,8 @@ def main():
     total = len(board.getChessboardCorners())
     # Full views over the image, then views running off its edges.
     plan = [(u, v, False) for v in (0.25, 0.5, 0.75) for u in (0.2, 0.5, 0.8)]
-    plan += [(0.35, 0.4, False), (0.65, 0.6, False), (0.5, 0.3, False)]
+    plan += [(0.35, 0.4, False), (0.65, 0.6, False), (0.5, 0.3, False), (0.3, 0.7, False),
+             (0.7, 0.3, False)]
     plan += [(0.06, 0.5, True), (0.94, 0.45, True), (0.5, 0.06, True), (0.55, 0.94, True),
              (0.1, 0.12, True), (0.9, 0.88, True)]
     for i, (fu, fv, partial) in enumerate(plan):
