@@ -72,7 +72,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             );
         }
         if let Some(r) = report.stages.get("yolo_roi_rust_over_python") {
-            println!("YOLO ROI, Rust / Python onnxruntime: {r:.3}");
+            println!("YOLO ROI, Rust / Python onnxruntime (the Rust session's settings): {r:.3}");
+        }
+        if let Some(r) = report.stages.get("yolo_roi_rust_over_python_default") {
+            println!("YOLO ROI, Rust / Python onnxruntime (onnxruntime's defaults): {r:.3}");
         }
         for n in &report.notes {
             println!("note: {n}");

@@ -117,6 +117,15 @@ pub fn run(
     ) {
         stages.insert("yolo_roi_rust_over_python".into(), rust.median / py.median);
     }
+    if let (Some(rust), Some(py)) = (
+        details.get("spot_yolo_roi_ms"),
+        details.get("peer_python_ort_default_roi_ms"),
+    ) {
+        stages.insert(
+            "yolo_roi_rust_over_python_default".into(),
+            rust.median / py.median,
+        );
+    }
     Ok(BenchReport {
         stages,
         details,
@@ -408,11 +417,14 @@ fn vision_stages(
                 }),
             );
             if let Some(python) = peer {
-                match python_peer(python, model, &img, roi, runs) {
-                    Ok(t) => {
-                        details.insert("peer_python_ort_roi_ms".into(), t);
+                for session in [PeerSession::Rust, PeerSession::Default] {
+                    match python_peer(python, model, &img, roi, runs, session) {
+                        Ok((full, run_only)) => {
+                            details.insert(session.stage().into(), full);
+                            details.insert(session.run_only_stage().into(), run_only);
+                        }
+                        Err(e) => notes.push(format!("python peer ({}): {e}", session.arg())),
                     }
-                    Err(e) => notes.push(format!("python peer: {e}")),
                 }
             }
         }
@@ -421,14 +433,53 @@ fn vision_stages(
     Ok(())
 }
 
-/// Runs `scripts/ort_peer.py` on the same frame, ROI and model.
+/// Which ONNX Runtime session settings the Python peer runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PeerSession {
+    /// The Rust detector's settings (one intra-op thread, no spin-waiting):
+    /// the two sides differ only in their per-frame work around the call.
+    Rust,
+    /// onnxruntime's own defaults, as a Python program gets them (one
+    /// intra-op thread per core, spin-waiting on).
+    Default,
+}
+
+impl PeerSession {
+    /// The `SESSION` argument of `scripts/ort_peer.py`.
+    fn arg(self) -> &'static str {
+        match self {
+            PeerSession::Rust => "rust",
+            PeerSession::Default => "default",
+        }
+    }
+
+    /// The bench stage of the peer's whole per-frame work.
+    fn stage(self) -> &'static str {
+        match self {
+            PeerSession::Rust => "peer_python_ort_roi_ms",
+            PeerSession::Default => "peer_python_ort_default_roi_ms",
+        }
+    }
+
+    /// The bench stage of the peer's inference call alone.
+    fn run_only_stage(self) -> &'static str {
+        match self {
+            PeerSession::Rust => "peer_python_ort_run_only_ms",
+            PeerSession::Default => "peer_python_ort_default_run_only_ms",
+        }
+    }
+}
+
+/// Runs `scripts/ort_peer.py` on the same frame, ROI and model: the
+/// timing of its whole per-frame work, and of its inference call alone.
 fn python_peer(
     python: &Path,
     model: &Path,
     img: &Image,
     roi: Roi,
     runs: usize,
-) -> Result<StageTiming, EvalError> {
+    session: PeerSession,
+) -> Result<(StageTiming, StageTiming), EvalError> {
     let peer = |reason: String| EvalError::Peer {
         python: python.to_path_buf(),
         reason,
@@ -444,6 +495,7 @@ fn python_peer(
         .arg(&frame)
         .args([img.width, img.height, roi.x0, roi.y0, roi.size].map(|v| v.to_string()))
         .arg(runs.to_string())
+        .arg(session.arg())
         .output()
         .map_err(|e| peer(format!("cannot run it: {e}")))?;
     // Best-effort cleanup of a temporary file.
@@ -453,16 +505,19 @@ fn python_peer(
     }
     let v: serde_json::Value =
         serde_json::from_slice(&out.stdout).map_err(|e| peer(e.to_string()))?;
-    let median_ms = v["median_ms"]
-        .as_f64()
-        .ok_or_else(|| peer("no median_ms in its output".into()))?;
-    Ok(StageTiming {
-        median: median_ms,
-        p90: f64::NAN,
-        p95: None,
-        runs,
-        unit: "ms",
-    })
+    let timing = |key: &str| -> Result<StageTiming, EvalError> {
+        let median = v[key]
+            .as_f64()
+            .ok_or_else(|| peer(format!("no {key} in its output")))?;
+        Ok(StageTiming {
+            median,
+            p90: f64::NAN,
+            p95: None,
+            runs,
+            unit: "ms",
+        })
+    };
+    Ok((timing("median_ms")?, timing("run_only_ms")?))
 }
 
 /// Import + index of a 100 000-hole layout file, and one hole match.
