@@ -10,6 +10,7 @@ pub mod engine;
 pub mod eval;
 pub mod frame;
 pub mod geometry;
+pub mod kinds;
 pub mod layout;
 pub mod plant;
 pub mod record;

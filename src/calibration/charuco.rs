@@ -10,9 +10,8 @@ use std::path::Path;
 use opencv::core::{Mat, Point2f, Point3f, Ptr, Size, Vector};
 use opencv::prelude::*;
 
-use super::camera::{
-    Board, CameraCalError, Detection, Fit, FitInput, FitOutput, View, fit_criteria, fit_of,
-};
+use super::board::{Board, CameraCalError};
+use super::fit::{Detection, Fit, FitInput, FitOutput, View, fit_criteria, fit_of};
 
 /// Fewest ChArUco corners a view needs to be used.
 pub const MIN_CORNERS: usize = 6;
@@ -22,11 +21,7 @@ pub const MIN_CORNERS: usize = 6;
 const MARKER_REFINE_WIN_PX: i32 = 2;
 
 fn dictionary_index(name: &str) -> Result<i32, CameraCalError> {
-    crate::vision::aruco::DICTIONARIES
-        .iter()
-        .position(|d| d.eq_ignore_ascii_case(name))
-        .map(|i| i as i32)
-        .ok_or_else(|| CameraCalError::Input(format!("unknown ArUco dictionary {name:?}")))
+    crate::vision::aruco::dictionary_index(name).map_err(|e| CameraCalError::Input(e.to_string()))
 }
 
 /// OpenCV's board for `board` (which must be a ChArUco board).

@@ -54,7 +54,7 @@ pub enum JobError {
     Tool(#[from] tool::ToolCalError),
     /// The live capture did not collect enough distinct views in time.
     #[error(
-        "only {got} of {wanted} views in 10 minutes: move the board to new parts of the picture"
+        "only {got} of {wanted} views in {} minutes: move the board to new parts of the picture", LIVE_CAPTURE_TIMEOUT.as_secs() / 60
     )]
     TooFewLiveViews {
         /// Views captured.
@@ -84,8 +84,11 @@ pub enum JobError {
     NoHoles,
 }
 
-/// Coverage grid of the live capture (cells across, down).
-const COVERAGE: (usize, usize) = (8, 6);
+/// Coverage grid of the live capture (cells across, down): the camera
+/// report's.
+const COVERAGE: (usize, usize) = camera::COVERAGE_GRID;
+/// How long the live capture waits for its views.
+const LIVE_CAPTURE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 /// Live chessboard capture: a view is taken when the board is found, has
 /// held still since the last frame (mean corner motion < 1 px) and covers
@@ -100,7 +103,7 @@ fn capture_views(
     let mut views = Vec::new();
     let mut covered = vec![false; COVERAGE.0 * COVERAGE.1];
     let mut last: Option<Vec<(f32, f32)>> = None;
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(600);
+    let deadline = std::time::Instant::now() + LIVE_CAPTURE_TIMEOUT;
     while views.len() < n {
         tech.keep_going()?;
         if std::time::Instant::now() > deadline {
@@ -494,8 +497,9 @@ fn measure_pairs_live(
         if let Some(s) = range::robust_sigma(&readings) {
             out.shot_sigma_mm.push([*reference, s]);
         }
-        readings.sort_by(f64::total_cmp);
-        out.pairs.push((*reference, readings[readings.len() / 2]));
+        if let Some(m) = crate::geometry::metrics::middle_reading(&mut readings) {
+            out.pairs.push((*reference, m));
+        }
         progress("ranging", i + 1, RANGE_REFERENCES_MM.len());
     }
     Ok(out)

@@ -65,9 +65,11 @@ pub fn steer_and_range(
     if values.len() * 2 < shots.max(1) {
         return Ok(None);
     }
-    values.sort_by(f64::total_cmp);
+    let Some(raw_mm) = crate::geometry::metrics::middle_reading(&mut values) else {
+        return Ok(None);
+    };
     Ok(Some(RangedShot {
-        raw_mm: values[values.len() / 2],
+        raw_mm,
         valid: values.len(),
         at_rest_since: at_rest_since.unwrap_or_default(),
     }))

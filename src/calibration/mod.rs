@@ -3,9 +3,11 @@
 //! the rangefinder's linear correction (robust), the torch tool (the paper's
 //! three-fiducial method and pivot calibration), and the files they write.
 
+pub mod board;
 pub mod camera;
 pub mod charuco;
 pub mod files;
+pub mod fit;
 pub mod galvo;
 pub mod jobs;
 pub mod measure;

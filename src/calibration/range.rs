@@ -467,9 +467,7 @@ pub fn fit(pairs: &[(f64, f64)]) -> Result<RangeCalibration, RangeCalError> {
 
 /// The median of readings (`None` when there are none), mm.
 fn median(readings: &[f64]) -> Option<f64> {
-    let mut v = readings.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied()
+    crate::geometry::metrics::middle_reading(&mut readings.to_vec())
 }
 
 /// The robust scatter (1.4826 × median absolute deviation) of readings, mm.
@@ -477,12 +475,9 @@ pub fn robust_sigma(readings: &[f64]) -> Option<f64> {
     if readings.len() < 3 {
         return None;
     }
-    let mut v = readings.to_vec();
-    v.sort_by(f64::total_cmp);
-    let median = v[v.len() / 2];
-    let mut dev: Vec<f64> = v.iter().map(|x| (x - median).abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    Some(1.4826 * dev[dev.len() / 2])
+    let median = median(readings)?;
+    let mut dev: Vec<f64> = readings.iter().map(|x| (x - median).abs()).collect();
+    Some(1.4826 * crate::geometry::metrics::middle_reading(&mut dev)?)
 }
 
 /// Why the simulated reference pairs could not be measured.
@@ -516,7 +511,7 @@ pub struct RangePairs {
 pub const SIM_REFERENCE_SIGMA_MM: f64 = 0.5;
 
 /// Raw readings taken at one aim of each reference distance for the shot σ
-/// (as [`crate::calibration::jobs`] takes them on a live station).
+/// (as `calibration::jobs` takes them on a live station).
 const SIM_SHOTS: usize = 15;
 
 /// Reference/reading pairs measured on the simulated station: the plate is

@@ -210,6 +210,19 @@ fn age(created: Option<&str>, file: Option<&Path>) -> Option<u64> {
 }
 
 impl CalibrationSet {
+    /// Each calibration in force and the SHA-256 of its file, as the weld
+    /// journal and the verification records name them.
+    pub fn journal_hashes(&self) -> Vec<crate::layout::journal::CalibrationHash> {
+        self.provenance
+            .iter()
+            .map(|p| crate::layout::journal::CalibrationHash {
+                name: p.name.to_owned(),
+                file: p.file.as_ref().map(|f| f.display().to_string()),
+                sha256: p.sha256.clone(),
+            })
+            .collect()
+    }
+
     /// The sticker range bias the engine subtracts from a sticker's range,
     /// mm: the tool calibration's, where it is significant (beyond 2σ of
     /// its own measurement); else 0 (its σ still counts, as a systematic

@@ -17,7 +17,7 @@ use nalgebra::{Point3, Vector3};
 use opencv::core::Mat;
 use rand::{RngExt, SeedableRng};
 
-use super::camera::{Board, CameraCalError};
+use super::board::{Board, CameraCalError};
 use crate::config::{ChessboardConfig, PlateConfig, StationConfig};
 use crate::geometry::CameraModel;
 use crate::vision::image_io;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use opencv::core::Mat;
 
-use super::camera::{Board, CameraCalError};
+use super::board::{Board, CameraCalError};
 use super::range::SimPairsError;
 use crate::layout::Hole;
 

@@ -12,7 +12,7 @@ use opencv::core::{Mat, Point2f, Point3f, Vector};
 use opencv::prelude::*;
 use serde::Serialize;
 
-use super::camera::CameraCalError;
+use super::board::CameraCalError;
 use crate::geometry::CameraModel;
 
 /// The intrinsics' covariance, OpenCV's order: fx fy cx cy k1 k2 p1 p2 k3.

@@ -166,16 +166,7 @@ struct Summary {
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
+    crate::geometry::metrics::median(&mut v).unwrap_or(f64::NAN)
 }
 
 fn summarize(results: &[StationResult]) -> Summary {

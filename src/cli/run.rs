@@ -287,7 +287,7 @@ impl WeldTally {
                 ..
             } => {
                 self.welds += 1;
-                *self.by_scheme.entry(scheme).or_default() += 1;
+                *self.by_scheme.entry(scheme.name()).or_default() += 1;
                 self.sigma_mm.push(*sigma_mm);
                 let th = truth
                     .and_then(|g| g.snapshot())
@@ -329,14 +329,7 @@ impl WeldTally {
 
 /// The median of values (none when empty).
 fn median(v: &[f64]) -> Option<f64> {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
-    }
+    crate::geometry::metrics::median(&mut v.to_vec())
 }
 
 /// The laser loop's figures on the summary line.

@@ -8,6 +8,8 @@ use std::time::SystemTime;
 
 use serde::Serialize;
 
+use crate::kinds::DeviceRole;
+
 /// What an alarm is about. Equal kinds are one alarm.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -15,7 +17,7 @@ pub enum AlarmKind {
     /// A device role stopped answering.
     DeviceLost {
         /// camera, galvo or rangefinder.
-        device: &'static str,
+        device: DeviceRole,
     },
     /// The laser spot has not been found for more than a second while the
     /// loop runs.

@@ -9,10 +9,10 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use super::core::Engine;
 use super::welds::NamedWeld;
 use crate::layout::journal::ClipRef;
-use crate::record::clips::{ClipDone, ClipLayout, ClipRequest};
+use crate::record::Recorder;
+use crate::record::clips::{ClipDone, ClipError, ClipLayout, ClipRequest};
 
 /// How long a weld waits for its clip (wall clock) before it is journaled
 /// without one.
@@ -32,46 +32,45 @@ pub(super) struct ClipWait {
 #[derive(Default)]
 pub(super) struct ClipWaits {
     waits: Vec<ClipWait>,
-    answers: BTreeMap<u64, Result<ClipRef, String>>,
+    answers: BTreeMap<u64, Result<ClipRef, ClipError>>,
     next_id: u64,
 }
 
-impl Engine {
-    /// Asks the recorder for a named weld's clip; the weld waits for it.
-    pub(super) fn ask_clip(&mut self, weld: NamedWeld) {
-        let id = self.clips.next_id;
-        self.clips.next_id += 1;
-        let layout = self.holes.as_ref().map(|b| {
-            let identity = b.layout.identity();
-            ClipLayout {
-                file: identity.file,
-                sha256: identity.sha256,
-                csv: crate::layout::csv_io::layout_csv(&b.layout).unwrap_or_default(),
-            }
-        });
+/// A weld whose clip came (or will not come), ready to be recorded.
+pub(super) type ClipAnswered = (NamedWeld, Result<ClipRef, ClipError>);
+
+impl ClipWaits {
+    /// Asks the recorder for a named weld's clip (the layout in force
+    /// travels with it); the weld waits for it. Returns the welds now
+    /// ready to record, in the order they were named.
+    pub(super) fn ask(
+        &mut self,
+        weld: NamedWeld,
+        layout: Option<ClipLayout>,
+        rec: &Recorder,
+    ) -> Vec<ClipAnswered> {
+        let id = self.next_id;
+        self.next_id += 1;
         let request = ClipRequest {
             id,
             arc_start_ns: crate::record::tape::ns(weld.at),
             hole: weld.hole.id.clone(),
             layout,
         };
-        self.clips.waits.push(ClipWait {
+        self.waits.push(ClipWait {
             id,
             weld,
             request: Some(request),
             asked: Instant::now(),
         });
-        self.poll_clips();
+        self.poll(rec)
     }
 
     /// Sends the requests the queue had no room for, takes the clips
-    /// written, and records the welds whose clip came (or waited too long),
-    /// in the order they were named.
-    pub(super) fn poll_clips(&mut self) {
-        let Some(rec) = self.recorder.clone() else {
-            return;
-        };
-        for w in &mut self.clips.waits {
+    /// written, and returns the welds whose clip came (or waited too
+    /// long), in the order they were named.
+    pub(super) fn poll(&mut self, rec: &Recorder) -> Vec<ClipAnswered> {
+        for w in &mut self.waits {
             if let Some(r) = w.request.take()
                 && let Err(back) = rec.request_clip(r)
             {
@@ -79,22 +78,23 @@ impl Engine {
             }
         }
         self.take_answers(rec.clips_done());
-        while let Some(w) = self.clips.waits.first() {
+        let mut ready = Vec::new();
+        while let Some(w) = self.waits.first() {
             let id = w.id;
-            let answer = match self.clips.answers.remove(&id) {
+            let answer = match self.answers.remove(&id) {
                 Some(a) => a,
-                None if w.asked.elapsed() > CLIP_WAIT => Err(format!(
-                    "the clip was not written within {} s",
-                    CLIP_WAIT.as_secs()
-                )),
+                None if w.asked.elapsed() > CLIP_WAIT => {
+                    Err(ClipError::NotWritten { within: CLIP_WAIT })
+                }
                 None => break,
             };
-            let w = self.clips.waits.remove(0);
+            let w = self.waits.remove(0);
             if let Err(why) = &answer {
                 tracing::warn!("weld clip of hole {}: {why}", w.weld.hole.id);
             }
-            self.record_weld(w.weld, Some(answer));
+            ready.push((w.weld, answer));
         }
+        ready
     }
 
     fn take_answers(&mut self, done: Vec<ClipDone>) {
@@ -103,34 +103,36 @@ impl Engine {
                 file: c.file.display().to_string(),
                 sha256: c.sha256,
             });
-            self.clips.answers.insert(d.id, answer);
+            self.answers.insert(d.id, answer);
         }
     }
 
     /// The station stops: every clip asked for is cut with what came, and
-    /// each waiting weld is recorded with its clip (or without, after
+    /// every waiting weld is returned with its clip (or without, after
     /// [`CLIP_WAIT`]).
-    pub(super) fn finish_clips(&mut self) {
-        let Some(rec) = self.recorder.clone().filter(|r| r.keeps_clips()) else {
-            return;
-        };
+    pub(super) fn finish(&mut self, rec: &Recorder) -> Vec<ClipAnswered> {
+        let mut ready = Vec::new();
+        if !rec.keeps_clips() {
+            return ready;
+        }
         let deadline = Instant::now() + CLIP_WAIT;
-        while self.clips.waits.iter().any(|w| w.request.is_some()) && Instant::now() < deadline {
-            self.poll_clips();
+        while self.waits.iter().any(|w| w.request.is_some()) && Instant::now() < deadline {
+            ready.extend(self.poll(rec));
             std::thread::sleep(Duration::from_millis(5));
         }
         rec.flush_clips();
-        while !self.clips.waits.is_empty() {
+        while !self.waits.is_empty() {
             let left = deadline.saturating_duration_since(Instant::now());
             match rec.clip_done_within(left) {
                 Some(d) => self.take_answers(vec![d]),
                 None => {
-                    for w in &mut self.clips.waits {
+                    for w in &mut self.waits {
                         w.asked = Instant::now() - CLIP_WAIT - Duration::from_millis(1);
                     }
                 }
             }
-            self.poll_clips();
+            ready.extend(self.poll(rec));
         }
+        ready
     }
 }

@@ -88,10 +88,31 @@ impl Engine {
                 }
             }
             Command::Restart(config) => self.restart(*config),
-            Command::OpenReplay(file) => self.open_replay(&file, None, false, 1.0),
-            Command::LeaveReplay => self.leave_replay(),
-            Command::Replay(c) => self.control_replay(c, notes),
-            Command::RunEvaluation(request) => self.start_evaluation(request),
+            Command::OpenReplay(file) => {
+                let e = self.window_replay.open(&file, None, false, 1.0);
+                self.emit_some(e);
+            }
+            Command::LeaveReplay => {
+                let e = self.window_replay.leave();
+                self.emit_some(e);
+            }
+            Command::Replay(c) => {
+                let e = self.window_replay.control(c, notes);
+                self.emit_some(e);
+            }
+            Command::RunEvaluation(request) => {
+                let started = self.evaluation.start(
+                    &self.station.config,
+                    &self.pipeline.cal,
+                    &self.events,
+                    request,
+                );
+                if let Err(e) = started {
+                    self.emit(Event::EvaluationFailed {
+                        reason: e.to_string(),
+                    });
+                }
+            }
             Command::AimCodes(c) => {
                 self.pipeline.run_loop = false;
                 if let Err(e) = self.station.galvo.command(c) {

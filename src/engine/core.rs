@@ -14,12 +14,14 @@ use super::alarms::{AlarmBoard, AlarmKind};
 use super::book::{HoleBook, HoleUnderTip, tolerance_mm};
 use super::health::{DeviceBoard, DeviceRole, RoleError, Transition};
 use super::pipeline::{Estimate, FrameOutput, Pipeline, Scheme};
+use super::welds;
 use super::ylgs::LoopState;
 use super::{Command, EngineSetup, Event, Snapshot};
 use crate::calibration::jobs::{Job, JobResult, SimTechnician};
 use crate::config::DeviceKind;
 use crate::devices::{DeviceError, Frame};
 use crate::layout::journal::{Journal, RecordContext};
+use crate::record::clips::ClipLayout;
 use crate::station::Station;
 
 /// How long the camera is waited for before a heartbeat snapshot.
@@ -74,7 +76,7 @@ pub(super) struct Engine {
     /// What each journal record carries besides the weld.
     pub record: RecordContext,
     /// The evaluation thread, while one runs.
-    pub evaluation: super::evaluation::Running,
+    pub evaluation: super::evaluation::EvaluationRunner,
     /// Snapshots published.
     seq: u64,
     /// Frame arrival times over the last second.
@@ -92,19 +94,15 @@ pub(super) struct Engine {
     /// The camera's frames as they came.
     flow: super::stats::FrameFlow,
     /// An arc struck whose weld is named once its window has passed.
-    pub pending_arc: Option<Duration>,
+    pub weld_window: super::welds::WeldWindow,
     /// The session's recorder, if it is recorded.
     pub recorder: Option<crate::record::Recorder>,
     /// Commands besides the channel's (a replay's).
     pub command_source: Option<super::CommandSource>,
     /// Welds waiting for their clips (`--weld-clips`).
     pub clips: super::clips::ClipWaits,
-    /// Where the window finds the replay this engine runs for it.
-    pub replay_link: Arc<ArcSwapOption<super::ReplayLink>>,
     /// The replay this engine runs for the window, if one.
-    pub replay_run: Option<super::replay::ReplayRun>,
-    /// Replays started (each step back starts one).
-    pub replay_generation: u64,
+    pub window_replay: super::replay::WindowReplay,
     /// This engine replays for the window: its play control.
     pub replay: Option<crate::record::play::PlayFeed>,
     /// The journal's last verification, as last read.
@@ -177,7 +175,7 @@ impl Engine {
             finished: None,
             deferred: Vec::new(),
             record: setup.record,
-            evaluation: None,
+            evaluation: Default::default(),
             seq: 0,
             arrivals: VecDeque::new(),
             flow: super::stats::FrameFlow::default(),
@@ -187,13 +185,11 @@ impl Engine {
             calibration,
             galvo_state: None,
             stats: super::stats::LoopStats::default(),
-            pending_arc: None,
+            weld_window: super::welds::WeldWindow::default(),
             recorder: setup.recorder,
             command_source: setup.command_source,
             clips: super::clips::ClipWaits::default(),
-            replay_link: Arc::new(ArcSwapOption::empty()),
-            replay_run: None,
-            replay_generation: 0,
+            window_replay: super::replay::WindowReplay::new(Arc::new(ArcSwapOption::empty())),
             replay: setup.replay,
             verification: super::verify::VerificationStatus::default(),
             verification_journal: None,
@@ -238,6 +234,13 @@ impl Engine {
         self.hold_alarm(AlarmKind::Unverified, message.is_some(), || {
             message.unwrap_or_default()
         });
+    }
+
+    /// Sends an event, if there is one.
+    pub fn emit_some(&self, e: Option<Event>) {
+        if let Some(e) = e {
+            self.emit(e);
+        }
     }
 
     pub fn emit(&self, e: Event) {
@@ -299,29 +302,17 @@ impl Engine {
                     .map(|d| d.name.clone())
                     .unwrap_or_default();
                 self.emit(Event::DeviceLost {
-                    device: role.name(),
+                    device: role,
                     name,
                     message: reason.clone(),
                 });
-                self.hold_alarm(
-                    AlarmKind::DeviceLost {
-                        device: role.name(),
-                    },
-                    true,
-                    || format!("{} lost: {reason}", role.name()),
-                );
+                self.hold_alarm(AlarmKind::DeviceLost { device: role }, true, || {
+                    format!("{} lost: {reason}", role.name())
+                });
             }
             Some(Transition::Back { role }) => {
-                self.emit(Event::DeviceBack {
-                    device: role.name(),
-                });
-                self.hold_alarm(
-                    AlarmKind::DeviceLost {
-                        device: role.name(),
-                    },
-                    false,
-                    String::new,
-                );
+                self.emit(Event::DeviceBack { device: role });
+                self.hold_alarm(AlarmKind::DeviceLost { device: role }, false, String::new);
             }
             None => {}
         }
@@ -365,7 +356,11 @@ impl Engine {
                 }
             };
             self.poll_devices(None);
-            self.poll_clips();
+            if let Some(rec) = self.recorder.clone() {
+                for (weld, clip) in self.clips.poll(&rec) {
+                    self.record_weld(weld, Some(clip));
+                }
+            }
             self.poll_verification();
             let due = last_publish.is_none_or(|t| t.elapsed() >= FRAME_WAIT);
             if fresh || due {
@@ -385,10 +380,14 @@ impl Engine {
             }
         }
         // A weld struck just before the stop is named from what came.
-        if let Some(at) = self.pending_arc.take() {
+        if let Some(at) = self.weld_window.take_pending() {
             self.name_weld(at);
         }
-        self.finish_clips();
+        if let Some(rec) = self.recorder.clone() {
+            for (weld, clip) in self.clips.finish(&rec) {
+                self.record_weld(weld, Some(clip));
+            }
+        }
     }
 
     /// Galvo and rangefinder health: their newest state without waiting,
@@ -440,7 +439,9 @@ impl Engine {
         if let Some(o) = output {
             self.fold_output(o, &mut view);
         }
-        view.candidate = view.tip.and_then(|t| self.hole_under(&t));
+        view.candidate = view
+            .tip
+            .and_then(|t| welds::hole_at(&t, self.holes.as_ref(), &self.pipeline.cal).ok());
         self.check_frame_alarms(&view);
         view.frame_ms = t0.elapsed().as_secs_f64() * 1000.0;
         self.record_frame(&view);
@@ -466,7 +467,7 @@ impl Engine {
                 "scheme": tip.map(|e| e.scheme.name()),
                 "tip_mm": tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
                 "tip_in_plate_mm": plate.map(|p| [p.x, p.y, p.z]),
-                "sigma_mm": tip.map(|e| e.covariance.trace().max(0.0).sqrt()),
+                "sigma_mm": tip.map(|e| crate::geometry::metrics::sigma_radius(&e.covariance)),
                 "estimate_at_s": tip.map(|e| e.at.as_secs_f64()),
                 "hole": view.candidate.as_ref().map(|c| c.id.clone()),
                 "arc": view.arc_on,
@@ -544,7 +545,7 @@ impl Engine {
         });
         let over = match (&view.candidate, view.tip, &self.holes) {
             (Some(c), Some(t), Some(book)) if view.arc_on => book.hole(c.index).and_then(|h| {
-                let sigma = t.covariance.trace().max(0.0).sqrt();
+                let sigma = crate::geometry::metrics::sigma_radius(&t.covariance);
                 let tol = tolerance_mm(h);
                 (sigma > tol).then(|| (h.id.clone(), sigma, tol))
             }),
@@ -628,6 +629,75 @@ impl Engine {
                 .as_ref()
                 .map(crate::record::play::PlayFeed::status),
             verification: self.verification.clone(),
+        }
+    }
+
+    /// An arc edge: the weld window says what to send and which weld to
+    /// name.
+    pub(super) fn on_arc_edge(&mut self, edge: super::arc::ArcEdge, frame_at: Option<Duration>) {
+        for step in self.weld_window.on_arc_edge(edge, frame_at) {
+            match step {
+                welds::ArcStep::Emit(e) => self.emit(e),
+                welds::ArcStep::Name(at) => self.name_weld(at),
+            }
+        }
+    }
+
+    /// Names the weld struck at `at` and records it (with weld clips, once
+    /// its clip came).
+    pub(super) fn name_weld(&mut self, at: Duration) {
+        let ctx = welds::WeldContext {
+            history: &self.history,
+            holes: self.holes.as_ref(),
+            cal: &self.pipeline.cal,
+            journal: self.journal.is_some().then_some(&self.record),
+            station: &self.station.config.name,
+            unverified: self.calibration.is_uncalibrated(),
+        };
+        let weld = match welds::name_weld(at, &ctx) {
+            Ok(w) => w,
+            Err(unnamed) => {
+                if let Some((kind, message)) = unnamed.alarm {
+                    self.occur_alarm(kind, message);
+                }
+                self.emit(unnamed.event);
+                return;
+            }
+        };
+        match self.recorder.clone().filter(|r| r.keeps_clips()) {
+            Some(rec) => {
+                let layout = self.holes.as_ref().map(|b| {
+                    let identity = b.layout.identity();
+                    ClipLayout {
+                        file: identity.file,
+                        sha256: identity.sha256,
+                        csv: crate::layout::csv_io::layout_csv(&b.layout).unwrap_or_default(),
+                    }
+                });
+                for (weld, clip) in self.clips.ask(weld, layout, &rec) {
+                    self.record_weld(weld, Some(clip));
+                }
+            }
+            None => self.record_weld(weld, None),
+        }
+    }
+
+    /// Journals a named weld, counts it, marks its hole and says so.
+    pub(super) fn record_weld(
+        &mut self,
+        weld: welds::NamedWeld,
+        clip: Option<Result<crate::layout::journal::ClipRef, crate::record::clips::ClipError>>,
+    ) {
+        match welds::record_weld(weld, clip, self.journal.as_mut(), self.holes.as_mut()) {
+            Ok(recorded) => {
+                if let Some((kind, message)) = recorded.alarm {
+                    self.occur_alarm(kind, message);
+                }
+                self.welded += 1;
+                self.last_welded = Some(recorded.hole.id.clone());
+                self.emit(recorded.event);
+            }
+            Err(unattributed) => self.emit(*unattributed),
         }
     }
 }

@@ -13,7 +13,6 @@ use std::time::Instant;
 use crossbeam_channel::Sender;
 
 use super::Event;
-use super::core::Engine;
 use crate::calibration::set::CalibrationSet;
 use crate::config::{Condition, DeviceKind, StationConfig};
 
@@ -85,37 +84,38 @@ impl PartialEq for EvaluationRequest {
 }
 
 /// The evaluation thread while it runs.
-pub(super) type Running = Option<JoinHandle<()>>;
+/// The evaluation runner the engine owns: at most one evaluation at a
+/// time, on its own thread.
+#[derive(Default)]
+pub(super) struct EvaluationRunner {
+    running: Option<JoinHandle<()>>,
+}
 
-impl Engine {
-    /// Starts an evaluation on its own thread; refuses a second one and a
-    /// station with real devices, with an event saying why.
-    pub(super) fn start_evaluation(&mut self, request: EvaluationRequest) {
-        if self.evaluation.as_ref().is_some_and(|t| !t.is_finished()) {
-            self.emit(Event::EvaluationFailed {
-                reason: EvaluationError::Busy.to_string(),
-            });
-            return;
+impl EvaluationRunner {
+    /// Starts an evaluation of `config` with the calibrations `cal` on the
+    /// `ylgs-eval` thread, its progress and result sent to `events`;
+    /// refuses a second one and a station with real devices.
+    pub(super) fn start(
+        &mut self,
+        config: &StationConfig,
+        cal: &CalibrationSet,
+        events: &Sender<Event>,
+        request: EvaluationRequest,
+    ) -> Result<(), EvaluationError> {
+        if self.running.as_ref().is_some_and(|t| !t.is_finished()) {
+            return Err(EvaluationError::Busy);
         }
-        let config = self.station.config.clone();
         let d = &config.devices;
         if [d.camera, d.galvo, d.rangefinder] != [DeviceKind::Sim; 3] {
-            self.emit(Event::EvaluationFailed {
-                reason: EvaluationError::NotSimulated.to_string(),
-            });
-            return;
+            return Err(EvaluationError::NotSimulated);
         }
-        let cal = self.pipeline.cal.clone();
-        let events = self.events.clone();
-        let spawned = std::thread::Builder::new()
+        let (config, cal, events) = (config.clone(), cal.clone(), events.clone());
+        let thread = std::thread::Builder::new()
             .name("ylgs-eval".into())
-            .spawn(move || evaluate(&config, &cal, &request, &events));
-        match spawned {
-            Ok(t) => self.evaluation = Some(t),
-            Err(e) => self.emit(Event::EvaluationFailed {
-                reason: EvaluationError::Thread(e.to_string()).to_string(),
-            }),
-        }
+            .spawn(move || evaluate(&config, &cal, &request, &events))
+            .map_err(|e| EvaluationError::Thread(e.to_string()))?;
+        self.running = Some(thread);
+        Ok(())
     }
 }
 

@@ -9,31 +9,7 @@ use serde::{Serialize, Serializer};
 
 use crate::devices::DeviceError;
 
-/// A device role of the station.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DeviceRole {
-    /// The camera.
-    Camera,
-    /// The galvanometer scanner.
-    Galvo,
-    /// The laser rangefinder.
-    Rangefinder,
-}
-
-impl DeviceRole {
-    /// Every role, in display order.
-    pub const ALL: [DeviceRole; 3] = [Self::Camera, Self::Galvo, Self::Rangefinder];
-
-    /// Its name in events and JSON (`camera`, `galvo`, `rangefinder`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Camera => "camera",
-            Self::Galvo => "galvo",
-            Self::Rangefinder => "rangefinder",
-        }
-    }
-}
+pub use crate::kinds::DeviceRole;
 
 /// Serializes a wall-clock time as seconds since the Unix epoch.
 fn unix_s<S: Serializer>(t: &SystemTime, s: S) -> Result<S::Ok, S::Error> {

@@ -15,11 +15,13 @@ mod clips;
 mod commands;
 mod core;
 pub mod cycle;
+pub mod error;
 pub mod evaluation;
 pub mod filter;
 pub mod health;
 pub mod motion;
 pub mod noise;
+pub mod output;
 pub mod pipeline;
 mod replay;
 pub mod rest_batch;
@@ -147,7 +149,8 @@ impl Snapshot {
 
     /// The tip's 1σ radius, mm (√trace of its covariance).
     pub fn sigma_mm(&self) -> Option<f64> {
-        self.tip.map(|t| t.covariance.trace().max(0.0).sqrt())
+        self.tip
+            .map(|t| crate::geometry::metrics::sigma_radius(&t.covariance))
     }
 }
 
@@ -186,7 +189,7 @@ pub enum Event {
         /// The tip's 1σ radius, mm.
         sigma_mm: f64,
         /// The scheme of the estimate.
-        scheme: &'static str,
+        scheme: Scheme,
         /// Distance from the hole centre, mm.
         distance_mm: f64,
         /// The station ran on nominal calibration values.
@@ -209,7 +212,7 @@ pub enum Event {
     /// A device role stopped answering.
     DeviceLost {
         /// camera, galvo or rangefinder.
-        device: &'static str,
+        device: DeviceRole,
         /// The device's own name.
         name: String,
         /// The error.
@@ -218,7 +221,7 @@ pub enum Event {
     /// A device role answers again.
     DeviceBack {
         /// camera, galvo or rangefinder.
-        device: &'static str,
+        device: DeviceRole,
     },
     /// An alarm was raised, cleared or acknowledged.
     Alarm {
@@ -771,7 +774,7 @@ pub fn start_with(
         .name(name.into())
         .spawn(move || {
             let mut engine = core::Engine::new(station, setup, etx);
-            engine.replay_link = link;
+            engine.window_replay = replay::WindowReplay::new(link);
             engine.run(&s2, &rx, &stop2, &*repaint);
         })?;
     Ok(EngineHandle {

@@ -5,143 +5,45 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Matrix3, Point2, Point3};
+use nalgebra::{Isometry3, Point2, Point3};
 use opencv::core::{Point2d, Point3d, Vector};
-use serde::Serialize;
 
 use super::arc::{ArcEdge, ArcParams, ArcTrigger};
 use super::cycle::Cycle;
+pub use super::error::PipelineError;
 use super::filter::{MeasurementCovariance, TipFilter};
 use super::health::RoleError;
-use super::motion::{Motion, RestDetector};
+use super::motion::RestDetector;
 use super::noise::NoiseModel;
+pub use super::output::{Estimate, FrameOutput, LaserMeasurement};
 use super::rest_batch::{DRIFT_PX, RestBatch, signed_s};
-use super::stats::LaserMeasurement;
 use super::torch::TorchGeometry;
 use super::uncertainty::{
     BodyPoint, Depends, Sighting, SystematicModel, observations, range_observation,
 };
-use super::ylgs::{FiducialFix, FixTiming, LoopParams, LoopState, YlgsLoop};
+use super::ylgs::{FiducialFix, LoopParams, YlgsLoop};
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::StationConfig;
 use crate::devices::{Frame, Image};
 use crate::geometry::pivoting::PivotingFit;
 use crate::geometry::pose::{PoseFit, PoseSensitivity, fit_pose, range_to_face};
+pub use crate::kinds::Scheme;
+
+/// The largest reprojection RMS, px, of a colour-sticker pose that is
+/// accepted: the stickers' centroids are good to a few tenths of a pixel
+/// (docs/RESULTS.md, "ArUco and colour markers on real photographs"), so a
+/// labelling of the four that fits worse than this is the wrong one.
+const STICKER_FIT_RMS_PX: f64 = 2.0;
+/// How far, px, a sticker may move between frames and still be matched to
+/// the one seen last when one of the four is hidden: 11 mm at 1.2 m (f =
+/// 1603 px), a hand moving at 0.3 m/s between two frames at 30 fps; a
+/// faster move, or a blob further off, is not trusted to be that sticker.
+const STICKER_TRACK_PX: f64 = 15.0;
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
 use crate::vision::spot_finder::SpotFinder;
-
-/// The localization schemes (their command-line names are `name()`'s).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-#[value(rename_all = "snake_case")]
-pub enum Scheme {
-    /// I: colour stickers, PnP.
-    Color,
-    /// II: ArUco tags, PnP.
-    Aruco,
-    /// III: the closed galvo loop, pose from fiducial pixels and ranges.
-    Ylgs,
-    /// III as the paper does it: its range formula and a rigid fit.
-    YlgsPaperFormula,
-    /// The ArUco pose rescaled to the ranged depths.
-    Fused,
-}
-
-impl Scheme {
-    /// Every scheme, in table order.
-    pub const ALL: [Scheme; 5] = [
-        Scheme::Color,
-        Scheme::Aruco,
-        Scheme::Ylgs,
-        Scheme::YlgsPaperFormula,
-        Scheme::Fused,
-    ];
-
-    /// The scheme's name on the command line and in reports (`ylgs_paper_formula`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Scheme::Color => "color",
-            Scheme::Aruco => "aruco",
-            Scheme::Ylgs => "ylgs",
-            Scheme::YlgsPaperFormula => "ylgs_paper_formula",
-            Scheme::Fused => "fused",
-        }
-    }
-
-    /// The scheme of a name from [`Scheme::name`].
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|x| x.name() == s)
-    }
-
-    fn index(self) -> usize {
-        self as usize
-    }
-
-    /// Whether the scheme needs the galvo loop.
-    pub fn uses_laser(self) -> bool {
-        matches!(
-            self,
-            Scheme::Ylgs | Scheme::YlgsPaperFormula | Scheme::Fused
-        )
-    }
-}
-
-/// One scheme's tip estimate.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimate {
-    /// The scheme that made it.
-    pub scheme: Scheme,
-    /// The filtered nozzle tip, camera frame, mm.
-    pub tip_in_cam: Point3<f64>,
-    /// Its covariance, camera frame, mm².
-    pub covariance: Matrix3<f64>,
-    /// Capture time of the frame it follows, station clock (zero outside a frame).
-    pub at: std::time::Duration,
-}
-
-/// What one frame produced.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct FrameOutput {
-    /// Sticker pixels in frame order, when all were seen.
-    pub stickers: Option<Vec<Point2<f64>>>,
-    /// The ArUco tags seen on this frame.
-    pub tags: Vec<ArucoMarker>,
-    /// The galvo loop's state after this frame.
-    pub loop_state: LoopState,
-    /// Fixes of a YLGS cycle finished on this frame.
-    pub fixes: Option<Vec<FiducialFix>>,
-    /// Each scheme's filtered estimate after this frame.
-    pub filtered: Vec<Estimate>,
-    /// Schemes whose filter took a measurement on this frame.
-    pub updated: Vec<Scheme>,
-    /// An arc edge found on this frame (struck or stopped).
-    pub arc: ArcEdge,
-    /// Whether the arc burns on this frame.
-    pub arc_on: bool,
-    /// Stage timings, ms.
-    pub timings: Vec<(&'static str, f64)>,
-    /// Where the time of a fix made on this frame went.
-    pub fix_timing: Option<FixTiming>,
-    /// The laser (YLGS) measurement the filter took on this frame.
-    pub laser: Option<LaserMeasurement>,
-    /// The torch's motion from the camera's pose track.
-    pub motion: Motion,
-    /// The torch was seen (its stickers matched or an ArUco pose found).
-    pub torch_in_view: bool,
-    /// The laser cycle in progress was restarted on this frame (the torch
-    /// moved: its fixes no longer belong to one pose).
-    pub cycle_restarted: bool,
-}
-
-impl FrameOutput {
-    /// A frame that produced nothing.
-    pub fn empty() -> Self {
-        Self::default()
-    }
-}
 
 /// What scheme I found: every blue blob, the stickers in the torch frame's
 /// order (all seen), and the colour pose.
@@ -213,28 +115,6 @@ fn pnp(
     let pose = solve_pnp(&o, &i, &cal.camera, method).ok()?;
     // In front of the camera and the face turned towards it.
     (pose.translation.vector.z > 0.0).then_some(pose)
-}
-
-/// The pipeline could not be set up.
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    /// The tool calibration's fiducials cannot be fitted to the drawing.
-    #[error("the tool calibration's fiducials do not fit the torch drawing: {0}")]
-    ToolFit(String),
-    /// The tool calibration belongs to another torch.
-    #[error(
-        "the tool calibration's fiducials are {rms_mm:.1} mm RMS from the torch drawing in the station file: is this the right torch?"
-    )]
-    WrongTorch {
-        /// RMS distance between the calibrated and the drawn fiducials, mm.
-        rms_mm: f64,
-    },
-    /// The ArUco detector could not be made for the torch's dictionary.
-    #[error("ArUco detector: {0}")]
-    Aruco(#[from] crate::vision::aruco::ArucoError),
-    /// The spot detector asked for cannot be loaded.
-    #[error(transparent)]
-    Spot(#[from] crate::vision::spot_finder::SpotFinderError),
 }
 
 impl Pipeline {
@@ -368,7 +248,7 @@ impl Pipeline {
             for shift in 0..n {
                 let cand: Vec<Point2<f64>> = (0..n).map(|k| px[order[(k + shift) % n]]).collect();
                 if let Some((rms, pose)) = solve(&cand)
-                    && rms < 2.0
+                    && rms < STICKER_FIT_RMS_PX
                 {
                     let tip_v = self
                         .cal
@@ -397,14 +277,14 @@ impl Pipeline {
                 .filter(|(k, _)| !used[*k])
                 .map(|(k, l)| (k, (l - s).norm()))
                 .min_by(|a, b| a.1.total_cmp(&b.1))?;
-            if d > 15.0 {
+            if d > STICKER_TRACK_PX {
                 return None;
             }
             used[k] = true;
             px[k] = *s;
         }
         let (rms, pose) = solve(&px)?;
-        (rms < 2.0).then_some((px, pose))
+        (rms < STICKER_FIT_RMS_PX).then_some((px, pose))
     }
 
     fn feed(

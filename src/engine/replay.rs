@@ -11,7 +11,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use super::core::Engine;
+use arc_swap::ArcSwapOption;
+
 use super::pipeline::{Pipeline, Scheme};
 use super::{Command, EngineHandle, EngineSetup, Event, ReplayControl, ReplayLink, start_with};
 use crate::calibration::set::CalibrationSet;
@@ -27,13 +28,34 @@ pub(super) struct ReplayRun {
     generation: u64,
 }
 
+/// Why a replay could not start (each names the recording or says what
+/// in it is wrong).
+#[derive(Debug, thiserror::Error)]
+enum ReplayError {
+    /// The file does not exist.
+    #[error("recording {}: no such file (expected an .mcap recording)", .0.display())]
+    NoFile(PathBuf),
+    /// The recording cannot be read.
+    #[error(transparent)]
+    Recording(#[from] crate::record::RecordError),
+    /// The recorded station's pipeline cannot be set up.
+    #[error(transparent)]
+    Pipeline(#[from] super::pipeline::PipelineError),
+    /// The replaying engine could not start.
+    #[error(transparent)]
+    Engine(#[from] super::EngineError),
+}
+
 /// Starts an engine on a recording's replay devices, its camera obeying
 /// `feed`.
-fn start_replay(file: &Path, feed: &PlayFeed) -> Result<EngineHandle, String> {
-    let session = ReplaySession::open(file).map_err(|e| e.to_string())?;
+fn start_replay(file: &Path, feed: &PlayFeed) -> Result<EngineHandle, ReplayError> {
+    if !file.is_file() {
+        return Err(ReplayError::NoFile(file.to_path_buf()));
+    }
+    let session = ReplaySession::open(file)?;
     let cal = CalibrationSet::load(&session.calib_dir, &session.config);
     ReplaySession::remove_calibrations(&session.calib_dir);
-    let pipeline = Pipeline::new(&session.config, cal).map_err(|e| e.to_string())?;
+    let pipeline = Pipeline::new(&session.config, cal)?;
     let scheme = session
         .scheme
         .as_deref()
@@ -76,74 +98,88 @@ fn start_replay(file: &Path, feed: &PlayFeed) -> Result<EngineHandle, String> {
         },
         Box::new(|| {}),
     )
-    .map_err(|e| e.to_string())
+    .map_err(ReplayError::from)
 }
 
-impl Engine {
+/// The window's replay, as the live engine owns it: the link the window
+/// reads, the replaying engine, and how many replays were started. Each
+/// call returns the events it makes, for the engine to send.
+pub(super) struct WindowReplay {
+    /// Where the window finds the replay.
+    pub link: Arc<ArcSwapOption<ReplayLink>>,
+    run: Option<ReplayRun>,
+    /// Replays started (each step back starts one).
+    generation: u64,
+}
+
+impl WindowReplay {
+    /// No replay yet; the window reads it through `link`.
+    pub(super) fn new(link: Arc<ArcSwapOption<ReplayLink>>) -> Self {
+        Self {
+            link,
+            run: None,
+            generation: 0,
+        }
+    }
+
     /// Opens a replay for the window (a running one stops first): paused
     /// on its first frame, or run fast to frame `to`.
-    pub(super) fn open_replay(&mut self, file: &Path, to: Option<u64>, playing: bool, speed: f64) {
-        let restart = self.replay_run.is_some();
-        self.replay_run = None;
-        self.replay_link.store(None);
+    pub(super) fn open(
+        &mut self,
+        file: &Path,
+        to: Option<u64>,
+        playing: bool,
+        speed: f64,
+    ) -> Option<Event> {
+        let restart = self.run.is_some();
+        self.run = None;
+        self.link.store(None);
         let feed = PlayFeed::new(file, playing, speed, Some(to.unwrap_or(1)));
-        let started = if file.is_file() {
-            start_replay(file, &feed)
-        } else {
-            Err(format!(
-                "recording {}: no such file (expected an .mcap recording)",
-                file.display()
-            ))
-        };
-        let handle = match started {
+        let handle = match start_replay(file, &feed) {
             Ok(h) => h,
-            Err(reason) => {
-                self.emit(Event::ReplayFailed {
+            Err(e) => {
+                return Some(Event::ReplayFailed {
                     file: file.display().to_string(),
-                    reason,
+                    reason: e.to_string(),
                 });
-                return;
             }
         };
-        if let Err(e) = feed.scan_in_background() {
+        if let Err(e) = crate::record::replay::scan_in_background(&feed) {
             tracing::warn!("{e}");
         }
-        self.replay_generation += 1;
-        self.replay_link.store(Some(Arc::new(ReplayLink {
+        self.generation += 1;
+        self.link.store(Some(Arc::new(ReplayLink {
             file: file.to_path_buf(),
-            generation: self.replay_generation,
+            generation: self.generation,
             snapshot: handle.snapshot.clone(),
             commands: handle.sender(),
             events: handle.events().clone(),
         })));
-        self.replay_run = Some(ReplayRun {
+        self.run = Some(ReplayRun {
             _engine: handle,
             feed,
-            generation: self.replay_generation,
+            generation: self.generation,
         });
-        if !restart {
-            self.emit(Event::ReplayOpened {
-                file: file.display().to_string(),
-            });
-        }
+        (!restart).then(|| Event::ReplayOpened {
+            file: file.display().to_string(),
+        })
     }
 
     /// Stops the window's replay; the window shows the live station.
-    pub(super) fn leave_replay(&mut self) {
-        self.replay_link.store(None);
-        if let Some(run) = self.replay_run.take() {
-            let file = run.feed.file().display().to_string();
-            drop(run);
-            self.emit(Event::ReplayClosed { file });
-        }
+    pub(super) fn leave(&mut self) -> Option<Event> {
+        self.link.store(None);
+        let run = self.run.take()?;
+        let file = run.feed.file().display().to_string();
+        drop(run);
+        Some(Event::ReplayClosed { file })
     }
 
     /// Play, pause, speed, a frame forward, or a step or seek (back:
     /// replayed from the start to that frame).
-    pub(super) fn control_replay(&mut self, c: ReplayControl, notes: &mut Vec<String>) {
-        let Some(run) = &self.replay_run else {
+    pub(super) fn control(&mut self, c: ReplayControl, notes: &mut Vec<String>) -> Option<Event> {
+        let Some(run) = &self.run else {
             notes.push("no recording is being replayed".into());
-            return;
+            return None;
         };
         let feed = &run.feed;
         let now = feed.frame();
@@ -153,22 +189,23 @@ impl Engine {
             ReplayControl::Pause => feed.set_playing(false),
             ReplayControl::Speed(s) => feed.set_speed(s),
             ReplayControl::Step => feed.step(),
-            ReplayControl::StepBack => self.replay_from_start(now.saturating_sub(1), false),
+            ReplayControl::StepBack => return self.restart_at(now.saturating_sub(1), false),
             ReplayControl::Seek(n) => match back_to(n) {
                 Some(n) => {
                     let playing = feed.playing();
-                    self.replay_from_start(n, playing);
+                    return self.restart_at(n, playing);
                 }
                 None => feed.run_to(n),
             },
         }
+        None
     }
 
-    fn replay_from_start(&mut self, to: u64, playing: bool) {
-        let Some(run) = &self.replay_run else { return };
+    fn restart_at(&mut self, to: u64, playing: bool) -> Option<Event> {
+        let run = self.run.as_ref()?;
         let file: PathBuf = run.feed.file().to_path_buf();
         let speed = run.feed.speed();
         tracing::debug!("replay {} from its start to frame {to}", run.generation);
-        self.open_replay(&file, Some(to.max(1)), playing, speed);
+        self.open(&file, Some(to.max(1)), playing, speed)
     }
 }

@@ -8,26 +8,15 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use super::pipeline::{FrameOutput, Scheme};
+use super::output::FrameOutput;
 use super::ylgs::FixTiming;
+use crate::kinds::Scheme;
 
 /// A laser estimate is fresh this long after its frame (the operator view
 /// greys it as held after that).
 pub const FRESH_FOR: Duration = Duration::from_millis(500);
 /// Samples kept per figure (the newest).
 const KEEP: usize = 4096;
-
-/// The laser (YLGS) measurement a frame's filter took.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LaserMeasurement {
-    /// Fixes (ranged fiducials) in it.
-    pub fixes: usize,
-    /// Every fiducial ranged (a full cycle).
-    pub complete: bool,
-    /// The newest fix's last reading, station clock: the estimate counts
-    /// for a rest once it holds a fix made since the rest began.
-    pub newest_fix_at: Duration,
-}
 
 /// Median, 90th percentile and count of a figure, ms.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -314,6 +303,7 @@ impl FrameFlow {
 mod tests {
     use super::*;
     use crate::engine::motion::Motion;
+    use crate::engine::output::LaserMeasurement;
 
     fn at(ms: u64) -> Duration {
         Duration::from_millis(ms)

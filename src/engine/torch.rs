@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
-use super::pipeline::PipelineError;
+use super::error::PipelineError;
 use crate::calibration::set::CalibrationSet;
 use crate::calibration::tool::order_fiducials;
 use crate::config::TorchConfig;

@@ -234,7 +234,10 @@ pub fn run(
                     reason: "the spot and range give no point on the beam".into(),
                 }),
             },
-            Err(reason) => missed.push(Missed { hole_id, reason }),
+            Err(why) => missed.push(Missed {
+                hole_id,
+                reason: why.to_string(),
+            }),
         }
     }
     Ok(verdict(points, missed, targets.len(), plan.k_sigma))
@@ -355,6 +358,33 @@ fn bare_point_next_to(layout: &Layout, i: usize, middle: &Point2<f64>) -> Option
         .map(|(q, _)| q)
 }
 
+/// Why one verification point was not measured.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Unmeasured {
+    /// The galvo model has no codes for the aim point.
+    #[error("the galvo cannot aim there")]
+    OutOfReach,
+    /// Too few of the range readings asked for came back.
+    #[error("fewer than half of {shots} range readings came back")]
+    FewReadings {
+        /// Readings asked for.
+        shots: usize,
+    },
+    /// The aim point projects behind the camera.
+    #[error("the point is behind the camera")]
+    BehindCamera,
+    /// No spot was found where the beam should land.
+    #[error("no laser spot within {half_roi_px} px of ({x:.0}, {y:.0})")]
+    NoSpot {
+        /// Half the search region's side, px.
+        half_roi_px: u32,
+        /// The predicted spot, px.
+        x: f64,
+        /// The predicted spot, px.
+        y: f64,
+    },
+}
+
 /// Aims, ranges and finds the spot for one target; a point not measured
 /// is `Ok(Err(why))`.
 fn measure(
@@ -363,23 +393,20 @@ fn measure(
     plan: &VerifyPlan,
     detector: &ClassicDetector,
     t: &Target,
-) -> Result<Result<Observation, String>, VerifyError> {
+) -> Result<Result<Observation, Unmeasured>, VerifyError> {
     let cal = inputs.cal;
     let aim = cal
         .cam_from_plate
         .transform_point(&Point3::new(t.aim.x, t.aim.y, 0.0));
     let Ok(codes) = cal.galvo.codes_for_target_in_cam(&aim) else {
-        return Ok(Err("the galvo cannot aim there".into()));
+        return Ok(Err(Unmeasured::OutOfReach));
     };
     let Some(shot) = steer_and_range(station, codes, plan.shots)? else {
-        return Ok(Err(format!(
-            "fewer than half of {} range readings came back",
-            plan.shots
-        )));
+        return Ok(Err(Unmeasured::FewReadings { shots: plan.shots }));
     };
     let frame = frame_after(station, shot.at_rest_since)?;
     let Ok(predicted) = cal.camera.project(&aim) else {
-        return Ok(Err("the point is behind the camera".into()));
+        return Ok(Err(Unmeasured::BehindCamera));
     };
     match spot_near(detector, &frame, predicted, plan.roi_px) {
         Some(spot) => Ok(Ok(Observation {
@@ -387,12 +414,11 @@ fn measure(
             raw_mm: shot.raw_mm,
             spot,
         })),
-        None => Ok(Err(format!(
-            "no laser spot within {} px of ({:.0}, {:.0})",
-            plan.roi_px / 2,
-            predicted.x,
-            predicted.y
-        ))),
+        None => Ok(Err(Unmeasured::NoSpot {
+            half_roi_px: plan.roi_px / 2,
+            x: predicted.x,
+            y: predicted.y,
+        })),
     }
 }
 
@@ -499,11 +525,11 @@ fn check(
         residual_mm: r.norm(),
         in_plane_mm: in_plate.xy().norm(),
         normal_mm: in_plate.z,
-        sigma_mm: cov.trace().max(0.0).sqrt(),
+        sigma_mm: crate::geometry::metrics::sigma_radius(&cov),
         sigma_parts_mm: parts
             .iter()
             .filter(|(_, c)| c.trace() > 1e-12)
-            .map(|(name, c)| (name.clone(), c.trace().max(0.0).sqrt()))
+            .map(|(name, c)| (name.clone(), crate::geometry::metrics::sigma_radius(c)))
             .collect(),
         spot_px: [obs.spot.x, obs.spot.y],
     })
@@ -578,7 +604,7 @@ impl Verification {
             station: Some(inputs.config.name.clone()),
             operator,
             layout: Some(inputs.layout.identity()),
-            calibrations: super::welds::calibration_hashes(inputs.cal),
+            calibrations: inputs.cal.journal_hashes(),
             pass: self.pass,
             tolerance_mm: self.tolerance_mm,
             rms_mm: Some(self.rms_mm),

@@ -4,34 +4,23 @@
 //! names the weld), the hole under it, the journal record, and the alarms
 //! of an ambiguous hole or a second weld.
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use super::Event;
 use super::alarms::AlarmKind;
 use super::arc::ArcEdge;
-use super::book::{HoleUnderTip, NoHole};
-use super::core::Engine;
+use super::book::{HoleBook, HoleUnderTip, NoHole};
 use super::pipeline::Estimate;
 use crate::calibration::set::CalibrationSet;
-use crate::layout::journal::{CalibrationHash, ClipRef, WeldFacts, WeldRecord};
+use crate::layout::journal::{ClipRef, Journal, RecordContext, WeldFacts, WeldRecord};
+use crate::record::clips::ClipError;
 
 /// Older than this before the arc, the estimate may be of the previous hole.
 const OLDEST: Duration = Duration::from_millis(900);
 /// The window closes this long after the arc start: the weld is named then
 /// (or when the arc stops, or the station stops, if sooner).
 pub(super) const AFTER_ARC: Duration = Duration::from_millis(1000);
-
-/// Each calibration in force and the SHA-256 of its file, for the journal.
-pub(super) fn calibration_hashes(cal: &CalibrationSet) -> Vec<CalibrationHash> {
-    cal.provenance
-        .iter()
-        .map(|p| CalibrationHash {
-            name: p.name.to_owned(),
-            file: p.file.as_ref().map(|f| f.display().to_string()),
-            sha256: p.sha256.clone(),
-        })
-        .collect()
-}
 
 /// Chi-square of 3 degrees of freedom at 99 %: two estimates of one tip
 /// differ by less than this (Mahalanobis², under their summed covariance).
@@ -55,58 +44,68 @@ pub(super) fn most_precise_agreeing(window: &[Estimate]) -> Option<Estimate> {
         .or(Some(*newest))
 }
 
-impl Engine {
-    /// The hole under a tip (camera frame) through the plate calibration.
-    pub(super) fn hole_at(&self, tip: &Estimate) -> Result<HoleUnderTip, NoHole> {
-        let book = self.holes.as_ref().ok_or(NoHole::NoLayout)?;
-        let p = self
-            .pipeline
-            .cal
-            .cam_from_plate
-            .inverse_transform_point(&tip.tip_in_cam);
-        book.hole_at(p.x, p.y)
-    }
+/// The hole under a tip (camera frame) through the plate calibration.
+pub(super) fn hole_at(
+    tip: &Estimate,
+    holes: Option<&HoleBook>,
+    cal: &CalibrationSet,
+) -> Result<HoleUnderTip, NoHole> {
+    let book = holes.ok_or(NoHole::NoLayout)?;
+    let p = cal.cam_from_plate.inverse_transform_point(&tip.tip_in_cam);
+    book.hole_at(p.x, p.y)
+}
 
-    /// The hole under a tip, if one is.
-    pub(super) fn hole_under(&self, tip: &Estimate) -> Option<HoleUnderTip> {
-        self.hole_at(tip).ok()
-    }
+/// The estimate a weld starting at `at` is attributed from: the most
+/// precise of the window around the arc start that still agrees with the
+/// newest (see [`most_precise_agreeing`]).
+fn estimate_around(history: &VecDeque<Estimate>, at: Duration) -> Option<Estimate> {
+    let oldest = at.saturating_sub(OLDEST);
+    let window: Vec<Estimate> = history
+        .iter()
+        .filter(|e| e.at >= oldest && e.at <= at + AFTER_ARC)
+        .copied()
+        .collect();
+    most_precise_agreeing(&window)
+}
 
-    /// The estimate a weld starting at `at` is attributed from: the most
-    /// precise of the window around the arc start that still agrees with
-    /// the newest (see [`most_precise_agreeing`]).
-    pub(super) fn estimate_around(&self, at: Duration) -> Option<Estimate> {
-        let oldest = at.saturating_sub(OLDEST);
-        let window: Vec<Estimate> = self
-            .history
-            .iter()
-            .filter(|e| e.at >= oldest && e.at <= at + AFTER_ARC)
-            .copied()
-            .collect();
-        most_precise_agreeing(&window)
-    }
+/// What an arc edge asks of the engine.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum ArcStep {
+    /// Say so (the arc started or stopped).
+    Emit(Event),
+    /// Name the weld struck at this time.
+    Name(Duration),
+}
 
+/// The arc start whose weld waits for its window to close.
+#[derive(Debug, Default)]
+pub(super) struct WeldWindow {
+    pending_arc: Option<Duration>,
+}
+
+impl WeldWindow {
     /// An arc edge found on a frame captured at `frame_at`: a strike opens
     /// the weld's window; the window closes (the weld is named) once the
     /// frames have passed it, or at once when the arc stops first.
-    pub(super) fn on_arc_edge(&mut self, edge: ArcEdge, frame_at: Option<Duration>) {
+    pub(super) fn on_arc_edge(
+        &mut self,
+        edge: ArcEdge,
+        frame_at: Option<Duration>,
+    ) -> Vec<ArcStep> {
+        let mut steps = Vec::new();
         match edge {
             ArcEdge::Started(at) => {
-                if let Some(open) = self.pending_arc.take() {
-                    self.name_weld(open);
-                }
-                self.emit(Event::ArcStart {
+                steps.extend(self.pending_arc.take().map(ArcStep::Name));
+                steps.push(ArcStep::Emit(Event::ArcStart {
                     at_s: at.as_secs_f64(),
-                });
+                }));
                 self.pending_arc = Some(at);
             }
             ArcEdge::Stopped(at) => {
-                if let Some(open) = self.pending_arc.take() {
-                    self.name_weld(open);
-                }
-                self.emit(Event::ArcStop {
+                steps.extend(self.pending_arc.take().map(ArcStep::Name));
+                steps.push(ArcStep::Emit(Event::ArcStop {
                     at_s: at.as_secs_f64(),
-                });
+                }));
             }
             ArcEdge::None => {}
         }
@@ -114,142 +113,179 @@ impl Engine {
             && now >= open + AFTER_ARC
         {
             self.pending_arc = None;
-            self.name_weld(open);
+            steps.push(ArcStep::Name(open));
         }
+        steps
     }
 
-    /// Names the weld struck at `at` from its window's estimate.
-    pub(super) fn name_weld(&mut self, at: Duration) {
-        let at_s = at.as_secs_f64();
-        let Some(est) = self.estimate_around(at) else {
-            self.emit(Event::WeldUnattributed {
+    /// The station stops: the arc start still waiting, if one.
+    pub(super) fn take_pending(&mut self) -> Option<Duration> {
+        self.pending_arc.take()
+    }
+}
+
+/// What naming a weld reads of the engine.
+pub(super) struct WeldContext<'a> {
+    /// The recent estimates, oldest first.
+    pub history: &'a VecDeque<Estimate>,
+    /// The layout's holes, if a layout is loaded.
+    pub holes: Option<&'a HoleBook>,
+    /// The calibrations in force.
+    pub cal: &'a CalibrationSet,
+    /// The journal's context, when a journal is kept.
+    pub journal: Option<&'a RecordContext>,
+    /// The station's name.
+    pub station: &'a str,
+    /// The station runs on nominal or fallback calibrations.
+    pub unverified: bool,
+}
+
+/// A weld that could not be named: its event, and the alarm it raises.
+pub(super) struct Unnamed {
+    /// The `weld_unattributed` event.
+    pub event: Event,
+    /// An ambiguous hole's alarm.
+    pub alarm: Option<(AlarmKind, String)>,
+}
+
+/// Names the weld struck at `at` from its window's estimate.
+pub(super) fn name_weld(at: Duration, ctx: &WeldContext<'_>) -> Result<NamedWeld, Box<Unnamed>> {
+    let at_s = at.as_secs_f64();
+    let Some(est) = estimate_around(ctx.history, at) else {
+        return Err(Box::new(Unnamed {
+            event: Event::WeldUnattributed {
                 at_s,
                 reason: "no tip estimate around the arc start".into(),
-            });
-            return;
-        };
-        let hole = match self.hole_at(&est) {
-            Ok(h) => h,
-            Err(e) => {
-                if matches!(e, NoHole::Ambiguous { .. }) {
-                    self.occur_alarm(
-                        AlarmKind::AmbiguousHole,
-                        format!("arc at {at_s:.1} s: {e}; not attributed"),
-                    );
-                }
-                self.emit(Event::WeldUnattributed {
-                    at_s,
-                    reason: e.to_string(),
-                });
-                return;
-            }
-        };
-        let sigma = est.covariance.trace().max(0.0).sqrt();
-        let unverified = self.calibration.is_uncalibrated();
-        let offset_s = est.at.as_secs_f64() - at_s;
-        let named_by = format!(
-            "{} estimate {:.2} s {} the arc start",
-            est.scheme.name(),
-            offset_s.abs(),
-            if offset_s > 0.0 { "after" } else { "before" }
-        );
-        let record = self.journal.is_some().then(|| {
-            let t = est.tip_in_cam;
-            let p = self.pipeline.cal.cam_from_plate.inverse_transform_point(&t);
-            let mut record = self.record.weld_record(WeldFacts {
-                hole_id: hole.id.clone(),
-                station_time: at,
-                layout: self.holes.as_ref().map(|b| b.layout.identity()),
-                station: self.station.config.name.clone(),
-                calibrations: calibration_hashes(&self.pipeline.cal),
-                tip_in_plate_mm: [p.x, p.y, p.z],
-                tip_in_cam_mm: [t.x, t.y, t.z],
-                distance_mm: hole.distance_mm,
-                sigma_mm: sigma,
-                scheme: est.scheme.name().into(),
-                unverified,
-            });
-            record.note = Some(format!("named by the {named_by}"));
-            record
-        });
-        let event = Event::WeldRecorded {
-            at_s,
-            hole: hole.id.clone(),
-            hole_index: hole.index,
-            tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
-            sigma_mm: sigma,
-            scheme: est.scheme.name(),
+            },
+            alarm: None,
+        }));
+    };
+    let hole = hole_at(&est, ctx.holes, ctx.cal).map_err(|e| {
+        Box::new(Unnamed {
+            alarm: matches!(e, NoHole::Ambiguous { .. }).then(|| {
+                (
+                    AlarmKind::AmbiguousHole,
+                    format!("arc at {at_s:.1} s: {e}; not attributed"),
+                )
+            }),
+            event: Event::WeldUnattributed {
+                at_s,
+                reason: e.to_string(),
+            },
+        })
+    })?;
+    let sigma = crate::geometry::metrics::sigma_radius(&est.covariance);
+    let offset_s = est.at.as_secs_f64() - at_s;
+    let named_by = format!(
+        "{} estimate {:.2} s {} the arc start",
+        est.scheme.name(),
+        offset_s.abs(),
+        if offset_s > 0.0 { "after" } else { "before" }
+    );
+    let record = ctx.journal.map(|context| {
+        let t = est.tip_in_cam;
+        let p = ctx.cal.cam_from_plate.inverse_transform_point(&t);
+        let mut record = context.weld_record(WeldFacts {
+            hole_id: hole.id.clone(),
+            station_time: at,
+            layout: ctx.holes.map(|b| b.layout.identity()),
+            station: ctx.station.to_owned(),
+            calibrations: ctx.cal.journal_hashes(),
+            tip_in_plate_mm: [p.x, p.y, p.z],
+            tip_in_cam_mm: [t.x, t.y, t.z],
             distance_mm: hole.distance_mm,
-            unverified,
-            estimate_at_s: est.at.as_secs_f64(),
-            named_by,
-            clip: None,
-        };
-        let weld = NamedWeld {
-            at,
-            hole,
-            record,
-            event,
-        };
-        if self.recorder.as_ref().is_some_and(|r| r.keeps_clips()) {
-            self.ask_clip(weld);
-        } else {
-            self.record_weld(weld, None);
+            sigma_mm: sigma,
+            scheme: est.scheme,
+            unverified: ctx.unverified,
+        });
+        record.note = Some(format!("named by the {named_by}"));
+        record
+    });
+    let event = Event::WeldRecorded {
+        at_s,
+        hole: hole.id.clone(),
+        hole_index: hole.index,
+        tip_mm: [est.tip_in_cam.x, est.tip_in_cam.y, est.tip_in_cam.z],
+        sigma_mm: sigma,
+        scheme: est.scheme,
+        distance_mm: hole.distance_mm,
+        unverified: ctx.unverified,
+        estimate_at_s: est.at.as_secs_f64(),
+        named_by,
+        clip: None,
+    };
+    Ok(NamedWeld {
+        at,
+        hole,
+        record,
+        event,
+    })
+}
+
+/// A named weld as recorded: its event, and the alarm of a second weld.
+pub(super) struct Recorded {
+    /// The `weld_recorded` event (with its clip's file, if one).
+    pub event: Event,
+    /// The hole was welded before.
+    pub alarm: Option<(AlarmKind, String)>,
+    /// The hole welded.
+    pub hole: HoleUnderTip,
+}
+
+/// Journals a named weld (with its clip, if one was written) and marks its
+/// hole; `Err` is the `weld_unattributed` event of a journal that refused
+/// the record.
+pub(super) fn record_weld(
+    mut weld: NamedWeld,
+    clip: Option<Result<ClipRef, ClipError>>,
+    journal: Option<&mut Journal>,
+    holes: Option<&mut HoleBook>,
+) -> Result<Recorded, Box<Event>> {
+    let at_s = weld.at.as_secs_f64();
+    let clip_file = match &clip {
+        Some(Ok(c)) => Some(c.file.clone()),
+        _ => None,
+    };
+    if let Some(mut record) = weld.record.take()
+        && let Some(j) = journal
+    {
+        match clip {
+            Some(Ok(c)) => record.clip = Some(c),
+            Some(Err(why)) => {
+                let note = record.note.take().unwrap_or_default();
+                record.note = Some(format!("{note}; no clip: {why}"));
+            }
+            None => {}
+        }
+        if let Err(e) = j.append(record) {
+            tracing::error!("{e}");
+            return Err(Box::new(Event::WeldUnattributed {
+                at_s,
+                reason: e.to_string(),
+            }));
         }
     }
-
-    /// Journals a named weld (with its clip, if one was written), counts
-    /// it, marks its hole and says so.
-    pub(super) fn record_weld(
-        &mut self,
-        mut weld: NamedWeld,
-        clip: Option<Result<ClipRef, String>>,
-    ) {
-        let at_s = weld.at.as_secs_f64();
-        let clip_file = match &clip {
-            Some(Ok(c)) => Some(c.file.clone()),
-            _ => None,
-        };
-        if let Some(mut record) = weld.record.take()
-            && let Some(j) = self.journal.as_mut()
-        {
-            match clip {
-                Some(Ok(c)) => record.clip = Some(c),
-                Some(Err(why)) => {
-                    let note = record.note.take().unwrap_or_default();
-                    record.note = Some(format!("{note}; no clip: {why}"));
-                }
-                None => {}
-            }
-            if let Err(e) = j.append(record) {
-                tracing::error!("{e}");
-                self.emit(Event::WeldUnattributed {
-                    at_s,
-                    reason: e.to_string(),
-                });
-                return;
-            }
-        }
-        let hole = weld.hole;
-        let again = self.holes.as_ref().is_some_and(|b| b.is_welded(hole.index));
-        if again {
-            self.occur_alarm(
+    let hole = weld.hole;
+    let mut alarm = None;
+    if let Some(book) = holes {
+        if book.is_welded(hole.index) {
+            alarm = Some((
                 AlarmKind::SecondWeld {
                     hole: hole.id.clone(),
                 },
                 format!("hole {} welded a second time", hole.id),
-            );
+            ));
         }
-        self.welded += 1;
-        self.last_welded = Some(hole.id.clone());
-        if let Some(book) = self.holes.as_mut() {
-            book.mark_welded(hole.index);
-        }
-        if let Event::WeldRecorded { clip, .. } = &mut weld.event {
-            *clip = clip_file;
-        }
-        self.emit(weld.event);
+        book.mark_welded(hole.index);
     }
+    if let Event::WeldRecorded { clip, .. } = &mut weld.event {
+        *clip = clip_file;
+    }
+    Ok(Recorded {
+        event: weld.event,
+        alarm,
+        hole,
+    })
 }
 
 /// A weld named (its hole, journal record and event made) but not yet
@@ -275,6 +311,7 @@ mod tests {
     use crate::calibration::set::CalibrationSet;
     use crate::config::{SpotChoice, StationConfig};
     use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
+    use crate::engine::core::Engine;
     use crate::engine::pipeline::{Pipeline, Scheme};
     use crate::engine::{AlarmKind, EngineSetup};
     use crate::layout::journal::RecordContext;

@@ -485,8 +485,7 @@ impl YlgsLoop {
         if values.len() * 2 < p.shots.max(1) {
             return None;
         }
-        values.sort_by(f64::total_cmp);
-        let reading_mm = values[values.len() / 2];
+        let reading_mm = crate::geometry::metrics::middle_reading(&mut values)?;
         // The range on a sticker reads long against the bare metal the
         // range calibration used (the tool calibration measured by how much).
         let range_mm = cal.range.correct(reading_mm) - cal.sticker_bias_in_force_mm();

@@ -142,7 +142,7 @@ fn write_journal(path: &Path, n: usize) -> Result<(), EvalError> {
             tip_in_cam_mm: [10.0, 20.0, 1200.0 + k as f64 * 1e-3],
             distance_mm: 0.4,
             sigma_mm: 0.6,
-            scheme: "ylgs".into(),
+            scheme: crate::kinds::Scheme::Ylgs,
             unverified: false,
         });
         let header = journal::chain::Header {

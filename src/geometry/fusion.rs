@@ -19,7 +19,7 @@ pub struct Fused {
 impl Fused {
     /// Square root of the covariance's trace: a scalar 1σ radius, mm.
     pub fn sigma_mm(&self) -> f64 {
-        self.covariance.trace().max(0.0).sqrt()
+        crate::geometry::metrics::sigma_radius(&self.covariance)
     }
 }
 

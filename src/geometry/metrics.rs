@@ -74,6 +74,34 @@ pub struct Consistency {
     pub nees_n: usize,
 }
 
+/// The scalar 1σ radius of a 3D covariance, in the covariance's unit
+/// (mm for mm²): √trace, the σ the operator and the records show.
+pub fn sigma_radius(covariance: &nalgebra::Matrix3<f64>) -> f64 {
+    covariance.trace().max(0.0).sqrt()
+}
+
+/// The median of `values` (sorted in place; NaNs sort last): the middle
+/// value, or the mean of the two middle ones for an even count; `None`
+/// when empty. For statistics of a figure (errors, times).
+pub fn median(values: &mut [f64]) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(values[n / 2]),
+        _ => Some((values[n / 2 - 1] + values[n / 2]) / 2.0),
+    }
+}
+
+/// The middle reading of `values` (sorted in place; NaNs sort last): one
+/// of the readings themselves, the upper of the two middle ones for an
+/// even count, as a rangefinder's median filter gives it; `None` when
+/// empty. For a burst of readings of one quantity.
+pub fn middle_reading(values: &mut [f64]) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
+}
+
 /// The NEES `eᵀ Σ⁻¹ e` of an error `e` (mm) under its covariance (mm²);
 /// `None` when the covariance is not positive definite.
 pub fn nees(error: &nalgebra::Vector3<f64>, covariance: &nalgebra::Matrix3<f64>) -> Option<f64> {

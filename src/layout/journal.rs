@@ -8,6 +8,7 @@
 
 pub mod chain;
 
+use crate::kinds::Scheme;
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -91,7 +92,7 @@ pub struct WeldRecord {
     /// 1σ uncertainty of the tip, mm.
     pub sigma_mm: f64,
     /// The scheme that measured the tip (`ylgs`, `aruco`, …).
-    pub scheme: String,
+    pub scheme: Scheme,
     /// The station ran on a nominal or fallback calibration.
     #[serde(default)]
     pub unverified: bool,
@@ -114,7 +115,7 @@ struct WeldRecordV1 {
     time_unix_s: f64,
     tip_mm: [f64; 3],
     sigma_mm: f64,
-    scheme: String,
+    scheme: Scheme,
     #[serde(default)]
     note: Option<String>,
 }
@@ -240,7 +241,7 @@ pub struct WeldFacts {
     /// 1σ of the tip, mm.
     pub sigma_mm: f64,
     /// The scheme that measured the tip.
-    pub scheme: String,
+    pub scheme: Scheme,
     /// The station runs on a nominal or fallback calibration.
     pub unverified: bool,
 }
@@ -420,11 +421,6 @@ impl Contents {
     /// The weld records, in order.
     pub fn records(&self) -> &[WeldRecord] {
         &self.welds
-    }
-
-    /// The 1-based journal line of each weld record.
-    pub fn record_lines(&self) -> &[usize] {
-        &self.weld_lines
     }
 
     /// The verification records, in order.
@@ -718,7 +714,7 @@ mod tests {
             tip_in_cam_mm: [1.0, 2.0, 1200.0],
             distance_mm: 0.56,
             sigma_mm: 0.5,
-            scheme: "ylgs".into(),
+            scheme: crate::kinds::Scheme::Ylgs,
             unverified: false,
         })
     }

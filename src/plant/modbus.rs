@@ -20,7 +20,6 @@ use super::view::{
     scheme_code, scheme_from_code,
 };
 use crate::engine::Command;
-use crate::engine::pipeline::Scheme;
 
 /// Connections served at once; more are closed at once.
 pub const MAX_CLIENTS: usize = 16;
@@ -89,7 +88,7 @@ fn read_quantity(n: u16) -> Result<usize, ExceptionCode> {
 
 /// The holding registers now: scheme, 0, job (high word first).
 fn holding(shared: &PlcShared) -> [u16; HOLDING_REGISTERS as usize] {
-    let scheme = Scheme::parse(&shared.status.borrow().scheme).map_or(u16::MAX, scheme_code);
+    let scheme = scheme_code(shared.status.borrow().scheme);
     let mut h = [scheme, 0, 0, 0];
     put_u32(&mut h[2..4], shared.job.load(Ordering::Relaxed));
     h
@@ -206,6 +205,7 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kinds::Scheme;
     use crate::plant::view::fixture_snapshot;
 
     fn shared(write: bool) -> (Arc<PlcShared>, crossbeam_channel::Receiver<Command>) {

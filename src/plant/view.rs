@@ -116,7 +116,7 @@ pub struct StationStatus {
     /// Input register 1.
     pub status_bits: u16,
     /// The scheme in force.
-    pub scheme: String,
+    pub scheme: Scheme,
     /// The job number (holding registers 102–103).
     pub job: u32,
     /// Welds recorded on this layout (journal included).
@@ -180,7 +180,7 @@ impl StationStatus {
             time_unix_s: unix_now_s(),
             heartbeat: s.seq,
             status_bits: status_bits(s, running),
-            scheme: s.scheme.name().into(),
+            scheme: s.scheme,
             job,
             welds: s.welded as u64,
             holes: s.total_holes as u64,

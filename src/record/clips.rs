@@ -16,7 +16,8 @@ use std::time::Duration;
 
 use crossbeam_channel::Sender;
 
-use super::{Attachment, RecordError, RecordOptions, Shared, Topic, tape, writer};
+use super::part::{Item, Part};
+use super::{Attachment, RecordError, RecordOptions, Shared, Topic, tape};
 
 /// Seconds of station time the ring keeps beyond a clip's own span (the
 /// engine asks for a clip about a second after the arc start, later when
@@ -69,22 +70,32 @@ pub struct ClipFile {
 }
 
 /// The answer to a [`ClipRequest`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct ClipDone {
     /// The request's token.
     pub id: u64,
-    /// The clip, or why there is none (one sentence naming the file).
-    pub result: Result<ClipFile, String>,
+    /// The clip, or why there is none.
+    pub result: Result<ClipFile, ClipError>,
 }
 
-/// One message as the recorder wrote it (an image already a
-/// `foxglove.CompressedImage`).
-#[derive(Debug, Clone)]
-pub(super) struct Item {
-    pub topic: Topic,
-    pub seq: u32,
-    pub t_ns: u64,
-    pub data: Arc<[u8]>,
+/// Why a weld has no clip.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ClipError {
+    /// Writing the clip failed (the error names the file).
+    #[error(transparent)]
+    Write(Arc<RecordError>),
+    /// The clip writer stopped before it wrote the clip.
+    #[error("{}: the clip writer stopped", .path.display())]
+    WriterStopped {
+        /// The clip's file.
+        path: PathBuf,
+    },
+    /// The clip did not come within the time a weld waits for it.
+    #[error("the clip was not written within {} s", .within.as_secs())]
+    NotWritten {
+        /// How long the weld waited.
+        within: Duration,
+    },
 }
 
 /// What the `ylgs-clips` thread writes.
@@ -201,7 +212,9 @@ impl Clipper {
                 self.done
                     .send(ClipDone {
                         id: j.request.id,
-                        result: Err(format!("{}: the clip writer stopped", j.path.display())),
+                        result: Err(ClipError::WriterStopped {
+                            path: j.path.clone(),
+                        }),
                     })
                     .ok();
             }
@@ -334,7 +347,7 @@ fn clip_path(dir: &Path, hole: &str, arc_start_ns: u64) -> PathBuf {
 fn write_jobs(rx: &Receiver<Box<Job>>, done: &Sender<ClipDone>, shared: &Shared) {
     for job in rx.iter() {
         let id = job.request.id;
-        let result = write_clip(&job, shared).map_err(|e| e.to_string());
+        let result = write_clip(&job, shared).map_err(|e| ClipError::Write(Arc::new(e)));
         if result.is_ok() {
             shared
                 .clips
@@ -356,7 +369,7 @@ fn write_clip(job: &Job, shared: &Shared) -> Result<ClipFile, RecordError> {
     let mut session = job.session.clone();
     session.insert("recording_id".into(), uuid::Uuid::new_v4().to_string());
     session.insert("part".into(), "0".into());
-    let mut part = writer::Part::create_at(&job.path, &job.attachments, session, 0)?;
+    let mut part = Part::create_at(&job.path, &job.attachments, session, 0)?;
     if let Some(f) = &job.devices {
         part.devices(f)?;
     }

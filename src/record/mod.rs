@@ -13,6 +13,7 @@
 //! (whose devices it wraps); it knows nothing of the engine's types.
 
 pub mod clips;
+mod part;
 pub mod play;
 pub mod proto;
 pub mod replay;
@@ -395,7 +396,7 @@ pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), Recor
         .clips_on
         .store(options.clips.is_some(), Ordering::Relaxed);
     let first = match &options.path {
-        Some(p) => Some(writer::Part::create(
+        Some(p) => Some(part::Part::create(
             &options,
             p,
             0,

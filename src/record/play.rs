@@ -2,7 +2,7 @@
 //! pause, a frame at a time, speed, run fast to a frame) and what the
 //! window shows of it — where the replay is, and the recording's timeline
 //! (every frame's time, the welds and alarms), read once by streaming on
-//! the `ylgs-replay-scan` thread.
+//! the `ylgs-replay-scan` thread (`record::replay::scan_in_background`).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -11,9 +11,6 @@ use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwapOption;
 use serde::Serialize;
-
-use super::replay::ReplaySource;
-use super::{RecordError, Topic};
 
 /// Slowest and fastest replay speeds.
 pub const SPEEDS: [f64; 5] = [0.25, 0.5, 1.0, 2.0, 4.0];
@@ -202,18 +199,10 @@ impl PlayFeed {
         }
     }
 
-    /// Reads the timeline on the `ylgs-replay-scan` thread (the window
-    /// shows the marks once it is read).
-    pub fn scan_in_background(&self) -> Result<(), RecordError> {
-        let (file, slot) = (self.file.clone(), self.timeline.clone());
-        std::thread::Builder::new()
-            .name("ylgs-replay-scan".into())
-            .spawn(move || match scan(&file) {
-                Ok(t) => slot.store(Some(Arc::new(t))),
-                Err(e) => tracing::warn!("{e}"),
-            })
-            .map(|_| ())
-            .map_err(|e| RecordError::Thread(e.to_string()))
+    /// The recording played, and the slot its timeline goes into once read
+    /// (by `record::replay::scan_in_background`).
+    pub(super) fn timeline_slot(&self) -> (PathBuf, Arc<ArcSwapOption<Timeline>>) {
+        (self.file.clone(), self.timeline.clone())
     }
 
     /// Whether the camera may give the frame recorded at `t_ns` (the next
@@ -269,38 +258,6 @@ fn clamp_speed(speed: f64) -> f64 {
     } else {
         1.0
     }
-}
-
-/// Reads a recording (all its parts) by streaming: each frame's time, the
-/// welds and the alarms raised.
-pub fn scan(file: &Path) -> Result<Timeline, RecordError> {
-    let (mut src, _) = ReplaySource::open(file)?;
-    let mut t = Timeline::default();
-    src.each_message(&mut |topic, t_ns, data| match topic {
-        Topic::Image => t.frames_ns.push(t_ns),
-        Topic::Events => {
-            let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) else {
-                return;
-            };
-            let text = |k: &str| v.get(k).and_then(|x| x.as_str()).unwrap_or("").to_owned();
-            let at_s = t_ns as f64 / 1e9;
-            match v.get("event").and_then(|e| e.as_str()) {
-                Some("weld_recorded") => t.marks.push(Mark {
-                    at_s: v.get("at_s").and_then(|x| x.as_f64()).unwrap_or(at_s),
-                    weld: true,
-                    label: text("hole"),
-                }),
-                Some("alarm") if text("change") == "raised" => t.marks.push(Mark {
-                    at_s,
-                    weld: false,
-                    label: text("message"),
-                }),
-                _ => {}
-            }
-        }
-        _ => {}
-    });
-    Ok(t)
 }
 
 #[cfg(test)]

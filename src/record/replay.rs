@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
 
-use super::play::{Go, PlayFeed};
+use super::play::{Go, Mark, PlayFeed, Timeline};
 use super::tape::{CameraCall, DeviceFacts, GalvoCall, RangeCall, ReadingRec, StateRec};
 use super::{Attachment, RecordError, Topic, part_path, proto};
 use crate::devices::{
@@ -44,6 +44,18 @@ enum Step {
     End,
 }
 
+/// Why the next record of a part could not be read (the MCAP library's
+/// or the operating system's own words).
+#[derive(Debug, thiserror::Error)]
+enum ReadError {
+    /// The bytes are not a valid MCAP record.
+    #[error(transparent)]
+    Mcap(#[from] mcap::McapError),
+    /// The file could not be read.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
 /// One part being read.
 struct PartReader {
     path: PathBuf,
@@ -70,22 +82,19 @@ impl PartReader {
     fn step(
         &mut self,
         on: &mut dyn FnMut(&BTreeMap<u16, Topic>, mcap::records::Record<'_>),
-    ) -> Result<Step, String> {
+    ) -> Result<Step, ReadError> {
         loop {
             let event = match self.reader.next_event() {
                 None => return Ok(Step::End),
-                Some(e) => e.map_err(|e| e.to_string())?,
+                Some(e) => e?,
             };
             match event {
                 LinearReadEvent::ReadRequest(n) => {
-                    let got = self
-                        .file
-                        .read(self.reader.insert(n))
-                        .map_err(|e| e.to_string())?;
+                    let got = self.file.read(self.reader.insert(n))?;
                     self.reader.notify_read(got);
                 }
                 LinearReadEvent::Record { opcode, data } => {
-                    let rec = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
+                    let rec = mcap::parse_record(opcode, data)?;
                     if let mcap::records::Record::Channel(c) = &rec
                         && let Some(t) = Topic::from_name(&c.topic)
                     {
@@ -207,7 +216,7 @@ impl ReplaySource {
                 .map_err(|e| {
                     invalid(format!(
                         "is not a readable MCAP recording ({})",
-                        e.to_lowercase()
+                        e.to_string().to_lowercase()
                     ))
                 })?;
             if matches!(step, Step::End) {
@@ -835,4 +844,49 @@ impl Rangefinder for ReplayRangefinder {
             _ => None,
         }
     }
+}
+/// Reads a recording (all its parts) by streaming: each frame's time, the
+/// welds and the alarms raised.
+pub fn scan(file: &Path) -> Result<Timeline, RecordError> {
+    let (mut src, _) = ReplaySource::open(file)?;
+    let mut t = Timeline::default();
+    src.each_message(&mut |topic, t_ns, data| match topic {
+        Topic::Image => t.frames_ns.push(t_ns),
+        Topic::Events => {
+            let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) else {
+                return;
+            };
+            let text = |k: &str| v.get(k).and_then(|x| x.as_str()).unwrap_or("").to_owned();
+            let at_s = t_ns as f64 / 1e9;
+            match v.get("event").and_then(|e| e.as_str()) {
+                Some("weld_recorded") => t.marks.push(Mark {
+                    at_s: v.get("at_s").and_then(|x| x.as_f64()).unwrap_or(at_s),
+                    weld: true,
+                    label: text("hole"),
+                }),
+                Some("alarm") if text("change") == "raised" => t.marks.push(Mark {
+                    at_s,
+                    weld: false,
+                    label: text("message"),
+                }),
+                _ => {}
+            }
+        }
+        _ => {}
+    });
+    Ok(t)
+}
+
+/// Reads a replay's timeline on the `ylgs-replay-scan` thread (the window
+/// shows the marks once it is read).
+pub fn scan_in_background(feed: &PlayFeed) -> Result<(), RecordError> {
+    let (file, slot) = feed.timeline_slot();
+    std::thread::Builder::new()
+        .name("ylgs-replay-scan".into())
+        .spawn(move || match scan(&file) {
+            Ok(t) => slot.store(Some(std::sync::Arc::new(t))),
+            Err(e) => tracing::warn!("{e}"),
+        })
+        .map(|_| ())
+        .map_err(|e| RecordError::Thread(e.to_string()))
 }

@@ -392,7 +392,7 @@ fn hole_row(layout: &Layout, i: usize, welds: &[&WeldRecord], p: ReportParams) -
         last_weld: welds.last().map(|r| r.time.clone()),
         distance_mm,
         sigma_mm,
-        scheme: welds.last().map(|r| r.scheme.clone()),
+        scheme: welds.last().map(|r| r.scheme.name().to_owned()),
         why: (!why.is_empty()).then(|| why.join(", ")),
         clips: welds.iter().filter_map(|r| r.clip.clone()).collect(),
     }
@@ -779,7 +779,7 @@ mod tests {
                 tip_in_cam_mm: [0.0, 0.0, 1200.0],
                 distance_mm,
                 sigma_mm,
-                scheme: "ylgs".into(),
+                scheme: crate::kinds::Scheme::Ylgs,
                 unverified: false,
             },
         )

@@ -55,12 +55,10 @@ impl CharucoLayout {
     ) -> Result<Self, super::SimError> {
         use super::SimError::Board;
         use opencv::prelude::*;
-        let index = crate::vision::aruco::DICTIONARIES
-            .iter()
-            .position(|d| d.eq_ignore_ascii_case(dictionary))
-            .ok_or_else(|| Board(format!("unknown ArUco dictionary {dictionary:?}")))?;
+        let index =
+            crate::vision::aruco::dictionary_index(dictionary).map_err(|e| Board(e.to_string()))?;
         let fail = |e: opencv::Error| Board(format!("{squares:?} squares: {e}"));
-        let dict = opencv::aruco::get_predefined_dictionary_i32(index as i32).map_err(fail)?;
+        let dict = opencv::aruco::get_predefined_dictionary_i32(index).map_err(fail)?;
         let board = opencv::aruco::CharucoBoard::create(
             squares.0,
             squares.1,

@@ -415,8 +415,10 @@ impl YlgsApp {
                 });
             }
             if let Some(t) = &s.tip {
-                self.plot
-                    .record(s.clock.as_secs_f64(), t.covariance.trace().max(0.0).sqrt());
+                self.plot.record(
+                    s.clock.as_secs_f64(),
+                    crate::geometry::metrics::sigma_radius(&t.covariance),
+                );
             }
         }
         let width = ui.available_width();

@@ -89,7 +89,7 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
                     t.tip_in_cam.x,
                     t.tip_in_cam.y,
                     t.tip_in_cam.z,
-                    t.covariance.trace().max(0.0).sqrt()
+                    crate::geometry::metrics::sigma_radius(&t.covariance)
                 )),
                 None => ui.label("—"),
             };

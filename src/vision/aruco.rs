@@ -84,7 +84,10 @@ pub fn marker_bits(dictionary: &str, id: i32) -> Result<MarkerBits, ArucoError> 
     bits_of(&dict, id)
 }
 
-fn dictionary_index(name: &str) -> Result<i32, ArucoError> {
+/// OpenCV's index of a predefined dictionary named as in [`DICTIONARIES`]
+/// (any case): the one lookup the detector, the calibration boards and the
+/// simulator share.
+pub fn dictionary_index(name: &str) -> Result<i32, ArucoError> {
     DICTIONARIES
         .iter()
         .position(|d| d.eq_ignore_ascii_case(name))

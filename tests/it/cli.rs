@@ -324,7 +324,7 @@ fn one_weld(tag: &str, sigma_mm: f64) -> (std::path::PathBuf, std::path::PathBuf
         tip_in_cam_mm: [10.0, -5.0, 1200.0],
         distance_mm: Some(0.4),
         sigma_mm,
-        scheme: "aruco".into(),
+        scheme: ylgs::kinds::Scheme::Aruco,
         unverified: false,
         recording: None,
         clip: None,

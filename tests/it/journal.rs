@@ -388,3 +388,27 @@ fn a_version_1_journal_is_read_and_reported_unchained() {
         "ylgs: --out: expected a file name ending in .pdf or .csv, found r.txt"
     );
 }
+
+/// A journal written before the scheme became a typed field (main a7b46fb,
+/// `ylgs run --headless --fast --seconds 16 --layout layouts/mock-plate.csv
+/// --journal …`) still verifies, and its welds read back into a report.
+#[test]
+fn a_journal_written_by_an_earlier_main_still_verifies_and_reports() {
+    let fixture = support::repo("tests/fixtures/journal-main-a7b46fb.jsonl");
+    let (code, v, err) = verify(&fixture);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(v["status"], "verified", "{v}");
+    assert_eq!(v["chained"], 4, "{v}");
+    let csv = tmp("journal-fixture", "r.csv");
+    run_ok(
+        ylgs()
+            .args(["report", "--layout"])
+            .arg(support::repo("layouts/mock-plate.csv"))
+            .arg("--journal")
+            .arg(&fixture)
+            .arg("--out")
+            .arg(&csv),
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.contains("ylgs"), "{text}");
+}

@@ -141,7 +141,7 @@ fn record(id: &str, k: usize) -> WeldRecord {
         tip_in_cam_mm: [k as f64, 2.0, 1200.0],
         distance_mm: Some(0.8),
         sigma_mm: 0.8,
-        scheme: "ylgs".into(),
+        scheme: ylgs::kinds::Scheme::Ylgs,
         unverified: false,
         recording: None,
         clip: None,

@@ -313,7 +313,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     first.wait().ok();
     let lost = wait_for(
         "device lost",
-        &|e| matches!(e, ylgs::engine::Event::DeviceLost { device, .. } if *device == "rangefinder"),
+        &|e| matches!(e, ylgs::engine::Event::DeviceLost { device, .. } if *device == ylgs::kinds::DeviceRole::Rangefinder),
     );
     eprintln!("{lost:?}");
     assert!(
@@ -329,7 +329,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
     let (mut second, _) = plug_in();
     wait_for(
         "device back",
-        &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if *device == "rangefinder"),
+        &|e| matches!(e, ylgs::engine::Event::DeviceBack { device } if *device == ylgs::kinds::DeviceRole::Rangefinder),
     );
     wait_for_range("after the device came back");
     second.kill().ok();

@@ -782,7 +782,9 @@ fn the_alarm_strip_shows_each_alarm_state_and_acknowledge_sends_the_command() {
     snap.alarms = vec![
         alarm(
             1,
-            AlarmKind::DeviceLost { device: "camera" },
+            AlarmKind::DeviceLost {
+                device: ylgs::kinds::DeviceRole::Camera,
+            },
             "camera lost: cannot open /nonexistent/cam.avi",
             true,
             false,
