@@ -5,6 +5,7 @@
 
 pub mod board;
 pub mod camera;
+pub mod change;
 pub mod charuco;
 pub mod files;
 pub mod fit;
