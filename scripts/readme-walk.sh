@@ -39,6 +39,10 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 bin=${YLGS_BIN:-$repo/target/release/ylgs}
 export ORT_DYLIB_PATH=${ORT_DYLIB_PATH:-$repo/.cache/onnxruntime/libonnxruntime.so.1.31.1}
 timeout_s=${YLGS_WALK_TIMEOUT_S:-90}
+# `ylgs bench` holds real-time stages (the station for 10 s, a 20 s
+# recording and its replay) besides its timed ones: about 75 s on a quiet
+# 2-core machine, so it gets longer under a loaded `make test`.
+bench_timeout_s=${YLGS_WALK_BENCH_TIMEOUT_S:-240}
 
 if [[ ! -x $bin ]]; then
     echo "readme-walk: no binary at $bin (cargo build --release --locked)" >&2
@@ -68,7 +72,9 @@ cp "$repo/calib/sim-station.toml" "$work/calib/"
 # `ylgs` on PATH is the binary under test, each run under a timeout.
 cat >"$work/bin/ylgs" <<EOF
 #!/bin/sh
-exec timeout $timeout_s "$bin" "\$@"
+limit=$timeout_s
+[ "\$1" = bench ] && limit=$bench_timeout_s
+exec timeout "\$limit" "$bin" "\$@"
 EOF
 chmod +x "$work/bin/ylgs"
 export PATH="$work/bin:$PATH"
@@ -208,7 +214,7 @@ for line in "${lines[@]}"; do
     dt=$(since "$t0")
     if ((rc != 0)); then
         what="exit $rc"
-        ((rc == 124)) && what="timed out after $timeout_s s"
+        ((rc == 124)) && what="timed out after $timeout_s s (ylgs bench: $bench_timeout_s s)"
         fail "$c: $what: $(tail -n 3 "$err" | tr '\n' ' ')"
         continue
     fi
