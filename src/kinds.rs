@@ -5,9 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The localization schemes (their command-line names are `name()`'s).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 #[value(rename_all = "snake_case")]
 pub enum Scheme {
@@ -15,9 +13,7 @@ pub enum Scheme {
     Color,
     /// II: ArUco tags, PnP.
     Aruco,
-    /// III: the closed galvo loop, pose from fiducial pixels and ranges
-    /// (the station's default).
-    #[default]
+    /// III: the closed galvo loop, pose from fiducial pixels and ranges.
     Ylgs,
     /// III as the paper does it: its range formula and a rigid fit.
     YlgsPaperFormula,

@@ -150,7 +150,7 @@ impl PlantView {
             "welds": s.map(|s| s.welds),
             "holes": s.map(|s| s.holes),
             "job": s.map(|s| s.job),
-            "scheme": s.map(|s| s.scheme),
+            "scheme": s.map(|s| s.scheme.map_or("", crate::kinds::Scheme::name)),
             "last_welded": s.and_then(|s| s.last_welded.as_ref().map(|h| h.id.clone())),
             "alarms": s.map(|s| s.alarms.iter().map(|a| a.message.clone()).collect::<Vec<_>>()),
             "outbox": s.map(|s| s.outbox),

@@ -88,7 +88,7 @@ fn read_quantity(n: u16) -> Result<usize, ExceptionCode> {
 
 /// The holding registers now: scheme, 0, job (high word first).
 fn holding(shared: &PlcShared) -> [u16; HOLDING_REGISTERS as usize] {
-    let scheme = scheme_code(shared.status.borrow().scheme);
+    let scheme = shared.status.borrow().scheme.map_or(u16::MAX, scheme_code);
     let mut h = [scheme, 0, 0, 0];
     put_u32(&mut h[2..4], shared.job.load(Ordering::Relaxed));
     h

@@ -115,8 +115,10 @@ pub struct StationStatus {
     pub heartbeat: u64,
     /// Input register 1.
     pub status_bits: u16,
-    /// The scheme in force.
-    pub scheme: Scheme,
+    /// The scheme in force; none before the first snapshot (written `""`,
+    /// as every version has written it, and read back from `""`).
+    #[serde(with = "scheme_or_empty")]
+    pub scheme: Option<Scheme>,
     /// The job number (holding registers 102–103).
     pub job: u32,
     /// Welds recorded on this layout (journal included).
@@ -159,6 +161,27 @@ pub fn status_bits(s: &Snapshot, running: bool) -> u16 {
     b
 }
 
+/// A status's scheme on the wire: its name, or `""` when there is none yet.
+mod scheme_or_empty {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    use crate::kinds::Scheme;
+
+    pub fn serialize<S: Serializer>(scheme: &Option<Scheme>, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(scheme.map_or("", Scheme::name))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Scheme>, D::Error> {
+        let name = String::deserialize(d)?;
+        if name.is_empty() {
+            return Ok(None);
+        }
+        Scheme::parse(&name)
+            .map(Some)
+            .ok_or_else(|| serde::de::Error::custom(format!("unknown scheme {name:?}")))
+    }
+}
+
 impl StationStatus {
     /// The status of a snapshot. `running`: its heartbeat moved within
     /// the last second; `station`: the topic level; `job`: the job number.
@@ -180,7 +203,7 @@ impl StationStatus {
             time_unix_s: unix_now_s(),
             heartbeat: s.seq,
             status_bits: status_bits(s, running),
-            scheme: s.scheme,
+            scheme: Some(s.scheme),
             job,
             welds: s.welded as u64,
             holes: s.total_holes as u64,
@@ -466,6 +489,28 @@ mod tests {
         assert_eq!(r[14], SIGMA_UNKNOWN);
         st.sigma_mm = Some(-0.0);
         assert_eq!(st.input_registers()[14], 0);
+    }
+
+    #[test]
+    fn a_status_without_a_scheme_yet_reads_and_writes_as_before() {
+        // As a station that has not published a snapshot writes it (every
+        // version before the scheme was typed wrote `""`).
+        let v = serde_json::json!({"station": "s1", "state": "starting", "scheme": ""});
+        let st: StationStatus = serde_json::from_value(v).unwrap();
+        assert_eq!(st.scheme, None);
+        assert_eq!(serde_json::to_value(&st).unwrap()["scheme"], "");
+        let mut running = st.clone();
+        running.scheme = Some(Scheme::YlgsPaperFormula);
+        let text = serde_json::to_string(&running).unwrap();
+        assert!(text.contains(r#""scheme":"ylgs_paper_formula""#), "{text}");
+        let back: StationStatus = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.scheme, Some(Scheme::YlgsPaperFormula));
+        let bad = serde_json::json!({"station": "s1", "scheme": "laser"});
+        let err = serde_json::from_value::<StationStatus>(bad).unwrap_err();
+        assert!(
+            err.to_string().contains("unknown scheme \"laser\""),
+            "{err}"
+        );
     }
 
     #[test]
