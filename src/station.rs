@@ -21,6 +21,26 @@ pub struct Station {
     pub rangefinder: Box<dyn Rangefinder>,
 }
 
+impl Station {
+    /// A station of scripted fakes that never move (`devices::fake`): a
+    /// camera of `resolution` that gives no frame, a galvo that accepts
+    /// every command, a rangefinder that reads `range_mm`. For unit tests
+    /// of what drives a station.
+    pub fn of_still_fakes(config: StationConfig, resolution: (u32, u32), range_mm: f64) -> Self {
+        use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
+        let (galvo, _) = FakeGalvo::accepting();
+        Self {
+            camera: Box::new(FakeCamera {
+                script: Default::default(),
+                resolution,
+            }),
+            galvo: Box::new(galvo),
+            rangefinder: Box::new(FakeRangefinder::constant(range_mm)),
+            config,
+        }
+    }
+}
+
 /// An opened station: its devices and, for a simulated one, the
 /// ground-truth and scenario handles (never given to the engine).
 pub struct OpenedStation {

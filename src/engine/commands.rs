@@ -430,11 +430,8 @@ impl Engine {
 
 #[cfg(test)]
 mod tests {
-    use std::collections::VecDeque;
-
     use super::*;
     use crate::calibration::jobs::{Calibration, JobResult};
-    use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
     use crate::engine::pipeline::Scheme;
     use crate::engine::{AlarmKind, EngineSetup};
     use crate::station::Station;
@@ -444,16 +441,7 @@ mod tests {
     fn engine_with_result(dir: &std::path::Path) -> (Engine, crossbeam_channel::Receiver<Event>) {
         let mut config = StationConfig::default_sim().unwrap();
         config.vision.spot_detector = crate::config::SpotChoice::Classic;
-        let (galvo, _) = FakeGalvo::accepting();
-        let station = Station {
-            camera: Box::new(FakeCamera {
-                script: VecDeque::new(),
-                resolution: (1280, 720),
-            }),
-            galvo: Box::new(galvo),
-            rangefinder: Box::new(FakeRangefinder::constant(1200.0)),
-            config: config.clone(),
-        };
+        let station = Station::of_still_fakes(config.clone(), (1280, 720), 1200.0);
         let cal = CalibrationSet::nominal(&config);
         let mut range = cal.range.clone();
         range.created = crate::calibration::files::now_rfc3339();

@@ -31,9 +31,10 @@ use crate::geometry::pose::{PoseFit, PoseSensitivity, fit_pose, range_to_face};
 pub use crate::kinds::Scheme;
 
 /// The largest reprojection RMS, px, of a colour-sticker pose that is
-/// accepted: the stickers' centroids are good to a few tenths of a pixel
-/// (docs/RESULTS.md, "ArUco and colour markers on real photographs"), so a
-/// labelling of the four that fits worse than this is the wrong one.
+/// accepted: on real photographs every sticker centroid found lies within
+/// 1 px of its truth (docs/RESULTS.md, "ArUco and colour markers on real
+/// photographs"), so a labelling of the four that fits worse than twice
+/// that is the wrong one.
 const STICKER_FIT_RMS_PX: f64 = 2.0;
 /// How far, px, a sticker may move between frames and still be matched to
 /// the one seen last when one of the four is hidden: 11 mm at 1.2 m (f =

@@ -303,14 +303,11 @@ pub(super) struct NamedWeld {
 
 #[cfg(test)]
 mod tests {
-    use std::collections::VecDeque;
-
     use nalgebra::{Matrix3, Point3};
 
     use super::*;
     use crate::calibration::set::CalibrationSet;
     use crate::config::{SpotChoice, StationConfig};
-    use crate::devices::fake::{FakeCamera, FakeGalvo, FakeRangefinder};
     use crate::engine::core::Engine;
     use crate::engine::pipeline::{Pipeline, Scheme};
     use crate::engine::{AlarmKind, EngineSetup};
@@ -343,16 +340,7 @@ mod tests {
     ) -> (Engine, crossbeam_channel::Receiver<Event>) {
         let mut config = StationConfig::default_sim().unwrap();
         config.vision.spot_detector = SpotChoice::Classic;
-        let (galvo, _) = FakeGalvo::accepting();
-        let station = Station {
-            camera: Box::new(FakeCamera {
-                script: VecDeque::new(),
-                resolution: (1280, 720),
-            }),
-            galvo: Box::new(galvo),
-            rangefinder: Box::new(FakeRangefinder::constant(1200.0)),
-            config: config.clone(),
-        };
+        let station = Station::of_still_fakes(config.clone(), (1280, 720), 1200.0);
         let cal = CalibrationSet::nominal(&config);
         let layout = Layout {
             name: "test".into(),

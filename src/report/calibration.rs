@@ -34,26 +34,26 @@ pub enum CalibrationReportError {
     #[error(transparent)]
     File(#[from] CalibFileError),
     /// A file could not be read for its SHA-256.
-    #[error("cannot read {path}: {message}")]
+    #[error("cannot read {}: {source}", .path.display())]
     Read {
         /// The file.
-        path: String,
-        /// The underlying failure.
-        message: String,
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
     },
     /// The station's settings could not be written out for their SHA-256.
     #[error("cannot write out the station's settings: {0}")]
-    Station(String),
+    Station(#[from] toml::ser::Error),
     /// The PDF could not be drawn.
     #[error(transparent)]
     Pdf(#[from] pdf::PdfError),
     /// The report file could not be written.
-    #[error("cannot write the calibration report {path}: {message}")]
+    #[error("cannot write the calibration report {}: {source}", .path.display())]
     Write {
         /// The report file.
-        path: String,
-        /// The underlying failure.
-        message: String,
+        path: std::path::PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
     },
 }
 
@@ -73,8 +73,7 @@ impl StationEntry {
     pub fn of_config(
         config: &crate::config::StationConfig,
     ) -> Result<Self, CalibrationReportError> {
-        let text = toml::to_string_pretty(config)
-            .map_err(|e| CalibrationReportError::Station(e.to_string()))?;
+        let text = toml::to_string_pretty(config)?;
         Ok(Self {
             name: config.name.clone(),
             file: FileIdentity::of_bytes(
@@ -175,11 +174,11 @@ pub struct CalibrationReport {
 
 /// The SHA-256 of a file.
 fn sha256_of(path: &Path) -> Result<String, CalibrationReportError> {
-    std::fs::read(path)
-        .map(|b| crate::util::sha256_hex(&b))
-        .map_err(|e| CalibrationReportError::Read {
-            path: path.display().to_string(),
-            message: e.to_string(),
+    FileIdentity::of_file(path)
+        .map(|id| id.sha256)
+        .map_err(|source| CalibrationReportError::Read {
+            path: path.to_path_buf(),
+            source,
         })
 }
 
@@ -505,9 +504,9 @@ pub fn write_pdf(
 ) -> Result<CalibrationReport, CalibrationReportError> {
     let report = build(dir, station)?;
     let bytes = pdf(&report)?;
-    crate::util::write_atomic(out, &bytes).map_err(|e| CalibrationReportError::Write {
-        path: out.display().to_string(),
-        message: e.to_string(),
+    crate::util::write_atomic(out, &bytes).map_err(|source| CalibrationReportError::Write {
+        path: out.to_path_buf(),
+        source,
     })?;
     Ok(report)
 }

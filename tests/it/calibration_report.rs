@@ -313,16 +313,7 @@ fn the_camera_verdict_states_what_it_changes_against_the_calibration_in_force() 
         .unwrap()
         .camera;
     set.camera_covariance = None;
-    let (galvo, _) = ylgs::devices::fake::FakeGalvo::accepting();
-    let mut station = ylgs::station::Station {
-        camera: Box::new(ylgs::devices::fake::FakeCamera {
-            script: Default::default(),
-            resolution: (640, 480),
-        }),
-        galvo: Box::new(galvo),
-        rangefinder: Box::new(ylgs::devices::fake::FakeRangefinder::constant(1200.0)),
-        config: config.clone(),
-    };
+    let mut station = ylgs::station::Station::of_still_fakes(config.clone(), (640, 480), 1200.0);
     let job = Job::Camera {
         views: 13,
         board: ylgs::calibration::camera::Board::parse("9x6", 25.0).unwrap(),
