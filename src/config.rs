@@ -243,6 +243,11 @@ pub struct RangefinderConfig {
 pub struct TorchConfig {
     /// Nozzle tip in the torch's face frame, mm (nominal, before tool calibration).
     pub nozzle_offset_mm: [f64; 3],
+    /// Where the nozzle leaves the torch body, face frame, mm (the
+    /// drawing): with the tip it gives the nozzle's axis, the torch's
+    /// attitude that the work angle is measured on.
+    #[serde(default = "default_nozzle_base")]
+    pub nozzle_base_mm: [f64; 3],
     /// The fiducial face as drawn — x along the face, y down it, z out of
     /// it, origin at its centre: the blue sticker centres, mm.
     #[serde(default = "default_stickers")]
@@ -284,6 +289,10 @@ pub struct TagConfig {
     pub center_mm: [f64; 2],
     /// Outer side (black border included), mm.
     pub side_mm: f64,
+}
+
+fn default_nozzle_base() -> [f64; 3] {
+    [0.0, 40.0, -20.0]
 }
 
 fn default_sticker_tolerance() -> f64 {
@@ -504,6 +513,40 @@ pub struct SimConfig {
     /// tolerances, the hand, the rangefinder's physics. All on by default.
     #[serde(default)]
     pub realism: RealismConfig,
+    /// The simulated welder tilts the torch beyond its habit on some welds
+    /// (to try a weld procedure): none by default.
+    #[serde(default)]
+    pub tilted_welds: Option<TiltedWelds>,
+}
+
+/// Welds the simulated welder makes with the torch tilted further than
+/// its habit: every `every`-th hole of the sequence (the 3rd, 6th, … for
+/// 3), with the work angle `by_deg` larger, leaning the same way. The tilt
+/// comes in and goes out over the moves between holes, as a hand's would.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TiltedWelds {
+    /// Every how many holes, from 1.
+    pub every: usize,
+    /// How much more work angle, degrees.
+    pub by_deg: f64,
+}
+
+impl TiltedWelds {
+    /// What is wrong with these values, if anything, and what was expected.
+    fn problem(&self) -> Option<String> {
+        (self.every == 0 || self.by_deg.is_nan() || self.by_deg.abs() > 45.0).then(|| {
+            format!(
+                "expected every ≥ 1 and by_deg within ±45°, found every = {}, by_deg = {}",
+                self.every, self.by_deg
+            )
+        })
+    }
+
+    /// Whether the hole at `index` of the sequence is welded tilted.
+    pub fn tilts(&self, index: usize) -> bool {
+        self.every > 0 && index % self.every == self.every - 1
+    }
 }
 
 /// How a torch held still for the evaluation moves.
@@ -770,6 +813,11 @@ impl StationConfig {
                     c.exposure_ms
                 ),
             ));
+        }
+        if let Some(t) = &self.sim.tilted_welds
+            && let Some(message) = t.problem()
+        {
+            return Err(invalid("sim.tilted_welds", message));
         }
         let g = &self.galvo;
         if !(g.max_mechanical_deg > 0.0 && g.max_mechanical_deg < 40.0) {

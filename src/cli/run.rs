@@ -266,6 +266,11 @@ struct WeldTally {
     truth_error_mm: Vec<f64>,
 }
 
+/// How far into an arc the truth is asked which hole burns, s: the strike
+/// is found on the first bright frame, so a frame later the arc surely
+/// burns (30 fps).
+const TRUTH_AFTER_STRIKE_S: f64 = 0.034;
+
 impl WeldTally {
     /// Counts a weld event; on the simulator, adds to its line the hole
     /// being welded (`truth_hole`) and the estimate's distance from the
@@ -279,6 +284,7 @@ impl WeldTally {
         use crate::engine::Event;
         match e {
             Event::WeldRecorded {
+                at_s,
                 hole,
                 tip_mm,
                 sigma_mm,
@@ -289,9 +295,11 @@ impl WeldTally {
                 self.welds += 1;
                 *self.by_scheme.entry(scheme.name()).or_default() += 1;
                 self.sigma_mm.push(*sigma_mm);
-                let th = truth
-                    .and_then(|g| g.snapshot())
-                    .and_then(|s| s.welding_hole);
+                // The hole welded at the strike (the record comes when the
+                // arc goes out), a frame into the arc.
+                let struck =
+                    std::time::Duration::from_secs_f64(at_s.max(0.0) + TRUTH_AFTER_STRIKE_S);
+                let th = truth.and_then(|g| g.welding_hole_at(struck));
                 if th.as_deref() == Some(hole.as_str()) {
                     self.right += 1;
                 }

@@ -37,6 +37,14 @@ pub enum AlarmKind {
     /// The station's journal holds no verification, its last PASS is older
     /// than `[verification] interval_h`, or its last verification failed.
     Unverified,
+    /// A weld ended outside the weld procedure (`calib/procedure.toml`).
+    OutsideProcedure {
+        /// The hole's id.
+        hole: String,
+    },
+    /// The weld procedure (`calib/procedure.toml`) cannot be read: no weld
+    /// is judged.
+    ProcedureUnreadable,
     /// A calibration was saved but its report (`calib/report-….pdf`) could
     /// not be written.
     CalibrationReportNotWritten,

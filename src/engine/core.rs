@@ -30,6 +30,8 @@ const FRAME_WAIT: Duration = Duration::from_millis(100);
 const SPOT_LOST_AFTER: Duration = Duration::from_secs(1);
 /// Estimates kept for weld attribution.
 const HISTORY: usize = 1200;
+/// How much of the nozzle's axis the live view draws up from the tip, mm.
+const NOZZLE_DRAWN_MM: f64 = 80.0;
 /// How long an estimate is shown once newer ones (of other schemes) come.
 const TIP_SHOWN_FOR: std::time::Duration = std::time::Duration::from_millis(900);
 
@@ -101,6 +103,9 @@ pub(super) struct Engine {
     pub command_source: Option<super::CommandSource>,
     /// Welds waiting for their clips (`--weld-clips`).
     pub clips: super::clips::ClipWaits,
+    /// The arc's torch attitude, the weld procedure, and the welds waiting
+    /// for their arc to go out.
+    pub judge: super::weld_quality::WeldJudge,
     /// The replay this engine runs for the window, if one.
     pub window_replay: super::replay::WindowReplay,
     /// This engine replays for the window: its play control.
@@ -154,6 +159,7 @@ impl Engine {
             Some(r) => r.wrap(station),
             None => station,
         };
+        let station_fps = station.config.camera.fps;
         Self {
             devices: device_board(&station),
             station,
@@ -189,6 +195,7 @@ impl Engine {
             recorder: setup.recorder,
             command_source: setup.command_source,
             clips: super::clips::ClipWaits::default(),
+            judge: super::weld_quality::WeldJudge::new(station_fps),
             window_replay: super::replay::WindowReplay::new(Arc::new(ArcSwapOption::empty())),
             replay: setup.replay,
             verification: super::verify::VerificationStatus::default(),
@@ -270,6 +277,13 @@ impl Engine {
                 "uncalibrated: {} not from its own file; welds are unverified",
                 names.join(", ")
             )
+        });
+        let procedure = self.judge.load_procedure(&self.calib_dir);
+        self.hold_alarm(AlarmKind::ProcedureUnreadable, procedure.is_err(), || {
+            procedure
+                .err()
+                .map(|e| format!("{e}; no weld is judged against a procedure"))
+                .unwrap_or_default()
         });
     }
 
@@ -387,6 +401,10 @@ impl Engine {
             for (weld, clip) in self.clips.finish(&rec) {
                 self.record_weld(weld, Some(clip));
             }
+        }
+        let now = self.clock(false);
+        for judged in self.judge.finish(now) {
+            self.record_judged(judged);
         }
     }
 
@@ -524,6 +542,11 @@ impl Engine {
             .or_else(|| o.filtered.iter().find(|e| e.scheme == self.scheme).copied());
         let frame_at = view.frame.as_ref().map(|f| f.timestamp);
         self.on_arc_edge(o.arc, frame_at);
+        if o.arc_on
+            && let (Some(t), Some(at)) = (&tip, frame_at)
+        {
+            self.judge.observe(at, t, &self.pipeline.cal.cam_from_plate);
+        }
         view.tip = tip;
         view.stickers = o.stickers;
         view.tags = o.tags;
@@ -579,6 +602,10 @@ impl Engine {
             let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
             Some((px, cov))
         });
+        let nozzle_pixel = v.tip.and_then(|t| {
+            cam.project(&(t.tip_in_cam - t.axis_in_cam * NOZZLE_DRAWN_MM))
+                .ok()
+        });
         let tip_in_plate = v
             .tip
             .map(|t| cal.cam_from_plate.inverse_transform_point(&t.tip_in_cam));
@@ -602,6 +629,10 @@ impl Engine {
             scheme: self.scheme,
             tip: v.tip,
             tip_in_plate,
+            attitude: v
+                .tip
+                .map(|t| super::weld_quality::of_estimate(&t, &cal.cam_from_plate)),
+            procedure: self.judge.procedure(),
             stickers: v.stickers.clone(),
             tags: v.tags.clone(),
             loop_state: v.loop_state.unwrap_or(LoopState {
@@ -621,6 +652,7 @@ impl Engine {
                 .as_ref()
                 .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
             tip_pixel,
+            nozzle_pixel,
             loop_stats: self.stats.summary(),
             flow: self.flow.summary(),
             recording: self.recorder.as_ref().map(crate::record::Recorder::status),
@@ -635,6 +667,9 @@ impl Engine {
     /// An arc edge: the weld window says what to send and which weld to
     /// name.
     pub(super) fn on_arc_edge(&mut self, edge: super::arc::ArcEdge, frame_at: Option<Duration>) {
+        for judged in self.judge.on_edge(edge) {
+            self.record_judged(judged);
+        }
         for step in self.weld_window.on_arc_edge(edge, frame_at) {
             match step {
                 welds::ArcStep::Emit(e) => self.emit(e),
@@ -682,12 +717,23 @@ impl Engine {
         }
     }
 
-    /// Journals a named weld, counts it, marks its hole and says so.
+    /// Journals a named weld once its arc went out (judged against the
+    /// procedure), counts it, marks its hole and says so.
     pub(super) fn record_weld(
         &mut self,
         weld: welds::NamedWeld,
-        clip: Option<Result<crate::layout::journal::ClipRef, crate::record::clips::ClipError>>,
+        clip: super::weld_quality::ClipAnswer,
     ) {
+        if let Some(judged) = self.judge.take(weld, clip) {
+            self.record_judged(judged);
+        }
+    }
+
+    fn record_judged(&mut self, judged: super::weld_quality::Judged) {
+        let super::weld_quality::Judged { weld, clip, alarm } = judged;
+        if let Some((kind, message)) = alarm {
+            self.occur_alarm(kind, message);
+        }
         match welds::record_weld(weld, clip, self.journal.as_mut(), self.holes.as_mut()) {
             Ok(recorded) => {
                 if let Some((kind, message)) = recorded.alarm {

@@ -15,9 +15,12 @@
 //! [`SystematicModel`] like YLGS: the estimate recomputed under each
 //! calibration direction.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
+    Vector6,
+};
 
-use super::filter::MeasurementCovariance;
+use super::filter::{MeasurementCovariance, PoseMeasurement};
 use super::uncertainty::{CalibratedModel, Depends, Sighting, SystematicModel, observations};
 use super::ylgs::FiducialFix;
 use crate::geometry::fusion::{FusionNoise, fuse_exact, fuse_paper};
@@ -44,19 +47,35 @@ pub struct Cycle<'a> {
 
 /// The covariance of `f(δ)` over `±columns` (central differences); a
 /// column along which `f` fails counts as nothing.
-fn spread<T>(
+fn spread<T, const N: usize>(
     columns: impl IntoIterator<Item = T>,
-    f: impl Fn(&T, f64) -> Option<Point3<f64>>,
-) -> Matrix3<f64> {
+    f: impl Fn(&T, f64) -> Option<SVector<f64, N>>,
+) -> SMatrix<f64, N, N> {
     columns
         .into_iter()
-        .fold(Matrix3::zeros(), |acc, c| match (f(&c, 1.0), f(&c, -1.0)) {
+        .fold(SMatrix::zeros(), |acc, c| match (f(&c, 1.0), f(&c, -1.0)) {
             (Some(p), Some(m)) => {
                 let half = (p - m) / 2.0;
                 acc + half * half.transpose()
             }
             _ => acc,
         })
+}
+
+/// The tip and the nozzle axis of the torch at `pose` under a model, as one
+/// vector (tip mm, then the axis's components).
+fn tip_and_axis(m: &CalibratedModel, pose: &Isometry3<f64>) -> Vector6<f64> {
+    let tip = pose.transform_point(&m.tip);
+    let axis = pose.rotation * m.nozzle_axis();
+    Vector6::new(tip.x, tip.y, tip.z, axis.x, axis.y, axis.z)
+}
+
+/// The tip's and the axis's covariances of a [`tip_and_axis`] spread.
+fn split(joint: &Matrix6<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+    (
+        joint.fixed_view::<3, 3>(0, 0).into_owned(),
+        joint.fixed_view::<3, 3>(3, 3).into_owned(),
+    )
 }
 
 /// The columns `√λ v` of a symmetric 3×3 covariance.
@@ -95,30 +114,31 @@ impl Cycle<'_> {
             .collect()
     }
 
-    /// The tip of the rigid fit of the model's fiducials to `measured`.
-    fn rigid_tip(
+    /// The rigid fit of the model's fiducials to `measured`: the torch's
+    /// pose and the fit's RMS, mm.
+    fn rigid_pose(
         &self,
         m: &CalibratedModel,
         measured: &[Point3<f64>],
-    ) -> Option<(Point3<f64>, f64)> {
+    ) -> Option<(Isometry3<f64>, f64)> {
         let model: Vec<Point3<f64>> = self
             .fixes
             .iter()
             .map(|f| m.fiducials.get(f.index).copied())
             .collect::<Option<_>>()?;
         let fit = fit_rigid(&model, measured).ok()?;
-        Some((fit.measured_from_model.transform_point(&m.tip), fit.rms_mm))
+        Some((fit.measured_from_model, fit.rms_mm))
     }
 
-    /// The paper's method: its tip and covariance, `None` when a fiducial
-    /// ranged another surface (the rigid fit's RMS above
-    /// [`MAX_RIGID_RMS_MM`]).
-    pub fn paper(&self, sys: &SystematicModel) -> Option<(Point3<f64>, MeasurementCovariance)> {
+    /// The paper's method: its tip and nozzle axis with their covariances,
+    /// `None` when a fiducial ranged another surface (the rigid fit's RMS
+    /// above [`MAX_RIGID_RMS_MM`]).
+    pub fn paper(&self, sys: &SystematicModel) -> Option<PoseMeasurement> {
         // Under the calibrations in force, each fix already holds its
         // formula point with its covariance, and its exact point.
         let m = sys.nominal();
         let points: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.paper.point_in_cam).collect();
-        let (tip, rms) = self.rigid_tip(m, &points)?;
+        let (pose, rms) = self.rigid_pose(m, &points)?;
         if rms > MAX_RIGID_RMS_MM {
             return None;
         }
@@ -132,23 +152,37 @@ impl Cycle<'_> {
                     .map(move |c| (i, c))
             })
             .collect();
-        let random = spread(columns, |(i, c), sign| {
+        let (random, axis_random) = split(&spread(columns, |(i, c), sign| {
             let mut moved = points.clone();
             moved[*i] += sign * c;
-            self.rigid_tip(m, &moved).map(|t| t.0)
-        });
-        let calibrations = sys.covariance(Depends::LASER_AND_STICKERS, |m| {
-            self.rigid_tip(m, &self.paper_points(m)?).map(|t| t.0)
-        });
+            self.rigid_pose(m, &moved).map(|p| tip_and_axis(m, &p.0))
+        }));
+        let (calibrations, axis_calibrations) = sys
+            .pose_covariance(Depends::LASER_AND_STICKERS, |m| {
+                self.rigid_pose(m, &self.paper_points(m)?).map(|p| p.0)
+            });
         // The formula's own approximation (it ignores the beam's origin
         // and takes the range along the pixel's ray): what the exact
         // ray–sphere points move the tip by, from the same observations.
         let exact: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.exact.point_in_cam).collect();
-        let approximation = self
-            .rigid_tip(m, &exact)
-            .map_or(Matrix3::zeros(), |(t, _)| (tip - t) * (tip - t).transpose());
-        let systematic = calibrations + approximation;
-        Some((tip, MeasurementCovariance { random, systematic }))
+        let here = tip_and_axis(m, &pose);
+        let (approximation, axis_approximation) =
+            self.rigid_pose(m, &exact)
+                .map_or((Matrix3::zeros(), Matrix3::zeros()), |(p, _)| {
+                    let d = here - tip_and_axis(m, &p);
+                    split(&(d * d.transpose()))
+                });
+        Some(measurement(
+            &here,
+            MeasurementCovariance {
+                random,
+                systematic: calibrations + approximation,
+            },
+            MeasurementCovariance {
+                random: axis_random,
+                systematic: axis_calibrations + axis_approximation,
+            },
+        ))
     }
 
     /// The exact fused points under a model, each fix's pixel moved by
@@ -205,23 +239,22 @@ impl Cycle<'_> {
     }
 
     /// The pose with its translation scaled by the depth scale (the body
-    /// keeps its size); its tip.
-    fn rescaled_tip(
+    /// keeps its size).
+    fn rescaled_pose(
         &self,
         m: &CalibratedModel,
         pose: &Isometry3<f64>,
         ranged: &[Point3<f64>],
-    ) -> Option<Point3<f64>> {
+    ) -> Option<Isometry3<f64>> {
         let (s, _) = self.scale(m, pose, ranged)?;
-        let scaled = Isometry3::from_parts(
+        Some(Isometry3::from_parts(
             Translation3::from(pose.translation.vector * s),
             pose.rotation,
-        );
-        Some(scaled.transform_point(&m.tip))
+        ))
     }
 
     /// Fused: the ArUco pose fit (`aruco`, from the tag corners `corners`)
-    /// rescaled to the ranged depths, with its covariance; `None` when the
+    /// rescaled to the ranged depths, with its covariances; `None` when the
     /// fixes do not agree on one plausible scale.
     pub fn fused(
         &self,
@@ -229,50 +262,59 @@ impl Cycle<'_> {
         aruco: &PoseFit,
         corners: &[Sighting],
         face: &FaceInBody,
-    ) -> Option<(Point3<f64>, MeasurementCovariance)> {
+    ) -> Option<PoseMeasurement> {
         let m = sys.nominal();
         let pose = aruco.cam_from_body;
         let ranged: Vec<Point3<f64>> = self.fixes.iter().map(|f| f.exact.point_in_cam).collect();
         // Only ranges that form the torch's rigid shape.
-        if self.rigid_tip(m, &ranged)?.1 > MAX_RIGID_RMS_MM {
+        if self.rigid_pose(m, &ranged)?.1 > MAX_RIGID_RMS_MM {
             return None;
         }
         let (s, agree) = self.scale(m, &pose, &ranged)?;
         if !agree || !SCALE_RANGE.contains(&s) {
             return None;
         }
-        let tip = self.rescaled_tip(m, &pose, &ranged)?;
-        let random = self.fused_random(m, aruco, &ranged);
+        let here = tip_and_axis(m, &self.rescaled_pose(m, &pose, &ranged)?);
+        let (random, axis_random) = split(&self.fused_random(m, aruco, &ranged));
         // The tags' pose moves with the camera or the tags only, to first
         // order (one Gauss–Newton step from the fit, not a refit).
         let (pixels, _) = observations(m, corners, &[])?;
         let sensitivity = PoseSensitivity::new(aruco, &pixels, &[], face)?;
-        let systematic = sys.covariance(Depends::LASER_AND_STICKERS, |model| {
-            let pose = if model.camera == m.camera && model.tags == m.tags {
-                pose
-            } else {
-                sensitivity.refit(&observations(model, corners, &[])?.0, &[], face)?
-            };
-            let ranged = self.exact_points(model, None, None)?;
-            self.rescaled_tip(model, &pose, &ranged)
-        });
-        Some((tip, MeasurementCovariance { random, systematic }))
+        let (systematic, axis_systematic) =
+            sys.pose_covariance(Depends::LASER_AND_STICKERS, |model| {
+                let pose = if model.camera == m.camera && model.tags == m.tags {
+                    pose
+                } else {
+                    sensitivity.refit(&observations(model, corners, &[])?.0, &[], face)?
+                };
+                let ranged = self.exact_points(model, None, None)?;
+                self.rescaled_pose(model, &pose, &ranged)
+            });
+        Some(measurement(
+            &here,
+            MeasurementCovariance { random, systematic },
+            MeasurementCovariance {
+                random: axis_random,
+                systematic: axis_systematic,
+            },
+        ))
     }
 
-    /// Fused's random part: the pose fit's covariance, each range's σ and
-    /// each fix pixel's σ.
+    /// Fused's random part (tip and axis jointly): the pose fit's
+    /// covariance, each range's σ and each fix pixel's σ.
     fn fused_random(
         &self,
         m: &CalibratedModel,
         aruco: &PoseFit,
         ranged: &[Point3<f64>],
-    ) -> Matrix3<f64> {
+    ) -> Matrix6<f64> {
         let pose = aruco.cam_from_body;
         let eig = aruco.covariance.symmetric_eigen();
-        let pose_columns: Vec<nalgebra::Vector6<f64>> = (0..6)
+        let pose_columns: Vec<Vector6<f64>> = (0..6)
             .filter(|&i| eig.eigenvalues[i] > 0.0 && eig.eigenvalues[i].is_finite())
             .map(|i| eig.eigenvectors.column(i) * eig.eigenvalues[i].sqrt())
             .collect();
+        let at = |p: Option<Isometry3<f64>>| p.map(|p| tip_and_axis(m, &p));
         let from_pose = spread(pose_columns, |d, sign| {
             let d = d * sign;
             let rot = UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
@@ -280,13 +322,13 @@ impl Cycle<'_> {
                 Translation3::from(pose.translation.vector + Vector3::new(d[3], d[4], d[5])),
                 rot * pose.rotation,
             );
-            self.rescaled_tip(m, &moved, ranged)
+            at(self.rescaled_pose(m, &moved, ranged))
         });
         let n = self.fixes.len();
         let from_ranges = spread(0..n, |i, sign| {
             let sigma = self.fixes[*i].outside_sigma_mm;
             let moved = self.exact_points(m, None, Some((*i, sign * sigma)))?;
-            self.rescaled_tip(m, &pose, &moved)
+            at(self.rescaled_pose(m, &pose, &moved))
         });
         let pixel_moves = (0..n).flat_map(|i| {
             [
@@ -296,9 +338,23 @@ impl Cycle<'_> {
         });
         let from_pixels = spread(pixel_moves, |(i, d), sign| {
             let moved = self.exact_points(m, Some((*i, d * sign)), None)?;
-            self.rescaled_tip(m, &pose, &moved)
+            at(self.rescaled_pose(m, &pose, &moved))
         });
         from_pose + from_ranges + from_pixels
+    }
+}
+
+/// A pose measurement from a [`tip_and_axis`] vector and its covariances.
+fn measurement(
+    v: &Vector6<f64>,
+    tip_cov: MeasurementCovariance,
+    axis_cov: MeasurementCovariance,
+) -> PoseMeasurement {
+    PoseMeasurement {
+        tip: Point3::new(v[0], v[1], v[2]),
+        tip_cov,
+        axis: Vector3::new(v[3], v[4], v[5]),
+        axis_cov,
     }
 }
 
@@ -311,13 +367,11 @@ mod tests {
         // f(δ) = A δ over the columns of a covariance gives A Σ Aᵀ.
         let cov = Matrix3::new(4.0, 1.0, 0.0, 1.0, 2.0, 0.5, 0.0, 0.5, 1.0);
         let a = Matrix3::new(1.0, 2.0, 0.0, 0.0, 1.0, -1.0, 3.0, 0.0, 1.0);
-        let out = spread(root_columns(&cov), |c, sign| {
-            Some(Point3::from(a * c * sign))
-        });
+        let out = spread(root_columns(&cov), |c, sign| Some(a * c * sign));
         let want = a * cov * a.transpose();
         assert!((out - want).abs().max() < 1e-9, "{out} vs {want}");
         // A column along which the estimate fails counts as nothing.
-        let none = spread(root_columns(&cov), |_, _| None);
+        let none = spread(root_columns(&cov), |_, _| None::<Vector3<f64>>);
         assert_eq!(none, Matrix3::zeros());
     }
 }

@@ -168,6 +168,98 @@ impl TipFilter {
     }
 }
 
+/// One pose measurement for a scheme's filters: the tip (mm) and the
+/// nozzle axis (its unit vector's components), each with its covariance,
+/// camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseMeasurement {
+    /// The tip, camera frame, mm.
+    pub tip: Point3<f64>,
+    /// Its covariance, mm².
+    pub tip_cov: MeasurementCovariance,
+    /// The nozzle axis (unit, body → tip), camera frame.
+    pub axis: Vector3<f64>,
+    /// Its covariance (components of the unit vector).
+    pub axis_cov: MeasurementCovariance,
+}
+
+/// Acceleration noise density of the nozzle axis's components, 1/s²: the
+/// tip's 400 mm/s² over the ~100 mm from the face to the tip, a turning
+/// hand's angular acceleration in rad/s².
+const AXIS_ACCEL_PER_S2: f64 = 4.0;
+
+/// A scheme's filters: the tip's and the nozzle axis's, fed together (the
+/// axis takes what the tip's gate lets through).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseFilter {
+    tip: TipFilter,
+    axis: TipFilter,
+}
+
+/// A filtered pose: the tip and the nozzle axis with their covariances
+/// (filtered random part plus the latest systematic part), camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilteredPose {
+    /// The tip, mm.
+    pub tip: Point3<f64>,
+    /// Its covariance, mm².
+    pub tip_cov: Matrix3<f64>,
+    /// The nozzle axis, unit.
+    pub axis: Vector3<f64>,
+    /// Its covariance (components of the unit vector).
+    pub axis_cov: Matrix3<f64>,
+}
+
+impl PoseFilter {
+    /// Filters with no track yet; the tip's acceleration noise density
+    /// `accel_mm_s2` (mm/s²).
+    pub fn new(accel_mm_s2: f64) -> Self {
+        let mut axis = TipFilter::new(AXIS_ACCEL_PER_S2);
+        axis.gate_sigma = f64::INFINITY;
+        Self {
+            tip: TipFilter::new(accel_mm_s2),
+            axis,
+        }
+    }
+
+    /// Forgets both tracks.
+    pub fn reset(&mut self) {
+        self.tip.reset();
+        self.axis.reset();
+    }
+
+    /// When the tip's filter last took a measurement (station clock).
+    pub fn last_update(&self) -> Duration {
+        self.tip.last_update()
+    }
+
+    /// Folds in a measurement taken at `t`; false when the tip's gate
+    /// refused it (the axis is not fed then either).
+    pub fn update(&mut self, t: Duration, m: &PoseMeasurement) -> bool {
+        if !self.tip.update(t, &m.tip, &m.tip_cov) {
+            return false;
+        }
+        self.axis.update(t, &Point3::from(m.axis), &m.axis_cov);
+        true
+    }
+
+    /// The filtered pose, when both filters hold a track.
+    pub fn estimate(&self) -> Option<FilteredPose> {
+        let (tip, tip_cov) = self.tip.estimate()?;
+        let (axis, axis_cov) = self.axis.estimate()?;
+        let norm = axis.coords.norm();
+        if norm <= 0.0 {
+            return None;
+        }
+        Some(FilteredPose {
+            tip,
+            tip_cov,
+            axis: axis.coords / norm,
+            axis_cov: axis_cov / (norm * norm),
+        })
+    }
+}
+
 fn symmetric(m: &Matrix3<f64>) -> Matrix3<f64> {
     (m + m.transpose()) * 0.5
 }

@@ -30,6 +30,7 @@ pub mod stats;
 pub mod torch;
 pub mod uncertainty;
 pub mod verify;
+mod weld_quality;
 mod welds;
 pub mod ylgs;
 
@@ -106,6 +107,11 @@ pub struct Snapshot {
     pub tip: Option<Estimate>,
     /// The tip in force in the plate frame, mm (z: standoff from the plate).
     pub tip_in_plate: Option<Point3<f64>>,
+    /// The torch's attitude on the plate from the tip in force: work
+    /// angle, lean and standoff, each with its σ.
+    pub attitude: Option<crate::geometry::attitude::Attitude>,
+    /// The weld procedure in force (`calib/procedure.toml`), if one.
+    pub procedure: Option<Arc<crate::layout::procedure::Procedure>>,
     /// Sticker pixels in frame order, when all were seen.
     pub stickers: Option<Vec<Point2<f64>>>,
     /// ArUco tags seen.
@@ -128,6 +134,9 @@ pub struct Snapshot {
     pub holes: Option<HoleMapState>,
     /// The tip in force seen in the image, and its 1σ pixel covariance.
     pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
+    /// A point up the nozzle's axis from the tip in force, in the image
+    /// (the live view draws the axis from the tip to it).
+    pub nozzle_pixel: Option<Point2<f64>>,
     /// How the laser loop serves the job so far.
     pub loop_stats: stats::LoopSummary,
     /// The camera's frames: taken, dropped, and their latency.
@@ -201,6 +210,9 @@ pub enum Event {
         /// The weld's clip file (`--weld-clips`), when one was written.
         #[serde(skip_serializing_if = "Option::is_none")]
         clip: Option<String>,
+        /// The torch over the arc and the weld procedure's verdict.
+        #[serde(flatten)]
+        quality: Box<crate::layout::procedure::WeldQuality>,
     },
     /// An arc struck but no hole could be named.
     WeldUnattributed {

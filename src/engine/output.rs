@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use nalgebra::{Matrix3, Point2, Point3};
+use nalgebra::{Matrix3, Point2, Point3, Vector3};
 
 use super::arc::ArcEdge;
 use super::motion::Motion;
@@ -33,6 +33,11 @@ pub struct Estimate {
     pub tip_in_cam: Point3<f64>,
     /// Its covariance, camera frame, mm².
     pub covariance: Matrix3<f64>,
+    /// The filtered nozzle axis (unit, from the body to the tip), camera
+    /// frame: the torch's attitude.
+    pub axis_in_cam: Vector3<f64>,
+    /// Its covariance (components of the unit vector), camera frame.
+    pub axis_covariance: Matrix3<f64>,
     /// Capture time of the frame it follows, station clock (zero outside a frame).
     pub at: std::time::Duration,
 }

@@ -11,7 +11,7 @@ use opencv::core::{Point2d, Point3d, Vector};
 use super::arc::{ArcEdge, ArcParams, ArcTrigger};
 use super::cycle::Cycle;
 pub use super::error::PipelineError;
-use super::filter::{MeasurementCovariance, TipFilter};
+use super::filter::{MeasurementCovariance, PoseFilter, PoseMeasurement};
 use super::health::RoleError;
 use super::motion::RestDetector;
 use super::noise::NoiseModel;
@@ -63,7 +63,7 @@ pub struct Pipeline {
     color: ColorParams,
     aruco: ArucoDetector,
     ylgs: YlgsLoop,
-    filters: Vec<TipFilter>,
+    filters: Vec<PoseFilter>,
     arc: ArcTrigger,
     /// Run the galvo loop (a laser scheme is selected, or evaluation).
     pub run_loop: bool,
@@ -135,7 +135,7 @@ impl Pipeline {
             color: ColorParams::default(),
             aruco,
             ylgs: YlgsLoop::new(LoopParams::default(), spot, noise.clone()),
-            filters: Scheme::ALL.iter().map(|_| TipFilter::new(400.0)).collect(),
+            filters: Scheme::ALL.iter().map(|_| PoseFilter::new(400.0)).collect(),
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
             last_stickers: None,
@@ -210,10 +210,12 @@ impl Pipeline {
     /// update.
     pub fn estimate(&self, scheme: Scheme) -> Option<Estimate> {
         let f = &self.filters[scheme.index()];
-        f.estimate().map(|(tip, cov)| Estimate {
+        f.estimate().map(|p| Estimate {
             scheme,
-            tip_in_cam: tip,
-            covariance: cov,
+            tip_in_cam: p.tip,
+            covariance: p.tip_cov,
+            axis_in_cam: p.axis,
+            axis_covariance: p.axis_cov,
             at: f.last_update(),
         })
     }
@@ -288,15 +290,9 @@ impl Pipeline {
         (rms < STICKER_FIT_RMS_PX).then_some((px, pose))
     }
 
-    fn feed(
-        &mut self,
-        scheme: Scheme,
-        frame: &Frame,
-        tip: Point3<f64>,
-        cov: &MeasurementCovariance,
-    ) {
-        if crate::devices::RANGE_WINDOW_MM.contains(&tip.z)
-            && self.filters[scheme.index()].update(frame.timestamp, &tip, cov)
+    fn feed(&mut self, scheme: Scheme, frame: &Frame, m: &PoseMeasurement) {
+        if crate::devices::RANGE_WINDOW_MM.contains(&m.tip.z)
+            && self.filters[scheme.index()].update(frame.timestamp, m)
         {
             self.updated.push(scheme);
         }
@@ -448,10 +444,9 @@ impl Pipeline {
         self.last_stickers.clone_from(&stickers);
         if let (Some(pose), Some(px)) = (color_pose, &stickers) {
             let seen = self.sticker_sightings(px);
-            if let Some((_, tip, cov)) =
-                self.tip_fit(&seen, &[], &pose, Depends::STICKERS, f64::INFINITY)
+            if let Some((_, m)) = self.tip_fit(&seen, &[], &pose, Depends::STICKERS, f64::INFINITY)
             {
-                self.feed(Scheme::Color, frame, tip, &cov);
+                self.feed(Scheme::Color, frame, &m);
             }
         }
         (seen, stickers, color_pose)
@@ -515,10 +510,10 @@ impl Pipeline {
             .collect();
         let mut aruco_fit = None;
         if let Some(pose) = aruco_pose
-            && let Some((fit, tip, cov)) =
+            && let Some((fit, m)) =
                 self.tip_fit(&corners, &[], &pose, Depends::CAMERA, f64::INFINITY)
         {
-            self.feed(Scheme::Aruco, frame, tip, &cov);
+            self.feed(Scheme::Aruco, frame, &m);
             aruco_fit = Some(fit);
         }
         (tags, aruco_pose, aruco_fit, corners)
@@ -626,13 +621,13 @@ impl Pipeline {
             self.batch_fit = None;
             self.fit_batch(now, start)
         });
-        let Some((fit, cov)) = fit else {
+        let Some((fit, m)) = fit else {
             self.batch.clear();
             self.batch_fit = None;
             return;
         };
         self.filters[Scheme::Ylgs.index()].reset();
-        self.feed(Scheme::Ylgs, frame, fit.pivot_in_cam, &cov);
+        self.feed(Scheme::Ylgs, frame, &m);
         self.batch_fit = Some((now, fit));
         let fixes = self.batch.fixes();
         if let Some(newest) = fixes.last()
@@ -676,7 +671,7 @@ impl Pipeline {
         &self,
         now: std::time::Duration,
         start: &Isometry3<f64>,
-    ) -> Option<(PivotingFit, MeasurementCovariance)> {
+    ) -> Option<(PivotingFit, PoseMeasurement)> {
         let (start, rate) = match &self.batch_fit {
             Some((at, f)) => (f.pose_at(&self.geom.tip, signed_s(now, *at)), f.rate_rad_s),
             None => (*start, nalgebra::Vector3::zeros()),
@@ -687,13 +682,26 @@ impl Pipeline {
         let fit = evidence
             .fit(model, &start, &rate, face)
             .filter(|f| f.whitened_rms <= MAX_WHITENED_RMS)?;
-        let random = fit.pivot_covariance * fit.whitened_rms.powi(2).max(1.0);
-        let systematic = self
+        let inflation = fit.whitened_rms.powi(2).max(1.0);
+        let (axis, axis_random) = fit.direction_with_covariance(&model.nozzle_axis());
+        let (tip_sys, axis_sys) = self
             .systematic
-            .covariance(Depends::LASER_AND_STICKERS, |m| {
-                evidence.tip_if(&fit, m, face)
+            .pose_covariance(Depends::LASER_AND_STICKERS, |m| {
+                evidence.pose_if(&fit, m, face)
             });
-        Some((fit, MeasurementCovariance { random, systematic }))
+        let m = PoseMeasurement {
+            tip: fit.pivot_in_cam,
+            tip_cov: MeasurementCovariance {
+                random: fit.pivot_covariance * inflation,
+                systematic: tip_sys,
+            },
+            axis,
+            axis_cov: MeasurementCovariance {
+                random: axis_random * inflation,
+                systematic: axis_sys,
+            },
+        };
+        Some((fit, m))
     }
 
     /// Whether a new fix's range agrees with the rest's track at the fix's
@@ -715,10 +723,8 @@ impl Pipeline {
     /// YLGS from this frame's pixels alone (no fix in the rest): the
     /// camera's pose, filtered as the camera schemes are.
     fn camera_only_ylgs(&mut self, frame: &Frame, seen: &[Sighting], start: &Isometry3<f64>) {
-        if let Some((_, tip, cov)) =
-            self.tip_fit(seen, &[], start, Depends::STICKERS, MAX_WHITENED_RMS)
-        {
-            self.feed(Scheme::Ylgs, frame, tip, &cov);
+        if let Some((_, m)) = self.tip_fit(seen, &[], start, Depends::STICKERS, MAX_WHITENED_RMS) {
+            self.feed(Scheme::Ylgs, frame, &m);
         }
     }
 
@@ -734,13 +740,13 @@ impl Pipeline {
             fixes,
             sticker_px: self.noise.sticker_sigma_px,
         };
-        if let Some((tip, cov)) = cycle.paper(&self.systematic) {
-            self.feed(Scheme::YlgsPaperFormula, frame, tip, &cov);
+        if let Some(m) = cycle.paper(&self.systematic) {
+            self.feed(Scheme::YlgsPaperFormula, frame, &m);
         }
         if let Some((fit, corners)) = aruco
-            && let Some((tip, cov)) = cycle.fused(&self.systematic, fit, corners, &self.geom.face)
+            && let Some(m) = cycle.fused(&self.systematic, fit, corners, &self.geom.face)
         {
-            self.feed(Scheme::Fused, frame, tip, &cov);
+            self.feed(Scheme::Fused, frame, &m);
         }
     }
 
@@ -756,22 +762,32 @@ impl Pipeline {
         start: &Isometry3<f64>,
         depends: Depends,
         max_whitened_rms: f64,
-    ) -> Option<(PoseFit, Point3<f64>, MeasurementCovariance)> {
+    ) -> Option<(PoseFit, PoseMeasurement)> {
         let face = &self.geom.face;
-        let (pixels, ranges) = observations(self.systematic.nominal(), seen, fixes)?;
+        let nominal = self.systematic.nominal();
+        let (pixels, ranges) = observations(nominal, seen, fixes)?;
         let fit = fit_pose(start, &pixels, &ranges, face)
             .ok()
             .filter(|f| f.whitened_rms <= max_whitened_rms)?;
         let (tip, random) = fit.point_with_covariance(&self.geom.tip);
+        let (axis, axis_random) = fit.direction_with_covariance(&nominal.nozzle_axis());
         // Each calibration direction moves the observations; the pose
         // follows to first order (one Gauss–Newton step, not a refit).
         let sensitivity = PoseSensitivity::new(&fit, &pixels, &ranges, face)?;
-        let systematic = self.systematic.covariance(depends, |m| {
+        let (systematic, axis_systematic) = self.systematic.pose_covariance(depends, |m| {
             let (pixels, ranges) = observations(m, seen, fixes)?;
-            let pose = sensitivity.refit(&pixels, &ranges, face)?;
-            Some(pose.transform_point(&m.tip))
+            sensitivity.refit(&pixels, &ranges, face)
         });
-        Some((fit, tip, MeasurementCovariance { random, systematic }))
+        let m = PoseMeasurement {
+            tip,
+            tip_cov: MeasurementCovariance { random, systematic },
+            axis,
+            axis_cov: MeasurementCovariance {
+                random: axis_random,
+                systematic: axis_systematic,
+            },
+        };
+        Some((fit, m))
     }
 
     /// The stickers' pixels (frame order) as sightings with the learned

@@ -15,7 +15,7 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use nalgebra::{Isometry3, Point2, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point2, Vector2, Vector3};
 
 use super::uncertainty::{BodyPoint, CalibratedModel, Sighting, range_observation};
 use super::ylgs::FiducialFix;
@@ -206,15 +206,15 @@ impl RestEvidence {
         fit_pivoting(start, rate, &track(model, &pixels, &ranges, face)).ok()
     }
 
-    /// Where `fit`'s tip would be under another model (first order).
-    pub fn tip_if(
+    /// Where `fit`'s torch would be under another model (first order).
+    pub fn pose_if(
         &self,
         fit: &PivotingFit,
         model: &CalibratedModel,
         face: &FaceInBody,
-    ) -> Option<Point3<f64>> {
+    ) -> Option<Isometry3<f64>> {
         let (pixels, ranges) = self.observations(model)?;
-        fit.pivot_if(&track(model, &pixels, &ranges, face))
+        fit.pose_if(&track(model, &pixels, &ranges, face))
     }
 }
 

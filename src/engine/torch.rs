@@ -29,6 +29,10 @@ pub struct TorchGeometry {
     pub fiducials: Vec<Point3<f64>>,
     /// The nozzle tip in F, mm.
     pub tip: Point3<f64>,
+    /// Where the nozzle leaves the body in F, mm: the drawing's, carried
+    /// into F (the tool calibration measures the tip, not the nozzle's
+    /// root).
+    pub nozzle_base: Point3<f64>,
     /// The ArUco tags on the face.
     pub tags: Vec<TagGeometry>,
     /// The fiducial face (stickers and tags lie on it), in F.
@@ -178,6 +182,7 @@ impl TorchGeometry {
         Ok(Self {
             fiducials,
             tip: cal.tip_in_torch,
+            nozzle_base: f_from_face.transform_point(&Point3::from(config.nozzle_base_mm)),
             tags,
             face: FaceInBody {
                 point: f_from_face.transform_point(&Point3::origin()),

@@ -9,7 +9,9 @@
 //! moves add up to the covariance. It does not average down over frames:
 //! the filter keeps it apart from the measurement noise.
 
-use nalgebra::{DMatrix, Matrix3, Point2, Point3, Vector3};
+use nalgebra::{
+    DMatrix, Isometry3, Matrix3, Matrix6, Point2, Point3, SMatrix, SVector, Vector3, Vector6,
+};
 
 use super::torch::TorchGeometry;
 use super::ylgs::FiducialFix;
@@ -40,6 +42,8 @@ pub struct CalibratedModel {
     pub tags: Vec<[Point3<f64>; 4]>,
     /// The tip in the torch frame, mm.
     pub tip: Point3<f64>,
+    /// Where the nozzle leaves the body, torch frame, mm (the drawing's).
+    pub nozzle_base: Point3<f64>,
 }
 
 impl CalibratedModel {
@@ -55,7 +59,14 @@ impl CalibratedModel {
             fiducials: geom.fiducials.clone(),
             tags: geom.tags.iter().map(|t| t.corners).collect(),
             tip: geom.tip,
+            nozzle_base: geom.nozzle_base,
         }
+    }
+
+    /// The nozzle's axis in the torch frame: the unit vector from where it
+    /// leaves the body to the tip.
+    pub fn nozzle_axis(&self) -> Vector3<f64> {
+        (self.tip - self.nozzle_base).normalize()
     }
 
     /// A raw reading corrected by the range calibration under this model,
@@ -402,7 +413,39 @@ impl SystematicModel {
         depends: Depends,
         estimate: impl Fn(&CalibratedModel) -> Option<Point3<f64>>,
     ) -> Vec<(Source, Matrix3<f64>)> {
-        let mut parts: Vec<(Source, Matrix3<f64>)> = Vec::new();
+        self.spread(depends, |m| estimate(m).map(|p| p.coords))
+    }
+
+    /// The covariances of the tip (mm²) and of the nozzle axis (its unit
+    /// vector's components) of the torch pose `pose` gives under each
+    /// model, camera frame: [`Self::covariance`] for both at the cost of one.
+    pub fn pose_covariance(
+        &self,
+        depends: Depends,
+        pose: impl Fn(&CalibratedModel) -> Option<Isometry3<f64>>,
+    ) -> (Matrix3<f64>, Matrix3<f64>) {
+        let joint = self
+            .spread(depends, |m| {
+                let p = pose(m)?;
+                let tip = p.transform_point(&m.tip);
+                let axis = p.rotation * m.nozzle_axis();
+                Some(Vector6::new(tip.x, tip.y, tip.z, axis.x, axis.y, axis.z))
+            })
+            .iter()
+            .fold(Matrix6::zeros(), |a, (_, c)| a + c);
+        (
+            joint.fixed_view::<3, 3>(0, 0).into_owned(),
+            joint.fixed_view::<3, 3>(3, 3).into_owned(),
+        )
+    }
+
+    /// The spread of `estimate` over every direction `depends` on, by source.
+    fn spread<const N: usize>(
+        &self,
+        depends: Depends,
+        estimate: impl Fn(&CalibratedModel) -> Option<SVector<f64, N>>,
+    ) -> Vec<(Source, SMatrix<f64, N, N>)> {
+        let mut parts: Vec<(Source, SMatrix<f64, N, N>)> = Vec::new();
         for (d, needs) in &self.directions {
             if (needs.laser && !depends.laser) || (needs.fiducials && !depends.fiducials) {
                 continue;

@@ -213,6 +213,7 @@ pub(super) fn name_weld(at: Duration, ctx: &WeldContext<'_>) -> Result<NamedWeld
         estimate_at_s: est.at.as_secs_f64(),
         named_by,
         clip: None,
+        quality: Default::default(),
     };
     Ok(NamedWeld {
         at,
@@ -378,6 +379,8 @@ mod tests {
             scheme: Scheme::Ylgs,
             tip_in_cam: tip,
             covariance: Matrix3::identity() * 0.25,
+            axis_in_cam: e.pipeline.cal.cam_from_plate.rotation * -nalgebra::Vector3::z(),
+            axis_covariance: Matrix3::identity() * 1e-4,
             at: Duration::from_millis(at_ms),
         }
     }
@@ -450,6 +453,10 @@ mod tests {
         e.on_arc_edge(ArcEdge::None, Some(ms(1300)));
         assert_eq!(e.welded, 0);
         e.on_arc_edge(ArcEdge::None, Some(ms(1100) + AFTER_ARC));
+        // Named now; recorded when the arc goes out, with the torch's
+        // attitude over the whole arc.
+        assert_eq!(e.welded, 0, "recorded before its arc went out");
+        e.on_arc_edge(ArcEdge::Stopped(ms(3100)), Some(ms(3100)));
         assert_eq!(e.welded, 1);
         let named: Vec<String> = events(&rx)
             .into_iter()
@@ -462,8 +469,9 @@ mod tests {
             .collect();
         assert_eq!(named, ["ylgs: ylgs estimate 0.15 s after the arc start"]);
         // An arc that stops inside its window is named at once.
-        e.on_arc_edge(ArcEdge::Started(ms(1400)), Some(ms(1400)));
-        e.on_arc_edge(ArcEdge::Stopped(ms(1450)), Some(ms(1450)));
+        e.history.push_back(estimate_at(&e, 25.2, 3300));
+        e.on_arc_edge(ArcEdge::Started(ms(3400)), Some(ms(3400)));
+        e.on_arc_edge(ArcEdge::Stopped(ms(3450)), Some(ms(3450)));
         assert_eq!(e.welded, 2);
     }
 

@@ -99,6 +99,58 @@ pub struct Trial {
     /// The estimate's covariance as the engine reported it, camera frame,
     /// mm² (row-major), with the estimate.
     pub covariance_mm2: Option<[[f64; 3]; 3]>,
+    /// The torch's attitude, estimated against true, with the estimate.
+    pub attitude: Option<AttitudeTrial>,
+}
+
+/// One trial's torch attitude: the estimate's nozzle axis on the
+/// calibrated plate against the true axis on the true plate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AttitudeTrial {
+    /// The true work angle, degrees.
+    pub work_angle_truth_deg: f64,
+    /// The estimate's work angle, degrees.
+    pub work_angle_deg: f64,
+    /// Its σ as the engine states it, degrees.
+    pub work_angle_sigma_deg: f64,
+    /// The angle between the estimated and the true nozzle axis, degrees.
+    pub axis_error_deg: f64,
+    /// The axis's normalized error squared over the two directions a unit
+    /// vector can move in (ideal mean 2).
+    pub axis_nees: Option<f64>,
+}
+
+impl AttitudeTrial {
+    /// From the estimate's axis and covariance (camera frame) on the
+    /// calibrated plate, and the true axis on the true plate.
+    fn new(
+        estimate: &Estimate,
+        cal_cam_from_plate: &nalgebra::Isometry3<f64>,
+        true_axis_in_cam: &nalgebra::Vector3<f64>,
+        true_cam_from_plate: &nalgebra::Isometry3<f64>,
+    ) -> Self {
+        use crate::geometry::attitude::{angle_between_deg, attitude, axis_nees, work_angle_rad};
+        let (axis, axis_cov, tip, tip_cov) = crate::geometry::attitude::in_plate(
+            &cal_cam_from_plate.inverse(),
+            &estimate.axis_in_cam,
+            &estimate.axis_covariance,
+            &estimate.tip_in_cam,
+            &estimate.covariance,
+        );
+        let a = attitude(&axis, &axis_cov, &tip, &tip_cov);
+        let true_in_plate = true_cam_from_plate.inverse().rotation * true_axis_in_cam;
+        Self {
+            work_angle_truth_deg: work_angle_rad(&true_in_plate).to_degrees(),
+            work_angle_deg: a.work_angle_deg.value,
+            work_angle_sigma_deg: a.work_angle_deg.sigma,
+            axis_error_deg: angle_between_deg(&estimate.axis_in_cam, true_axis_in_cam),
+            axis_nees: axis_nees(
+                &estimate.axis_in_cam,
+                &estimate.axis_covariance,
+                true_axis_in_cam,
+            ),
+        }
+    }
 }
 
 impl Trial {
@@ -153,6 +205,16 @@ pub struct SchemeTable {
     /// trial with an estimate.
     #[serde(flatten)]
     pub consistency: Option<Consistency>,
+    /// RMS of the work angle's error over the trials, degrees (the
+    /// estimate on the calibrated plate against the truth).
+    pub work_angle_rmse_deg: Option<f64>,
+    /// RMS of the angle between the estimated and the true nozzle axis,
+    /// degrees.
+    pub axis_rms_error_deg: Option<f64>,
+    /// Mean NEES of the nozzle axis over its two directions (ideal 2).
+    pub axis_nees_mean: Option<f64>,
+    /// Mean squared work-angle error over its stated variance (ideal 1).
+    pub work_angle_nees_mean: Option<f64>,
 }
 
 /// One scheme under one condition, all distance groups pooled.
@@ -269,6 +331,11 @@ pub fn run(
                             covariance_mm2: estimate.map(|e| {
                                 let c = e.covariance;
                                 [0, 1, 2].map(|i| [0, 1, 2].map(|j| c[(i, j)]))
+                            }),
+                            attitude: estimate.and_then(|e| {
+                                let plate = truth.parameters()?.cam_from_plate;
+                                let axis = truth.nozzle_axis_at(e.at)?;
+                                Some(AttitudeTrial::new(&e, &cal.cam_from_plate, &axis, &plate))
                             }),
                         });
                     }
@@ -406,10 +473,46 @@ pub fn tables(trials: &[Trial]) -> BTreeMap<&'static str, SchemeTable> {
                         .filter(|t| t.scheme == scheme.name())
                         .filter_map(Trial::error_with_covariance),
                 ),
+                ..attitude_figures(trials, scheme.name())
             },
         );
     }
     out
+}
+
+/// A table holding only a scheme's attitude figures (the rest empty).
+fn attitude_figures(trials: &[Trial], scheme: &str) -> SchemeTable {
+    let a: Vec<AttitudeTrial> = trials
+        .iter()
+        .filter(|t| t.scheme == scheme)
+        .filter_map(|t| t.attitude)
+        .collect();
+    let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let work_sq = a
+        .iter()
+        .map(|t| (t.work_angle_deg - t.work_angle_truth_deg).powi(2))
+        .collect();
+    let nees_work = a
+        .iter()
+        .filter(|t| t.work_angle_sigma_deg > 0.0)
+        .map(|t| {
+            (t.work_angle_deg - t.work_angle_truth_deg).powi(2) / t.work_angle_sigma_deg.powi(2)
+        })
+        .collect();
+    SchemeTable {
+        groups: Vec::new(),
+        avg_rmse_mm: f64::NAN,
+        avg_mae_mm: f64::NAN,
+        avg_euclidean_mm: f64::NAN,
+        avg_rms_3d_mm: f64::NAN,
+        by_condition: BTreeMap::new(),
+        consistency: None,
+        work_angle_rmse_deg: mean(work_sq).map(f64::sqrt),
+        axis_rms_error_deg: mean(a.iter().map(|t| t.axis_error_deg.powi(2)).collect())
+            .map(f64::sqrt),
+        axis_nees_mean: mean(a.iter().filter_map(|t| t.axis_nees).collect()),
+        work_angle_nees_mean: mean(nees_work),
+    }
 }
 
 /// One scheme's statistics per condition, all distance groups pooled.
@@ -669,6 +772,7 @@ mod tests {
             truth_mm: [0.0, 0.0, 1000.0],
             estimate_mm: error_mm.map(|e| [0.0, 0.0, 1000.0 + e]),
             covariance_mm2: error_mm.map(|_| [[4.0, 0.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 4.0]]),
+            attitude: None,
         }
     }
 

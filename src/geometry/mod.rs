@@ -5,6 +5,7 @@
 //! OpenCV handles. Lengths are millimetres, angles radians, frames are named
 //! in identifiers (`cam_from_galvo`, `point_in_cam`).
 
+pub mod attitude;
 pub mod camera;
 pub mod dynamics;
 pub mod fusion;

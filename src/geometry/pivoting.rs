@@ -240,11 +240,29 @@ impl PivotingFit {
         pose_at(&self.cam_from_body, pivot_in_body, &self.rate_rad_s, dt_s)
     }
 
+    /// A body direction (unit) at the reference instant, camera frame, with
+    /// its covariance from the observations' noise.
+    pub fn direction_with_covariance(
+        &self,
+        dir_in_body: &Vector3<f64>,
+    ) -> (Vector3<f64>, Matrix3<f64>) {
+        let d = self.cam_from_body.rotation * dir_in_body.normalize();
+        let rot = self.param_covariance.fixed_view::<3, 3>(0, 0).into_owned();
+        (d, super::pose::direction_covariance(&rot, &d))
+    }
+
     /// Where the pivot would be (camera frame, mm) had the observations
     /// been `track`'s (the same observations in the same order, as another
     /// calibration reads them): one Gauss–Newton step from this fit, first order. `None`
     /// when they are not the fit's observations or leave the camera's front.
     pub fn pivot_if(&self, track: &Track<'_>) -> Option<Point3<f64>> {
+        self.pose_if(track)
+            .map(|p| p.transform_point(track.pivot_in_body))
+    }
+
+    /// The body's pose at the reference instant had the observations been
+    /// `track`'s (as [`Self::pivot_if`]).
+    pub fn pose_if(&self, track: &Track<'_>) -> Option<Isometry3<f64>> {
         let mut about = [0.0; N];
         about[6..].copy_from_slice(self.rate_rad_s.as_slice());
         let r = residuals(&self.cam_from_body, &about, track)?;
@@ -255,8 +273,7 @@ impl PivotingFit {
         let step: DVector<f64> = -(self.jacobian.transpose() * change);
         let step = SMatrix::<f64, N, 1>::from_iterator(step.iter().copied());
         let dp = self.param_covariance * step;
-        let at_ref = perturbed(&self.cam_from_body, &dp.as_slice()[..6]);
-        Some(at_ref.transform_point(track.pivot_in_body))
+        Some(perturbed(&self.cam_from_body, &dp.as_slice()[..6]))
     }
 }
 

@@ -75,6 +75,28 @@ impl PoseFit {
             .copy_from(&Matrix3::identity());
         (p, j * self.covariance * j.transpose())
     }
+
+    /// A body direction (unit) in the camera frame with its first-order
+    /// covariance (components of the unit vector).
+    pub fn direction_with_covariance(
+        &self,
+        dir_in_body: &Vector3<f64>,
+    ) -> (Vector3<f64>, Matrix3<f64>) {
+        let d = self.cam_from_body.rotation * dir_in_body.normalize();
+        let rot = self.covariance.fixed_view::<3, 3>(0, 0).into_owned();
+        (d, direction_covariance(&rot, &d))
+    }
+}
+
+/// The covariance of a body direction `dir_in_cam` (a unit vector, camera
+/// frame) under a rotation covariance `rotation_cov` (rotation vector
+/// about the camera axes, rad², left perturbation): `[d]× Σ [d]×ᵀ`.
+pub fn direction_covariance(
+    rotation_cov: &Matrix3<f64>,
+    dir_in_cam: &Vector3<f64>,
+) -> Matrix3<f64> {
+    let d = dir_in_cam.cross_matrix();
+    d * rotation_cov * d.transpose()
 }
 
 /// Finite-difference steps of the pose's parameters: rotation vector

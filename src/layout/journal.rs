@@ -106,6 +106,9 @@ pub struct WeldRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     /// Free text.
     pub note: Option<String>,
+    /// The torch over the arc and the weld procedure's verdict.
+    #[serde(flatten)]
+    pub quality: Box<super::procedure::WeldQuality>,
 }
 
 /// A version-1 line: `{"hole_id","time_unix_s","tip_mm","sigma_mm","scheme"}`.
@@ -141,6 +144,7 @@ impl From<WeldRecordV1> for WeldRecord {
             recording: None,
             clip: None,
             note: r.note,
+            quality: Default::default(),
         }
     }
 }
@@ -271,6 +275,7 @@ impl RecordContext {
             }),
             clip: None,
             note: None,
+            quality: Default::default(),
         }
     }
 }

@@ -6,6 +6,7 @@ pub mod csv_io;
 pub mod generate;
 pub mod index;
 pub mod journal;
+pub mod procedure;
 pub mod registration;
 
 use serde::{Deserialize, Serialize};

@@ -122,6 +122,17 @@ pub struct HoleRow {
     pub why: Option<String>,
     /// The clips of its welds (`--weld-clips`), in weld order.
     pub clips: Vec<ClipRef>,
+    /// Its last weld's mean work angle over the arc, degrees.
+    pub work_angle_deg: Option<f64>,
+    /// Its last weld's mean standoff over the arc, mm.
+    pub standoff_mm: Option<f64>,
+    /// Its last weld's arc time, s.
+    pub arc_s: Option<f64>,
+    /// Whether every weld of it was within the weld procedure (none: not
+    /// judged).
+    pub within_procedure: Option<bool>,
+    /// What was outside the procedure, in words.
+    pub outside_procedure: Option<String>,
 }
 
 /// How many holes are in each state.
@@ -141,6 +152,8 @@ pub struct Counts {
     pub welds: usize,
     /// Weld records naming holes the layout does not have.
     pub welds_not_in_layout: usize,
+    /// Holes with a weld outside the weld procedure.
+    pub outside_procedure: usize,
 }
 
 impl Counts {
@@ -319,6 +332,10 @@ pub fn analyse(layout: &Layout, records: &[WeldRecord], params: ReportParams) ->
         welds_not_in_layout: not_in_layout.values().sum(),
         ..Counts::default()
     };
+    counts.outside_procedure = holes
+        .iter()
+        .filter(|h| h.within_procedure == Some(false))
+        .count();
     for h in &holes {
         match h.state {
             HoleState::Welded => counts.welded += 1,
@@ -374,6 +391,12 @@ fn hole_row(layout: &Layout, i: usize, welds: &[&WeldRecord], p: ReportParams) -
     if let Some(s) = sigma_mm.filter(|&s| s > p.tolerance_mm) {
         why.push(format!("σ {s:.2} mm"));
     }
+    let last = welds.last().map(|r| &r.quality);
+    let judged = welds.iter().filter_map(|r| r.quality.within_procedure);
+    let outside: Vec<String> = welds
+        .iter()
+        .flat_map(|r| r.quality.outside_procedure.iter().map(ToString::to_string))
+        .collect();
     let state = match welds.len() {
         0 => HoleState::Missing,
         1 if why.is_empty() => HoleState::Welded,
@@ -395,6 +418,11 @@ fn hole_row(layout: &Layout, i: usize, welds: &[&WeldRecord], p: ReportParams) -
         scheme: welds.last().map(|r| r.scheme.name().to_owned()),
         why: (!why.is_empty()).then(|| why.join(", ")),
         clips: welds.iter().filter_map(|r| r.clip.clone()).collect(),
+        work_angle_deg: last.and_then(|q| q.work_angle_deg).map(|w| w.mean),
+        standoff_mm: last.and_then(|q| q.standoff_mm).map(|w| w.mean),
+        arc_s: last.and_then(|q| q.arc_s).map(|a| a.value),
+        within_procedure: judged.clone().reduce(|a, b| a && b),
+        outside_procedure: (!outside.is_empty()).then(|| outside.join("; ")),
     }
 }
 
@@ -417,6 +445,11 @@ pub fn csv(report: &WeldReport) -> Result<Vec<u8>, ReportError> {
         "scheme",
         "why",
         "clips",
+        "work_angle_deg",
+        "standoff_mm",
+        "arc_s",
+        "within_procedure",
+        "outside_procedure",
     ])?;
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.2}"));
     for h in &report.holes {
@@ -439,10 +472,15 @@ pub fn csv(report: &WeldReport) -> Result<Vec<u8>, ReportError> {
                 .map(|c| c.file.as_str())
                 .collect::<Vec<_>>()
                 .join(";"),
+            f(h.work_angle_deg),
+            f(h.standoff_mm),
+            f(h.arc_s),
+            h.within_procedure.map_or(String::new(), |w| w.to_string()),
+            h.outside_procedure.clone().unwrap_or_default(),
         ])?;
     }
     for (id, n) in &report.not_in_layout {
-        let mut row = vec![String::new(); 14];
+        let mut row = vec![String::new(); 19];
         row[1] = id.clone();
         row[5] = "not_in_layout".into();
         row[6] = n.to_string();
@@ -465,6 +503,12 @@ pub fn summary_line(c: &Counts) -> String {
         ));
     }
     s.push(')');
+    if c.outside_procedure > 0 {
+        s.push_str(&format!(
+            "; {} outside the weld procedure",
+            c.outside_procedure
+        ));
+    }
     s
 }
 
@@ -497,6 +541,8 @@ pub fn suspect_summary(r: &WeldReport) -> Option<String> {
 const MARGIN: f32 = 40.0;
 /// Text about suspect holes (darker than their map colour, to be read).
 const SUSPECT_TEXT: Color = Color(175, 105, 0);
+/// A hole welded outside the weld procedure.
+const OUTSIDE_PROCEDURE_TEXT: Color = Color(190, 30, 120);
 /// Where the identity block's values start (continuation lines).
 const IDENT: &str = "             ";
 
@@ -669,10 +715,10 @@ fn ratio_text(n: f64) -> String {
 /// Every hole, one row each, in sequence order (the column header on every page).
 fn table(doc: &mut Document, r: &WeldReport) {
     const SIZE: f32 = 7.0;
-    let cols = |c: [&str; 9]| {
+    let cols = |c: [&str; 13]| {
         format!(
-            "{:>6} {:<8} {:<7} {:>5} {:>7} {:>6} {:<24} {:<7} {}",
-            c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
+            "{:>6} {:<8} {:<7} {:>5} {:>7} {:>6} {:>6} {:>6} {:>5} {:<4} {:<24} {:<7} {}",
+            c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12]
         )
     };
     let head = cols([
@@ -682,6 +728,10 @@ fn table(doc: &mut Document, r: &WeldReport) {
         "welds",
         "dist mm",
         "σ mm",
+        "work°",
+        "stand",
+        "arc s",
+        "proc",
         "first weld (UTC)",
         "scheme",
         "why",
@@ -694,11 +744,23 @@ fn table(doc: &mut Document, r: &WeldReport) {
         .holes
         .iter()
         .map(|h| {
-            let color = match h.state {
-                HoleState::Welded | HoleState::Missing => Color::BLACK,
-                HoleState::WeldedTwice => HoleState::WeldedTwice.color(),
-                HoleState::Suspect => SUSPECT_TEXT,
+            let color = match (h.state, h.within_procedure) {
+                (HoleState::WeldedTwice, _) => HoleState::WeldedTwice.color(),
+                (_, Some(false)) => OUTSIDE_PROCEDURE_TEXT,
+                (HoleState::Welded | HoleState::Missing, _) => Color::BLACK,
+                (HoleState::Suspect, _) => SUSPECT_TEXT,
             };
+            let one = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.1}"));
+            let proc = match h.within_procedure {
+                Some(true) => "ok",
+                Some(false) => "OUT",
+                None => "",
+            };
+            let why = [h.why.as_deref(), h.outside_procedure.as_deref()]
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+                .join("; ");
             let row = cols([
                 &h.sequence.to_string(),
                 &h.id,
@@ -706,9 +768,13 @@ fn table(doc: &mut Document, r: &WeldReport) {
                 &h.welds.to_string(),
                 &f(h.distance_mm),
                 &f(h.sigma_mm),
+                &one(h.work_angle_deg),
+                &one(h.standoff_mm),
+                &one(h.arc_s),
+                proc,
                 h.first_weld.as_deref().unwrap_or("—"),
                 h.scheme.as_deref().unwrap_or(""),
-                h.why.as_deref().unwrap_or(""),
+                &why,
             ]);
             (row, color)
         })
@@ -719,6 +785,10 @@ fn table(doc: &mut Document, r: &WeldReport) {
             id,
             "extra",
             &n.to_string(),
+            "",
+            "",
+            "",
+            "",
             "",
             "",
             "",

@@ -161,7 +161,7 @@ impl TorchModel {
             sticker_radius_mm: 6.0,
             tags,
             label_half_mm,
-            nozzle_start: Point3::new(0.0, 40.0, -20.0),
+            nozzle_start: Point3::from(drawing.nozzle_base_mm),
             tip,
             nozzle_radius_mm: 8.0,
             bow_mm: 0.0,

@@ -78,12 +78,53 @@ fn smoothstep5(x: f64) -> f64 {
 #[derive(Debug, Clone)]
 pub struct Trajectory {
     seed: u64,
+    tilted: Option<crate::config::TiltedWelds>,
+}
+
+/// `pose` turned about its tip (`tip_in_cam`) so that its nozzle axis
+/// leans `by_rad` further from the plate's inward normal `into_plate`.
+fn tilted_further(
+    pose: &Isometry3<f64>,
+    torch: &TorchModel,
+    into_plate: &Vector3<f64>,
+    by_rad: f64,
+) -> Isometry3<f64> {
+    let axis = pose.rotation * (torch.tip - torch.nozzle_start).normalize();
+    let Some(turn_axis) = nalgebra::Unit::try_new(into_plate.cross(&axis), 1e-9) else {
+        return *pose;
+    };
+    let turn = UnitQuaternion::from_axis_angle(&turn_axis, by_rad);
+    let tip = pose.transform_point(&torch.tip);
+    let rot = turn * pose.rotation;
+    Isometry3::from_parts(Translation3::from(tip.coords - rot * torch.tip.coords), rot)
 }
 
 impl Trajectory {
     /// A path over the holes in layout order; the seed sets the hand's wobble.
     pub fn new(seed: u64) -> Self {
-        Self { seed }
+        Self { seed, tilted: None }
+    }
+
+    /// The same path, with some welds made tilted further (none: none).
+    pub fn with_tilted_welds(mut self, tilted: Option<crate::config::TiltedWelds>) -> Self {
+        self.tilted = tilted;
+        self
+    }
+
+    /// How much of the extra tilt is on at `within` s into hole `idx`'s
+    /// cycle (after hole `prev`): it comes and goes over the move.
+    fn tilt_share(&self, idx: usize, prev: usize, within: f64) -> f64 {
+        let Some(t) = &self.tilted else {
+            return 0.0;
+        };
+        let (now, before) = (t.tilts(idx), t.tilts(prev));
+        let s = smoothstep5(within / MOVE_S);
+        match (before, now) {
+            (false, true) => s,
+            (true, true) => 1.0,
+            (true, false) => 1.0 - s,
+            (false, false) => 0.0,
+        }
     }
 
     fn wobble(&self, t: f64, k: f64) -> f64 {
@@ -137,8 +178,21 @@ impl Trajectory {
             self.wobble(t, 1.0) * 0.08,
             self.wobble(t, 2.0) * 0.10,
         ];
+        let mut cam_from_torch = pose_for_tip(torch, plate, &tip_in_cam, rpy);
+        let share = self.tilt_share(idx, prev, within);
+        if let Some(t) = &self.tilted
+            && share > 0.0
+        {
+            let into_plate = -(plate.cam_from_plate.rotation * Vector3::z());
+            cam_from_torch = tilted_further(
+                &cam_from_torch,
+                torch,
+                &into_plate,
+                share * t.by_deg.to_radians(),
+            );
+        }
         TorchState {
-            cam_from_torch: pose_for_tip(torch, plate, &tip_in_cam, rpy),
+            cam_from_torch,
             arc_on,
             hole_index: idx,
         }

@@ -44,6 +44,18 @@ impl GroundTruth {
         self.world.lock().ok()?.tip_in_cam_at(t)
     }
 
+    /// The true nozzle axis (unit, body → tip) at station time `t`,
+    /// camera frame.
+    pub fn nozzle_axis_at(&self, t: std::time::Duration) -> Option<nalgebra::Vector3<f64>> {
+        self.world.lock().ok()?.nozzle_axis_in_cam_at(t)
+    }
+
+    /// The hole being welded at station time `t`, by id (none with the arc
+    /// off or a fixed torch).
+    pub fn welding_hole_at(&self, t: std::time::Duration) -> Option<String> {
+        self.world.lock().ok()?.welding_hole_at(t)
+    }
+
     /// Everything true about the current instant.
     pub fn snapshot(&self) -> Option<TruthSnapshot> {
         let w = self.world.lock().ok()?;

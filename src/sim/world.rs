@@ -150,7 +150,7 @@ impl SimWorld {
             config: config.clone(),
             plate: Arc::new(plate),
             torch: Arc::new(torch),
-            trajectory: Trajectory::new(seed),
+            trajectory: Trajectory::new(seed).with_tilted_welds(config.sim.tilted_welds),
             condition: config.sim.condition,
             renderer: Some(renderer),
             renderer_generation: 0,
@@ -692,18 +692,43 @@ impl SimWorld {
     /// The true tip at station time `t` (camera frame): the static pose
     /// when one is set, the welder's path otherwise; `None` when hidden.
     pub fn tip_in_cam_at(&self, t: Duration) -> Option<Point3<f64>> {
+        Some(self.torch_pose_at(t)?.transform_point(&self.torch.tip))
+    }
+
+    /// The true nozzle axis (unit, body → tip) at station time `t`,
+    /// camera frame.
+    pub fn nozzle_axis_in_cam_at(&self, t: Duration) -> Option<nalgebra::Vector3<f64>> {
+        let axis = (self.torch.tip - self.torch.nozzle_start).normalize();
+        Some(self.torch_pose_at(t)?.rotation * axis)
+    }
+
+    /// The hole being welded at station time `t` (the arc on), by id; none
+    /// with a fixed torch.
+    pub fn welding_hole_at(&self, t: Duration) -> Option<String> {
+        if self.static_torch.is_some() {
+            return None;
+        }
+        let state = self.trajectory.state_at(t, &self.torch, &self.plate);
+        state
+            .arc_on
+            .then(|| self.plate.layout().holes.get(state.hole_index))
+            .flatten()
+            .map(|h| h.id.clone())
+    }
+
+    /// The torch's true pose at station time `t` (none while hidden).
+    fn torch_pose_at(&self, t: Duration) -> Option<nalgebra::Isometry3<f64>> {
         if self.torch_hidden {
             return None;
         }
-        let pose = match self.static_torch {
+        Some(match self.static_torch {
             Some(pose) => self.held_pose(&pose, t),
             None => {
                 self.trajectory
                     .state_at(t, &self.torch, &self.plate)
                     .cam_from_torch
             }
-        };
-        Some(pose.transform_point(&self.torch.tip))
+        })
     }
 
     /// True position of a torch-frame point in the camera frame.

@@ -2,8 +2,10 @@
 //! metres, in large type — the tip in plate coordinates (X, Y and the
 //! standoff Z from the plate), its σ, the hole under the tip with the tip's
 //! distance from its centre, the last welded hole, the progress and the
-//! daily verification ("verified 2 h ago" or "NOT VERIFIED"). σ and
-//! the distance are coloured against the hole's tolerance; a tip estimate
+//! daily verification ("verified 2 h ago" or "NOT VERIFIED"), and the
+//! torch's work angle with a gauge. σ and the distance are coloured
+//! against the hole's tolerance, the work angle and the standoff against
+//! the weld procedure's limits (green inside, red outside); a tip estimate
 //! older than half a second is greyed and says so.
 
 use std::time::Duration;
@@ -26,6 +28,18 @@ struct Tile {
     note: Option<(String, Color32)>,
     /// The value's size against the large type.
     scale: f32,
+    /// A gauge under the value: (value, its limits, the gauge's range).
+    gauge: Option<Gauge>,
+}
+
+/// A horizontal gauge: the value's needle over its range, the procedure's
+/// band shaded.
+#[derive(Debug, Clone, Copy)]
+struct Gauge {
+    value: f64,
+    band: Option<(f64, f64)>,
+    range: (f64, f64),
+    color: Color32,
 }
 
 impl Tile {
@@ -36,9 +50,13 @@ impl Tile {
             color: None,
             note: None,
             scale: 1.0,
+            gauge: None,
         }
     }
 }
+
+/// The gauge's range of work angles, degrees.
+const WORK_ANGLE_GAUGE_DEG: (f64, f64) = (0.0, 90.0);
 
 /// Draws the view; without a snapshot, every value is a dash.
 pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
@@ -59,7 +77,10 @@ pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
                     Tile::new("LAST WELDED", dash()),
                     Tile::new("PROGRESS", dash()),
                 ],
-                vec![Tile::new("VERIFICATION", dash())],
+                vec![
+                    Tile::new("WORK ANGLE (°)", dash()),
+                    Tile::new("VERIFICATION", dash()),
+                ],
             )
         }
     };
@@ -124,7 +145,12 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
             sigma.color.unwrap_or(weak),
         ));
     }
-    for t in [&mut x, &mut y, &mut z, &mut sigma] {
+    let procedure = s.procedure.as_deref();
+    let mut work = work_angle_tile(ui, s, procedure.and_then(|p| p.work_angle_deg));
+    if let Some(l) = procedure.and_then(|p| p.standoff_mm) {
+        judge_tile(ui, &mut z, s.attitude.map(|a| a.standoff_mm.value), l, "");
+    }
+    for t in [&mut x, &mut y, &mut z, &mut sigma, &mut work] {
         held(t);
     }
     let mut hole = Tile::new(
@@ -156,8 +182,93 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
     (
         vec![x, y, z, sigma],
         vec![hole, last, progress],
-        vec![verified],
+        vec![work, verified],
     )
+}
+
+/// The work angle with its σ and gauge, judged against the procedure's
+/// limits when it has some.
+fn work_angle_tile(
+    ui: &egui::Ui,
+    s: &Snapshot,
+    limits: Option<crate::layout::procedure::Limits>,
+) -> Tile {
+    let angle = s.attitude.map(|a| a.work_angle_deg);
+    let mut t = Tile::new(
+        "WORK ANGLE (°)",
+        angle.map_or("—".to_owned(), |a| format!("{:.1}", a.value)),
+    );
+    let Some(a) = angle else {
+        return t;
+    };
+    t.note = Some((format!("±{:.1}° (1σ)", a.sigma), theme::weak(ui)));
+    if let Some(l) = limits {
+        judge_tile(ui, &mut t, Some(a.value), l, "°");
+    }
+    t.gauge = Some(Gauge {
+        value: a.value,
+        band: limits.map(|l| {
+            (
+                l.min.unwrap_or(WORK_ANGLE_GAUGE_DEG.0),
+                l.max.unwrap_or(WORK_ANGLE_GAUGE_DEG.1),
+            )
+        }),
+        range: WORK_ANGLE_GAUGE_DEG,
+        color: t.color.unwrap_or(theme::weak(ui)),
+    });
+    t
+}
+
+/// Colours a tile green inside the procedure's limits and red outside,
+/// with the limits under it.
+fn judge_tile(
+    ui: &egui::Ui,
+    t: &mut Tile,
+    value: Option<f64>,
+    l: crate::layout::procedure::Limits,
+    unit: &str,
+) {
+    let Some(v) = value else { return };
+    let inside = l.min.is_none_or(|lo| v >= lo) && l.max.is_none_or(|hi| v <= hi);
+    let color = if inside {
+        theme::good(ui)
+    } else {
+        theme::bad(ui)
+    };
+    let range = match (l.min, l.max) {
+        (Some(lo), Some(hi)) => format!("{lo:.1}–{hi:.1}{unit}"),
+        (Some(lo), None) => format!("≥ {lo:.1}{unit}"),
+        (None, Some(hi)) => format!("≤ {hi:.1}{unit}"),
+        (None, None) => return,
+    };
+    let word = if inside { "within" } else { "OUTSIDE" };
+    t.color = Some(color);
+    t.note = Some((format!("{word} procedure {range}"), color));
+}
+
+/// Draws a gauge `width` px wide.
+fn gauge(ui: &mut egui::Ui, g: &Gauge) {
+    let (rect, _) =
+        ui.allocate_exact_size(egui::vec2(ui.available_width(), 10.0), egui::Sense::hover());
+    let painter = ui.painter();
+    let (lo, hi) = g.range;
+    let x = |v: f64| {
+        let f = ((v - lo) / (hi - lo)).clamp(0.0, 1.0) as f32;
+        rect.left() + f * rect.width()
+    };
+    painter.rect_filled(rect, 2.0, ui.visuals().extreme_bg_color);
+    if let Some((a, b)) = g.band {
+        let band = egui::Rect::from_x_y_ranges(x(a)..=x(b), rect.y_range());
+        painter.rect_filled(band, 2.0, theme::good(ui).gamma_multiply(0.35));
+    }
+    let needle = x(g.value);
+    painter.line_segment(
+        [
+            egui::pos2(needle, rect.top() - 2.0),
+            egui::pos2(needle, rect.bottom() + 2.0),
+        ],
+        egui::Stroke::new(3.0, g.color),
+    );
 }
 
 /// "verified 2 h ago" while the last PASS holds; "NOT VERIFIED" when it is
@@ -208,6 +319,7 @@ fn verification_tile(ui: &egui::Ui, s: &Snapshot) -> Tile {
         color: Some(color),
         note: Some((note, color)),
         scale: 0.55,
+        gauge: None,
     }
 }
 
@@ -229,6 +341,9 @@ fn tile(ui: &mut egui::Ui, t: &Tile, big: f32) {
                 value = value.color(c);
             }
             ui.label(value);
+            if let Some(g) = &t.gauge {
+                gauge(ui, g);
+            }
             match &t.note {
                 Some((note, c)) => ui.label(RichText::new(note).size(15.0).color(*c)),
                 None => ui.label(RichText::new(" ").size(15.0)),

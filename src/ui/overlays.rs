@@ -1,7 +1,7 @@
 //! Overlays on the live view, each toggleable: the laser spot and its
 //! search box, the loop's target pixel, the markers (stickers with their
-//! order, tags with ids and edges), the tip crosshair with its 2σ ellipse,
-//! and the galvo lock state.
+//! order, tags with ids and edges), the tip crosshair with its 2σ ellipse
+//! and the nozzle's axis up from it, and the galvo lock state.
 
 use egui::{Color32, Painter, Pos2, Rect, Stroke, Vec2};
 use serde::{Deserialize, Serialize};
@@ -90,6 +90,10 @@ impl Overlays {
         if self.tip
             && let Some((px, cov)) = &snap.tip_pixel
         {
+            if let Some(up) = &snap.nozzle_pixel {
+                let s = Stroke::new(2.0, Color32::from_rgb(0, 220, 255));
+                painter.line_segment([to.at(px.x, px.y), to.at(up.x, up.y)], s);
+            }
             paint_tip(&painter, &to, px, cov);
         }
         if self.lock {

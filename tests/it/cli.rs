@@ -329,6 +329,7 @@ fn one_weld(tag: &str, sigma_mm: f64) -> (std::path::PathBuf, std::path::PathBuf
         recording: None,
         clip: None,
         note: None,
+        quality: Default::default(),
     })
     .unwrap();
     (csv, journal)
@@ -353,7 +354,8 @@ fn one_weld_report_with_its_documented_columns_and_an_alias() {
     let text = std::fs::read_to_string(&csv).unwrap();
     let header = text.lines().next().unwrap();
     let columns = "sequence,id,x_mm,y_mm,diameter_mm,state,welds,first_weld,last_weld,\
-                   distance_mm,sigma_mm,scheme,why,clips";
+                   distance_mm,sigma_mm,scheme,why,clips,work_angle_deg,standoff_mm,arc_s,\
+                   within_procedure,outside_procedure";
     assert_eq!(header, columns);
     assert!(
         text.lines()
@@ -409,7 +411,7 @@ fn the_pdf_says_why_a_hole_is_suspect_as_the_csv_does() {
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert!(
         rows.lines().nth(1).unwrap().ends_with(
-            ",suspect,1,2025-12-06T05:46:40.000Z,2025-12-06T05:46:40.000Z,0.40,2.50,aruco,σ 2.50 mm,"
+            ",suspect,1,2025-12-06T05:46:40.000Z,2025-12-06T05:46:40.000Z,0.40,2.50,aruco,σ 2.50 mm,,,,,,"
         ),
         "{rows}"
     );

@@ -146,6 +146,7 @@ fn record(id: &str, k: usize) -> WeldRecord {
         recording: None,
         clip: None,
         note: Some("x".repeat(200)),
+        quality: Default::default(),
     }
 }
 

@@ -501,6 +501,18 @@ fn check_lab_eval(d: &str) {
     for g in v["schemes"]["ylgs"]["groups"].as_array().unwrap() {
         assert_eq!(g["failures"], 0, "{g}");
     }
+    // The torch's attitude (issue 33): every scheme's work-angle error;
+    // YLGS's within 1° on the default station.
+    for s in ["color", "aruco", "ylgs", "ylgs_paper_formula", "fused"] {
+        let w = &v["schemes"][s];
+        assert!(w["work_angle_rmse_deg"].as_f64().is_some(), "{s}: {w}");
+        assert!(w["axis_nees_mean"].as_f64().is_some(), "{s}: {w}");
+    }
+    let work = v["schemes"]["ylgs"]["work_angle_rmse_deg"]
+        .as_f64()
+        .unwrap();
+    eprintln!("eval: ylgs work angle RMSE {work:.2}°");
+    assert!(work <= 1.0, "YLGS work angle RMSE {work}°");
 }
 
 /// Under arc glare and fume (the paper's field conditions) the colour
@@ -580,14 +592,155 @@ fn check_headless_welds(d: &str) {
         "{right} of {} right",
         welds.len()
     );
-    let recorded = std::fs::read_to_string(&journal).unwrap().lines().count();
-    assert_eq!(recorded, welds.len(), "every weld is in the journal");
+    let text = std::fs::read_to_string(&journal).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        welds.len(),
+        "every weld is in the journal"
+    );
+    // Each record carries the torch over its arc, each with its σ; with no
+    // procedure in the calibration folder, no verdict.
+    for line in text.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        for q in ["work_angle_deg", "standoff_mm"] {
+            let sigma = r[q]["sigma"].as_f64().unwrap_or(-1.0);
+            assert!(sigma > 0.0 && r[q]["mean"].is_number(), "{q}: {r}");
+        }
+        assert!(r["arc_s"]["value"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["arc_s"]["sigma"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r.get("within_procedure").is_none(), "{r}");
+    }
     check_loop_figures(&lines, &welds);
     assert!(
         lines
             .iter()
             .any(|l| l["event"] == "tip" && l["tip_mm"].is_array())
     );
+}
+
+/// Issue 33's job: the simulated welder tilts the torch 25° further than
+/// its habit on every third weld, against a procedure whose work angle
+/// holds 15° either side of the habit. Exactly those welds are outside the
+/// procedure in the journal (which still verifies) and in the PDF report,
+/// each with its alarm.
+#[test]
+#[ignore = "end-to-end: make test runs it"]
+fn welds_tilted_beyond_the_procedure_are_marked_outside_it() {
+    let calibrated = support::calibrated_station();
+    let dir = support::tmp("procedure", "calib");
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in std::fs::read_dir(&calibrated.dir).unwrap() {
+        let f = f.unwrap().path();
+        if f.extension().is_some_and(|e| e == "toml" || e == "yaml") {
+            std::fs::copy(&f, dir.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let station = std::fs::read_to_string(support::repo("calib/sim-station.toml"))
+        .unwrap()
+        .replace(
+            "[sim]\n",
+            "[sim]\ntilted_welds = { every = 3, by_deg = 25.0 }\n",
+        );
+    assert!(station.contains("tilted_welds"));
+    let station_file = dir.join("tilted-station.toml");
+    std::fs::write(&station_file, station).unwrap();
+    // The welder's habit on this station is 35–40°: 15° either side.
+    std::fs::write(
+        dir.join("procedure.toml"),
+        "name = \"WPS-33\"\nwork_angle_deg = { min = 22.0, max = 52.0 }\n",
+    )
+    .unwrap();
+    let journal = dir.join("welds.jsonl");
+    let out = support::run_ok(
+        support::ylgs()
+            .args(["run", "--headless", "--fast", "--seconds", "27", "--json"])
+            .arg("--calib-dir")
+            .arg(&dir)
+            .arg("--station")
+            .arg(&station_file)
+            .arg("--journal")
+            .arg(&journal),
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(&journal)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(records.len() >= 6, "{} welds: {said}", records.len());
+    for r in &records {
+        // Holes are named 1, 2, … in sequence: every third is tilted.
+        let hole: usize = r["hole_id"].as_str().unwrap().parse().unwrap();
+        let tilted = hole.is_multiple_of(3);
+        assert_eq!(r["within_procedure"], !tilted, "hole {hole}: {r}");
+        assert_eq!(r["procedure"], "WPS-33", "{r}");
+        let work = r["work_angle_deg"]["mean"].as_f64().unwrap();
+        if tilted {
+            assert_eq!(
+                r["outside_procedure"][0]["quantity"], "work_angle_deg",
+                "{r}"
+            );
+            assert!(work > 52.0, "{r}");
+        } else {
+            assert!(r.get("outside_procedure").is_none(), "{r}");
+        }
+    }
+    let alarms = said
+        .lines()
+        .filter(|l| l.contains("\"outside_procedure\"") && l.contains("\"alarm\""))
+        .count();
+    assert_eq!(alarms, records.len() / 3, "{said}");
+    let verify = support::run_ok(support::ylgs().args(["journal", "verify"]).arg(&journal));
+    assert!(String::from_utf8_lossy(&verify.stdout).contains("chain intact"));
+    check_procedure_report(&dir, &journal, &records);
+}
+
+/// The PDF report marks exactly the tilted holes OUT (pdftotext reads it).
+fn check_procedure_report(
+    dir: &std::path::Path,
+    journal: &std::path::Path,
+    records: &[serde_json::Value],
+) {
+    let layout = dir.join("layout.csv");
+    support::run_ok(
+        support::ylgs()
+            .args(["layout", "generate", "rings", "--out"])
+            .arg(&layout),
+    );
+    let pdf = dir.join("report.pdf");
+    let out = support::run_ok(
+        support::ylgs()
+            .arg("report")
+            .arg("--layout")
+            .arg(&layout)
+            .arg("--journal")
+            .arg(journal)
+            .arg("--out")
+            .arg(&pdf),
+    );
+    let outside = records
+        .iter()
+        .filter(|r| r["within_procedure"] == false)
+        .count();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(&format!("{outside} outside the weld procedure")),
+        "{said}"
+    );
+    let text = support::run_ok(
+        std::process::Command::new("pdftotext")
+            .arg("-layout")
+            .arg(&pdf)
+            .arg("-"),
+    );
+    let text = String::from_utf8_lossy(&text.stdout).into_owned();
+    let out_rows: Vec<&str> = text.lines().filter(|l| l.contains(" OUT ")).collect();
+    assert_eq!(out_rows.len(), outside, "{text}");
+    for row in out_rows {
+        let hole: usize = row.split_whitespace().nth(1).unwrap().parse().unwrap();
+        assert!(hole.is_multiple_of(3), "{row}");
+    }
 }
 
 /// The laser loop's figures on the summary line (issue 27's measurements):

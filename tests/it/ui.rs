@@ -628,6 +628,9 @@ fn bare_snapshot() -> Snapshot {
         scheme: ylgs::engine::pipeline::Scheme::Ylgs,
         tip: None,
         tip_in_plate: None,
+        attitude: None,
+        procedure: None,
+        nozzle_pixel: None,
         stickers: None,
         tags: Vec::new(),
         loop_state: ylgs::engine::ylgs::LoopState {
@@ -689,6 +692,8 @@ fn operator_snapshot(sigma_mm: f64) -> Snapshot {
         tip_in_cam: nalgebra::Point3::new(10.0, 60.0, 1195.0),
         // √trace = σ: the variance split over the three axes.
         covariance: nalgebra::Matrix3::identity() * (sigma_mm * sigma_mm / 3.0),
+        axis_in_cam: nalgebra::Vector3::new(0.0, 0.57, 0.82).normalize(),
+        axis_covariance: nalgebra::Matrix3::identity() * 1e-4,
         at: s.clock,
     });
     s.tip_in_plate = Some(nalgebra::Point3::new(12.34, -56.78, 3.21));
@@ -701,6 +706,14 @@ fn operator_snapshot(sigma_mm: f64) -> Snapshot {
     s.welded = 12;
     s.total_holes = 95;
     s.holes = Some(hole_state(95));
+    s.attitude = Some(attitude(36.4, 3.21));
+    s.procedure = Some(std::sync::Arc::new(ylgs::layout::procedure::Procedure {
+        work_angle_deg: Some(ylgs::layout::procedure::Limits {
+            min: Some(20.0),
+            max: Some(50.0),
+        }),
+        ..Default::default()
+    }));
     s
 }
 
@@ -1370,4 +1383,91 @@ fn the_verification_page_passes_on_the_calibrated_station_and_journals_the_recor
             .latest()
             .is_some_and(|s| s.verification.last.as_ref().is_some_and(|l| l.pass))
     });
+}
+
+/// An attitude on the plate: `work_deg` work angle, `standoff_mm` standoff.
+fn attitude(work_deg: f64, standoff_mm: f64) -> ylgs::geometry::attitude::Attitude {
+    use ylgs::geometry::attitude::WithSigma;
+    ylgs::geometry::attitude::Attitude {
+        work_angle_deg: WithSigma {
+            value: work_deg,
+            sigma: 0.3,
+        },
+        lean_azimuth_deg: None,
+        standoff_mm: WithSigma {
+            value: standoff_mm,
+            sigma: 0.4,
+        },
+    }
+}
+
+/// Pixels (RGBA) of a rendered page within 40 of `c` in each channel.
+fn pixels_near(pixels: impl Iterator<Item = [u8; 4]>, c: egui::Color32) -> usize {
+    pixels
+        .filter(|p| {
+            let [r, g, b, _] = *p;
+            [(r, c.r()), (g, c.g()), (b, c.b())]
+                .iter()
+                .all(|(a, b)| a.abs_diff(*b) <= 40)
+        })
+        .count()
+}
+
+/// The operator view of `snap` and how many of its pixels are red (the
+/// theme's `bad`, dark or light).
+fn operator_red_pixels<'a>(
+    snap: &'a Snapshot,
+    tx: &'a crossbeam_channel::Sender<Command>,
+) -> (Harness<'a>, usize) {
+    let mut harness = page_harness_sized(snap, tx, ylgs::ui::operator_view::show, 340.0);
+    harness.run();
+    let image = harness.render().unwrap();
+    let count = [
+        egui::Color32::from_rgb(240, 80, 70),
+        egui::Color32::from_rgb(185, 0, 0),
+    ]
+    .map(|bad| pixels_near(image.pixels().map(|p| p.0), bad))
+    .iter()
+    .sum::<usize>();
+    (harness, count)
+}
+
+/// Issue 33: the live work angle (with its gauge) and the standoff on the
+/// operator view, green within the weld procedure's limits and red
+/// outside them, the limits named.
+#[test]
+fn the_operator_view_judges_the_work_angle_and_standoff_against_the_procedure() {
+    use ylgs::layout::procedure::{Limits, Procedure};
+    let limits = |lo: f64, hi: f64| {
+        Some(Limits {
+            min: Some(lo),
+            max: Some(hi),
+        })
+    };
+    let mut snap = operator_snapshot(2.0);
+    snap.procedure = Some(std::sync::Arc::new(Procedure {
+        work_angle_deg: limits(20.0, 50.0),
+        standoff_mm: limits(1.0, 5.0),
+        ..Procedure::default()
+    }));
+    let (tx, _rx) = crossbeam_channel::unbounded();
+    snap.attitude = Some(attitude(35.2, 3.21));
+    let (harness, red_inside) = operator_red_pixels(&snap, &tx);
+    harness.get_by_label("WORK ANGLE (°)");
+    harness.get_by_label("35.2");
+    harness.get_by_label("within procedure 20.0–50.0°");
+    harness.get_by_label("within procedure 1.0–5.0");
+    drop(harness);
+    snap.attitude = Some(attitude(61.4, 7.5));
+    snap.tip_in_plate = Some(nalgebra::Point3::new(12.34, -56.78, 7.5));
+    let (harness, red_outside) = operator_red_pixels(&snap, &tx);
+    harness.get_by_label("61.4");
+    harness.get_by_label("7.5");
+    harness.get_by_label("OUTSIDE procedure 20.0–50.0°");
+    harness.get_by_label("OUTSIDE procedure 1.0–5.0");
+    // Two large values and their notes turn red.
+    assert!(
+        red_outside > red_inside + 400,
+        "red pixels {red_inside} inside, {red_outside} outside"
+    );
 }
