@@ -26,7 +26,7 @@ use nalgebra::{Isometry3, Matrix2x3, Matrix3, Point3, RowVector3, Vector3};
 
 /// Below this work angle (degrees) the lean's azimuth is not defined and
 /// the work angle's σ comes from the tangent plane, not its gradient.
-const UPRIGHT_DEG: f64 = 1.0;
+pub const UPRIGHT_DEG: f64 = 1.0;
 
 /// A quantity with its 1σ.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
