@@ -402,7 +402,9 @@ impl Engine {
                 self.record_weld(weld, Some(clip));
             }
         }
-        let now = self.clock(false);
+        // The arc in progress ends at the last frame (not the wall clock:
+        // a replay ends it at the same instant).
+        let now = self.clock(true);
         for judged in self.judge.finish(now) {
             self.record_judged(judged);
         }
