@@ -164,7 +164,8 @@ pub fn board_corners(gray: &Mat, board: &Board) -> Result<Option<Vector<Point2f>
     })
 }
 
-fn detect(path: &Path, gray: &Mat, board: &Board) -> Result<Detection, CameraCalError> {
+/// What one grey image gives: its view, or why it is not usable.
+pub(super) fn detect(path: &Path, gray: &Mat, board: &Board) -> Result<Detection, CameraCalError> {
     if board.charuco.is_some() {
         return charuco::detect(path, gray, board);
     }
@@ -354,8 +355,21 @@ pub fn calibrate_views(
     min_views: usize,
 ) -> Result<CameraCalibration, CameraCalError> {
     let total = images.len();
-    let needed = min_views.max(MIN_VIEWS_POSSIBLE);
     let (views, unusable, size) = detect_all(images, board)?;
+    calibrate_detected(&views, unusable, size, board, min_views, total)
+}
+
+/// Calibrates from views already detected (`unusable`: the images of the
+/// `total` that gave none); see [`calibrate_views`].
+pub(super) fn calibrate_detected(
+    views: &[View],
+    unusable: Vec<ViewReport>,
+    size: Size,
+    board: &Board,
+    min_views: usize,
+    total: usize,
+) -> Result<CameraCalibration, CameraCalError> {
+    let needed = min_views.max(MIN_VIEWS_POSSIBLE);
     let too_few = |usable: usize, reports: &[ViewReport]| CameraCalError::TooFewViews {
         usable,
         total,
@@ -467,8 +481,9 @@ fn rows_of(cov: &IntrinsicsCovariance) -> [[f64; 9]; 9] {
     std::array::from_fn(|r| std::array::from_fn(|c| cov[(r, c)]))
 }
 
-/// Corner counts per coverage cell, and the fraction of cells covered.
-fn coverage(used: &[&View], size: Size) -> (f64, Vec<Vec<usize>>) {
+/// Corner counts per coverage cell ([`COVERAGE_GRID`]), and the fraction of
+/// cells covered.
+pub(super) fn coverage(used: &[&View], size: Size) -> (f64, Vec<Vec<usize>>) {
     let (gc, gr) = COVERAGE_GRID;
     let mut grid = vec![vec![0usize; gc]; gr];
     for v in used {

@@ -172,6 +172,13 @@ fn run_camera(
     };
     progress("fitting the lens", n, n);
     let cal = camera::calibrate_grays(views, board)?;
+    Ok(camera_result(set, cal))
+}
+
+/// A camera calibration as a job's result: the verdict against
+/// [`CAMERA_RMS_PX`], its summary with what it changes against the lens
+/// in force (`set`).
+pub fn camera_result(set: &CalibrationSet, cal: CameraCalibration) -> JobResult {
     // Before Save: what the new lens changes against the one in force,
     // above the per-view lines.
     let change = super::change::camera_change(
@@ -190,14 +197,14 @@ fn run_camera(
     if let Ok(v) = serde_json::to_value(change) {
         extra.insert("change".into(), v);
     }
-    Ok(JobResult {
+    JobResult {
         pass: cal.rms_px <= CAMERA_RMS_PX,
         threshold: "RMS ≤ 0.5 px".into(),
         measured: format!("RMS {:.3} px", cal.rms_px),
         summary,
         calibration: Calibration::Camera(Box::new(cal)),
         extra,
-    })
+    }
 }
 
 /// Largest RMS reprojection error a camera calibration passes with, px.
@@ -948,6 +955,24 @@ pub struct SimTechnician {
     pub control: crate::sim::SimControl,
     /// The station file, for the rendered views and reference pairs.
     pub config: StationConfig,
+}
+
+impl SimTechnician {
+    /// The simulator's view of `board` held at `pose`; `shake_px`: the
+    /// hand moves that far during the exposure (a motion blur along x).
+    pub fn board_view_at(
+        &self,
+        board: &Board,
+        pose: &super::sim_views::BoardPose,
+        shake_px: f64,
+    ) -> Result<Mat, camera::CameraCalError> {
+        let gray = super::sim_views::render_view(&self.config, board, pose)?;
+        if shake_px > 0.0 {
+            Ok(super::guided::motion_blur(&gray, shake_px)?)
+        } else {
+            Ok(gray)
+        }
+    }
 }
 
 impl Technician for SimTechnician {

@@ -10,6 +10,7 @@ pub mod charuco;
 pub mod files;
 pub mod fit;
 pub mod galvo;
+pub mod guided;
 pub mod jobs;
 pub mod measure;
 pub mod plate;

@@ -43,7 +43,8 @@ pub struct BoardPose {
 }
 
 impl BoardPose {
-    fn plate(&self, base: &PlateConfig) -> PlateConfig {
+    /// The plate (the board's holder) at this pose.
+    pub(super) fn plate(&self, base: &PlateConfig) -> PlateConfig {
         PlateConfig {
             distance_mm: self.distance_mm,
             offset_mm: self.offset_mm,
@@ -55,7 +56,7 @@ impl BoardPose {
 
 /// Points along the outline of the board with its one-square white margin,
 /// in the plate frame W.
-fn outline(board: &Board) -> Vec<Point3<f64>> {
+pub(super) fn outline(board: &Board) -> Vec<Point3<f64>> {
     let (sx, sy) = board.squares();
     let hx = (f64::from(sx) + 2.0) * board.square_mm / 2.0;
     let hy = (f64::from(sy) + 2.0) * board.square_mm / 2.0;
@@ -100,6 +101,22 @@ fn fits(
     })
 }
 
+/// The distances the planner holds the board at, mm: from where the board
+/// with its margin just fills the usable picture square on, to 1.7 times
+/// that (or where a square shrinks to [`MIN_SQUARE_PX`]).
+pub(super) fn distance_range_mm(camera: &CameraModel, board: &Board) -> (f64, f64) {
+    let (sx, sy) = board.squares();
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let near = f64::max(
+        (f64::from(sx) + 2.0) * board.square_mm * camera.fx / ((1.0 - 2.0 * BORDER) * w),
+        (f64::from(sy) + 2.0) * board.square_mm * camera.fy / ((1.0 - 2.0 * BORDER) * h),
+    );
+    let far = (1.7 * near)
+        .min(camera.fx * board.square_mm / MIN_SQUARE_PX)
+        .max(near);
+    (near, far)
+}
+
 /// Where a technician holds the board for `n` views, planned with the
 /// station file's nominal `camera`; deterministic for a seed.
 pub fn plan_views(
@@ -111,16 +128,7 @@ pub fn plan_views(
 ) -> Vec<BoardPose> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ 0x0063_6865_7373);
     let edge = outline(board);
-    let (sx, sy) = board.squares();
-    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
-    // The board with its margin just fills the usable picture, square on.
-    let near = f64::max(
-        (f64::from(sx) + 2.0) * board.square_mm * camera.fx / ((1.0 - 2.0 * BORDER) * w),
-        (f64::from(sy) + 2.0) * board.square_mm * camera.fy / ((1.0 - 2.0 * BORDER) * h),
-    );
-    let far = (1.7 * near)
-        .min(camera.fx * board.square_mm / MIN_SQUARE_PX)
-        .max(near);
+    let (near, far) = distance_range_mm(camera, board);
     let regions: Vec<(f64, f64)> = [0.0, -1.0, 1.0]
         .iter()
         .flat_map(|&v| [0.0, -1.0, 1.0].map(|u| (u, v)))
@@ -153,7 +161,7 @@ pub fn plan_views(
 /// keeps the board in view: farther and less tilted until it fits, then
 /// slid towards the target as far as it still fits (a partial view goes
 /// 35 % of the board's size further).
-fn place(
+pub(super) fn place(
     camera: &CameraModel,
     base: &PlateConfig,
     edge: &[Point3<f64>],
@@ -215,6 +223,25 @@ pub fn sim_views(
     board: &Board,
 ) -> Result<Vec<(PathBuf, Mat)>, CameraCalError> {
     let poses = plan_views(&base.camera.model(), &base.plate, board, n, base.sim.seed);
+    poses
+        .iter()
+        .enumerate()
+        .map(|(i, pose)| {
+            Ok((
+                PathBuf::from(format!("sim-view-{i:02}")),
+                render_view(base, board, pose)?,
+            ))
+        })
+        .collect()
+}
+
+/// One grey view of the board held at `pose`, rendered by the simulator
+/// through its true (hidden) lens, torch out of view, laser off.
+pub fn render_view(
+    base: &StationConfig,
+    board: &Board,
+    pose: &BoardPose,
+) -> Result<Mat, CameraCalError> {
     let target = ChessboardConfig {
         cols: board.cols,
         rows: board.rows,
@@ -224,21 +251,16 @@ pub fn sim_views(
             dictionary: m.dictionary.to_owned(),
         }),
     };
-    let mut out = Vec::new();
-    for (i, pose) in poses.iter().enumerate() {
-        let mut c = base.clone();
-        c.sim.realtime = false;
-        c.plate = pose.plate(&base.plate);
-        c.plate.board = Some(target.clone());
-        let mut w =
-            crate::sim::SimWorld::new(&c).map_err(|e| CameraCalError::Input(e.to_string()))?;
-        w.torch_hidden = true;
-        w.laser_on = false;
-        let frame = w.render_next_frame();
-        let bgr = image_io::to_mat(&frame.image)?;
-        let mut gray = Mat::default();
-        opencv::imgproc::cvt_color_def(&bgr, &mut gray, opencv::imgproc::COLOR_BGR2GRAY)?;
-        out.push((PathBuf::from(format!("sim-view-{i:02}")), gray));
-    }
-    Ok(out)
+    let mut c = base.clone();
+    c.sim.realtime = false;
+    c.plate = pose.plate(&base.plate);
+    c.plate.board = Some(target);
+    let mut w = crate::sim::SimWorld::new(&c).map_err(|e| CameraCalError::Input(e.to_string()))?;
+    w.torch_hidden = true;
+    w.laser_on = false;
+    let frame = w.render_next_frame();
+    let bgr = image_io::to_mat(&frame.image)?;
+    let mut gray = Mat::default();
+    opencv::imgproc::cvt_color_def(&bgr, &mut gray, opencv::imgproc::COLOR_BGR2GRAY)?;
+    Ok(gray)
 }

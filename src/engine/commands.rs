@@ -9,6 +9,7 @@ use nalgebra::Point3;
 use super::book::HoleBook;
 use super::calibrate;
 use super::core::{Engine, device_board};
+use super::guided::{GuidedCapture, GuidedCommand};
 use super::pipeline::Pipeline;
 use super::verify::{self, Verification, VerifyInputs, VerifyPlan};
 use super::{AlarmChange, Command, Event};
@@ -65,10 +66,17 @@ impl Engine {
         }
         match command {
             Command::Stop => {}
-            Command::Calibrate(job) => self.job = Some(job),
+            Command::Calibrate(job) => {
+                self.guided = None;
+                self.job = Some(job);
+            }
             Command::Continue | Command::CancelCalibration => {}
             Command::SaveCalibration { force } => self.save_calibration(force),
-            Command::DiscardCalibration => self.finished = None,
+            Command::DiscardCalibration => {
+                self.finished = None;
+                self.guided = None;
+            }
+            Command::Guided(g) => self.guided_step(g),
             Command::Verify(plan) => self.verify = Some(plan),
             Command::LoadLayout(layout) => {
                 self.holes = Some(HoleBook::new(layout, self.journal.as_ref()));
@@ -382,6 +390,57 @@ impl Engine {
         }
     }
 
+    /// A step of the guided camera capture.
+    fn guided_step(&mut self, step: GuidedCommand) {
+        if step == GuidedCommand::Start {
+            self.finished = None;
+            self.guided = Some(GuidedCapture::start(
+                self.pipeline.cal.camera,
+                self.station.config.plate.clone(),
+                self.sim_technician.is_some(),
+            ));
+            return;
+        }
+        let Some(g) = self.guided.as_mut().filter(|g| !g.finished) else {
+            return;
+        };
+        match step {
+            GuidedCommand::Start => {}
+            GuidedCommand::Take => g.take(self.sim_technician.as_ref(), false),
+            GuidedCommand::TakeShaken => g.take(self.sim_technician.as_ref(), true),
+            GuidedCommand::Remove(i) => g.remove(Some(i)),
+            GuidedCommand::Undo => g.remove(None),
+            GuidedCommand::Cancel => self.guided = None,
+            GuidedCommand::Finish => {
+                if let Some(cal) = g.finish() {
+                    let r = jobs::camera_result(&self.pipeline.cal, cal);
+                    self.emit(Event::CalibrationFinished {
+                        job: "camera",
+                        pass: r.pass,
+                        threshold: r.threshold.clone(),
+                        measured: r.measured.clone(),
+                        summary: r.summary.clone(),
+                    });
+                    self.finished = Some(("camera", r));
+                }
+            }
+        }
+    }
+
+    /// A finished guided capture's views, written beside the calibration
+    /// (`calib/views/<time>/`); a failure is an alarm and never undoes the Save.
+    fn write_guided_views(&mut self, stamp: &str) {
+        let Some(g) = self.guided.take().filter(|g| g.finished) else {
+            return;
+        };
+        if let Err(e) = g.write_views(&self.calib_dir, stamp) {
+            self.occur_alarm(
+                super::AlarmKind::CalibrationReportNotWritten,
+                format!("the calibration was saved, but its views were not written: {e}"),
+            );
+        }
+    }
+
     /// Writes the finished job's result and puts it in force, with the
     /// calibration report beside it.
     fn save_calibration(&mut self, force: bool) {
@@ -407,6 +466,7 @@ impl Engine {
             self.emit(Event::CalibrationFailed { job, reason });
             return;
         }
+        self.write_guided_views(&crate::calibration::files::now_rfc3339());
         let cal = CalibrationSet::load(&self.calib_dir, &self.station.config);
         match Pipeline::new(&self.station.config, cal) {
             Ok(mut p) => {

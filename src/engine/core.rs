@@ -71,6 +71,9 @@ pub(super) struct Engine {
     pub verify: Option<super::verify::VerifyPlan>,
     /// A finished job's result awaiting Save or Discard.
     pub finished: Option<(&'static str, JobResult)>,
+    /// The guided camera capture, while one runs (and after Finish, until
+    /// its result is saved or discarded).
+    pub guided: Option<super::guided::GuidedCapture>,
     /// Commands that arrived during a job, handled after it.
     pub deferred: Vec<Command>,
     /// What each journal record carries besides the weld.
@@ -173,6 +176,7 @@ impl Engine {
             job: None,
             verify: None,
             finished: None,
+            guided: None,
             deferred: Vec::new(),
             record: setup.record,
             evaluation: Default::default(),
@@ -412,6 +416,9 @@ impl Engine {
     /// One camera frame through the pipeline, attribution and alarms.
     fn on_frame(&mut self, frame: Frame, notes: &mut Vec<String>) {
         let t0 = Instant::now();
+        if let Some(g) = &mut self.guided {
+            g.see(&frame);
+        }
         self.flow.on_frame(frame.seq);
         let output = match self.pipeline.process(&mut self.station, &frame) {
             Ok(o) => Some(o),
@@ -629,6 +636,7 @@ impl Engine {
                 .as_ref()
                 .map(crate::record::play::PlayFeed::status),
             verification: self.verification.clone(),
+            guided: self.guided.as_ref().and_then(|g| g.status()),
         }
     }
 

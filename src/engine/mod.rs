@@ -18,6 +18,7 @@ pub mod cycle;
 pub mod error;
 pub mod evaluation;
 pub mod filter;
+pub mod guided;
 pub mod health;
 pub mod motion;
 pub mod noise;
@@ -57,6 +58,7 @@ use crate::vision::aruco::ArucoMarker;
 pub use alarms::{Alarm, AlarmChange, AlarmKind};
 pub use book::{HoleMapState, HoleUnderTip};
 pub use evaluation::{EvaluateFn, EvaluationError, EvaluationParams, EvaluationRequest};
+pub use guided::GuidedCommand;
 pub use health::{DeviceRole, DeviceState, DeviceStatus};
 use pipeline::{Estimate, Pipeline, Scheme};
 use ylgs::LoopState;
@@ -139,6 +141,9 @@ pub struct Snapshot {
     /// The journal's last verification (`ylgs calibrate verify`) and how
     /// long a PASS holds.
     pub verification: verify::VerificationStatus,
+    /// The guided camera capture in progress, if one: its views with their
+    /// errors, coverage, uncertainty map and the next target.
+    pub guided: Option<std::sync::Arc<crate::calibration::guided::GuidedStatus>>,
 }
 
 impl Snapshot {
@@ -390,6 +395,8 @@ pub enum Command {
     },
     /// Drop the finished job's result.
     DiscardCalibration,
+    /// A step of the guided camera capture (tracking goes on).
+    Guided(GuidedCommand),
     /// Run the daily verification on the engine's devices (tracking
     /// pauses until it ends) and append its record to the station's journal.
     Verify(verify::VerifyPlan),
@@ -445,6 +452,9 @@ impl Command {
             }
             Command::DiscardCalibration => {
                 json!({"command": "discard_calibration", "replayed": false})
+            }
+            Command::Guided(g) => {
+                json!({"command": "guided", "step": g.name(), "replayed": false})
             }
             Command::Verify(p) => {
                 json!({"command": "verify", "holes": p.holes, "replayed": false})

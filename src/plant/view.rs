@@ -398,6 +398,7 @@ pub fn fixture_snapshot() -> Snapshot {
         recording: None,
         replay: None,
         verification: Default::default(),
+        guided: None,
     }
 }
 

@@ -1,7 +1,8 @@
 //! Overlays on the live view, each toggleable: the laser spot and its
 //! search box, the loop's target pixel, the markers (stickers with their
 //! order, tags with ids and edges), the tip crosshair with its 2σ ellipse,
-//! and the galvo lock state.
+//! and the galvo lock state; during a guided camera capture, always, the
+//! box where the next view goes with its tilt hint.
 
 use egui::{Color32, Painter, Pos2, Rect, Stroke, Vec2};
 use serde::{Deserialize, Serialize};
@@ -92,6 +93,9 @@ impl Overlays {
         {
             paint_tip(&painter, &to, px, cov);
         }
+        if let Some(t) = snap.guided.as_ref().and_then(|g| g.target.as_ref()) {
+            paint_guided_target(&painter, &to, t);
+        }
         if self.lock {
             let (text, color) = if ls.locked {
                 ("LOCKED", Color32::from_rgb(80, 220, 120))
@@ -154,6 +158,32 @@ fn paint_markers(painter: &Painter, to: &ImageToScreen, snap: &Snapshot) {
             green,
         );
     }
+}
+
+/// The guided capture's next target: its box and tilt hint.
+fn paint_guided_target(
+    painter: &Painter,
+    to: &ImageToScreen,
+    t: &crate::calibration::guided::TargetBox,
+) {
+    let colour = Color32::from_rgb(255, 220, 40);
+    let rect = Rect::from_min_max(
+        to.at(t.min_px[0] - 0.5, t.min_px[1] - 0.5),
+        to.at(t.max_px[0] - 0.5, t.max_px[1] - 0.5),
+    );
+    painter.rect_stroke(
+        rect,
+        4.0,
+        Stroke::new(3.0, colour),
+        egui::StrokeKind::Middle,
+    );
+    painter.text(
+        rect.left_top() + Vec2::new(6.0, 6.0),
+        egui::Align2::LEFT_TOP,
+        format!("next view: {}", t.tilt_hint),
+        egui::FontId::proportional(16.0),
+        colour,
+    );
 }
 
 /// The tip's crosshair and the 2σ ellipse of its pixel covariance (px²).

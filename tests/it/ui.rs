@@ -649,6 +649,7 @@ fn bare_snapshot() -> Snapshot {
         recording: None,
         replay: None,
         verification: Default::default(),
+        guided: None,
     }
 }
 
