@@ -34,6 +34,10 @@ pub struct GuiArgs {
     /// Run the wizard's verification at start (for scripts/screenshot.sh).
     #[arg(long, hide = true)]
     run_verify: bool,
+    /// Start the camera wizard's guided capture and take this many views,
+    /// then a shaken one (for scripts/screenshot.sh).
+    #[arg(long, hide = true)]
+    guided_views: Option<usize>,
     #[command(flatten)]
     recording: super::recording::RecordFlags,
     /// Replay this recording (or weld clip) at start, as File ▸ Open
@@ -90,6 +94,7 @@ pub fn run(args: GuiArgs) -> anyhow::Result<()> {
             dark: args.theme.map(|t| t == "dark"),
             run_eval: args.run_eval,
             run_verify: args.run_verify,
+            guided_views: args.guided_views,
             recorder,
             replay: args.replay,
             replay_frame: args.replay_frame,

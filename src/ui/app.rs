@@ -137,6 +137,9 @@ pub struct StartOptions {
     /// Open the calibration wizard's Verification page and run a check
     /// at start (as "Run verification").
     pub run_verify: bool,
+    /// Start the camera wizard's guided capture at start and take this
+    /// many views, then a shaken one (for scripts/screenshot.sh).
+    pub guided_views: Option<usize>,
     /// Record the session (`ylgs gui --record`): the engine feeds it.
     pub recorder: Option<crate::record::Recorder>,
     /// Replay this recording at start (`ylgs gui --replay`).
@@ -295,6 +298,14 @@ impl YlgsApp {
             self.settings.tab = Tab::Calibration;
             let c = self.wizard.start_verification();
             self.send(c);
+        }
+        if let Some(n) = start.guided_views {
+            self.settings.tab = Tab::Calibration;
+            self.send(Command::Guided(engine::GuidedCommand::Start));
+            for _ in 0..n {
+                self.send(Command::Guided(engine::GuidedCommand::Take));
+            }
+            self.send(Command::Guided(engine::GuidedCommand::TakeShaken));
         }
         if let Some(p) = &start.replay {
             self.send(Command::OpenReplay(p.clone()));

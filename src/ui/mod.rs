@@ -6,6 +6,7 @@ pub mod context;
 mod device_panel;
 pub mod error_plot;
 mod event_log;
+mod guided_page;
 pub mod hole_map;
 mod job_progress;
 pub mod layout_import;

@@ -2,19 +2,22 @@
 //! to do, run it on the station with a progress bar, answer its prompts
 //! (Continue) or cancel at any point, see its residuals against the pass
 //! threshold (the camera's with every view's error), then save (the previous file kept as `.bak`) or discard.
+//! The camera also has a guided capture (`ui/guided_page`): one view at a
+//! time, where the engine's target box says, each listed with its error.
 //! Numbered steps; nothing is written until Save. Its Verification page
 //! (`ui/verify_page`) runs the daily verification.
 
 use super::context::ViewerContext;
 use super::verify_page::VerifyPage;
+use crate::calibration::guided::GuidedStatus;
 use crate::calibration::jobs::{Job, PER_VIEW_HEADING};
-use crate::engine::{Command, Event};
+use crate::engine::{Command, Event, GuidedCommand};
 
 /// The calibrations the wizard offers, with what the technician prepares.
 pub const CHOICES: [(&str, &str); 6] = [
     (
         "Camera",
-        "Hold the 13 × 7, 40 mm chessboard in view and move it: a view is taken each time it is still and covers new parts of the picture (24 views; 10 usable ones at least). The lens is then fitted; each parameter's uncertainty, the coverage map and every view's error are shown.",
+        "Hold the 13 × 7, 40 mm chessboard in view and move it: a view is taken each time it is still and covers new parts of the picture (24 views; 10 usable ones at least). The lens is then fitted; each parameter's uncertainty, the coverage map and every view's error are shown. Guided capture: take the views one at a time where the box on the live view says; a blurred view is refused, each view is listed with its error and can be removed.",
     ),
     (
         "Rangefinder",
@@ -167,8 +170,9 @@ impl Wizard {
             ui.selectable_value(&mut self.page, WizardPage::Verification, "Verification");
         });
         ui.separator();
+        let guided = ctx.snapshot.and_then(|s| s.guided.as_deref());
         let commands = match self.page {
-            WizardPage::Calibrate => self.draw(ui),
+            WizardPage::Calibrate => self.draw(ui, guided),
             WizardPage::Verification => self.verification.draw(ui),
         };
         for c in commands {
@@ -176,8 +180,9 @@ impl Wizard {
         }
     }
 
-    /// Draws the wizard; returns the commands for the engine.
-    fn draw(&mut self, ui: &mut egui::Ui) -> Vec<Command> {
+    /// Draws the wizard (`guided`: the engine's guided capture, while one
+    /// runs); returns the commands for the engine.
+    fn draw(&mut self, ui: &mut egui::Ui, guided: Option<&GuidedStatus>) -> Vec<Command> {
         let mut out = Vec::new();
         let step = |ui: &mut egui::Ui, n: u32, text: &str, now: bool| {
             let t = egui::RichText::new(format!("{n}. {text}"));
@@ -199,6 +204,12 @@ impl Wizard {
             at == 4,
         );
         ui.separator();
+        if let Some(g) = guided
+            && !matches!(self.stage, Stage::Running { .. } | Stage::Result { .. })
+        {
+            super::guided_page::show(ui, g, &mut out);
+            return out;
+        }
         match &self.stage {
             Stage::Choose | Stage::Stopped(_) | Stage::Saved(..) => {
                 if let Stage::Stopped(r) = &self.stage {
@@ -221,15 +232,28 @@ impl Wizard {
                     ui.radio_value(&mut self.choice, i, *name);
                 }
                 ui.label(CHOICES[self.choice.min(CHOICES.len() - 1)].1);
-                if ui.button("Start").clicked() {
-                    out.push(Command::Calibrate(job_of(self.choice)));
-                    self.stage = Stage::Running {
-                        stage: "starting".into(),
-                        done: 0,
-                        total: 0,
-                        prompt: None,
-                    };
-                }
+                ui.horizontal(|ui| {
+                    if ui.button("Start").clicked() {
+                        out.push(Command::Calibrate(job_of(self.choice)));
+                        self.stage = Stage::Running {
+                            stage: "starting".into(),
+                            done: 0,
+                            total: 0,
+                            prompt: None,
+                        };
+                    }
+                    if self.choice == 0
+                        && ui
+                            .button("Guided capture")
+                            .on_hover_text(
+                                "Take the views one at a time, where the target box says",
+                            )
+                            .clicked()
+                    {
+                        out.push(Command::Guided(GuidedCommand::Start));
+                        self.stage = Stage::Choose;
+                    }
+                });
             }
             Stage::Running {
                 stage,

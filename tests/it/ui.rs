@@ -509,6 +509,98 @@ fn the_camera_wizard_fits_the_lens_from_the_simulated_board_and_discards_on_requ
     );
 }
 
+/// The label whose text contains `text`, as its text.
+fn label_text(harness: &Harness<'_>, text: &str) -> String {
+    let node = harness.get_by_label_contains(text);
+    node.accesskit_node()
+        .label()
+        .or_else(|| node.value())
+        .unwrap_or_default()
+}
+
+/// The camera wizard's guided capture started on the simulated station.
+fn guided_capture(harness: &mut Harness<'_>) {
+    harness.run();
+    harness.get_by_label("Camera").click();
+    harness.run();
+    harness.get_by_label("Guided capture").click();
+    run_until(
+        harness,
+        "Next view: inside the yellow box on the live view",
+        30,
+    );
+}
+
+#[test]
+fn the_guided_capture_shows_its_target_and_refuses_a_shaken_view_with_the_reason() {
+    let (_dir, mut app) = calibration_page("guided");
+    {
+        let mut harness = harness_for(&mut app);
+        guided_capture(&mut harness);
+        let hint = label_text(&harness, "Next view: ");
+        assert!(hint.contains("tilt ≈") || hint.contains("square"), "{hint}");
+        harness.get_by_label("Take view (hand shaking)").click();
+        run_until(&mut harness, "Refused: blurred: the board's edges are ", 30);
+        harness.get_by_label("Guided capture — views kept: 0");
+        harness.get_by_label("Take view").click();
+        run_until(&mut harness, "Guided capture — views kept: 1", 30);
+        assert!(
+            harness.query_by_label_contains("Refused:").is_none(),
+            "the refusal stayed after a view was kept"
+        );
+        harness.get_by_label("view-01");
+    }
+    // The engine's snapshot holds the target box inside the picture.
+    let engine = app.into_engine().unwrap();
+    let snap = engine.latest().unwrap();
+    let g = snap
+        .guided
+        .as_ref()
+        .expect("no guided capture in the snapshot");
+    let t = g.target.as_ref().expect("no target box");
+    assert!(t.min_px[0] >= 0.0 && t.min_px[1] >= 0.0, "{t:?}");
+    assert!(t.max_px[0] <= f64::from(g.width_px) && t.max_px[1] <= f64::from(g.height_px));
+    assert!(t.max_px[0] - t.min_px[0] > 100.0, "{t:?}");
+}
+
+#[test]
+fn removing_a_guided_view_shrinks_the_list_and_refits() {
+    let (_dir, mut app) = calibration_page("guided-remove");
+    let mut harness = harness_for(&mut app);
+    guided_capture(&mut harness);
+    for n in 1..=4 {
+        harness.get_by_label("Take view").click();
+        run_until(
+            &mut harness,
+            &format!("Guided capture — views kept: {n}"),
+            30,
+        );
+    }
+    run_until(&mut harness, "RMS ", 10);
+    let before = label_text(&harness, "RMS ");
+    assert!(before.contains("over 4 views"), "{before}");
+    harness.get_by_label("Remove view-02").click();
+    run_until(&mut harness, "Guided capture — views kept: 3", 30);
+    assert!(
+        harness.query_by_label("view-02").is_none(),
+        "view-02 is still listed"
+    );
+    let after = label_text(&harness, "RMS ");
+    assert!(after.contains("over 3 views"), "{after}");
+    let rms = |l: &str| l.split_whitespace().nth(1).unwrap().parse::<f64>().unwrap();
+    assert_ne!(
+        rms(&before),
+        rms(&after),
+        "the fit did not change: {before} / {after}"
+    );
+    harness.get_by_label("Undo last view").click();
+    run_until(&mut harness, "Guided capture — views kept: 2", 30);
+    assert!(
+        harness.query_by_label("view-04").is_none(),
+        "undo left view-04"
+    );
+}
+
 #[test]
 fn the_settings_page_switches_the_rangefinder_to_a_serial_device_without_leaving_the_app() {
     // A JRT-style rangefinder emulator behind a fixed link.
