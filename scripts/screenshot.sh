@@ -10,7 +10,10 @@
 #                       frame after its first weld (1366×768)
 #   verification.png    the calibration wizard's Verification page after a
 #                       run: PASS, the tolerance, the residual table (1920×1080)
-# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all six)
+#   calibration-wizard.png  the camera wizard's guided capture after 12 views
+#                       and a shaken one: the target box on the live view and
+#                       the maps, the refusal, the views with their errors (1920×1080)
+# usage: scripts/screenshot.sh [OUT_DIR] [NAME…]   (default: docs/, all seven)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/docs}
@@ -83,6 +86,7 @@ shot alarm-strip 1366x768 15 --theme dark --station "$work/unplugged.toml"
 cp calib/sim-station.toml "$work/verify.toml"
 printf '\n[verification]\njournal = "%s"\n' "$work/verification/data/verify.jsonl" >>"$work/verify.toml"
 shot verification 1920x1080 file:verify.jsonl --theme light --station "$work/verify.toml" --run-verify
+shot calibration-wizard 1920x1080 25 --theme light --guided-views 12
 shot evaluation 1920x1080 file:ylgs/eval.json --theme light --page error-plot --run-eval
 
 # A recording of the calibrated simulated station, replayed in the window

@@ -51,12 +51,19 @@ pub fn show(ui: &mut egui::Ui, g: &GuidedStatus, out: &mut Vec<Command>) {
         });
         ui.vertical(|ui| match &g.uncertainty {
             Some(u) => {
+                let least = u
+                    .sigma_px
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .filter(|s| s.is_finite())
+                    .fold(u.worst_px, f64::min);
                 ui.label(format!(
-                    "Projection uncertainty (1σ px; {:.3} at the centre, {:.3} worst)",
-                    u.centre_px, u.worst_px
+                    "Projection uncertainty (1σ px, {least:.3} dark to {:.3} yellow; {:.3} at the centre)",
+                    u.worst_px, u.centre_px
                 ));
-                let worst = u.worst_px.max(1e-9);
-                map(ui, g, &u.sigma_px, |s| s / worst, |s| format!("{s:.2}"));
+                let span = (u.worst_px - least).max(1e-9);
+                map(ui, g, &u.sigma_px, |s| (s - least) / span, |s| format!("{s:.2}"));
             }
             None => {
                 ui.label("Projection uncertainty: after the first fit");
