@@ -636,10 +636,33 @@ fn run_galvo(
                 "head at {:.2?} mm, rotation {:.4?}°, mirrors {:.3} mm apart, skew {:.5} rad",
                 cal.translation_mm, cal.rotation_deg, cal.mirror_separation_mm, cal.axis_skew_rad
             ),
+            galvo_std_line(&cal),
         ],
         calibration: Calibration::Galvo(cal),
         extra,
     })
+}
+
+/// The galvo fit's standard deviations in words (from its covariance, the
+/// Levenberg–Marquardt problem's Jacobian).
+fn galvo_std_line(cal: &GalvoCalibration) -> String {
+    let Some(cov) = &cal.parameter_covariance else {
+        return "  ±  not determined (the fit's Jacobian is singular)".into();
+    };
+    let sd: Vec<f64> = (0..cov.len()).map(|k| cov[k][k].max(0.0).sqrt()).collect();
+    let at = |k: usize| sd.get(k).copied().unwrap_or(f64::NAN);
+    format!(
+        "  ±  head rotation [{:.4}, {:.4}, {:.4}]°, translation [{:.3}, {:.3}, {:.3}] mm, mirrors {:.3} mm, skew {:.5} rad, x zero {:.2} codes (σ)",
+        at(0).to_degrees(),
+        at(1).to_degrees(),
+        at(2).to_degrees(),
+        at(3),
+        at(4),
+        at(5),
+        at(6),
+        at(7),
+        at(8)
+    )
 }
 
 /// The plate's plane RMS never needs to exceed this for an mm-class
@@ -708,6 +731,12 @@ fn run_plate(
                 "plate at {:.2?} mm, rotation {:.4?}°",
                 cal.translation_mm, cal.rotation_deg
             ),
+            match (fit.translation_std_mm, fit.rotation_std_deg) {
+                (Some(t), Some(r)) => format!(
+                    "  ±  translation {t:.3?} mm, rotation about the plate's axes {r:.4?}° (σ, from the fit's Jacobian)"
+                ),
+                _ => "  ±  not determined (the pose fit's Jacobian is singular)".into(),
+            },
         ],
         calibration: Calibration::Plate(cal),
         extra,

@@ -53,6 +53,14 @@ pub struct PlateCalibration {
     pub holes_matched: usize,
     /// Points on the plate ranged through the galvo.
     pub points_ranged: usize,
+    /// Standard deviation of the rotation about the plate's own x, y, z
+    /// axes, degrees (from the pose fit's Jacobian); absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_std_deg: Option<[f64; 3]>,
+    /// Standard deviation of the translation, camera frame, mm (from the
+    /// pose fit's Jacobian); absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation_std_mm: Option<[f64; 3]>,
 }
 
 impl PlateCalibration {
@@ -102,6 +110,11 @@ pub struct PlateFit {
     pub holes_detected: usize,
     /// The ranged points on the plate, camera frame, mm.
     pub points: Vec<Point3<f64>>,
+    /// Standard deviation of the rotation about the plate's own axes, deg
+    /// (`None`: not determined).
+    pub rotation_std_deg: Option<[f64; 3]>,
+    /// Standard deviation of the translation, camera frame, mm.
+    pub translation_std_mm: Option<[f64; 3]>,
 }
 
 impl PlateFit {
@@ -117,6 +130,8 @@ impl PlateFit {
             plane_rms_mm: self.plane_rms_mm,
             holes_matched: self.pairs.len(),
             points_ranged: self.points.len(),
+            rotation_std_deg: self.rotation_std_deg,
+            translation_std_mm: self.translation_std_mm,
         }
     }
 }
@@ -208,6 +223,7 @@ pub fn run(
         })
         .collect();
     let pose = refine(cam, start, &obs, &points)?;
+    let (rotation_std_deg, translation_std_mm) = pose_std(cam, &pose, &obs, &points).unzip();
     let px_err: Vec<f64> = obs
         .iter()
         .filter_map(|(seen, p)| {
@@ -229,6 +245,8 @@ pub fn run(
         pairs,
         holes_detected: blobs.len(),
         points,
+        rotation_std_deg,
+        translation_std_mm,
     })
 }
 
@@ -426,6 +444,32 @@ fn residuals_at(
     Some(r)
 }
 
+/// Finite-difference steps of the pose's parameters: rotation vector
+/// (rad) ×3, translation (mm) ×3.
+const POSE_STEPS: [f64; 6] = [1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3];
+
+/// Each pose parameter's standard deviation at the refined `pose`, from the
+/// Levenberg–Marquardt problem's Jacobian there (s²(JᵀJ)⁻¹ over the holes'
+/// pixels and the weighted ranged points): the rotation about the plate's
+/// own axes (deg) and the translation (camera frame, mm).
+fn pose_std(
+    camera: &CameraModel,
+    pose: &Isometry3<f64>,
+    holes: &[(Point2<f64>, Point3<f64>)],
+    points: &[Point3<f64>],
+) -> Option<([f64; 3], [f64; 3])> {
+    let cov = crate::geometry::lm::covariance_at(
+        |p| residuals_at(camera, pose, holes, points, p),
+        &[0.0; 6],
+        &POSE_STEPS,
+    )?;
+    let sd = |k: usize| cov[(k, k)].max(0.0).sqrt();
+    Some((
+        [sd(0), sd(1), sd(2)].map(f64::to_degrees),
+        [sd(3), sd(4), sd(5)],
+    ))
+}
+
 fn refine(
     camera: &CameraModel,
     start: Isometry3<f64>,
@@ -435,7 +479,7 @@ fn refine(
     let p = crate::geometry::lm::minimize(
         |p| residuals_at(camera, &start, holes, points, p),
         &[0.0; 6],
-        &[1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3],
+        &POSE_STEPS,
     )
     .map_err(|e| PlateCalError::Failed(format!("pose refinement: {e}")))?;
     Ok(pose_from(&start, &p))

@@ -83,9 +83,68 @@ pub fn minimize(
     Ok(solved.params.as_slice().to_vec())
 }
 
+/// The parameters' covariance at the solution `at`: s²(JᵀJ)⁻¹ with the
+/// Jacobian of `residuals` by central differences (`steps`, one per
+/// parameter) and s² the residuals' variance per degree of freedom.
+/// `None`: no more residuals than parameters, a residual not defined
+/// near `at`, or the parameters not determined (JᵀJ singular).
+pub fn covariance_at(
+    residuals: impl Fn(&[f64]) -> Option<DVector<f64>>,
+    at: &[f64],
+    steps: &[f64],
+) -> Option<DMatrix<f64>> {
+    let r0 = residuals(at)?;
+    let (m, n) = (r0.len(), at.len());
+    if m <= n || steps.len() != n {
+        return None;
+    }
+    let mut j = DMatrix::zeros(m, n);
+    for (k, step) in steps.iter().enumerate() {
+        let (mut plus, mut minus) = (at.to_vec(), at.to_vec());
+        plus[k] += step;
+        minus[k] -= step;
+        let d = (residuals(&plus)? - residuals(&minus)?) / (2.0 * step);
+        j.set_column(k, &d);
+    }
+    let s2 = r0.norm_squared() / (m - n) as f64;
+    let cov = (j.transpose() * &j).try_inverse()? * s2;
+    cov.iter().all(|v| v.is_finite()).then_some(cov)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_covariance_of_a_line_fit_is_the_textbook_one() {
+        // y = a + b·x with residual noise: σ_b² = s² / Σ(x − x̄)².
+        let xs: Vec<f64> = (0..10).map(f64::from).collect();
+        let noise = [0.1, -0.2, 0.05, 0.15, -0.1, 0.0, 0.2, -0.15, 0.1, -0.05];
+        let ys: Vec<f64> = xs
+            .iter()
+            .zip(noise)
+            .map(|(x, e)| 1.0 + 2.0 * x + e)
+            .collect();
+        let r = |p: &[f64]| {
+            Some(DVector::from_iterator(
+                xs.len(),
+                xs.iter().zip(&ys).map(|(x, y)| p[0] + p[1] * x - y),
+            ))
+        };
+        let p = minimize(r, &[0.0, 0.0], &[1e-6, 1e-6]).unwrap();
+        let cov = covariance_at(r, &p, &[1e-6, 1e-6]).unwrap();
+        let rss: f64 = r(&p).unwrap().norm_squared();
+        let sxx: f64 = xs.iter().map(|x| (x - 4.5).powi(2)).sum();
+        let expected = rss / 8.0 / sxx;
+        assert!(
+            (cov[(1, 1)] - expected).abs() < 1e-6 * expected.max(1e-12) + 1e-9,
+            "{cov} vs {expected}"
+        );
+        assert!(
+            covariance_at(r, &p, &[1e-6]).is_none(),
+            "a step per parameter is needed"
+        );
+    }
 
     #[test]
     fn fits_a_known_exponential() {

@@ -380,7 +380,7 @@ fn plate_params(c: &PlateCalibration) -> Numbers {
         p.push(Param::new(
             format!("translation {axis}"),
             c.translation_mm[i],
-            None,
+            c.translation_std_mm.map(|s| s[i]),
             "mm",
         ));
     }

@@ -213,6 +213,12 @@ fn register_plate(
     );
     assert!(dt < 0.5, "plate translation off by {dt} mm");
     assert!(dr < 0.05, "plate rotation off by {dr}°");
+    // Each pose parameter's σ from the fit's Jacobian: there, positive and
+    // below the tolerance the pose itself is held to.
+    let (t_std, r_std) = (pf.translation_std_mm.unwrap(), pf.rotation_std_deg.unwrap());
+    eprintln!("plate σ: translation {t_std:.4?} mm, rotation {r_std:.5?}°");
+    assert!(t_std.iter().all(|s| *s > 0.0 && *s < 0.5), "{t_std:?}");
+    assert!(r_std.iter().all(|s| *s > 0.0 && *s < 0.05), "{r_std:?}");
 
     pf
 }
