@@ -40,6 +40,9 @@ pub enum AlarmKind {
     /// A calibration was saved but its report (`calib/report-….pdf`) could
     /// not be written.
     CalibrationReportNotWritten,
+    /// A guided camera capture's calibration was saved but its views
+    /// (`calib/views/<time>/`) could not be written.
+    CalibrationViewsNotWritten,
 }
 
 /// One alarm.

@@ -182,6 +182,8 @@ impl Engine {
         self.devices = device_board(&self.station);
         // The new station file may name another verification journal.
         self.verification_journal = None;
+        // A guided capture was planned with the old station's camera.
+        self.guided = None;
         self.history.clear();
         self.emit(Event::StationRestarted {
             station: self.station.config.name.clone(),
@@ -435,7 +437,7 @@ impl Engine {
         };
         if let Err(e) = g.write_views(&self.calib_dir, stamp) {
             self.occur_alarm(
-                super::AlarmKind::CalibrationReportNotWritten,
+                super::AlarmKind::CalibrationViewsNotWritten,
                 format!("the calibration was saved, but its views were not written: {e}"),
             );
         }

@@ -564,6 +564,41 @@ fn the_guided_capture_shows_its_target_and_refuses_a_shaken_view_with_the_reason
 }
 
 #[test]
+fn a_finished_guided_capture_saves_its_views_beside_the_calibration() {
+    let (dir, mut app) = calibration_page("guided-save");
+    let mut harness = harness_for(&mut app);
+    guided_capture(&mut harness);
+    for n in 1..=10 {
+        harness.get_by_label("Take view").click();
+        run_until(
+            &mut harness,
+            &format!("Guided capture — views kept: {n}"),
+            30,
+        );
+    }
+    harness.get_by_label("Finish").click();
+    run_until(&mut harness, "PASS (measured RMS ", 60);
+    harness.get_by_label("Save").click();
+    run_until(&mut harness, "Saved to", 30);
+    assert!(dir.join("camera.yaml").is_file(), "no camera.yaml written");
+    // calib/views/<calibration time>/view-NN.png, one per view kept.
+    let stamps: Vec<_> = std::fs::read_dir(dir.join("views"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(stamps.len(), 1, "{stamps:?}");
+    let mut views: Vec<String> = std::fs::read_dir(&stamps[0])
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    views.sort();
+    assert_eq!(views.len(), 10, "{views:?}");
+    assert_eq!(views[0], "view-01.png");
+    let img = ylgs::vision::image_io::read_image(&stamps[0].join("view-01.png")).unwrap();
+    assert_eq!((img.width, img.height), (1280, 720));
+}
+
+#[test]
 fn removing_a_guided_view_shrinks_the_list_and_refits() {
     let (_dir, mut app) = calibration_page("guided-remove");
     let mut harness = harness_for(&mut app);
