@@ -655,6 +655,28 @@ mod tests {
         assert_eq!(s.status().refused, None);
     }
 
+    /// `gray` moved by `dx_px` along x.
+    fn shifted(gray: &Mat, dx_px: f64) -> Mat {
+        let m = Mat::from_slice_2d(&[[1.0, 0.0, dx_px], [0.0, 1.0, 0.0]]).unwrap();
+        let mut out = Mat::default();
+        let size = gray.size().unwrap();
+        opencv::imgproc::warp_affine_def(gray, &mut out, &m, size).unwrap();
+        out
+    }
+
+    #[test]
+    fn a_board_that_moved_since_the_frame_before_is_refused() {
+        let config = station();
+        let mut s = session(&config);
+        let gray = view_at_target(&config, &s);
+        assert!(!s.offer(gray.clone(), Some(&shifted(&gray, 3.0))).unwrap());
+        let why = s.status().refused.clone().unwrap();
+        assert!(why.starts_with("moving: the board moved 3.0 px"), "{why}");
+        // Still within the limit: kept.
+        assert!(s.offer(gray.clone(), Some(&shifted(&gray, 0.5))).unwrap());
+        assert_eq!(s.status().views.len(), 1);
+    }
+
     #[test]
     fn the_target_moves_to_uncovered_parts_and_removal_refits() {
         let config = station();
