@@ -172,6 +172,13 @@ fn run_camera(
     };
     progress("fitting the lens", n, n);
     let cal = camera::calibrate_grays(views, board)?;
+    Ok(camera_result(set, cal))
+}
+
+/// A camera calibration as a job's result: the verdict against
+/// [`CAMERA_RMS_PX`], its summary with what it changes against the lens
+/// in force (`set`).
+pub fn camera_result(set: &CalibrationSet, cal: CameraCalibration) -> JobResult {
     // Before Save: what the new lens changes against the one in force,
     // above the per-view lines.
     let change = super::change::camera_change(
@@ -190,14 +197,14 @@ fn run_camera(
     if let Ok(v) = serde_json::to_value(change) {
         extra.insert("change".into(), v);
     }
-    Ok(JobResult {
+    JobResult {
         pass: cal.rms_px <= CAMERA_RMS_PX,
         threshold: "RMS ≤ 0.5 px".into(),
         measured: format!("RMS {:.3} px", cal.rms_px),
         summary,
         calibration: Calibration::Camera(Box::new(cal)),
         extra,
-    })
+    }
 }
 
 /// Largest RMS reprojection error a camera calibration passes with, px.
@@ -629,10 +636,33 @@ fn run_galvo(
                 "head at {:.2?} mm, rotation {:.4?}°, mirrors {:.3} mm apart, skew {:.5} rad",
                 cal.translation_mm, cal.rotation_deg, cal.mirror_separation_mm, cal.axis_skew_rad
             ),
+            galvo_std_line(&cal),
         ],
         calibration: Calibration::Galvo(cal),
         extra,
     })
+}
+
+/// The galvo fit's standard deviations in words (from its covariance, the
+/// Levenberg–Marquardt problem's Jacobian).
+fn galvo_std_line(cal: &GalvoCalibration) -> String {
+    let Some(cov) = &cal.parameter_covariance else {
+        return "  ±  not determined (the fit's Jacobian is singular)".into();
+    };
+    let sd: Vec<f64> = (0..cov.len()).map(|k| cov[k][k].max(0.0).sqrt()).collect();
+    let at = |k: usize| sd.get(k).copied().unwrap_or(f64::NAN);
+    format!(
+        "  ±  head rotation [{:.4}, {:.4}, {:.4}]°, translation [{:.3}, {:.3}, {:.3}] mm, mirrors {:.3} mm, skew {:.5} rad, x zero {:.2} codes (σ)",
+        at(0).to_degrees(),
+        at(1).to_degrees(),
+        at(2).to_degrees(),
+        at(3),
+        at(4),
+        at(5),
+        at(6),
+        at(7),
+        at(8)
+    )
 }
 
 /// The plate's plane RMS never needs to exceed this for an mm-class
@@ -701,6 +731,12 @@ fn run_plate(
                 "plate at {:.2?} mm, rotation {:.4?}°",
                 cal.translation_mm, cal.rotation_deg
             ),
+            match (fit.translation_std_mm, fit.rotation_std_deg) {
+                (Some(t), Some(r)) => format!(
+                    "  ±  translation {t:.3?} mm, rotation about the plate's axes {r:.4?}° (σ, from the fit's Jacobian)"
+                ),
+                _ => "  ±  not determined (the pose fit's Jacobian is singular)".into(),
+            },
         ],
         calibration: Calibration::Plate(cal),
         extra,
@@ -948,6 +984,24 @@ pub struct SimTechnician {
     pub control: crate::sim::SimControl,
     /// The station file, for the rendered views and reference pairs.
     pub config: StationConfig,
+}
+
+impl SimTechnician {
+    /// The simulator's view of `board` held at `pose`; `shake_px`: the
+    /// hand moves that far during the exposure (a motion blur along x).
+    pub fn board_view_at(
+        &self,
+        board: &Board,
+        pose: &super::sim_views::BoardPose,
+        shake_px: f64,
+    ) -> Result<Mat, camera::CameraCalError> {
+        let gray = super::sim_views::render_view(&self.config, board, pose)?;
+        if shake_px > 0.0 {
+            Ok(super::guided::motion_blur(&gray, shake_px)?)
+        } else {
+            Ok(gray)
+        }
+    }
 }
 
 impl Technician for SimTechnician {
