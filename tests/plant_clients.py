@@ -41,7 +41,7 @@ def modbus(port, write_job=None, write_scheme=None):
         rr = c.read_input_registers(0, count=1)
         out["heartbeats"].append(rr.registers[0])
         time.sleep(0.15)
-    r = c.read_input_registers(0, count=15).registers
+    r = c.read_input_registers(0, count=18).registers
     out["input"] = r
     out["status_bits"] = r[1]
     out["welds"] = u32(r[2], r[3])
@@ -49,6 +49,10 @@ def modbus(port, write_job=None, write_scheme=None):
     out["under_tip_plus_one"] = u32(r[6], r[7])
     out["tip_in_plate_mm"] = [i32(r[8 + 2 * k], r[9 + 2 * k]) / 100.0 for k in range(3)]
     out["sigma_mm"] = r[14] / 100.0
+    out["work_angle_cdeg"] = r[15]
+    out["work_angle_sigma_cdeg"] = r[16]
+    out["last_weld_verdict"] = r[17]
+    out["read_past_end"] = regs(c.read_input_registers(17, count=2))
     out["holding"] = regs(c.read_holding_registers(100, count=4))
     if write_job is not None:
         out["write_job"] = regs(c.write_registers(102, [write_job >> 16, write_job & 0xFFFF]))

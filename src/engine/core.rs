@@ -62,6 +62,8 @@ pub(super) struct Engine {
     /// Recent estimates of the active scheme, for weld attribution.
     pub history: VecDeque<Estimate>,
     pub last_welded: Option<String>,
+    /// Whether the last weld recorded was within the weld procedure.
+    pub last_weld_within_procedure: Option<bool>,
     pub welded: usize,
     pub devices: DeviceBoard,
     pub alarms: AlarmBoard,
@@ -175,6 +177,7 @@ impl Engine {
             events,
             history: VecDeque::new(),
             last_welded,
+            last_weld_within_procedure: None,
             welded,
             alarms: AlarmBoard::default(),
             calib_dir: setup.calib_dir,
@@ -552,9 +555,9 @@ impl Engine {
         let frame_at = view.frame.as_ref().map(|f| f.timestamp);
         self.on_arc_edge(o.arc, frame_at);
         if o.arc_on
-            && let (Some(t), Some(at)) = (&tip, frame_at)
+            && let Some(t) = &tip
         {
-            self.judge.observe(at, t, &self.pipeline.cal.cam_from_plate);
+            self.judge.observe(t, &self.pipeline.cal.cam_from_plate);
         }
         view.tip = tip;
         view.stickers = o.stickers;
@@ -654,6 +657,7 @@ impl Engine {
             candidate_hole: v.candidate.as_ref().map(|c| c.id.clone()),
             candidate: v.candidate.clone(),
             last_welded: self.last_welded.clone(),
+            last_weld_within_procedure: self.last_weld_within_procedure,
             welded: self.welded,
             total_holes: self.holes.as_ref().map_or(0, |b| b.layout.holes.len()),
             holes: self
@@ -741,9 +745,10 @@ impl Engine {
 
     fn record_judged(&mut self, judged: super::weld_quality::Judged) {
         let super::weld_quality::Judged { weld, clip, alarm } = judged;
-        if let Some((kind, message)) = alarm {
-            self.occur_alarm(kind, message);
-        }
+        let verdict = match &weld.event {
+            Event::WeldRecorded { quality, .. } => quality.within_procedure,
+            _ => None,
+        };
         match welds::record_weld(weld, clip, self.journal.as_mut(), self.holes.as_mut()) {
             Ok(recorded) => {
                 if let Some((kind, message)) = recorded.alarm {
@@ -751,6 +756,11 @@ impl Engine {
                 }
                 self.welded += 1;
                 self.last_welded = Some(recorded.hole.id.clone());
+                self.last_weld_within_procedure = verdict;
+                // Outside the procedure: said once the weld is on record.
+                if let Some((kind, message)) = alarm {
+                    self.occur_alarm(kind, message);
+                }
                 self.emit(recorded.event);
             }
             Err(unattributed) => self.emit(*unattributed),

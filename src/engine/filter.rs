@@ -188,6 +188,10 @@ pub struct PoseMeasurement {
 /// hand's angular acceleration in rad/s².
 const AXIS_ACCEL_PER_S2: f64 = 4.0;
 
+/// Added to the axis's random covariance (components², about 0.006° σ):
+/// far below any measured one, only to keep it full rank.
+const AXIS_COV_FLOOR: f64 = 1e-8;
+
 /// A scheme's filters: the tip's and the nozzle axis's, fed together (the
 /// axis takes what the tip's gate lets through).
 #[derive(Debug, Clone, PartialEq)]
@@ -239,7 +243,14 @@ impl PoseFilter {
         if !self.tip.update(t, &m.tip, &m.tip_cov) {
             return false;
         }
-        self.axis.update(t, &Point3::from(m.axis), &m.axis_cov);
+        // A unit vector's covariance has no part along itself: a floor
+        // keeps the filter's innovation covariance invertible.
+        let floor = Matrix3::identity() * AXIS_COV_FLOOR;
+        let axis_cov = MeasurementCovariance {
+            random: m.axis_cov.random + floor,
+            systematic: m.axis_cov.systematic,
+        };
+        self.axis.update(t, &Point3::from(m.axis), &axis_cov);
         true
     }
 
@@ -251,11 +262,15 @@ impl PoseFilter {
         if norm <= 0.0 {
             return None;
         }
+        // The unit axis moves only across itself: the covariance of the
+        // normalised vector is the tangent part, scaled.
+        let axis = axis.coords / norm;
+        let across = Matrix3::identity() - axis * axis.transpose();
         Some(FilteredPose {
             tip,
             tip_cov,
-            axis: axis.coords / norm,
-            axis_cov: axis_cov / (norm * norm),
+            axis,
+            axis_cov: across * axis_cov * across / (norm * norm),
         })
     }
 }

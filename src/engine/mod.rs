@@ -128,6 +128,9 @@ pub struct Snapshot {
     pub candidate_hole: Option<String>,
     /// The hole welded last, by id.
     pub last_welded: Option<String>,
+    /// Whether the last weld recorded was within the weld procedure (none:
+    /// no weld yet, or it was not judged).
+    pub last_weld_within_procedure: Option<bool>,
     /// Welds recorded (this layout, journal included).
     pub welded: usize,
     /// Holes in the layout.

@@ -71,17 +71,20 @@ impl WeldJudge {
 
     /// An arc edge: the welds whose arc went out, judged.
     pub fn on_edge(&mut self, edge: ArcEdge) -> Vec<Judged> {
+        let was_burning = self.arc.burning_since().is_some();
         self.arc.on_edge(edge);
         match edge {
-            // Summarised or not (no frame of it had a tip), the arc is out.
+            // Summarised or not (no frame of it had a tip), the arc is out;
+            // a strike while one burned ended that one.
             ArcEdge::Stopped(_) => self.release(),
+            ArcEdge::Started(_) if was_burning => self.release(),
             ArcEdge::Started(_) | ArcEdge::None => Vec::new(),
         }
     }
 
     /// A frame's tip in force while the arc burns.
-    pub fn observe(&mut self, at: Duration, tip: &Estimate, cam_from_plate: &Isometry3<f64>) {
-        self.arc.observe(at, tip, cam_from_plate);
+    pub fn observe(&mut self, tip: &Estimate, cam_from_plate: &Isometry3<f64>) {
+        self.arc.observe(tip, cam_from_plate);
     }
 
     /// A named weld (with its clip): judged now when its arc is out, or
@@ -107,16 +110,14 @@ impl WeldJudge {
     }
 
     fn judge(&self, mut weld: NamedWeld, clip: ClipAnswer) -> Judged {
-        let attitude = self
-            .arc
-            .last()
-            .filter(|(start, _)| *start == weld.at)
-            .map(|(_, a)| *a);
-        let distance = Some(weld.hole.distance_mm);
-        let quality = match &attitude {
-            Some(a) => WeldQuality::judged(a, self.procedure.as_deref(), distance),
-            None => WeldQuality::default(),
-        };
+        let ended = self.arc.ended(weld.at);
+        let attitude = ended.and_then(|e| e.attitude);
+        let quality = WeldQuality::judged(
+            attitude.as_ref(),
+            ended.map(|e| e.arc_s),
+            self.procedure.as_deref(),
+            Some(weld.hole.distance_mm),
+        );
         let alarm = (quality.within_procedure == Some(false)).then(|| {
             let why: Vec<String> = quality
                 .outside_procedure
@@ -136,8 +137,11 @@ impl WeldJudge {
         });
         if let Some(r) = weld.record.as_mut() {
             if attitude.is_none() {
-                let note = r.note.take().unwrap_or_default();
-                r.note = Some(format!("{note}; no torch attitude over the arc"));
+                let missing = "no torch attitude over the arc";
+                r.note = Some(match r.note.take() {
+                    Some(note) => format!("{note}; {missing}"),
+                    None => missing.to_owned(),
+                });
             }
             *r.quality = quality.clone();
         }
@@ -166,17 +170,35 @@ struct Burning {
     started: Duration,
     work: Vec<WithSigma>,
     standoff: Vec<WithSigma>,
-    /// The tip on the plate with its time, s, for the travel.
+    /// The tip on the plate with its estimate's time, s, for the travel.
     path: Vec<(f64, Point3<f64>)>,
     /// The axes on the plate, summed (their mean's direction).
     axis_sum: Vector3<f64>,
+    /// The newest estimate taken, so that one held over frames counts once.
+    last_estimate_at: Option<Duration>,
 }
 
-/// The arc in progress and the last one that went out.
+/// An arc that went out: when it struck, how long it burned, and the
+/// torch over it (none when no estimate of it had a tip).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndedArc {
+    /// The strike, station clock.
+    pub started: Duration,
+    /// How long it burned, s.
+    pub arc_s: WithSigma,
+    /// The torch over it.
+    pub attitude: Option<WeldAttitude>,
+}
+
+/// Arcs kept after they went out, for welds whose record waits longer (a
+/// clip may come seconds after the next arc).
+const RECENT_ARCS: usize = 16;
+
+/// The arc in progress and the recent ones that went out.
 #[derive(Debug, Clone)]
 pub struct ArcAttitude {
     burning: Option<Burning>,
-    last: Option<(Duration, WeldAttitude)>,
+    ended: std::collections::VecDeque<EndedArc>,
     /// σ of an arc's length: each edge is found on a frame, so each is
     /// uniform over a frame period (T²/12 each, two edges).
     arc_sigma_s: f64,
@@ -188,38 +210,44 @@ impl ArcAttitude {
         let period_s = if fps > 0.0 { 1.0 / fps } else { 0.0 };
         Self {
             burning: None,
-            last: None,
+            ended: std::collections::VecDeque::new(),
             arc_sigma_s: period_s / 6f64.sqrt(),
         }
     }
 
-    /// An arc edge: a strike starts an arc; a stop ends it and returns its
-    /// start and summary (also kept as [`Self::last`]).
-    pub fn on_edge(&mut self, edge: ArcEdge) -> Option<(Duration, WeldAttitude)> {
+    /// An arc edge: a strike starts an arc (ending one still burning: a
+    /// restarted pipeline strikes again); a stop ends it.
+    pub fn on_edge(&mut self, edge: ArcEdge) {
         match edge {
             ArcEdge::Started(at) => {
+                self.end(at);
                 self.burning = Some(Burning {
                     started: at,
                     ..Burning::default()
                 });
-                None
             }
             ArcEdge::Stopped(at) => self.end(at),
-            ArcEdge::None => None,
+            ArcEdge::None => {}
         }
     }
 
-    /// A frame with the arc on: its tip in force, on the plate.
-    pub fn observe(&mut self, at: Duration, tip: &Estimate, cam_from_plate: &Isometry3<f64>) {
+    /// A frame with the arc on: the tip in force, on the plate. An
+    /// estimate from before the strike, or one already taken (the tip in
+    /// force is held over frames), is not counted again.
+    pub fn observe(&mut self, tip: &Estimate, cam_from_plate: &Isometry3<f64>) {
         let Some(b) = self.burning.as_mut() else {
             return;
         };
+        if tip.at < b.started || b.last_estimate_at.is_some_and(|t| tip.at <= t) {
+            return;
+        }
+        b.last_estimate_at = Some(tip.at);
         let a = of_estimate(tip, cam_from_plate);
         b.work.push(a.work_angle_deg);
         b.standoff.push(a.standoff_mm);
         let plate_from_cam = cam_from_plate.inverse();
         b.path.push((
-            at.as_secs_f64(),
+            tip.at.as_secs_f64(),
             plate_from_cam.transform_point(&tip.tip_in_cam),
         ));
         b.axis_sum += plate_from_cam.rotation * tip.axis_in_cam;
@@ -230,21 +258,32 @@ impl ArcAttitude {
         self.burning.as_ref().map(|b| b.started)
     }
 
-    /// The last arc that went out: its start and summary.
-    pub fn last(&self) -> Option<&(Duration, WeldAttitude)> {
-        self.last.as_ref()
+    /// The arc struck at `started`, once it went out.
+    pub fn ended(&self, started: Duration) -> Option<&EndedArc> {
+        self.ended.iter().rev().find(|e| e.started == started)
     }
 
     /// Ends the arc in progress at `at` (it went out, or the station
-    /// stopped): its start and summary, `None` when no arc burned or no
-    /// frame of it had a tip.
-    pub fn end(&mut self, at: Duration) -> Option<(Duration, WeldAttitude)> {
-        let b = self.burning.take()?;
-        self.last = self.summary(&b, at).map(|s| (b.started, s));
-        self.last
+    /// stopped); nothing when none burns.
+    pub fn end(&mut self, at: Duration) {
+        let Some(b) = self.burning.take() else {
+            return;
+        };
+        let arc_s = WithSigma {
+            value: at.saturating_sub(b.started).as_secs_f64(),
+            sigma: self.arc_sigma_s,
+        };
+        self.ended.push_back(EndedArc {
+            started: b.started,
+            arc_s,
+            attitude: Self::summary(&b, arc_s),
+        });
+        while self.ended.len() > RECENT_ARCS {
+            self.ended.pop_front();
+        }
     }
 
-    fn summary(&self, b: &Burning, stopped: Duration) -> Option<WeldAttitude> {
+    fn summary(b: &Burning, arc_s: WithSigma) -> Option<WeldAttitude> {
         let work_angle_deg = OverArc::of(&b.work)?;
         let standoff_mm = OverArc::of(&b.standoff)?;
         let mean_axis = b.axis_sum.try_normalize(1e-12)?;
@@ -260,10 +299,7 @@ impl ArcAttitude {
         Some(WeldAttitude {
             work_angle_deg,
             standoff_mm,
-            arc_s: WithSigma {
-                value: stopped.saturating_sub(b.started).as_secs_f64(),
-                sigma: self.arc_sigma_s,
-            },
+            arc_s,
             lean_azimuth_deg: lean,
             travel_speed_mm_s: travel.map(|t| t.speed_mm_s),
             travel_angle_deg: travel.and_then(|t| t.travel_angle_deg),
@@ -278,7 +314,7 @@ mod tests {
     use crate::kinds::Scheme;
     use nalgebra::Matrix3;
 
-    fn estimate(tip_in_plate: Point3<f64>, tilt_deg: f64) -> Estimate {
+    fn estimate(tip_in_plate: Point3<f64>, tilt_deg: f64, at_ms: u64) -> Estimate {
         let t = tilt_deg.to_radians();
         Estimate {
             scheme: Scheme::Ylgs,
@@ -286,37 +322,63 @@ mod tests {
             covariance: Matrix3::identity() * 0.01,
             axis_in_cam: Vector3::new(t.sin(), 0.0, -t.cos()),
             axis_covariance: Matrix3::identity() * 1e-6,
-            at: Duration::ZERO,
+            at: Duration::from_millis(at_ms),
         }
     }
 
     #[test]
-    fn an_arc_is_summarised_when_it_goes_out() {
+    fn an_arc_is_summarised_when_it_goes_out_each_estimate_once() {
         let plate = Isometry3::identity();
+        let s = Duration::from_secs;
         let mut a = ArcAttitude::new(30.0);
-        a.observe(Duration::ZERO, &estimate(Point3::origin(), 5.0), &plate);
+        a.observe(&estimate(Point3::origin(), 5.0, 0), &plate);
         assert!(a.burning_since().is_none(), "no arc: nothing is kept");
-        a.on_edge(ArcEdge::Started(Duration::from_secs(10)));
+        a.on_edge(ArcEdge::Started(s(10)));
+        // An estimate from before the strike, held as the tip in force.
+        a.observe(&estimate(Point3::origin(), 80.0, 9_800), &plate);
         for (k, tilt) in [10.0, 12.0, 14.0].into_iter().enumerate() {
-            let at = Duration::from_millis(10_000 + 500 * k as u64);
-            a.observe(at, &estimate(Point3::new(0.0, 0.0, 3.0), tilt), &plate);
+            let e = estimate(Point3::new(0.0, 0.0, 3.0), tilt, 10_000 + 500 * k as u64);
+            // Each held over two frames counts once.
+            a.observe(&e, &plate);
+            a.observe(&e, &plate);
         }
-        assert_eq!(a.burning_since(), Some(Duration::from_secs(10)));
-        let (start, w) = a
-            .on_edge(ArcEdge::Stopped(Duration::from_secs(12)))
-            .unwrap();
-        assert_eq!(start, Duration::from_secs(10));
+        assert_eq!(a.burning_since(), Some(s(10)));
+        a.on_edge(ArcEdge::Stopped(s(12)));
+        let e = *a.ended(s(10)).unwrap();
+        let w = e.attitude.unwrap();
         assert!((w.work_angle_deg.mean - 12.0).abs() < 1e-9);
         assert!((w.work_angle_deg.min - 10.0).abs() < 1e-9);
         assert!((w.work_angle_deg.max - 14.0).abs() < 1e-9);
         assert!((w.standoff_mm.mean - 3.0).abs() < 1e-12);
-        assert!((w.arc_s.value - 2.0).abs() < 1e-12);
+        assert!((w.arc_s.value - 2.0).abs() < 1e-12 && e.arc_s == w.arc_s);
         assert!((w.arc_s.sigma - 1.0 / 30.0 / 6f64.sqrt()).abs() < 1e-12);
         assert_eq!(w.frames, 3);
         // The axis leans towards +x: the body towards −x.
         assert!((w.lean_azimuth_deg.unwrap().abs() - 180.0).abs() < 1e-6);
         assert_eq!(w.travel_angle_deg, None, "the tip did not travel");
-        assert_eq!(a.last().map(|l| l.0), Some(start));
         assert!(a.burning_since().is_none());
+    }
+
+    #[test]
+    fn recent_arcs_stay_findable_and_one_without_a_tip_keeps_its_time() {
+        let mut a = ArcAttitude::new(30.0);
+        let s = Duration::from_secs;
+        // No estimate during the arc: its time is known, its attitude not.
+        a.on_edge(ArcEdge::Started(s(1)));
+        a.on_edge(ArcEdge::Stopped(s(3)));
+        // A strike while one burns (a restarted pipeline) ends that one.
+        a.on_edge(ArcEdge::Started(s(5)));
+        a.on_edge(ArcEdge::Started(s(6)));
+        a.on_edge(ArcEdge::Stopped(s(8)));
+        let first = a.ended(s(1)).unwrap();
+        assert!(first.attitude.is_none());
+        assert!((first.arc_s.value - 2.0).abs() < 1e-12);
+        assert!((a.ended(s(5)).unwrap().arc_s.value - 1.0).abs() < 1e-12);
+        assert!(a.ended(s(6)).is_some());
+        for k in 0..RECENT_ARCS as u64 {
+            a.on_edge(ArcEdge::Started(s(10 + 2 * k)));
+            a.on_edge(ArcEdge::Stopped(s(11 + 2 * k)));
+        }
+        assert!(a.ended(s(1)).is_none(), "only the recent arcs are kept");
     }
 }

@@ -107,7 +107,8 @@ pub fn attitude(
     let h2 = lx * lx + ly * ly;
     let lean_azimuth_deg = (theta.to_degrees() >= UPRIGHT_DEG).then(|| {
         let phi = ly.atan2(lx);
-        // dφ/da = (a_y, −a_x, 0)/h² for φ = atan2(−a_y, −a_x).
+        // φ = atan2(−a_y, −a_x): dφ/da = (a_y, −a_x, 0)/h² (up to its
+        // sign, which the variance does not see).
         let g = RowVector3::new(a.y, -a.x, 0.0) / h2;
         let var = (g * axis_cov * g.transpose())[(0, 0)];
         WithSigma {
@@ -176,7 +177,9 @@ pub const MIN_TRAVEL_MM_S: f64 = 1.0;
 /// moves, the nozzle's lean along the travel direction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Travel {
-    /// The tip's mean speed along the plate, mm/s.
+    /// The tip's mean velocity along the plate, mm/s: its net move from the
+    /// first point to the last over the time between (a weld that returns
+    /// to its start reads 0).
     pub speed_mm_s: f64,
     /// The nozzle axis against the normal in the plane of the normal and
     /// the travel direction, degrees: positive when the tip leads the body

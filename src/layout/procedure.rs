@@ -58,6 +58,10 @@ pub struct Procedure {
     /// The largest distance of the tip from the hole's centre, mm.
     #[serde(default)]
     pub hole_tolerance_mm: Option<f64>,
+    /// SHA-256 of the file's bytes (set when read from a file), for the
+    /// records judged against it.
+    #[serde(skip)]
+    pub sha256: Option<String>,
 }
 
 /// A quantity over a weld's arc.
@@ -149,26 +153,41 @@ pub struct WeldQuality {
     /// The procedure judged against, by name.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub procedure: Option<String>,
+    /// SHA-256 of the procedure file judged against: an edited file shows.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub procedure_sha256: Option<String>,
 }
 
 impl WeldQuality {
-    /// A weld's attitude judged against `procedure` (none: not judged).
+    /// A weld judged against `procedure` (none: not judged) on what was
+    /// measured of it: its attitude over the arc, else only the arc's time
+    /// (no estimate had a tip) and the tip's distance from the hole.
     pub fn judged(
-        attitude: &WeldAttitude,
+        attitude: Option<&WeldAttitude>,
+        arc_s: Option<WithSigma>,
         procedure: Option<&Procedure>,
         distance_mm: Option<f64>,
     ) -> Self {
-        let outside = procedure.map(|p| p.judge(attitude, distance_mm));
+        let arc_s = attitude.map(|a| a.arc_s).or(arc_s);
+        let outside = procedure.map(|p| {
+            p.judge_values(
+                attitude.map(|a| a.work_angle_deg.mean),
+                attitude.map(|a| a.standoff_mm.mean),
+                arc_s.map(|a| a.value),
+                distance_mm,
+            )
+        });
         Self {
-            work_angle_deg: Some(attitude.work_angle_deg),
-            standoff_mm: Some(attitude.standoff_mm),
-            arc_s: Some(attitude.arc_s),
-            lean_azimuth_deg: attitude.lean_azimuth_deg,
-            travel_speed_mm_s: attitude.travel_speed_mm_s,
-            travel_angle_deg: attitude.travel_angle_deg,
+            work_angle_deg: attitude.map(|a| a.work_angle_deg),
+            standoff_mm: attitude.map(|a| a.standoff_mm),
+            arc_s,
+            lean_azimuth_deg: attitude.and_then(|a| a.lean_azimuth_deg),
+            travel_speed_mm_s: attitude.and_then(|a| a.travel_speed_mm_s),
+            travel_angle_deg: attitude.and_then(|a| a.travel_angle_deg),
             within_procedure: outside.as_ref().map(Vec::is_empty),
             outside_procedure: outside.unwrap_or_default(),
             procedure: procedure.map(|p| p.name.clone().unwrap_or_else(|| PROCEDURE_FILE.into())),
+            procedure_sha256: procedure.and_then(|p| p.sha256.clone()),
         }
     }
 }
@@ -229,7 +248,11 @@ impl Procedure {
     pub fn load_from(calib_dir: &Path) -> Result<Option<Self>, ProcedureError> {
         let path = calib_dir.join(PROCEDURE_FILE);
         match std::fs::read_to_string(&path) {
-            Ok(text) => Self::parse(&text, &path).map(Some),
+            Ok(text) => {
+                let mut p = Self::parse(&text, &path)?;
+                p.sha256 = Some(crate::util::sha256_hex(text.as_bytes()));
+                Ok(Some(p))
+            }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(ProcedureError::Read {
                 path,
@@ -261,6 +284,15 @@ impl Procedure {
             ("standoff_mm", p.standoff_mm),
             ("arc_s", p.arc_s),
         ] {
+            let finite = limits.is_none_or(|l| {
+                l.min.is_none_or(f64::is_finite) && l.max.is_none_or(f64::is_finite)
+            });
+            if !finite {
+                return Err(invalid(
+                    line_of(key),
+                    format!("{key}: expected finite numbers for min and max"),
+                ));
+            }
             if let Some(Limits {
                 min: Some(lo),
                 max: Some(hi),
@@ -286,14 +318,33 @@ impl Procedure {
     /// when known) outside its limits; empty when the weld is within the
     /// procedure.
     pub fn judge(&self, w: &WeldAttitude, distance_mm: Option<f64>) -> Vec<Departure> {
+        self.judge_values(
+            Some(w.work_angle_deg.mean),
+            Some(w.standoff_mm.mean),
+            Some(w.arc_s.value),
+            distance_mm,
+        )
+    }
+
+    /// [`Self::judge`] on the values measured (a quantity not measured is
+    /// not judged).
+    pub fn judge_values(
+        &self,
+        work_angle_deg: Option<f64>,
+        standoff_mm: Option<f64>,
+        arc_s: Option<f64>,
+        distance_mm: Option<f64>,
+    ) -> Vec<Departure> {
         let mut out = Vec::new();
         let checks = [
-            ("work_angle_deg", self.work_angle_deg, w.work_angle_deg.mean),
-            ("standoff_mm", self.standoff_mm, w.standoff_mm.mean),
-            ("arc_s", self.arc_s, w.arc_s.value),
+            ("work_angle_deg", self.work_angle_deg, work_angle_deg),
+            ("standoff_mm", self.standoff_mm, standoff_mm),
+            ("arc_s", self.arc_s, arc_s),
         ];
         for (quantity, limits, value) in checks {
-            let Some(l) = limits else { continue };
+            let (Some(l), Some(value)) = (limits, value) else {
+                continue;
+            };
             let limit = match (l.min, l.max) {
                 (Some(lo), _) if value < lo => lo,
                 (_, Some(hi)) if value > hi => hi,
@@ -367,6 +418,28 @@ mod tests {
     }
 
     #[test]
+    fn a_weld_without_an_attitude_is_judged_on_its_arc_and_distance() {
+        let p = Procedure::parse(TEXT, Path::new("procedure.toml")).unwrap();
+        let arc = WithSigma {
+            value: 1.0,
+            sigma: 0.01,
+        };
+        let q = WeldQuality::judged(None, Some(arc), Some(&p), Some(2.5));
+        assert_eq!(q.within_procedure, Some(false));
+        let names: Vec<&str> = q
+            .outside_procedure
+            .iter()
+            .map(|d| d.quantity.as_str())
+            .collect();
+        assert_eq!(names, ["arc_s", "distance_mm"]);
+        assert_eq!((q.work_angle_deg, q.arc_s), (None, Some(arc)));
+        // Nothing judged without a procedure.
+        let free = WeldQuality::judged(None, Some(arc), None, Some(2.5));
+        assert_eq!(free.within_procedure, None);
+        assert!(free.outside_procedure.is_empty());
+    }
+
+    #[test]
     fn a_bad_file_names_its_line_and_what_was_expected() {
         let path = Path::new("calib/procedure.toml");
         let typo = "name = \"x\"\nwork_angle = { max = 15.0 }\n";
@@ -382,6 +455,9 @@ mod tests {
             e.contains("line 1") && e.contains("expected min ≤ max"),
             "{e}"
         );
+        let nan = "arc_s = { min = nan }\n";
+        let e = Procedure::parse(nan, path).unwrap_err().to_string();
+        assert!(e.contains("expected finite numbers"), "{e}");
         let wrong_type = "arc_s = { min = \"two\" }\n";
         let e = Procedure::parse(wrong_type, path).unwrap_err().to_string();
         assert!(e.contains("line 1"), "{e}");
@@ -393,7 +469,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         assert_eq!(Procedure::load_from(&dir).unwrap(), None);
         std::fs::write(dir.join(PROCEDURE_FILE), TEXT).unwrap();
-        assert!(Procedure::load_from(&dir).unwrap().is_some());
+        let p = Procedure::load_from(&dir).unwrap().unwrap();
+        assert_eq!(p.sha256, Some(crate::util::sha256_hex(TEXT.as_bytes())));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,5 +1,5 @@
 //! The Modbus TCP server for the cell's PLC (`tokio-modbus`): input
-//! registers 0–14 from the latest station status, holding registers
+//! registers 0–17 from the latest station status, holding registers
 //! 100–103 (scheme, acknowledge alarms, job number) writable only when
 //! allowed. Each connection is its own task reading a shared status, so a
 //! slow client stalls only itself and the engine never waits. The map is in
@@ -225,11 +225,11 @@ mod tests {
     #[test]
     fn reads_and_exceptions() {
         let (s, _) = shared(false);
-        let Ok(Response::ReadInputRegisters(r)) = answer(&s, Request::ReadInputRegisters(0, 15))
+        let Ok(Response::ReadInputRegisters(r)) = answer(&s, Request::ReadInputRegisters(0, 18))
         else {
             panic!("read refused")
         };
-        assert_eq!(r.len(), 15);
+        assert_eq!(r.len(), 18);
         let Ok(Response::ReadInputRegisters(r)) = answer(&s, Request::ReadInputRegisters(14, 1))
         else {
             panic!("read refused")
@@ -241,7 +241,7 @@ mod tests {
             ExceptionCode::IllegalDataAddress
         );
         assert_eq!(
-            e(Request::ReadInputRegisters(14, 2)),
+            e(Request::ReadInputRegisters(17, 2)),
             ExceptionCode::IllegalDataAddress
         );
         assert_eq!(

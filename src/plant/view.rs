@@ -8,13 +8,15 @@ use crate::engine::pipeline::Scheme;
 use crate::engine::{DeviceRole, Snapshot};
 
 /// Input registers served (addresses 0 to `INPUT_REGISTERS - 1`).
-pub const INPUT_REGISTERS: u16 = 15;
+pub const INPUT_REGISTERS: u16 = 18;
 /// The first holding register.
 pub const HOLDING_FIRST: u16 = 100;
 /// Holding registers served (addresses 100–103).
 pub const HOLDING_REGISTERS: u16 = 4;
 /// σ register value when the tip is unknown or σ ≥ 655.35 mm.
 pub const SIGMA_UNKNOWN: u16 = u16::MAX;
+/// Work-angle register value (15, 16) when the attitude is unknown.
+pub const ANGLE_UNKNOWN: u16 = u16::MAX;
 
 /// Status bits of input register 1.
 pub mod bits {
@@ -36,6 +38,18 @@ pub mod bits {
     pub const ALARM_ACTIVE: u16 = 1 << 7;
     /// Registers 8–14 hold a tip estimate.
     pub const TIP_VALID: u16 = 1 << 8;
+    /// The last weld was outside the weld procedure (register 17 is 2).
+    pub const LAST_WELD_OUTSIDE_PROCEDURE: u16 = 1 << 9;
+}
+
+/// Register 17: the last weld's verdict against the weld procedure.
+pub mod verdict {
+    /// No weld yet, or none judged (no procedure, no attitude measured).
+    pub const NOT_JUDGED: u16 = 0;
+    /// Within the procedure.
+    pub const WITHIN: u16 = 1;
+    /// Outside the procedure.
+    pub const OUTSIDE: u16 = 2;
 }
 
 /// The Modbus code of a scheme (holding register 100).
@@ -133,6 +147,14 @@ pub struct StationStatus {
     pub tip_in_plate_mm: Option<[f64; 3]>,
     /// The tip's 1σ radius, mm.
     pub sigma_mm: Option<f64>,
+    /// The torch's work angle now (nozzle axis against the plate normal),
+    /// degrees.
+    pub work_angle_deg: Option<f64>,
+    /// Its 1σ, degrees.
+    pub work_angle_sigma_deg: Option<f64>,
+    /// Whether the last weld was within the weld procedure (none: no weld
+    /// judged yet).
+    pub last_weld_within_procedure: Option<bool>,
     /// The alarms listed now.
     pub alarms: Vec<AlarmLine>,
     /// Journal records not yet acknowledged by the broker.
@@ -153,6 +175,10 @@ pub fn status_bits(s: &Snapshot, running: bool) -> u16 {
         (s.arc_on, bits::ARC_ON),
         (!s.alarms.is_empty(), bits::ALARM_ACTIVE),
         (s.tip_in_plate.is_some(), bits::TIP_VALID),
+        (
+            s.last_weld_within_procedure == Some(false),
+            bits::LAST_WELD_OUTSIDE_PROCEDURE,
+        ),
     ] {
         if on {
             b |= bit;
@@ -214,6 +240,9 @@ impl StationStatus {
             }),
             tip_in_plate_mm: s.tip_in_plate.map(|p| [p.x, p.y, p.z]),
             sigma_mm: s.sigma_mm(),
+            work_angle_deg: s.attitude.map(|a| a.work_angle_deg.value),
+            work_angle_sigma_deg: s.attitude.map(|a| a.work_angle_deg.sigma),
+            last_weld_within_procedure: s.last_weld_within_procedure,
             alarms: s.alarms.iter().map(AlarmLine::from_alarm).collect(),
             outbox: 0,
         }
@@ -247,11 +276,13 @@ impl StationStatus {
             heartbeat: 0,
             tip_in_plate_mm: None,
             sigma_mm: None,
+            work_angle_deg: None,
+            work_angle_sigma_deg: None,
             ..self.clone()
         }
     }
 
-    /// The input registers 0–14 (see `docs/protocols/modbus.md`).
+    /// The input registers 0–17 (see `docs/protocols/modbus.md`).
     pub fn input_registers(&self) -> [u16; INPUT_REGISTERS as usize] {
         let mut r = [0u16; INPUT_REGISTERS as usize];
         r[0] = (self.heartbeat & 0xFFFF) as u16;
@@ -265,16 +296,29 @@ impl StationStatus {
                 put_u32(&mut r[8 + 2 * k..10 + 2 * k], hundredths_i32(*v) as u32);
             }
         }
-        r[14] = self.sigma_mm.map_or(SIGMA_UNKNOWN, |s| {
-            let v = (s * 100.0).round();
-            if v.is_nan() || v >= f64::from(SIGMA_UNKNOWN) {
-                SIGMA_UNKNOWN
-            } else {
-                v.max(0.0) as u16
-            }
-        });
+        r[14] = hundredths_u16(self.sigma_mm, SIGMA_UNKNOWN);
+        r[15] = hundredths_u16(self.work_angle_deg, ANGLE_UNKNOWN);
+        r[16] = hundredths_u16(self.work_angle_sigma_deg, ANGLE_UNKNOWN);
+        r[17] = match self.last_weld_within_procedure {
+            None => verdict::NOT_JUDGED,
+            Some(true) => verdict::WITHIN,
+            Some(false) => verdict::OUTSIDE,
+        };
         r
     }
+}
+
+/// A non-negative value in hundredths, `unknown` when absent, not a number
+/// or at or beyond `unknown`.
+fn hundredths_u16(v: Option<f64>, unknown: u16) -> u16 {
+    v.map_or(unknown, |v| {
+        let h = (v * 100.0).round();
+        if h.is_nan() || h >= f64::from(unknown) {
+            unknown
+        } else {
+            h.max(0.0) as u16
+        }
+    })
 }
 
 /// The last will on `PREFIX/status`: `{"station":…,"state":"offline"}`
@@ -368,7 +412,17 @@ pub fn fixture_snapshot() -> Snapshot {
             at: Duration::from_secs(3),
         }),
         tip_in_plate: Some(Point3::new(-12.346, 45.0, 20.004)),
-        attitude: None,
+        attitude: Some(crate::geometry::attitude::Attitude {
+            work_angle_deg: crate::geometry::attitude::WithSigma {
+                value: 36.4,
+                sigma: 0.25,
+            },
+            lean_azimuth_deg: None,
+            standoff_mm: crate::geometry::attitude::WithSigma {
+                value: 20.004,
+                sigma: 0.3,
+            },
+        }),
         procedure: None,
         nozzle_pixel: None,
         stickers: None,
@@ -387,6 +441,7 @@ pub fn fixture_snapshot() -> Snapshot {
         }),
         candidate_hole: Some(layout.holes[3].id.clone()),
         last_welded: Some(layout.holes[0].id.clone()),
+        last_weld_within_procedure: Some(false),
         welded: 70_001,
         total_holes: layout.holes.len(),
         holes: Some(HoleMapState {
@@ -426,7 +481,8 @@ mod tests {
             | bits::RANGEFINDER_OK
             | bits::CALIBRATED
             | bits::LASER_LOCKED
-            | bits::TIP_VALID;
+            | bits::TIP_VALID
+            | bits::LAST_WELD_OUTSIDE_PROCEDURE;
         assert_eq!(r[1], want, "{:#b}", r[1]);
         assert_eq!(
             (r[2], r[3]),
@@ -439,6 +495,8 @@ mod tests {
         assert_eq!(get_u32(&r[10..12]) as i32, 4500);
         assert_eq!(get_u32(&r[12..14]) as i32, 2000);
         assert_eq!(r[14], 50, "σ 0.5 mm");
+        assert_eq!((r[15], r[16]), (3640, 25), "work angle 36.4° ± 0.25°");
+        assert_eq!(r[17], verdict::OUTSIDE);
         assert_eq!(st.job, 7);
     }
 
@@ -449,6 +507,8 @@ mod tests {
         s.tip_in_plate = None;
         s.candidate = None;
         s.holes = None;
+        s.attitude = None;
+        s.last_weld_within_procedure = None;
         s.arc_on = true;
         s.alarms = vec![crate::engine::Alarm {
             id: 1,
@@ -475,6 +535,8 @@ mod tests {
         );
         assert_eq!(&r[4..14], &[0; 10]);
         assert_eq!(r[14], SIGMA_UNKNOWN);
+        assert_eq!((r[15], r[16]), (ANGLE_UNKNOWN, ANGLE_UNKNOWN));
+        assert_eq!(r[17], verdict::NOT_JUDGED);
         assert_eq!(st.state, "stalled");
         assert_eq!(st.alarms[0].kind, "spot_lost");
     }

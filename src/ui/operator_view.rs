@@ -204,6 +204,10 @@ fn work_angle_tile(
     t.note = Some((format!("±{:.1}° (1σ)", a.sigma), theme::weak(ui)));
     if let Some(l) = limits {
         judge_tile(ui, &mut t, Some(a.value), l, "°");
+        // The σ stays beside the verdict.
+        if let Some((note, color)) = t.note.take() {
+            t.note = Some((format!("±{:.1}° · {note}", a.sigma), color));
+        }
     }
     t.gauge = Some(Gauge {
         value: a.value,

@@ -266,6 +266,18 @@ fn check_modbus(probe: &Value, welds_before: &[Value], welds_after: usize) {
     }
     assert_eq!(probe["write_scheme"]["exception"], 1, "{probe}");
     assert_eq!(probe["read_9999"]["exception"], 2, "{probe}");
+    assert_eq!(probe["read_past_end"]["exception"], 2, "{probe}");
+    // The torch's work angle with the tip (0.01°), unknown (65535) without;
+    // no procedure in this station's folder: the last weld is not judged.
+    let tip_valid = probe["status_bits"].as_u64().unwrap() & (1 << 8) != 0;
+    let angle = probe["work_angle_cdeg"].as_u64().unwrap();
+    let angle_sigma = probe["work_angle_sigma_cdeg"].as_u64().unwrap();
+    if tip_valid {
+        assert!(angle <= 9000 && angle_sigma < 65_535, "{probe}");
+    } else {
+        assert_eq!((angle, angle_sigma), (65_535, 65_535), "{probe}");
+    }
+    assert_eq!(probe["last_weld_verdict"], 0, "{probe}");
     assert_eq!(probe["malformed_closed"], true);
     assert!(probe["after_malformed"]["registers"].is_array(), "{probe}");
 }

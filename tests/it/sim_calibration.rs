@@ -605,17 +605,32 @@ fn check_headless_welds(d: &str) {
         "every weld is in the journal"
     );
     // Each record carries the torch over its arc, each with its σ; with no
-    // procedure in the calibration folder, no verdict.
+    // procedure in the calibration folder, no verdict. An arc the stop cut
+    // short may have had no estimate in it: its record says so.
+    let mut with_attitude = 0;
     for line in text.lines() {
         let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        let arc_s = r["arc_s"]["value"].as_f64().unwrap();
+        assert!(
+            arc_s > 0.0 && r["arc_s"]["sigma"].as_f64().unwrap() > 0.0,
+            "{r}"
+        );
+        assert!(r.get("within_procedure").is_none(), "{r}");
+        if r.get("work_angle_deg").is_none() {
+            let note = r["note"].as_str().unwrap_or_default();
+            assert!(
+                note.contains("no torch attitude over the arc") && arc_s < 1.0,
+                "{r}"
+            );
+            continue;
+        }
+        with_attitude += 1;
         for q in ["work_angle_deg", "standoff_mm"] {
             let sigma = r[q]["sigma"].as_f64().unwrap_or(-1.0);
             assert!(sigma > 0.0 && r[q]["mean"].is_number(), "{q}: {r}");
         }
-        assert!(r["arc_s"]["value"].as_f64().unwrap() > 0.0, "{r}");
-        assert!(r["arc_s"]["sigma"].as_f64().unwrap() > 0.0, "{r}");
-        assert!(r.get("within_procedure").is_none(), "{r}");
     }
+    assert!(with_attitude + 1 >= welds.len(), "{text}");
     check_loop_figures(&lines, &welds);
     assert!(
         lines
@@ -692,11 +707,28 @@ fn welds_tilted_beyond_the_procedure_are_marked_outside_it() {
             assert!(r.get("outside_procedure").is_none(), "{r}");
         }
     }
-    let alarms = said
+    // Each weld named right (the simulator's truth), each tilted one with
+    // its alarm naming its hole.
+    let lines: Vec<serde_json::Value> = said
         .lines()
-        .filter(|l| l.contains("\"outside_procedure\"") && l.contains("\"alarm\""))
-        .count();
-    assert_eq!(alarms, records.len() / 3, "{said}");
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    for w in lines.iter().filter(|l| l["event"] == "weld_recorded") {
+        assert_eq!(w["hole"], w["truth_hole"], "{w}");
+    }
+    let mut alarmed: Vec<&str> = lines
+        .iter()
+        .filter(|l| l["event"] == "alarm" && l["kind"] == "outside_procedure")
+        .filter_map(|l| l["hole"].as_str())
+        .collect();
+    alarmed.sort_unstable();
+    let mut outside: Vec<&str> = records
+        .iter()
+        .filter(|r| r["within_procedure"] == false)
+        .filter_map(|r| r["hole_id"].as_str())
+        .collect();
+    outside.sort_unstable();
+    assert_eq!(alarmed, outside, "{said}");
     let verify = support::run_ok(support::ylgs().args(["journal", "verify"]).arg(&journal));
     assert!(String::from_utf8_lossy(&verify.stdout).contains("chain intact"));
     check_procedure_report(&dir, &journal, &records);

@@ -770,6 +770,7 @@ fn bare_snapshot() -> Snapshot {
         candidate: None,
         candidate_hole: None,
         last_welded: None,
+        last_weld_within_procedure: None,
         welded: 0,
         total_holes: 0,
         holes: None,
@@ -1583,7 +1584,7 @@ fn the_operator_view_judges_the_work_angle_and_standoff_against_the_procedure() 
     let (harness, red_inside) = operator_red_pixels(&snap, &tx);
     harness.get_by_label("WORK ANGLE (°)");
     harness.get_by_label("35.2");
-    harness.get_by_label("within procedure 20.0–50.0°");
+    harness.get_by_label("±0.3° · within procedure 20.0–50.0°");
     harness.get_by_label("within procedure 1.0–5.0");
     drop(harness);
     snap.attitude = Some(attitude(61.4, 7.5));
@@ -1591,7 +1592,7 @@ fn the_operator_view_judges_the_work_angle_and_standoff_against_the_procedure() 
     let (harness, red_outside) = operator_red_pixels(&snap, &tx);
     harness.get_by_label("61.4");
     harness.get_by_label("7.5");
-    harness.get_by_label("OUTSIDE procedure 20.0–50.0°");
+    harness.get_by_label("±0.3° · OUTSIDE procedure 20.0–50.0°");
     harness.get_by_label("OUTSIDE procedure 1.0–5.0");
     // Two large values and their notes turn red.
     assert!(
