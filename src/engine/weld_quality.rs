@@ -170,6 +170,10 @@ struct Burning {
     started: Duration,
     work: Vec<WithSigma>,
     standoff: Vec<WithSigma>,
+    /// Each estimate's lean azimuth σ, degrees (when it leaned).
+    lean_sigma_deg: Vec<f64>,
+    /// Each estimate's in-plane tip σ, mm.
+    tip_sigma_mm: Vec<f64>,
     /// The tip on the plate with its estimate's time, s, for the travel.
     path: Vec<(f64, Point3<f64>)>,
     /// The axes on the plate, summed (their mean's direction).
@@ -245,7 +249,13 @@ impl ArcAttitude {
         let a = of_estimate(tip, cam_from_plate);
         b.work.push(a.work_angle_deg);
         b.standoff.push(a.standoff_mm);
+        b.lean_sigma_deg.extend(a.lean_azimuth_deg.map(|l| l.sigma));
         let plate_from_cam = cam_from_plate.inverse();
+        // The tip's σ along the plate (either in-plane axis, pooled).
+        let r = plate_from_cam.rotation.to_rotation_matrix().into_inner();
+        let c = r * tip.covariance * r.transpose();
+        b.tip_sigma_mm
+            .push(((c[(0, 0)] + c[(1, 1)]) / 2.0).max(0.0).sqrt());
         b.path.push((
             tip.at.as_secs_f64(),
             plate_from_cam.transform_point(&tip.tip_in_cam),
@@ -287,7 +297,13 @@ impl ArcAttitude {
         let work_angle_deg = OverArc::of(&b.work)?;
         let standoff_mm = OverArc::of(&b.standoff)?;
         let mean_axis = b.axis_sum.try_normalize(1e-12)?;
-        let travel = attitude::travel(&b.path, &mean_axis);
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        let travel = attitude::travel(
+            &b.path,
+            &mean_axis,
+            mean(&b.tip_sigma_mm).unwrap_or(0.0),
+            work_angle_deg.sigma,
+        );
         let lean = attitude::attitude(
             &mean_axis,
             &nalgebra::Matrix3::zeros(),
@@ -295,7 +311,10 @@ impl ArcAttitude {
             &nalgebra::Matrix3::zeros(),
         )
         .lean_azimuth_deg
-        .map(|l| l.value);
+        .map(|l| WithSigma {
+            value: l.value,
+            sigma: mean(&b.lean_sigma_deg).unwrap_or(0.0),
+        });
         Some(WeldAttitude {
             work_angle_deg,
             standoff_mm,
@@ -354,7 +373,10 @@ mod tests {
         assert!((w.arc_s.sigma - 1.0 / 30.0 / 6f64.sqrt()).abs() < 1e-12);
         assert_eq!(w.frames, 3);
         // The axis leans towards +x: the body towards −x.
-        assert!((w.lean_azimuth_deg.unwrap().abs() - 180.0).abs() < 1e-6);
+        let lean = w.lean_azimuth_deg.unwrap();
+        assert!((lean.value.abs() - 180.0).abs() < 1e-6 && lean.sigma > 0.0);
+        let speed = w.travel_speed_mm_s.unwrap();
+        assert!(speed.value.abs() < 1e-12 && speed.sigma > 0.0);
         assert_eq!(w.travel_angle_deg, None, "the tip did not travel");
         assert!(a.burning_since().is_none());
     }

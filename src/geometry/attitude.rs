@@ -174,24 +174,30 @@ pub fn axis_nees(
 pub const MIN_TRAVEL_MM_S: f64 = 1.0;
 
 /// The tip's travel over a weld: its speed along the plate, and, when it
-/// moves, the nozzle's lean along the travel direction.
+/// moves, the nozzle's lean along the travel direction; each with its σ.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Travel {
     /// The tip's mean velocity along the plate, mm/s: its net move from the
     /// first point to the last over the time between (a weld that returns
     /// to its start reads 0).
-    pub speed_mm_s: f64,
+    pub speed_mm_s: WithSigma,
     /// The nozzle axis against the normal in the plane of the normal and
     /// the travel direction, degrees: positive when the tip leads the body
     /// (pushing), negative when it trails (dragging). `None` when the tip
     /// moves slower than [`MIN_TRAVEL_MM_S`].
-    pub travel_angle_deg: Option<f64>,
+    pub travel_angle_deg: Option<WithSigma>,
 }
 
 /// The travel of tip positions `path` (plate frame, time in s, in order)
-/// with the mean nozzle axis over them. `None` with fewer than two points
-/// or no time between them.
-pub fn travel(path: &[(f64, Point3<f64>)], mean_axis_in_plate: &Vector3<f64>) -> Option<Travel> {
+/// with the mean nozzle axis over them, each end's in-plane position known
+/// to `tip_sigma_mm` and the axis's tilt to `tilt_sigma_deg`. `None` with
+/// fewer than two points or no time between them.
+pub fn travel(
+    path: &[(f64, Point3<f64>)],
+    mean_axis_in_plate: &Vector3<f64>,
+    tip_sigma_mm: f64,
+    tilt_sigma_deg: f64,
+) -> Option<Travel> {
     let (t0, p0) = path.first()?;
     let (t1, p1) = path.last()?;
     let dt = t1 - t0;
@@ -199,15 +205,24 @@ pub fn travel(path: &[(f64, Point3<f64>)], mean_axis_in_plate: &Vector3<f64>) ->
         return None;
     }
     let along = Vector3::new(p1.x - p0.x, p1.y - p0.y, 0.0);
-    let speed_mm_s = along.norm() / dt;
-    let travel_angle_deg = (speed_mm_s >= MIN_TRAVEL_MM_S).then(|| {
+    let speed = along.norm() / dt;
+    let travel_angle_deg = (speed >= MIN_TRAVEL_MM_S).then(|| {
         let dir = along.normalize();
         let a = mean_axis_in_plate.normalize();
-        // Tip leads the body when the axis (body → tip) points along the travel.
-        a.dot(&dir).atan2(-a.z).to_degrees()
+        // Tip leads the body when the axis (body → tip) points along the
+        // travel. Its σ: the axis's tilt σ (an angle of the axis against
+        // the normal in one plane moves at most as its tilt does).
+        WithSigma {
+            value: a.dot(&dir).atan2(-a.z).to_degrees(),
+            sigma: tilt_sigma_deg,
+        }
     });
     Some(Travel {
-        speed_mm_s,
+        // The difference of two positions, each known to σ along the move.
+        speed_mm_s: WithSigma {
+            value: speed,
+            sigma: std::f64::consts::SQRT_2 * tip_sigma_mm / dt,
+        },
         travel_angle_deg,
     })
 }
@@ -291,17 +306,25 @@ mod tests {
             (0.0, Point3::new(0.0, 0.0, 3.0)),
             (2.0, Point3::new(10.0, 0.0, 3.0)),
         ];
-        let t = travel(&path, &axis).unwrap();
-        assert!((t.speed_mm_s - 5.0).abs() < 1e-12);
-        assert!((t.travel_angle_deg.unwrap() - 10.0).abs() < 1e-9);
-        let drag = travel(&path, &axis_at(10.0, 0.0)).unwrap();
-        assert!((drag.travel_angle_deg.unwrap() + 10.0).abs() < 1e-9);
+        let t = travel(&path, &axis, 0.5, 0.3).unwrap();
+        assert!((t.speed_mm_s.value - 5.0).abs() < 1e-12);
+        // Two ends each 0.5 mm over 2 s.
+        assert!((t.speed_mm_s.sigma - 0.5 * 2f64.sqrt() / 2.0).abs() < 1e-12);
+        let angle = t.travel_angle_deg.unwrap();
+        assert!((angle.value - 10.0).abs() < 1e-9 && angle.sigma == 0.3);
+        let drag = travel(&path, &axis_at(10.0, 0.0), 0.5, 0.3).unwrap();
+        assert!((drag.travel_angle_deg.unwrap().value + 10.0).abs() < 1e-9);
         let still = [
             (0.0, Point3::new(0.0, 0.0, 3.0)),
             (2.0, Point3::new(0.3, 0.2, 3.0)),
         ];
-        assert!(travel(&still, &axis).unwrap().travel_angle_deg.is_none());
-        assert!(travel(&path[..1], &axis).is_none());
+        assert!(
+            travel(&still, &axis, 0.5, 0.3)
+                .unwrap()
+                .travel_angle_deg
+                .is_none()
+        );
+        assert!(travel(&path[..1], &axis, 0.5, 0.3).is_none());
     }
 
     #[test]

@@ -110,12 +110,13 @@ pub struct WeldAttitude {
     /// The arc's burning time, s, with its σ (each edge is known to a frame).
     pub arc_s: WithSigma,
     /// The lean's mean azimuth in the layout's axes, degrees, when the torch
-    /// leaned.
-    pub lean_azimuth_deg: Option<f64>,
-    /// The tip's speed along the plate while the arc burned, mm/s.
-    pub travel_speed_mm_s: Option<f64>,
-    /// The travel angle, degrees (push positive), when the tip travelled.
-    pub travel_angle_deg: Option<f64>,
+    /// leaned, with its σ.
+    pub lean_azimuth_deg: Option<WithSigma>,
+    /// The tip's speed along the plate while the arc burned, mm/s, with its σ.
+    pub travel_speed_mm_s: Option<WithSigma>,
+    /// The travel angle, degrees (push positive), when the tip travelled,
+    /// with its σ.
+    pub travel_angle_deg: Option<WithSigma>,
     /// Frames the quantities are over.
     pub frames: usize,
 }
@@ -136,13 +137,13 @@ pub struct WeldQuality {
     pub arc_s: Option<WithSigma>,
     /// The lean's mean azimuth in the layout's axes, degrees.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lean_azimuth_deg: Option<f64>,
+    pub lean_azimuth_deg: Option<WithSigma>,
     /// The tip's speed along the plate while the arc burned, mm/s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub travel_speed_mm_s: Option<f64>,
+    pub travel_speed_mm_s: Option<WithSigma>,
     /// The travel angle, degrees (push positive), when the tip travelled.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub travel_angle_deg: Option<f64>,
+    pub travel_angle_deg: Option<WithSigma>,
     /// Whether the weld was within the weld procedure (absent: no procedure
     /// in force, or nothing measured to judge).
     #[serde(default, skip_serializing_if = "Option::is_none")]
