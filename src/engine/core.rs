@@ -641,9 +641,7 @@ impl Engine {
             scheme: self.scheme,
             tip: v.tip,
             tip_in_plate,
-            attitude: v
-                .tip
-                .map(|t| super::weld_quality::of_estimate(&t, &cal.cam_from_plate)),
+            attitude: v.tip.map(|t| t.attitude_on(&cal.cam_from_plate)),
             procedure: self.judge.procedure(),
             stickers: v.stickers.clone(),
             tags: v.tags.clone(),

@@ -42,6 +42,25 @@ pub struct Estimate {
     pub at: std::time::Duration,
 }
 
+impl Estimate {
+    /// The torch's attitude this estimate gives on the plate at
+    /// `cam_from_plate` (work angle, lean, standoff, each with its σ).
+    pub fn attitude_on(
+        &self,
+        cam_from_plate: &nalgebra::Isometry3<f64>,
+    ) -> crate::geometry::attitude::Attitude {
+        use crate::geometry::attitude::{attitude, in_plate};
+        let (axis, axis_cov, tip, tip_cov) = in_plate(
+            &cam_from_plate.inverse(),
+            &self.axis_in_cam,
+            &self.axis_covariance,
+            &self.tip_in_cam,
+            &self.covariance,
+        );
+        attitude(&axis, &axis_cov, &tip, &tip_cov)
+    }
+}
+
 /// What one frame produced.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameOutput {

@@ -14,7 +14,7 @@ use super::alarms::AlarmKind;
 use super::arc::ArcEdge;
 use super::output::Estimate;
 use super::welds::NamedWeld;
-use crate::geometry::attitude::{self, Attitude, WithSigma};
+use crate::geometry::attitude::{self, WithSigma};
 use crate::layout::journal::ClipRef;
 use crate::layout::procedure::{OverArc, Procedure, ProcedureError, WeldAttitude, WeldQuality};
 use crate::record::clips::ClipError;
@@ -152,18 +152,6 @@ impl WeldJudge {
     }
 }
 
-/// The attitude of an estimate on the plate at `cam_from_plate`.
-pub fn of_estimate(e: &Estimate, cam_from_plate: &Isometry3<f64>) -> Attitude {
-    let (axis, axis_cov, tip, tip_cov) = attitude::in_plate(
-        &cam_from_plate.inverse(),
-        &e.axis_in_cam,
-        &e.axis_covariance,
-        &e.tip_in_cam,
-        &e.covariance,
-    );
-    attitude::attitude(&axis, &axis_cov, &tip, &tip_cov)
-}
-
 /// One arc's frames so far.
 #[derive(Debug, Clone, Default)]
 struct Burning {
@@ -246,7 +234,7 @@ impl ArcAttitude {
             return;
         }
         b.last_estimate_at = Some(tip.at);
-        let a = of_estimate(tip, cam_from_plate);
+        let a = tip.attitude_on(cam_from_plate);
         b.work.push(a.work_angle_deg);
         b.standoff.push(a.standoff_mm);
         b.lean_sigma_deg.extend(a.lean_azimuth_deg.map(|l| l.sigma));

@@ -129,15 +129,8 @@ impl AttitudeTrial {
         true_axis_in_cam: &nalgebra::Vector3<f64>,
         true_cam_from_plate: &nalgebra::Isometry3<f64>,
     ) -> Self {
-        use crate::geometry::attitude::{angle_between_deg, attitude, axis_nees, work_angle_rad};
-        let (axis, axis_cov, tip, tip_cov) = crate::geometry::attitude::in_plate(
-            &cal_cam_from_plate.inverse(),
-            &estimate.axis_in_cam,
-            &estimate.axis_covariance,
-            &estimate.tip_in_cam,
-            &estimate.covariance,
-        );
-        let a = attitude(&axis, &axis_cov, &tip, &tip_cov);
+        use crate::geometry::attitude::{angle_between_deg, axis_nees, work_angle_rad};
+        let a = estimate.attitude_on(cal_cam_from_plate);
         let true_in_plate = true_cam_from_plate.inverse().rotation * true_axis_in_cam;
         Self {
             work_angle_truth_deg: work_angle_rad(&true_in_plate).to_degrees(),
