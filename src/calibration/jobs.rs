@@ -686,6 +686,8 @@ fn run_plate(
             camera: &set.camera,
             range: &set.range,
             galvo: &set.galvo,
+            camera_covariance: set.camera_covariance.as_ref(),
+            galvo_covariance: set.galvo_covariance.as_deref(),
             layout: &layout,
             nominal,
         },
@@ -733,13 +735,56 @@ fn run_plate(
             ),
             match (fit.translation_std_mm, fit.rotation_std_deg) {
                 (Some(t), Some(r)) => format!(
-                    "  ±  translation {t:.3?} mm, rotation about the plate's axes {r:.4?}° (σ, from the fit's Jacobian)"
+                    "  ±  translation {t:.3?} mm, rotation about the plate's axes {r:.4?}° (σ: the fit's noise and the calibrations it rests on)"
                 ),
                 _ => "  ±  not determined (the pose fit's Jacobian is singular)".into(),
             },
-        ],
+            plate_sigma_budget_line(&fit.sigma_budget),
+        ]
+        .into_iter()
+        .chain(plate_sigma_missing_line(&fit.sigma_missing))
+        .collect(),
         calibration: Calibration::Plate(cal),
         extra,
+    })
+}
+
+/// The plate σ by source, one line: each source's translation σ (the
+/// root sum of squares over the three axes) and rotation σ.
+fn plate_sigma_budget_line(budget: &[plate::SigmaPart]) -> String {
+    let rss = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let parts: Vec<String> = budget
+        .iter()
+        .map(|p| {
+            format!(
+                "{} {:.3} mm {:.4}°",
+                p.source.name(),
+                rss(p.translation_std_mm),
+                rss(p.rotation_std_deg)
+            )
+        })
+        .collect();
+    format!(
+        "  σ by source (translation, rotation): {}",
+        parts.join(", ")
+    )
+}
+
+/// The calibrations whose error the plate σ cannot carry, one line (none
+/// when every one states its uncertainty).
+fn plate_sigma_missing_line(missing: &[plate::SigmaSource]) -> Option<String> {
+    (!missing.is_empty()).then(|| {
+        let names: Vec<&str> = missing.iter().map(|s| s.name()).collect();
+        format!(
+            "  the σ leaves out the {} calibration{}: {} no uncertainty",
+            names.join(", "),
+            if names.len() > 1 { "s" } else { "" },
+            if names.len() > 1 {
+                "they state"
+            } else {
+                "it states"
+            }
+        )
     })
 }
 

@@ -118,6 +118,37 @@ pub struct Ranger<'a> {
     pub shots: usize,
 }
 
+/// A surface point ranged through the galvo, with what it was computed
+/// from (so that it can be computed again under moved calibrations).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// The pixel it was seen at.
+    pub pixel: Point2<f64>,
+    /// The galvo codes of the last reading.
+    pub codes: GalvoCodes,
+    /// The median raw reading there, mm.
+    pub raw_mm: f64,
+    /// The point (exact fusion), camera frame, mm.
+    pub point: Point3<f64>,
+}
+
+/// The point a raw reading at `codes` gives with the ray of `pixel`, under
+/// the calibrations `camera`, `range` and `galvo` (exact fusion), camera
+/// frame, mm; `Ok(None)` where the ray does not reach that range from the
+/// beam's origin, an error where the galvo model has no beam for `codes`.
+pub fn fused_point(
+    camera: &CameraModel,
+    range: &RangeCalibration,
+    galvo: &GalvoModel,
+    pixel: &Point2<f64>,
+    codes: GalvoCodes,
+    raw_mm: f64,
+) -> Result<Option<Point3<f64>>, crate::geometry::GeometryError> {
+    let beam = galvo.beam_in_cam(codes)?;
+    let outside = range.correct(raw_mm) - beam.internal_path_mm;
+    Ok(fusion::exact_point(camera, pixel, outside, &beam.origin).ok())
+}
+
 impl Ranger<'_> {
     /// Ranges the surface seen at `pixel`: aims the beam at the camera ray's
     /// point at `depth_guess_mm`, measures, and re-aims at the ranged depth
@@ -129,6 +160,19 @@ impl Ranger<'_> {
         pixel: &Point2<f64>,
         depth_guess_mm: f64,
     ) -> Result<Option<Point3<f64>>, DeviceError> {
+        Ok(self
+            .sight_at_pixel(station, pixel, depth_guess_mm)?
+            .map(|s| s.point))
+    }
+
+    /// [`Self::point_at_pixel`], with the codes and the raw reading the
+    /// point was computed from.
+    pub fn sight_at_pixel(
+        &self,
+        station: &mut Station,
+        pixel: &Point2<f64>,
+        depth_guess_mm: f64,
+    ) -> Result<Option<Sighting>, DeviceError> {
         let device = station.galvo.name().to_owned();
         let bad = |e: crate::geometry::GeometryError| DeviceError::OutOfRange {
             device: device.clone(),
@@ -137,26 +181,36 @@ impl Ranger<'_> {
         };
         let ray = self.camera.pixel_to_ray(pixel).map_err(bad)?;
         let mut depth = depth_guess_mm;
-        let mut point = None;
+        let mut sighting = None;
         for _ in 0..4 {
             let target = Point3::from(ray.into_inner() * (depth / ray.z.max(1e-6)));
             let codes = self.galvo.codes_for_target_in_cam(&target).map_err(bad)?;
             let Some(shot) = steer_and_range(station, codes, self.shots)? else {
                 return Ok(None);
             };
-            let beam = self.galvo.beam_in_cam(codes).map_err(bad)?;
-            let outside = self.range.correct(shot.raw_mm) - beam.internal_path_mm;
-            let p = match fusion::exact_point(self.camera, pixel, outside, &beam.origin) {
-                Ok(p) => p,
-                Err(_) => return Ok(None),
+            let fused = fused_point(
+                self.camera,
+                self.range,
+                self.galvo,
+                pixel,
+                codes,
+                shot.raw_mm,
+            );
+            let Some(p) = fused.map_err(bad)? else {
+                return Ok(None);
             };
             let moved = (p.z - depth).abs();
             depth = p.z;
-            point = Some(p);
+            sighting = Some(Sighting {
+                pixel: *pixel,
+                codes,
+                raw_mm: shot.raw_mm,
+                point: p,
+            });
             if moved < 0.5 {
                 break;
             }
         }
-        Ok(point)
+        Ok(sighting)
     }
 }

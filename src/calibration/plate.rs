@@ -5,7 +5,8 @@
 //! reprojection error and the ranged points' distance to the plate.
 
 use nalgebra::{
-    DVector, Isometry2, Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3,
+    DMatrix, DVector, Isometry2, Isometry3, Matrix6, Point2, Point3, Translation3, UnitQuaternion,
+    Vector3, Vector6,
 };
 use serde::{Deserialize, Serialize};
 
@@ -19,7 +20,8 @@ use crate::station::Station;
 use crate::vision::holes::{self, HoleParams};
 
 use super::files::FieldProblem;
-use super::measure::{Ranger, frame_after};
+use super::galvo::{N_PARAMS as GALVO_PARAMS, perturbed};
+use super::measure::{Ranger, Sighting, frame_after, fused_point};
 use super::range::RangeCalibration;
 
 /// Why plate registration failed.
@@ -31,6 +33,55 @@ pub enum PlateCalError {
     /// The registration did not converge or found too little (named in the message).
     #[error("plate registration: {0}")]
     Failed(String),
+}
+
+/// What a plate pose's stated σ is made of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SigmaSource {
+    /// The fit's own noise (the holes' pixels, the ranged points' scatter).
+    Fit,
+    /// The camera intrinsics' covariance.
+    Camera,
+    /// The range correction's σ(k), σ(b), their correlation and the cyclic term's covariance.
+    Range,
+    /// The galvo model's parameter covariance.
+    Galvo,
+}
+
+impl SigmaSource {
+    /// Its name, as in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            SigmaSource::Fit => "fit",
+            SigmaSource::Camera => "camera",
+            SigmaSource::Range => "range",
+            SigmaSource::Galvo => "galvo",
+        }
+    }
+}
+
+/// One source's share of the plate pose's σ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SigmaPart {
+    /// Where it comes from.
+    pub source: SigmaSource,
+    /// Its σ of the translation, camera frame, mm.
+    pub translation_std_mm: [f64; 3],
+    /// Its σ of the rotation about the plate's own axes, degrees.
+    pub rotation_std_deg: [f64; 3],
+}
+
+impl SigmaPart {
+    fn of(source: SigmaSource, cov: &Matrix6<f64>) -> Self {
+        let (rotation_std_deg, translation_std_mm) = std_of(cov);
+        Self {
+            source,
+            translation_std_mm,
+            rotation_std_deg,
+        }
+    }
 }
 
 /// The plate calibration file (`calib/plate.toml`).
@@ -61,6 +112,15 @@ pub struct PlateCalibration {
     /// pose fit's Jacobian); absent in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub translation_std_mm: Option<[f64; 3]>,
+    /// What the σ above is made of, source by source: the fit's own noise
+    /// and each calibration the pose rests on that states its uncertainty.
+    /// Empty in older files, whose σ is the fit's noise alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sigma_budget: Vec<SigmaPart>,
+    /// The calibrations the pose rests on that state no uncertainty: their
+    /// error is missing from the σ.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sigma_missing: Vec<SigmaSource>,
 }
 
 impl PlateCalibration {
@@ -115,6 +175,10 @@ pub struct PlateFit {
     pub rotation_std_deg: Option<[f64; 3]>,
     /// Standard deviation of the translation, camera frame, mm.
     pub translation_std_mm: Option<[f64; 3]>,
+    /// The σ source by source ([`PlateCalibration::sigma_budget`]).
+    pub sigma_budget: Vec<SigmaPart>,
+    /// The calibrations that state no uncertainty.
+    pub sigma_missing: Vec<SigmaSource>,
 }
 
 impl PlateFit {
@@ -132,6 +196,8 @@ impl PlateFit {
             points_ranged: self.points.len(),
             rotation_std_deg: self.rotation_std_deg,
             translation_std_mm: self.translation_std_mm,
+            sigma_budget: self.sigma_budget.clone(),
+            sigma_missing: self.sigma_missing.clone(),
         }
     }
 }
@@ -169,6 +235,11 @@ pub struct PlateInputs<'a> {
     pub range: &'a RangeCalibration,
     /// The galvo model in force.
     pub galvo: &'a GalvoModel,
+    /// The camera intrinsics' covariance (fx fy cx cy k1 k2 p1 p2 k3), when
+    /// the camera calibration states it.
+    pub camera_covariance: Option<&'a [[f64; 9]; 9]>,
+    /// The galvo model's parameter covariance, when its fit states it.
+    pub galvo_covariance: Option<&'a [[f64; GALVO_PARAMS]]>,
     /// The plate's hole layout, plate frame.
     pub layout: &'a Layout,
     /// The expected pose (the station file's), to pick among symmetric fits.
@@ -185,19 +256,21 @@ pub fn run(
     let fail = |m: String| PlateCalError::Failed(m);
     let cam = inputs.camera;
     // 1. Ranged points → plane.
-    let (points, last_t) = range_grid(station, inputs, plan, progress)?;
+    let (sightings, last_t) = range_grid(station, inputs, plan, progress)?;
     let total = plan.grid.0 * plan.grid.1;
-    let plane = robust_plane(&points).ok_or_else(|| {
+    let all: Vec<Point3<f64>> = sightings.iter().map(|s| s.point).collect();
+    let plane = robust_plane(&all).ok_or_else(|| {
         fail(format!(
             "{} of {} ranged points came back; at least 3 on a plane are needed",
-            points.len(),
+            all.len(),
             total
         ))
     })?;
-    let points: Vec<Point3<f64>> = points
+    let sightings: Vec<Sighting> = sightings
         .into_iter()
-        .filter(|p| plane.signed_distance(p).abs() <= 3.0)
+        .filter(|s| plane.signed_distance(&s.point).abs() <= 3.0)
         .collect();
+    let points: Vec<Point3<f64>> = sightings.iter().map(|s| s.point).collect();
     // 2. Holes in a fresh frame, laid on the plane.
     let frame = frame_after(station, last_t)?;
     let blobs = holes::detect(&frame.image, &HoleParams::default())
@@ -223,7 +296,7 @@ pub fn run(
         })
         .collect();
     let pose = refine(cam, start, &obs, &points)?;
-    let (rotation_std_deg, translation_std_mm) = pose_std(cam, &pose, &obs, &points).unzip();
+    let uncertainty = PoseUncertainty::of(inputs, &pose, &obs, &sightings);
     let px_err: Vec<f64> = obs
         .iter()
         .filter_map(|(seen, p)| {
@@ -237,6 +310,7 @@ pub fn run(
         .iter()
         .map(|p| pose.inverse_transform_point(p).z)
         .collect();
+    let (rotation_std_deg, translation_std_mm) = uncertainty.total().as_ref().map(std_of).unzip();
     Ok(PlateFit {
         cam_from_plate: pose,
         rms_px: (px_err.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
@@ -247,18 +321,20 @@ pub fn run(
         points,
         rotation_std_deg,
         translation_std_mm,
+        sigma_budget: uncertainty.budget(),
+        sigma_missing: uncertainty.missing,
     })
 }
 
 /// Ranges the plan's grid of pixels around the image centre: the points
-/// that came back (camera frame, mm) and the station time of the last
+/// that came back (camera frame, mm, with their readings) and the station time of the last
 /// reading (the hole picture must be newer).
 fn range_grid(
     station: &mut Station,
     inputs: &PlateInputs<'_>,
     plan: &PlatePlan,
     progress: &mut dyn FnMut(&str, usize, usize),
-) -> Result<(Vec<Point3<f64>>, std::time::Duration), PlateCalError> {
+) -> Result<(Vec<Sighting>, std::time::Duration), PlateCalError> {
     let cam = inputs.camera;
     let ranger = Ranger {
         camera: cam,
@@ -285,8 +361,8 @@ fn range_grid(
                 centre.y + f(j, rows) * plan.half_extent_px * 0.75,
             );
             let depth = inputs.nominal.translation.vector.z;
-            if let Some(p) = ranger.point_at_pixel(station, &px, depth)? {
-                points.push(p);
+            if let Some(s) = ranger.sight_at_pixel(station, &px, depth)? {
+                points.push(s);
             }
             progress("ranging the plate", j * cols + i + 1, total);
         }
@@ -448,26 +524,176 @@ fn residuals_at(
 /// (rad) ×3, translation (mm) ×3.
 const POSE_STEPS: [f64; 6] = [1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3];
 
-/// Each pose parameter's standard deviation at the refined `pose`, from the
-/// Levenberg–Marquardt problem's Jacobian there (s²(JᵀJ)⁻¹ over the holes'
-/// pixels and the weighted ranged points): the rotation about the plate's
-/// own axes (deg) and the translation (camera frame, mm).
-fn pose_std(
+/// The pose parameters' covariance at the refined `pose` from the fit's
+/// own noise: s²(JᵀJ)⁻¹ over the holes' pixels and the weighted ranged
+/// points, in the order rotation about the plate's own axes (rad) ×3,
+/// translation (camera frame, mm) ×3.
+fn fit_covariance(
     camera: &CameraModel,
     pose: &Isometry3<f64>,
     holes: &[(Point2<f64>, Point3<f64>)],
     points: &[Point3<f64>],
-) -> Option<([f64; 3], [f64; 3])> {
+) -> Option<Matrix6<f64>> {
     let cov = crate::geometry::lm::covariance_at(
         |p| residuals_at(camera, pose, holes, points, p),
         &[0.0; 6],
         &POSE_STEPS,
     )?;
+    Some(Matrix6::from_fn(|i, j| cov[(i, j)]))
+}
+
+/// Each pose parameter's σ under a covariance in [`fit_covariance`]'s
+/// order: the rotation about the plate's own axes (deg) and the
+/// translation (camera frame, mm).
+fn std_of(cov: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
     let sd = |k: usize| cov[(k, k)].max(0.0).sqrt();
-    Some((
+    (
         [sd(0), sd(1), sd(2)].map(f64::to_degrees),
         [sd(3), sd(4), sd(5)],
-    ))
+    )
+}
+
+/// A 1σ move of one calibration the plate pose rests on.
+enum Move {
+    Camera([f64; 9]),
+    Galvo([f64; GALVO_PARAMS]),
+    Range([f64; 5]),
+}
+
+impl Move {
+    fn source(&self) -> SigmaSource {
+        match self {
+            Move::Camera(_) => SigmaSource::Camera,
+            Move::Galvo(_) => SigmaSource::Galvo,
+            Move::Range(_) => SigmaSource::Range,
+        }
+    }
+
+    /// The calibrations moved by `sign` × this move.
+    fn apply(
+        &self,
+        inputs: &PlateInputs<'_>,
+        sign: f64,
+    ) -> (CameraModel, RangeCalibration, GalvoModel) {
+        let (mut camera, mut range, mut galvo) =
+            (*inputs.camera, inputs.range.clone(), *inputs.galvo);
+        match self {
+            Move::Camera(d) => camera = camera.moved(&d.map(|v| sign * v)),
+            Move::Galvo(d) => galvo = perturbed(&galvo, &d.map(|v| sign * v)),
+            Move::Range(d) => range = range.moved(&d.map(|v| sign * v)),
+        }
+        (camera, range, galvo)
+    }
+}
+
+/// The 1σ moves of every calibration in `inputs` that states its
+/// uncertainty, and the sources that state none.
+fn moves(inputs: &PlateInputs<'_>) -> (Vec<Move>, Vec<SigmaSource>) {
+    use crate::geometry::metrics::square_root_columns;
+    let (mut moves, mut missing) = (Vec::new(), Vec::new());
+    match inputs.camera_covariance {
+        Some(c) => moves.extend(
+            square_root_columns(&DMatrix::from_fn(9, 9, |i, j| c[i][j]))
+                .into_iter()
+                .map(|col| Move::Camera(std::array::from_fn(|k| col[k]))),
+        ),
+        None => missing.push(SigmaSource::Camera),
+    }
+    match inputs.range.parameter_covariance() {
+        Some(m) => moves.extend(
+            square_root_columns(&m)
+                .into_iter()
+                .map(|col| Move::Range(std::array::from_fn(|k| col[k]))),
+        ),
+        None => missing.push(SigmaSource::Range),
+    }
+    match inputs.galvo_covariance {
+        Some(rows) if rows.len() == GALVO_PARAMS => moves.extend(
+            square_root_columns(&DMatrix::from_fn(GALVO_PARAMS, GALVO_PARAMS, |i, j| {
+                rows[i][j]
+            }))
+            .into_iter()
+            .map(|col| Move::Galvo(std::array::from_fn(|k| col[k]))),
+        ),
+        _ => missing.push(SigmaSource::Galvo),
+    }
+    (moves, missing)
+}
+
+/// The plate pose's covariance, source by source: the fit's own noise,
+/// and what each calibration it rests on moves it by. Each calibration
+/// that states its uncertainty is moved ±1σ along each of its
+/// directions; the ranged points are fused again from their pixels, codes
+/// and raw readings, the pose refitted from the same holes' pixels, and
+/// the central differences add up to that source's covariance (first
+/// order). These errors are one draw per station: they do not average down.
+struct PoseUncertainty {
+    parts: Vec<(SigmaSource, Matrix6<f64>)>,
+    missing: Vec<SigmaSource>,
+}
+
+impl PoseUncertainty {
+    fn of(
+        inputs: &PlateInputs<'_>,
+        pose: &Isometry3<f64>,
+        holes: &[(Point2<f64>, Point3<f64>)],
+        sightings: &[Sighting],
+    ) -> Self {
+        let points: Vec<Point3<f64>> = sightings.iter().map(|s| s.point).collect();
+        let mut parts = Vec::new();
+        if let Some(c) = fit_covariance(inputs.camera, pose, holes, &points) {
+            parts.push((SigmaSource::Fit, c));
+        }
+        let (moves, missing) = moves(inputs);
+        for m in &moves {
+            let refit = |sign: f64| {
+                let (camera, range, galvo) = m.apply(inputs, sign);
+                let moved: Option<Vec<Point3<f64>>> = sightings
+                    .iter()
+                    .map(|s| {
+                        fused_point(&camera, &range, &galvo, &s.pixel, s.codes, s.raw_mm)
+                            .ok()
+                            .flatten()
+                    })
+                    .collect();
+                let p = refine(&camera, *pose, holes, &moved?).ok()?;
+                Some(pose_delta(pose, &p))
+            };
+            let (Some(plus), Some(minus)) = (refit(1.0), refit(-1.0)) else {
+                continue;
+            };
+            let d = (plus - minus) / 2.0;
+            let c = d * d.transpose();
+            match parts.iter_mut().find(|(s, _)| *s == m.source()) {
+                Some((_, acc)) => *acc += c,
+                None => parts.push((m.source(), c)),
+            }
+        }
+        Self { parts, missing }
+    }
+
+    /// The whole covariance (`None`: the fit's own part not determined).
+    fn total(&self) -> Option<Matrix6<f64>> {
+        self.parts
+            .iter()
+            .any(|(s, _)| *s == SigmaSource::Fit)
+            .then(|| self.parts.iter().fold(Matrix6::zeros(), |a, (_, c)| a + c))
+    }
+
+    fn budget(&self) -> Vec<SigmaPart> {
+        self.parts
+            .iter()
+            .map(|(s, c)| SigmaPart::of(*s, c))
+            .collect()
+    }
+}
+
+/// `moved` as the pose parameters of [`pose_from`] about `pose`: the
+/// rotation vector in the plate's own axes (rad), the translation (mm).
+fn pose_delta(pose: &Isometry3<f64>, moved: &Isometry3<f64>) -> Vector6<f64> {
+    let turn = (pose.rotation.inverse() * moved.rotation).scaled_axis();
+    let shift = moved.translation.vector - pose.translation.vector;
+    Vector6::new(turn.x, turn.y, turn.z, shift.x, shift.y, shift.z)
 }
 
 fn refine(

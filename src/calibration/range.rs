@@ -170,6 +170,47 @@ impl RangeCalibration {
     pub fn correct(&self, reading_mm: f64) -> f64 {
         corrected_mm(self.k, self.b_mm, self.cyclic.as_ref(), reading_mm)
     }
+
+    /// The covariance of the correction's parameters, in the order k, b
+    /// (mm), then the cyclic term's `sin_mm`, `cos_mm` and `period_mm`
+    /// (zero rows without a cyclic term); the cyclic block is taken as
+    /// uncorrelated with k and b (nearly orthogonal to the linear part over
+    /// the ≥ 1.5 periods the fit asks for). `None` when the fit states no
+    /// σ(k) and σ(b).
+    pub fn parameter_covariance(&self) -> Option<nalgebra::DMatrix<f64>> {
+        let (Some(sk), Some(sb)) = (self.k_std, self.b_std_mm) else {
+            return None;
+        };
+        let rho = self.kb_correlation.unwrap_or(0.0).clamp(-1.0, 1.0);
+        let mut m = nalgebra::DMatrix::zeros(5, 5);
+        m[(0, 0)] = sk * sk;
+        m[(1, 1)] = sb * sb;
+        m[(0, 1)] = rho * sk * sb;
+        m[(1, 0)] = m[(0, 1)];
+        if let Some(c) = &self.cyclic {
+            for (i, row) in c.covariance.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    m[(2 + i, 2 + j)] = *v;
+                }
+            }
+        }
+        Some(m)
+    }
+
+    /// This correction with its parameters moved by `d`, in the order of
+    /// [`Self::parameter_covariance`] (the cyclic part only where there is
+    /// a cyclic term).
+    pub fn moved(&self, d: &[f64; 5]) -> Self {
+        let mut out = self.clone();
+        out.k += d[0];
+        out.b_mm += d[1];
+        if let Some(c) = out.cyclic.as_mut() {
+            c.sin_mm += d[2];
+            c.cos_mm += d[3];
+            c.period_mm += d[4];
+        }
+        out
+    }
 }
 
 /// Why the fit failed.

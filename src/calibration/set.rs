@@ -116,6 +116,10 @@ pub struct CalibrationSet {
     pub plate_depth_std_mm: Option<f64>,
     /// The plate's pose: plate (layout) frame to camera frame, mm.
     pub cam_from_plate: Isometry3<f64>,
+    /// The plate pose's stated σ: rotation about the plate's own axes
+    /// (degrees), translation (camera frame, mm); `None`: uncalibrated, or
+    /// a file that states none.
+    pub plate_pose_std: Option<([f64; 3], [f64; 3])>,
     /// Where each calibration came from, one per name.
     pub provenance: Vec<Provenance>,
 }
@@ -274,6 +278,7 @@ impl CalibrationSet {
             sticker_range_bias_mm: None,
             plate_depth_std_mm: None,
             cam_from_plate: config.plate.cam_from_plate(),
+            plate_pose_std: None,
             provenance,
         }
     }
@@ -383,6 +388,7 @@ impl CalibrationSet {
                 set.cam_from_plate = c.cam_from_plate();
                 set.plate_depth_std_mm =
                     Some(c.plane_rms_mm / (c.points_ranged.max(1) as f64).sqrt());
+                set.plate_pose_std = c.rotation_std_deg.zip(c.translation_std_mm);
                 let q = format!(
                     "{} holes, RMS {:.3} px, plane {:.2} mm",
                     c.holes_matched, c.rms_px, c.plane_rms_mm

@@ -18,6 +18,7 @@ use super::ylgs::FiducialFix;
 use crate::calibration::galvo::{N_PARAMS as GALVO_PARAMS, perturbed};
 use crate::calibration::range::CyclicError;
 use crate::calibration::set::CalibrationSet;
+use crate::geometry::metrics::square_root_columns;
 use crate::geometry::pose::{PixelObservation, RangeObservation};
 use crate::geometry::{CameraModel, GalvoModel};
 
@@ -128,15 +129,7 @@ impl Direction {
     fn apply(&self, m: &CalibratedModel, sign: f64) -> CalibratedModel {
         let mut out = m.clone();
         match self {
-            Direction::Camera(d) => {
-                out.camera.fx += sign * d[0];
-                out.camera.fy += sign * d[1];
-                out.camera.cx += sign * d[2];
-                out.camera.cy += sign * d[3];
-                for (k, v) in out.camera.dist.iter_mut().enumerate() {
-                    *v += sign * d[4 + k];
-                }
-            }
+            Direction::Camera(d) => out.camera = m.camera.moved(&d.map(|v| sign * v)),
             Direction::Galvo(d) => out.galvo = perturbed(&m.galvo, &d.map(|v| sign * v)),
             Direction::Range {
                 dk,
@@ -214,19 +207,6 @@ pub struct SystematicModel {
     /// The calibrations that state no uncertainty (their error is missing
     /// from every systematic covariance), by name.
     pub unstated: Vec<&'static str>,
-}
-
-/// The columns `√λ v` of a covariance's eigen-decomposition (negative
-/// eigenvalues of a rounded matrix dropped).
-fn square_root_columns(cov: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    let eig = cov.clone().symmetric_eigen();
-    (0..cov.nrows())
-        .filter(|&i| eig.eigenvalues[i] > 0.0 && eig.eigenvalues[i].is_finite())
-        .map(|i| {
-            let s = eig.eigenvalues[i].sqrt();
-            eig.eigenvectors.column(i).iter().map(|v| v * s).collect()
-        })
-        .collect()
 }
 
 impl Depends {
@@ -354,27 +334,10 @@ impl SystematicModel {
         directions: &mut Vec<(Direction, Depends)>,
         unstated: &mut Vec<&'static str>,
     ) {
-        let r = &cal.range;
-        let (Some(sk), Some(sb)) = (r.k_std, r.b_std_mm) else {
+        let Some(m) = cal.range.parameter_covariance() else {
             unstated.push("range");
             return;
         };
-        let rho = r.kb_correlation.unwrap_or(0.0).clamp(-1.0, 1.0);
-        // k and b, then the cyclic coefficients and period (nearly
-        // orthogonal to the linear part over the ≥ 1.5 periods the fit
-        // asks for).
-        let mut m = DMatrix::zeros(5, 5);
-        m[(0, 0)] = sk * sk;
-        m[(1, 1)] = sb * sb;
-        m[(0, 1)] = rho * sk * sb;
-        m[(1, 0)] = m[(0, 1)];
-        if let Some(c) = &r.cyclic {
-            for (i, row) in c.covariance.iter().enumerate() {
-                for (j, v) in row.iter().enumerate() {
-                    m[(2 + i, 2 + j)] = *v;
-                }
-            }
-        }
         for col in square_root_columns(&m) {
             directions.push((
                 Direction::Range {
@@ -545,18 +508,6 @@ impl BodyPoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn square_root_columns_rebuild_the_covariance() {
-        let m = DMatrix::from_row_slice(2, 2, &[4.0, 1.2, 1.2, 1.0]);
-        let cols = square_root_columns(&m);
-        let mut back = DMatrix::zeros(2, 2);
-        for c in &cols {
-            let v = nalgebra::DVector::from_vec(c.clone());
-            back += &v * v.transpose();
-        }
-        assert!((back - m).norm() < 1e-12);
-    }
 
     #[test]
     fn a_linear_estimate_gets_exactly_its_propagated_covariance() {

@@ -225,6 +225,51 @@ pub struct ConditionSummary {
     pub failures: usize,
 }
 
+/// The plate calibration in force against the simulator's true plate: its
+/// error beside the σ it states, parameter by parameter.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlateCheck {
+    /// Calibrated minus true translation, camera frame, mm.
+    pub translation_error_mm: [f64; 3],
+    /// The stated σ of the translation, mm.
+    pub translation_std_mm: Option<[f64; 3]>,
+    /// The calibrated rotation against the true one, about the plate's own
+    /// axes (a rotation vector), degrees.
+    pub rotation_error_deg: [f64; 3],
+    /// The stated σ of the rotation, degrees.
+    pub rotation_std_deg: Option<[f64; 3]>,
+    /// The mean over the six parameters of (error / σ)²: about 1 over many
+    /// stations when the stated σ is honest (one station is one draw).
+    pub normalized_error_sq_mean: Option<f64>,
+}
+
+impl PlateCheck {
+    /// The calibrated plate `cal` (with its stated σ) against the true
+    /// pose.
+    pub fn new(cal: &CalibrationSet, truth: &nalgebra::Isometry3<f64>) -> Self {
+        let c = &cal.cam_from_plate;
+        let t = c.translation.vector - truth.translation.vector;
+        let r = (truth.rotation.inverse() * c.rotation)
+            .scaled_axis()
+            .map(f64::to_degrees);
+        let translation_error_mm = [t.x, t.y, t.z];
+        let rotation_error_deg = [r.x, r.y, r.z];
+        let normalized_error_sq_mean = cal.plate_pose_std.map(|(rs, ts)| {
+            let z = |e: &[f64; 3], s: &[f64; 3]| -> f64 {
+                e.iter().zip(s).map(|(e, s)| (e / s).powi(2)).sum()
+            };
+            (z(&rotation_error_deg, &rs) + z(&translation_error_mm, &ts)) / 6.0
+        });
+        Self {
+            translation_error_mm,
+            translation_std_mm: cal.plate_pose_std.map(|p| p.1),
+            rotation_error_deg,
+            rotation_std_deg: cal.plate_pose_std.map(|p| p.0),
+            normalized_error_sq_mean,
+        }
+    }
+}
+
 /// The whole evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalReport {
@@ -255,6 +300,9 @@ pub struct EvalReport {
     /// How the laser loop served the held torch: the fix latency from rest
     /// to the first complete cycle, the time per fix, the fresh share.
     pub loop_stats: crate::engine::stats::LoopSummary,
+    /// The plate calibration against the true plate (`None`: the truth
+    /// has no plate pose).
+    pub plate: Option<PlateCheck>,
 }
 
 const POSITIONS: [(&str, f64); 3] = [("left", -110.0), ("centre", 0.0), ("right", 110.0)];
@@ -276,6 +324,10 @@ pub fn run(
     let (Some(truth), Some(control)) = (opened.truth, opened.control) else {
         return Err(EvalError::NotSimulated("evaluation"));
     };
+    // The plate where it was calibrated, before the trials move it.
+    let plate = truth
+        .parameters()
+        .map(|p| PlateCheck::new(cal, &p.cam_from_plate));
     let mut st = opened.station;
     let mut pipeline = Pipeline::new(&c, cal.clone())?;
     let spot_detector = pipeline.spot_detector_name();
@@ -351,6 +403,7 @@ pub fn run(
         noise,
         spot_detector,
         loop_stats: loop_stats.summary(),
+        plate,
     })
 }
 
@@ -628,6 +681,9 @@ pub fn markdown(report: &EvalReport) -> String {
         report.noise.join("; ")
     );
     s += &loop_line(&report.loop_stats);
+    if let Some(p) = &report.plate {
+        s += &plate_line(p);
+    }
     if report.conditions.len() > 1 {
         s += "### by condition (all distance groups pooled)\n\n| scheme |";
         for c in &report.conditions {
@@ -693,6 +749,22 @@ pub fn markdown(report: &EvalReport) -> String {
         s += "\n\n";
     }
     s
+}
+
+/// The plate calibration's error beside its stated σ, one paragraph.
+fn plate_line(p: &PlateCheck) -> String {
+    let sd = |s: Option<[f64; 3]>, digits: usize| {
+        s.map_or("not stated".to_owned(), |s| format!("σ {:.digits$?}", s))
+    };
+    format!(
+        "Plate calibration against the true plate: translation off by {:.3?} mm ({}), rotation by {:.4?}° ({}); mean (error/σ)² {}.\n\n",
+        p.translation_error_mm,
+        sd(p.translation_std_mm, 3),
+        p.rotation_error_deg,
+        sd(p.rotation_std_deg, 4),
+        p.normalized_error_sq_mean
+            .map_or("—".to_owned(), |v| format!("{v:.2}"))
+    )
 }
 
 /// The trials as CSV.
@@ -802,6 +874,7 @@ mod tests {
             noise: Vec::new(),
             spot_detector: "classic".into(),
             loop_stats: Default::default(),
+            plate: None,
         });
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),

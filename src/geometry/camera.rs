@@ -32,6 +32,21 @@ const UNDISTORT_MAX_ITERATIONS: usize = 50;
 const UNDISTORT_TOLERANCE_PX: f64 = 1e-7;
 
 impl CameraModel {
+    /// This camera with its intrinsics moved by `d`: fx, fy, cx, cy (px),
+    /// then k1, k2, p1, p2, k3 (the order of the camera calibration's 9×9
+    /// covariance).
+    pub fn moved(&self, d: &[f64; 9]) -> Self {
+        let mut out = *self;
+        out.fx += d[0];
+        out.fy += d[1];
+        out.cx += d[2];
+        out.cy += d[3];
+        for (k, v) in out.dist.iter_mut().enumerate() {
+            *v += d[4 + k];
+        }
+        out
+    }
+
     /// A camera without distortion.
     pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64, width: u32, height: u32) -> Self {
         Self {

@@ -102,6 +102,21 @@ pub fn middle_reading(values: &mut [f64]) -> Option<f64> {
     values.get(values.len() / 2).copied()
 }
 
+/// The columns `√λ v` of a covariance's eigen-decomposition, whose outer
+/// products add up to it: the 1σ directions along which a calibration is
+/// moved to carry its uncertainty into what it computes (negative
+/// eigenvalues of a rounded matrix dropped).
+pub fn square_root_columns(cov: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    let eig = cov.clone().symmetric_eigen();
+    (0..cov.nrows())
+        .filter(|&i| eig.eigenvalues[i] > 0.0 && eig.eigenvalues[i].is_finite())
+        .map(|i| {
+            let s = eig.eigenvalues[i].sqrt();
+            eig.eigenvectors.column(i).iter().map(|v| v * s).collect()
+        })
+        .collect()
+}
+
 /// The NEES `eᵀ Σ⁻¹ e` of an error `e` (mm) under its covariance (mm²);
 /// `None` when the covariance is not positive definite.
 pub fn nees(error: &nalgebra::Vector3<f64>, covariance: &nalgebra::Matrix3<f64>) -> Option<f64> {
@@ -152,6 +167,18 @@ pub fn grouped_stats<K: Ord + Copy>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn square_root_columns_rebuild_the_covariance() {
+        let m = nalgebra::DMatrix::from_row_slice(2, 2, &[4.0, 1.2, 1.2, 1.0]);
+        let cols = square_root_columns(&m);
+        let mut back = nalgebra::DMatrix::zeros(2, 2);
+        for c in &cols {
+            let v = nalgebra::DVector::from_vec(c.clone());
+            back += &v * v.transpose();
+        }
+        assert!((back - m).norm() < 1e-12);
+    }
 
     #[test]
     fn gaussian_errors_under_their_own_covariance_are_consistent() {

@@ -410,6 +410,21 @@ fn plate_params(c: &PlateCalibration) -> Numbers {
         Param::new("holes matched", c.holes_matched as f64, None, ""),
         Param::new("points ranged", c.points_ranged as f64, None, ""),
     ]);
+    // What the translation's σ is made of (root sum of squares over x, y, z).
+    for part in &c.sigma_budget {
+        let rss = part
+            .translation_std_mm
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        p.push(Param::new(
+            format!("translation σ from the {}", part.source.name()),
+            rss,
+            None,
+            "mm",
+        ));
+    }
     (Some(c.created.clone()), p)
 }
 

@@ -187,6 +187,8 @@ fn register_plate(
             camera: cam,
             range: range_cal,
             galvo,
+            camera_covariance: None,
+            galvo_covariance: None,
             layout,
             nominal: sim.config.plate.cam_from_plate(),
         },
@@ -519,6 +521,33 @@ fn check_lab_eval(d: &str) {
         .unwrap();
     eprintln!("eval: ylgs work angle RMSE {work:.2}°");
     assert!(work <= 1.0, "YLGS work angle RMSE {work}°");
+    check_plate_sigma(&v["plate"]);
+}
+
+/// The plate calibration's stated σ against its true error (issue 31):
+/// it carries the camera's, the range's and the galvo's uncertainty, so
+/// no parameter is off by more than 4 σ, and the σ is not so wide that
+/// every error is a small fraction of it. (Over the stations of
+/// docs/RESULTS.md the mean (error/σ)² is about 1; with the fit's noise
+/// alone it was in the hundreds.)
+fn check_plate_sigma(p: &serde_json::Value) {
+    let three = |k: &str| -> Vec<f64> {
+        p[k].as_array()
+            .unwrap_or_else(|| panic!("plate.{k}: {p}"))
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let errors = [three("translation_error_mm"), three("rotation_error_deg")].concat();
+    let sigmas = [three("translation_std_mm"), three("rotation_std_deg")].concat();
+    let z: Vec<f64> = errors.iter().zip(&sigmas).map(|(e, s)| e / s).collect();
+    eprintln!("plate: error/σ {z:.2?}");
+    assert!(z.iter().all(|z| z.abs() <= 4.0), "plate error/σ {z:?}: {p}");
+    let mean_sq = p["normalized_error_sq_mean"].as_f64().unwrap();
+    assert!(
+        (0.02..=4.0).contains(&mean_sq),
+        "plate mean (error/σ)² {mean_sq}: {p}"
+    );
 }
 
 /// Under arc glare and fume (the paper's field conditions) the colour
