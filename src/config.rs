@@ -25,7 +25,7 @@ pub const DEFAULT_SIM_TOML: &str = include_str!("../calib/sim-station.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The station file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         /// The station file.
         path: PathBuf,
@@ -771,7 +771,7 @@ impl StationConfig {
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
         let config: StationConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: crate::util::chain(&e).trim_end().replace('\n', " "),
         })?;
         config.validate(path)?;
         Ok(config)
@@ -803,7 +803,7 @@ impl StationConfig {
             ));
         }
         if let Err(e) = c.model().validate() {
-            return Err(invalid("camera.fx", e.to_string()));
+            return Err(invalid("camera.fx", crate::util::chain(&e)));
         }
         if !(c.exposure_ms > 0.0 && c.exposure_ms < 1000.0 / c.fps) {
             return Err(invalid(

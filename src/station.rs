@@ -59,10 +59,10 @@ pub enum StationError {
     #[error("station file [devices]: {0}")]
     Devices(&'static str),
     /// The simulator could not be built from the station file.
-    #[error("simulator: {0}")]
+    #[error("simulator")]
     Sim(#[from] crate::sim::SimError),
     /// A device's I/O thread could not be started.
-    #[error("cannot start the {role} thread: {source}")]
+    #[error("cannot start the {role} thread")]
     Thread {
         /// camera, galvo or rangefinder.
         role: &'static str,

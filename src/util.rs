@@ -71,6 +71,23 @@ impl FileIdentity {
 
 #[cfg(test)]
 mod tests {
+    use super::chain;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read x")]
+    struct Outer(#[source] std::io::Error);
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("foreign: {0}")]
+    struct Repeats(#[source] std::io::Error);
+
+    #[test]
+    fn a_chain_names_each_cause_once() {
+        let io = || std::io::Error::from(std::io::ErrorKind::NotFound);
+        assert_eq!(chain(&Outer(io())), "cannot read x: entity not found");
+        assert_eq!(chain(&Repeats(io())), "foreign: entity not found");
+    }
+
     #[test]
     fn sha256_of_abc_is_the_fips_vector() {
         assert_eq!(
@@ -78,4 +95,34 @@ mod tests {
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
     }
+}
+
+/// An error and its causes, joined by ": " (as anyhow's `{:#}` prints
+/// them). This crate's errors name only themselves in their `Display` and
+/// keep the cause as their `source`, so a message shown to a person (an
+/// event's or an alarm's reason) is printed through this. Some other
+/// crates' errors (csv's, rumqttc's) also print their cause; a cause whose
+/// text is already in the message is left out.
+#[derive(Debug, Clone, Copy)]
+pub struct Chain<'a, E: std::error::Error + ?Sized>(pub &'a E);
+
+impl<E: std::error::Error + ?Sized> std::fmt::Display for Chain<'_, E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut text = self.0.to_string();
+        let mut cause = self.0.source();
+        while let Some(c) = cause {
+            let s = c.to_string();
+            if !text.contains(&s) {
+                text.push_str(": ");
+                text.push_str(&s);
+            }
+            cause = c.source();
+        }
+        f.write_str(&text)
+    }
+}
+
+/// [`Chain`] as a string: the error and its causes joined by ": ".
+pub fn chain<E: std::error::Error + ?Sized>(e: &E) -> String {
+    Chain(e).to_string()
 }

@@ -31,7 +31,7 @@ pub enum CameraCalError {
         why: String,
     },
     /// An OpenCV call failed.
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
     /// A view could not be read or converted.
     #[error(transparent)]

@@ -96,7 +96,12 @@ pub fn list_images(spec: &str) -> Result<Vec<PathBuf>, CameraCalError> {
     let p = Path::new(spec);
     let mut out: Vec<PathBuf> = if p.is_dir() {
         std::fs::read_dir(p)
-            .map_err(|e| CameraCalError::Input(format!("cannot read folder {spec}: {e}")))?
+            .map_err(|e| {
+                CameraCalError::Input(format!(
+                    "cannot read folder {spec}: {e}",
+                    e = crate::util::Chain(&e)
+                ))
+            })?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|f| {
                 f.extension().and_then(|x| x.to_str()).is_some_and(|x| {
@@ -111,7 +116,8 @@ pub fn list_images(spec: &str) -> Result<Vec<PathBuf>, CameraCalError> {
         glob::glob(spec)
             .map_err(|e| {
                 CameraCalError::Input(format!(
-                    "--images: {spec:?} is not a folder or a valid pattern ({e})"
+                    "--images: {spec:?} is not a folder or a valid pattern ({e})",
+                    e = crate::util::Chain(&e)
                 ))
             })?
             .filter_map(Result::ok)
@@ -414,7 +420,10 @@ pub(super) fn calibrate_detected(
     let (covariance, uncertainty) = match uncertainty_of(&result, &used, board) {
         Ok((cov, map)) => (Some(Box::new(rows_of(&cov))), Some(map)),
         Err(e) => {
-            tracing::warn!("no projection-uncertainty map: {e}");
+            tracing::warn!(
+                "no projection-uncertainty map: {e}",
+                e = crate::util::Chain(&e)
+            );
             (None, None)
         }
     };

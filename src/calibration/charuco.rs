@@ -21,7 +21,8 @@ pub const MIN_CORNERS: usize = 6;
 const MARKER_REFINE_WIN_PX: i32 = 2;
 
 fn dictionary_index(name: &str) -> Result<i32, CameraCalError> {
-    crate::vision::aruco::dictionary_index(name).map_err(|e| CameraCalError::Input(e.to_string()))
+    crate::vision::aruco::dictionary_index(name)
+        .map_err(|e| CameraCalError::Input(crate::util::chain(&e)))
 }
 
 /// OpenCV's board for `board` (which must be a ChArUco board).

@@ -80,7 +80,11 @@ fn temp_sibling(path: &Path) -> PathBuf {
 /// what the caller reports, so a failure here is only logged.
 fn discard(tmp: &Path) {
     if let Err(e) = std::fs::remove_file(tmp) {
-        tracing::warn!("cannot remove the temporary file {}: {e}", tmp.display());
+        tracing::warn!(
+            "cannot remove the temporary file {}: {e}",
+            tmp.display(),
+            e = crate::util::Chain(&e)
+        );
     }
 }
 
@@ -88,7 +92,7 @@ fn discard(tmp: &Path) {
 fn commit(tmp: &Path, path: &Path) -> Result<(), CalibFileError> {
     let fail = |e: std::io::Error| CalibFileError::Write {
         path: path.display().to_string(),
-        message: e.to_string(),
+        message: crate::util::chain(&e),
     };
     if path.is_file() {
         let bak = PathBuf::from(format!("{}.bak", path.display()));
@@ -104,7 +108,7 @@ fn commit(tmp: &Path, path: &Path) -> Result<(), CalibFileError> {
 pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), CalibFileError> {
     let fail = |e: opencv::Error| CalibFileError::Write {
         path: path.display().to_string(),
-        message: e.to_string(),
+        message: crate::util::chain(&e),
     };
     let tmp = temp_sibling(path);
     let c = &cal.camera;
@@ -148,7 +152,10 @@ pub fn write_camera_yaml(path: &Path, cal: &CameraCalibration) -> Result<(), Cal
         discard(&tmp);
         return Err(CalibFileError::Write {
             path: path.display().to_string(),
-            message: format!("the new file did not read back ({e}); the old one is kept"),
+            message: format!(
+                "the new file did not read back ({e}); the old one is kept",
+                e = crate::util::Chain(&e)
+            ),
         });
     }
     commit(&tmp, path)
@@ -234,7 +241,7 @@ fn read_views(node: &FileNode, path: &str) -> Result<Vec<ViewReport>, CalibFileE
         field: "per_view",
         message,
     };
-    let err = |e: opencv::Error| bad(e.to_string());
+    let err = |e: opencv::Error| bad(crate::util::chain(&e));
     if node.is_none().map_err(err)? {
         return Ok(Vec::new());
     }
@@ -312,7 +319,7 @@ fn node_numbers(
         field,
         message,
     };
-    let err = |e: opencv::Error| bad(e.to_string());
+    let err = |e: opencv::Error| bad(crate::util::chain(&e));
     if node.is_none().map_err(err)? {
         return Err(bad("missing".into()));
     }
@@ -381,7 +388,7 @@ fn open_storage(path: &Path, p: &str) -> Result<FileStorage, CalibFileError> {
     }
     let text = std::fs::read_to_string(path).map_err(|e| CalibFileError::Invalid {
         path: p.to_owned(),
-        message: format!("cannot read: {e}"),
+        message: format!("cannot read: {e}", e = crate::util::Chain(&e)),
     })?;
     // ROS camera_info files are plain YAML without OpenCV's `%YAML:1.0`
     // directive, which OpenCV's reader needs: add it, in memory.
@@ -407,7 +414,7 @@ fn open_storage(path: &Path, p: &str) -> Result<FileStorage, CalibFileError> {
 fn top_node(fs: &FileStorage, p: &str, name: &str) -> Result<FileNode, CalibFileError> {
     fs.get_node(name).map_err(|e| CalibFileError::Invalid {
         path: p.to_owned(),
-        message: e.to_string(),
+        message: crate::util::chain(&e),
     })
 }
 
@@ -417,7 +424,7 @@ fn read_intrinsics(fs: &FileStorage, p: &str) -> Result<CameraModel, CalibFileEr
         let n = fs.get_node(field).map_err(|e| CalibFileError::Field {
             path: p.to_owned(),
             field,
-            message: e.to_string(),
+            message: crate::util::chain(&e),
         })?;
         let v = n.to_i32().unwrap_or(0);
         if n.is_none().unwrap_or(true) || v <= 0 {
@@ -463,7 +470,7 @@ fn read_intrinsics(fs: &FileStorage, p: &str) -> Result<CameraModel, CalibFileEr
     camera.validate().map_err(|e| CalibFileError::Field {
         path: p.to_owned(),
         field: "camera_matrix",
-        message: e.to_string(),
+        message: crate::util::chain(&e),
     })?;
     Ok(camera)
 }
@@ -516,13 +523,14 @@ pub fn write_toml<T: Serialize + DeserializeOwned>(
         path: path.display().to_string(),
         message,
     };
-    let text = toml::to_string_pretty(value).map_err(|e| fail(e.to_string()))?;
+    let text = toml::to_string_pretty(value).map_err(|e| fail(crate::util::chain(&e)))?;
     let tmp = temp_sibling(path);
-    std::fs::write(&tmp, text).map_err(|e| fail(e.to_string()))?;
+    std::fs::write(&tmp, text).map_err(|e| fail(crate::util::chain(&e)))?;
     if let Err(e) = read_toml::<T>(&tmp) {
         discard(&tmp);
         return Err(fail(format!(
-            "the new file did not read back ({e}); the old one is kept"
+            "the new file did not read back ({e}); the old one is kept",
+            e = crate::util::Chain(&e)
         )));
     }
     commit(&tmp, path)
@@ -533,11 +541,11 @@ pub fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T, CalibFileError> 
     let p = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| CalibFileError::Invalid {
         path: p.clone(),
-        message: format!("cannot read: {e}"),
+        message: format!("cannot read: {e}", e = crate::util::Chain(&e)),
     })?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| CalibFileError::Invalid {
         path: p.clone(),
-        message: e.to_string().trim().replace('\n', " "),
+        message: crate::util::chain(&e).trim().replace('\n', " "),
     })?;
     match table
         .get("schema_version")
@@ -561,6 +569,6 @@ pub fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T, CalibFileError> 
     }
     toml::from_str(&text).map_err(|e| CalibFileError::Invalid {
         path: p,
-        message: e.to_string().trim().replace('\n', " "),
+        message: crate::util::chain(&e).trim().replace('\n', " "),
     })
 }

@@ -47,7 +47,7 @@ pub enum GalvoCalError {
         got: usize,
     },
     /// The least-squares fit itself failed (named in the message).
-    #[error("galvo fit: {0}")]
+    #[error("galvo fit")]
     Fit(#[from] crate::geometry::lm::LmError),
     /// The plan or a step of the procedure was refused (named in the message).
     #[error("{0}")]
@@ -468,8 +468,9 @@ pub fn raster(
         },
         |c| Point2::new(c[0], c[1]),
     );
-    let bad =
-        |e: crate::geometry::GeometryError| GalvoCalError::Input(format!("raster centre: {e}"));
+    let bad = |e: crate::geometry::GeometryError| {
+        GalvoCalError::Input(format!("raster centre: {e}", e = crate::util::Chain(&e)))
+    };
     let ray = camera.pixel_to_ray(&centre).map_err(bad)?;
     let target = nalgebra::Point3::from(ray.into_inner() * (depth_mm / ray.z.max(1e-6)));
     let middle = nominal.angles_for_target_in_cam(&target).map_err(bad)?;

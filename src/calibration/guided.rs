@@ -108,7 +108,7 @@ pub enum GuidedError {
     #[error(transparent)]
     Camera(#[from] CameraCalError),
     /// An OpenCV call failed.
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
     /// A view could not be written.
     #[error("cannot write the view {path}: {reason}")]
@@ -403,7 +403,7 @@ impl GuidedSession {
             path: path.to_path_buf(),
             reason,
         };
-        std::fs::create_dir_all(dir).map_err(|e| fail(dir, e.to_string()))?;
+        std::fs::create_dir_all(dir).map_err(|e| fail(dir, crate::util::chain(&e)))?;
         self.kept
             .iter()
             .map(|k| {
@@ -411,7 +411,7 @@ impl GuidedSession {
                 match opencv::imgcodecs::imwrite(&path, &k.gray, &Vector::new()) {
                     Ok(true) => Ok(path),
                     Ok(false) => Err(fail(&path, "OpenCV wrote nothing".into())),
-                    Err(e) => Err(fail(&path, e.to_string())),
+                    Err(e) => Err(fail(&path, crate::util::chain(&e))),
                 }
             })
             .collect()
@@ -466,7 +466,7 @@ impl GuidedSession {
                 self.status.rms_px = None;
                 self.status.std = None;
                 self.status.uncertainty = None;
-                self.status.fit_note = Some(e.to_string());
+                self.status.fit_note = Some(crate::util::chain(&e));
                 self.calibration = None;
             }
         }

@@ -177,7 +177,7 @@ impl Ranger<'_> {
         let bad = |e: crate::geometry::GeometryError| DeviceError::OutOfRange {
             device: device.clone(),
             what: "ranging target",
-            detail: e.to_string(),
+            detail: crate::util::chain(&e),
         };
         let ray = self.camera.pixel_to_ray(pixel).map_err(bad)?;
         let mut depth = depth_guess_mm;

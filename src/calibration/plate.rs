@@ -274,7 +274,7 @@ pub fn run(
     // 2. Holes in a fresh frame, laid on the plane.
     let frame = frame_after(station, last_t)?;
     let blobs = holes::detect(&frame.image, &HoleParams::default())
-        .map_err(|e| fail(format!("hole detection: {e}")))?;
+        .map_err(|e| fail(format!("hole detection: {e}", e = crate::util::Chain(&e))))?;
     progress("finding holes", 1, 1);
     let on_plane = holes_on_plane(cam, inputs.layout, &plane, &blobs);
     if on_plane.len() > inputs.layout.holes.len() {
@@ -452,7 +452,7 @@ fn register_on_plane(
             ..RegistrationParams::default()
         },
     )
-    .map_err(|e| PlateCalError::Failed(e.to_string()))?;
+    .map_err(|e| PlateCalError::Failed(crate::util::chain(&e)))?;
     // The 2D registration placed on the plane.
     let m = reg.measured_from_layout;
     let in_plane = Isometry3::from_parts(
@@ -707,6 +707,8 @@ fn refine(
         &[0.0; 6],
         &POSE_STEPS,
     )
-    .map_err(|e| PlateCalError::Failed(format!("pose refinement: {e}")))?;
+    .map_err(|e| {
+        PlateCalError::Failed(format!("pose refinement: {e}", e = crate::util::Chain(&e)))
+    })?;
     Ok(pose_from(&start, &p))
 }

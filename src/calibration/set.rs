@@ -158,11 +158,17 @@ fn load_one<T>(path: &Path, read: impl Fn(&Path) -> Result<T, CalibFileError>) -
             match bak.exists().then(|| read(&bak)) {
                 Some(Ok(v)) => Loaded {
                     value: Some((v, bak)),
-                    problem: Some(format!("{e}; using the previous calibration")),
+                    problem: Some(format!(
+                        "{e}; using the previous calibration",
+                        e = crate::util::Chain(&e)
+                    )),
                 },
                 _ => Loaded {
                     value: None,
-                    problem: Some(format!("{e}; using nominal values")),
+                    problem: Some(format!(
+                        "{e}; using nominal values",
+                        e = crate::util::Chain(&e)
+                    )),
                 },
             }
         }

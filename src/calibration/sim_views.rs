@@ -255,7 +255,8 @@ pub fn render_view(
     c.sim.realtime = false;
     c.plate = pose.plate(&base.plate);
     c.plate.board = Some(target);
-    let mut w = crate::sim::SimWorld::new(&c).map_err(|e| CameraCalError::Input(e.to_string()))?;
+    let mut w =
+        crate::sim::SimWorld::new(&c).map_err(|e| CameraCalError::Input(crate::util::chain(&e)))?;
     w.torch_hidden = true;
     w.laser_on = false;
     let frame = w.render_next_frame();

@@ -18,7 +18,7 @@ pub enum TechnicianError {
     #[error("cancelled by the technician; nothing was changed")]
     Cancelled,
     /// The answer to a prompt on the terminal could not be read.
-    #[error("cannot read the answer: {0}")]
+    #[error("cannot read the answer")]
     Answer(#[source] std::io::Error),
     /// The simulator refused to move the plate or the torch.
     #[error(transparent)]

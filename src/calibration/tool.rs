@@ -159,13 +159,13 @@ pub enum ToolCalError {
     #[error(transparent)]
     Device(#[from] DeviceError),
     /// A fit (rigid layout, pivot) had no solution.
-    #[error("tool calibration: {0}")]
+    #[error("tool calibration")]
     Geometry(#[from] GeometryError),
     /// Too few poses or fiducials measured, or a step refused (named in the message).
     #[error("tool calibration: {0}")]
     Failed(String),
     /// Putting the torch in the next pose did not happen (or was cancelled).
-    #[error("tool calibration: {0}")]
+    #[error("tool calibration")]
     Technician(#[from] TechnicianError),
 }
 
@@ -203,8 +203,9 @@ pub fn measure_fiducials(
         .timestamp;
     let frame = frame_after(station, t)?;
     let detect = |frame: &crate::devices::Frame| -> Result<Vec<Point2<f64>>, ToolCalError> {
-        let mut markers = color::detect(&frame.image, &ColorParams::default())
-            .map_err(|e| ToolCalError::Failed(format!("colour detection: {e}")))?;
+        let mut markers = color::detect(&frame.image, &ColorParams::default()).map_err(|e| {
+            ToolCalError::Failed(format!("colour detection: {e}", e = crate::util::Chain(&e)))
+        })?;
         markers.truncate(4); // largest first
         Ok(markers.iter().map(|m| Point2::new(m.x, m.y)).collect())
     };
@@ -213,9 +214,9 @@ pub fn measure_fiducials(
         return Ok(None);
     }
     let tags = match aruco {
-        Some(a) => a
-            .detect(&frame.image)
-            .map_err(|e| ToolCalError::Failed(format!("ArUco detection: {e}")))?,
+        Some(a) => a.detect(&frame.image).map_err(|e| {
+            ToolCalError::Failed(format!("ArUco detection: {e}", e = crate::util::Chain(&e)))
+        })?,
         None => Vec::new(),
     };
     // Each centroid averaged over several frames of the still torch: one
@@ -615,7 +616,9 @@ pub fn measure_poses(
     let aruco = aruco_dictionary
         .map(ArucoDetector::new)
         .transpose()
-        .map_err(|e| ToolCalError::Failed(format!("ArUco dictionary: {e}")))?;
+        .map_err(|e| {
+            ToolCalError::Failed(format!("ArUco dictionary: {e}", e = crate::util::Chain(&e)))
+        })?;
     let mut out = Vec::new();
     let mut tags = Vec::new();
     let mut scatter = (0.0, 0);

@@ -58,7 +58,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     drop(progress);
     if let Some(path) = &args.plot {
         plot_curves(path, &report.curves)
-            .map_err(|e| anyhow::anyhow!("--plot {}: {e}", path.display()))?;
+            .map_err(|e| anyhow::anyhow!("--plot {}: {e:#}", path.display()))?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

@@ -29,8 +29,13 @@ pub struct CalibReportArgs {
 fn station_entry(st: &StationArgs) -> anyhow::Result<StationEntry> {
     let config = super::station_setup::config_of(st)?;
     let file = match &st.station {
-        Some(p) => FileIdentity::of_file(p)
-            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?,
+        Some(p) => FileIdentity::of_file(p).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot read {}: {e}",
+                p.display(),
+                e = crate::util::Chain(&e)
+            )
+        })?,
         None => FileIdentity::of_bytes(
             format!("built-in ({})", crate::config::DEFAULT_STATION),
             crate::config::DEFAULT_SIM_TOML.as_bytes(),

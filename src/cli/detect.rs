@@ -92,7 +92,13 @@ pub fn run(what: DetectCommand) -> anyhow::Result<()> {
                     Some(format!("no YOLO model at {}", model_path.display())),
                 ),
                 None => match crate::vision::runtime::locate() {
-                    Err(e) => (false, Some(format!("ONNX Runtime is not available ({e})"))),
+                    Err(e) => (
+                        false,
+                        Some(format!(
+                            "ONNX Runtime is not available ({e})",
+                            e = crate::util::Chain(&e)
+                        )),
+                    ),
                     Ok(_) => (true, None),
                 },
             };

@@ -216,7 +216,11 @@ impl Drop for LinkGuard {
             && std::fs::read_link(l).is_ok_and(|target| target == self.pty)
             && let Err(e) = std::fs::remove_file(l)
         {
-            eprintln!("warning: cannot remove the link {}: {e}", l.display());
+            eprintln!(
+                "warning: cannot remove the link {}: {e}",
+                l.display(),
+                e = crate::util::Chain(&e)
+            );
         }
     }
 }
@@ -340,7 +344,7 @@ fn probe_rangefinder(
             }
             Err(crate::devices::DeviceError::Timeout { .. }) => {}
             Err(e) => {
-                problem = Some(e.to_string());
+                problem = Some(crate::util::chain(&e));
                 std::thread::sleep(Duration::from_millis(50));
             }
         }

@@ -155,7 +155,8 @@ pub fn main() -> ExitCode {
                 ExitCode::from(x.code)
             }
             None => {
-                eprintln!("ylgs: {}", one_sentence(&e));
+                let error: &(dyn std::error::Error + 'static) = e.as_ref();
+                eprintln!("ylgs: {}", crate::util::Chain(error));
                 ExitCode::FAILURE
             }
         },
@@ -224,24 +225,6 @@ fn is_typo_of(typed: &str, name: &str) -> bool {
     }
     let distance = row[b.len()];
     distance <= 2.min(b.len().max(a.len()) / 3).max(1)
-}
-
-/// The error and its causes joined by ": ", leaving out a cause whose text
-/// the message before it already holds (library errors that write their
-/// `io::Error` into the message and also keep it as the source would
-/// otherwise say "(os error 2)" twice).
-fn one_sentence(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if !text.contains(&s) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&s);
-        }
-    }
-    text
 }
 
 fn init_tracing() {
@@ -332,14 +315,5 @@ mod tests {
             check(s, &format!("ylgs {}", s.get_name()), &mut problems);
         }
         assert!(problems.is_empty(), "{}", problems.join("\n"));
-    }
-
-    #[test]
-    fn a_cause_already_in_the_message_is_not_repeated() {
-        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
-        let e = anyhow::Error::new(io).context("cannot read x: entity not found");
-        assert_eq!(super::one_sentence(&e), "cannot read x: entity not found");
-        let e = anyhow::anyhow!("inner").context("outer");
-        assert_eq!(super::one_sentence(&e), "outer: inner");
     }
 }

@@ -63,7 +63,8 @@ fn read(path: &Path, what: &str) -> anyhow::Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| {
         anyhow::anyhow!(
             "cannot read the {what} {} to attach it to the recording: {e}",
-            path.display()
+            path.display(),
+            e = crate::util::Chain(&e)
         )
     })
 }

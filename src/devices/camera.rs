@@ -131,7 +131,8 @@ impl OpenCvCamera {
         {
             return Err(self.lost("cannot open: no such file"));
         }
-        let fail = |e: opencv::Error| self.lost(&format!("cannot open: {e}"));
+        let fail =
+            |e: opencv::Error| self.lost(&format!("cannot open: {e}", e = crate::util::Chain(&e)));
         let mut cap = match &self.source {
             CameraSource::Index(i) => VideoCapture::new(*i, videoio::CAP_ANY).map_err(fail)?,
             CameraSource::Path(p) => VideoCapture::from_file(p, videoio::CAP_ANY).map_err(fail)?,
@@ -300,6 +301,9 @@ fn set_or_log(cap: &mut VideoCapture, property: i32, value: f64, what: &str) {
     match cap.set(property, value) {
         Ok(true) => {}
         Ok(false) => tracing::debug!("camera: the device refused the {what} setting ({value})"),
-        Err(e) => tracing::warn!("camera: setting the {what} to {value} failed: {e}"),
+        Err(e) => tracing::warn!(
+            "camera: setting the {what} to {value} failed: {e}",
+            e = crate::util::Chain(&e)
+        ),
     }
 }

@@ -104,7 +104,7 @@ pub trait Galvo: Send {
         let out_of_range = |e: crate::geometry::GeometryError| DeviceError::OutOfRange {
             device: self.name().to_owned(),
             what: "galvo angle",
-            detail: e.to_string(),
+            detail: crate::util::chain(&e),
         };
         let codes = GalvoCodes {
             x: limits.x_map.code(angles.x_rad).map_err(out_of_range)?,

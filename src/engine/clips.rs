@@ -90,7 +90,11 @@ impl ClipWaits {
             };
             let w = self.waits.remove(0);
             if let Err(why) = &answer {
-                tracing::warn!("weld clip of hole {}: {why}", w.weld.hole.id);
+                tracing::warn!(
+                    "weld clip of hole {}: {why}",
+                    w.weld.hole.id,
+                    why = crate::util::Chain(&why)
+                );
             }
             ready.push((w.weld, answer));
         }

@@ -117,14 +117,14 @@ impl Engine {
                 );
                 if let Err(e) = started {
                     self.emit(Event::EvaluationFailed {
-                        reason: e.to_string(),
+                        reason: crate::util::chain(&e),
                     });
                 }
             }
             Command::AimCodes(c) => {
                 self.pipeline.run_loop = false;
                 if let Err(e) = self.station.galvo.command(c) {
-                    notes.push(e.to_string());
+                    notes.push(crate::util::chain(&e));
                 }
             }
             Command::AimAtPixel { pixel, depth_mm } => {
@@ -138,10 +138,12 @@ impl Engine {
                 match codes {
                     Ok(c) => {
                         if let Err(e) = self.station.galvo.command(c) {
-                            notes.push(e.to_string());
+                            notes.push(crate::util::chain(&e));
                         }
                     }
-                    Err(e) => notes.push(format!("cannot aim there: {e}")),
+                    Err(e) => {
+                        notes.push(format!("cannot aim there: {e}", e = crate::util::Chain(&e)))
+                    }
                 }
             }
         }
@@ -155,7 +157,7 @@ impl Engine {
             Ok(p) => p,
             Err(e) => {
                 self.emit(Event::RestartFailed {
-                    reason: e.to_string(),
+                    reason: crate::util::chain(&e),
                 });
                 return;
             }
@@ -165,7 +167,7 @@ impl Engine {
             Ok(o) => o,
             Err(e) => {
                 self.emit(Event::RestartFailed {
-                    reason: e.to_string(),
+                    reason: crate::util::chain(&e),
                 });
                 return;
             }
@@ -235,7 +237,7 @@ impl Engine {
             }
             Err(e) => self.emit(Event::CalibrationFailed {
                 job: job.name(),
-                reason: e.to_string(),
+                reason: crate::util::chain(&e),
             }),
         }
     }
@@ -247,7 +249,10 @@ impl Engine {
             s.control.set_static_torch(None);
             s.control.set_torch_hidden(false);
             if let Err(e) = s.control.place_plate(config.plate.distance_mm) {
-                tracing::error!("simulator: the plate could not go back: {e}");
+                tracing::error!(
+                    "simulator: the plate could not go back: {e}",
+                    e = crate::util::Chain(&e)
+                );
             }
         }
     }
@@ -272,14 +277,18 @@ impl Engine {
             s.control.set_torch_hidden(true);
         }
         let result = verify::ready(&self.pipeline.cal, &self.calib_dir)
-            .map_err(|e| e.to_string())
+            .map_err(|e| crate::util::chain(&e))
             .and_then(|()| {
                 let mut tech = calibrate::WizardTechnician {
                     desk: &desk,
                     sim: self.sim_technician.as_mut(),
                 };
-                tech.clear_plate()
-                    .map_err(|e| format!("the plate's view must be clear: {e}"))
+                tech.clear_plate().map_err(|e| {
+                    format!(
+                        "the plate's view must be clear: {e}",
+                        e = crate::util::Chain(&e)
+                    )
+                })
             })
             .and_then(|()| {
                 let inputs = VerifyInputs {
@@ -289,7 +298,7 @@ impl Engine {
                 };
                 let mut progress = |stage: &str, i: usize, n: usize| desk.progress(stage, i, n);
                 verify::run(&mut self.station, &inputs, plan, &mut progress)
-                    .map_err(|e| e.to_string())
+                    .map_err(|e| crate::util::chain(&e))
             })
             .and_then(|v| {
                 desk.poll();
@@ -339,7 +348,9 @@ impl Engine {
         let record = v.record(&inputs, self.record.operator.clone());
         let hours = config.verification.interval_h;
         if let Some(j) = self.journal.as_mut() {
-            let a = j.append_verification(record).map_err(|e| e.to_string())?;
+            let a = j
+                .append_verification(record)
+                .map_err(|e| crate::util::chain(&e))?;
             self.verification =
                 verify::VerificationStatus::from_records(j.contents().verifications(), hours);
             return Ok(Some((j.path().display().to_string(), a.seq)));
@@ -351,7 +362,7 @@ impl Engine {
             Some(j) if j.path() == path.as_path() => j,
             _ => {
                 crate::layout::journal::Journal::open(path)
-                    .map_err(|e| e.to_string())?
+                    .map_err(|e| crate::util::chain(&e))?
                     .0
             }
         };
@@ -365,7 +376,9 @@ impl Engine {
                 id.file
             ));
         }
-        let a = j.append_verification(record).map_err(|e| e.to_string())?;
+        let a = j
+            .append_verification(record)
+            .map_err(|e| crate::util::chain(&e))?;
         self.verification =
             verify::VerificationStatus::from_records(j.contents().verifications(), hours);
         self.verification_journal = Some(j);
@@ -385,7 +398,10 @@ impl Engine {
             Err(e) => {
                 self.occur_alarm(
                     super::AlarmKind::CalibrationReportNotWritten,
-                    format!("the calibration was saved, but its report was not written: {e}"),
+                    format!(
+                        "the calibration was saved, but its report was not written: {e}",
+                        e = crate::util::Chain(&e)
+                    ),
                 );
                 None
             }
@@ -438,7 +454,10 @@ impl Engine {
         if let Err(e) = g.write_views(&self.calib_dir, stamp) {
             self.occur_alarm(
                 super::AlarmKind::CalibrationViewsNotWritten,
-                format!("the calibration was saved, but its views were not written: {e}"),
+                format!(
+                    "the calibration was saved, but its views were not written: {e}",
+                    e = crate::util::Chain(&e)
+                ),
             );
         }
     }
@@ -462,8 +481,18 @@ impl Engine {
         }
         let path = self.calib_dir.join(r.calibration.file_name());
         let written = std::fs::create_dir_all(&self.calib_dir)
-            .map_err(|e| format!("cannot create {}: {e}", self.calib_dir.display()))
-            .and_then(|()| r.calibration.write(&path).map_err(|e| e.to_string()));
+            .map_err(|e| {
+                format!(
+                    "cannot create {}: {e}",
+                    self.calib_dir.display(),
+                    e = crate::util::Chain(&e)
+                )
+            })
+            .and_then(|()| {
+                r.calibration
+                    .write(&path)
+                    .map_err(|e| crate::util::chain(&e))
+            });
         if let Err(reason) = written {
             self.emit(Event::CalibrationFailed { job, reason });
             return;
@@ -484,7 +513,11 @@ impl Engine {
             }
             Err(e) => self.emit(Event::CalibrationFailed {
                 job,
-                reason: format!("saved to {}, but it cannot be used: {e}", path.display()),
+                reason: format!(
+                    "saved to {}, but it cannot be used: {e}",
+                    path.display(),
+                    e = crate::util::Chain(&e)
+                ),
             }),
         }
     }

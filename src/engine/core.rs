@@ -231,12 +231,12 @@ impl Engine {
         {
             match Journal::open(p) {
                 Ok((j, _)) => self.verification_journal = Some(j),
-                Err(e) => tracing::warn!("{e}"),
+                Err(e) => tracing::warn!("{e}", e = crate::util::Chain(&e)),
             }
         }
         if let Some(j) = self.journal.as_mut().or(self.verification_journal.as_mut()) {
             if let Err(e) = j.refresh() {
-                tracing::warn!("{e}");
+                tracing::warn!("{e}", e = crate::util::Chain(&e));
             }
             let records = j.contents().verifications();
             self.verification = super::verify::VerificationStatus::from_records(records, hours);
@@ -289,7 +289,12 @@ impl Engine {
         self.hold_alarm(AlarmKind::ProcedureUnreadable, procedure.is_err(), || {
             procedure
                 .err()
-                .map(|e| format!("{e}; no weld is judged against a procedure"))
+                .map(|e| {
+                    format!(
+                        "{e}; no weld is judged against a procedure",
+                        e = crate::util::Chain(&e)
+                    )
+                })
                 .unwrap_or_default()
         });
     }
@@ -446,7 +451,7 @@ impl Engine {
         let output = match self.pipeline.process(&mut self.station, &frame) {
             Ok(o) => Some(o),
             Err(e) => {
-                notes.push(e.to_string());
+                notes.push(crate::util::chain(&e));
                 self.poll_devices(Some(&e));
                 None
             }

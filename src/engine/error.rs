@@ -16,7 +16,7 @@ pub enum PipelineError {
         rms_mm: f64,
     },
     /// The ArUco detector could not be made for the torch's dictionary.
-    #[error("ArUco detector: {0}")]
+    #[error("ArUco detector")]
     Aruco(#[from] crate::vision::aruco::ArucoError),
     /// The spot detector asked for cannot be loaded.
     #[error(transparent)]

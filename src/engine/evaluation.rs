@@ -113,7 +113,7 @@ impl EvaluationRunner {
         let thread = std::thread::Builder::new()
             .name("ylgs-eval".into())
             .spawn(move || evaluate(&config, &cal, &request, &events))
-            .map_err(|e| EvaluationError::Thread(e.to_string()))?;
+            .map_err(|e| EvaluationError::Thread(crate::util::chain(&e)))?;
         self.running = Some(thread);
         Ok(())
     }
@@ -139,7 +139,7 @@ fn evaluate(
             seconds: started.elapsed().as_secs_f64(),
         }),
         Err(e) => send(Event::EvaluationFailed {
-            reason: e.to_string(),
+            reason: crate::util::chain(&e),
         }),
     };
 }

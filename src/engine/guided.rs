@@ -101,7 +101,7 @@ impl GuidedCapture {
             None => self.take_live(),
         };
         if let Err(e) = outcome {
-            self.session.refuse(e.to_string());
+            self.session.refuse(crate::util::chain(&e));
         }
         self.publish();
     }
@@ -132,7 +132,7 @@ impl GuidedCapture {
         match index {
             Some(i) => {
                 if let Err(e) = self.session.remove(i) {
-                    self.session.refuse(e.to_string());
+                    self.session.refuse(crate::util::chain(&e));
                 }
             }
             None => self.session.undo(),

@@ -196,16 +196,16 @@ impl DeviceBoard {
                     }
                     (DeviceError::Disconnected { .. }, None) => DeviceState::Reconnecting {
                         since,
-                        reason: e.to_string(),
+                        reason: crate::util::chain(&e),
                     },
                     _ => DeviceState::Lost {
                         since,
-                        reason: e.to_string(),
+                        reason: crate::util::chain(&e),
                     },
                 };
                 was_ok.then(|| Transition::Lost {
                     role,
-                    reason: e.to_string(),
+                    reason: crate::util::chain(&e),
                 })
             }
         }

@@ -535,7 +535,7 @@ pub enum EngineError {
     #[error(transparent)]
     Pipeline(#[from] pipeline::PipelineError),
     /// The engine thread could not start.
-    #[error("cannot start the engine thread: {0}")]
+    #[error("cannot start the engine thread")]
     Thread(#[from] std::io::Error),
 }
 

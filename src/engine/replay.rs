@@ -140,12 +140,12 @@ impl WindowReplay {
             Err(e) => {
                 return Some(Event::ReplayFailed {
                     file: file.display().to_string(),
-                    reason: e.to_string(),
+                    reason: crate::util::chain(&e),
                 });
             }
         };
         if let Err(e) = crate::record::replay::scan_in_background(&feed) {
-            tracing::warn!("{e}");
+            tracing::warn!("{e}", e = crate::util::Chain(&e));
         }
         self.generation += 1;
         self.link.store(Some(Arc::new(ReplayLink {

@@ -88,8 +88,8 @@ impl TorchGeometry {
         let mut fiducials_measured = false;
         let (f_from_face, fiducials, calibrated) = match &cal.fiducials_in_torch {
             Some(f) if f.len() == drawn.len() => {
-                let fit =
-                    fit_rigid(&drawn, f).map_err(|e| PipelineError::ToolFit(e.to_string()))?;
+                let fit = fit_rigid(&drawn, f)
+                    .map_err(|e| PipelineError::ToolFit(crate::util::chain(&e)))?;
                 if fit.rms_mm > 3.0 {
                     return Err(PipelineError::WrongTorch { rms_mm: fit.rms_mm });
                 }

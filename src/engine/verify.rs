@@ -216,8 +216,12 @@ pub fn run(
         )));
     }
     let targets = plan_targets(inputs, plan.holes)?;
-    let geom = TorchGeometry::new(&inputs.config.torch, inputs.cal)
-        .map_err(|e| VerifyError::Plan(format!("the torch geometry: {e}")))?;
+    let geom = TorchGeometry::new(&inputs.config.torch, inputs.cal).map_err(|e| {
+        VerifyError::Plan(format!(
+            "the torch geometry: {e}",
+            e = crate::util::Chain(&e)
+        ))
+    })?;
     let systematic = SystematicModel::new(inputs.cal, &geom);
     let noise = NoiseModel::new(inputs.config, inputs.cal);
     let detector = ClassicDetector::default();
@@ -236,7 +240,7 @@ pub fn run(
             },
             Err(why) => missed.push(Missed {
                 hole_id,
-                reason: why.to_string(),
+                reason: crate::util::chain(&why),
             }),
         }
     }

@@ -165,12 +165,15 @@ pub(super) fn name_weld(at: Duration, ctx: &WeldContext<'_>) -> Result<NamedWeld
             alarm: matches!(e, NoHole::Ambiguous { .. }).then(|| {
                 (
                     AlarmKind::AmbiguousHole,
-                    format!("arc at {at_s:.1} s: {e}; not attributed"),
+                    format!(
+                        "arc at {at_s:.1} s: {e}; not attributed",
+                        e = crate::util::Chain(&e)
+                    ),
                 )
             }),
             event: Event::WeldUnattributed {
                 at_s,
-                reason: e.to_string(),
+                reason: crate::util::chain(&e),
             },
         })
     })?;
@@ -254,15 +257,18 @@ pub(super) fn record_weld(
             Some(Ok(c)) => record.clip = Some(c),
             Some(Err(why)) => {
                 let note = record.note.take().unwrap_or_default();
-                record.note = Some(format!("{note}; no clip: {why}"));
+                record.note = Some(format!(
+                    "{note}; no clip: {why}",
+                    why = crate::util::Chain(&why)
+                ));
             }
             None => {}
         }
         if let Err(e) = j.append(record) {
-            tracing::error!("{e}");
+            tracing::error!("{e}", e = crate::util::Chain(&e));
             return Err(Box::new(Event::WeldUnattributed {
                 at_s,
-                reason: e.to_string(),
+                reason: crate::util::chain(&e),
             }));
         }
     }

@@ -387,7 +387,7 @@ fn vision_stages(
                 }),
             );
         }
-        Err(e) => notes.push(format!("aruco: {e}")),
+        Err(e) => notes.push(format!("aruco: {e}", e = crate::util::Chain(&e))),
     }
     let model = if Path::new(crate::vision::DEFAULT_SPOT_MODEL).is_file() {
         Path::new(crate::vision::DEFAULT_SPOT_MODEL)
@@ -423,12 +423,16 @@ fn vision_stages(
                             details.insert(session.stage().into(), full);
                             details.insert(session.run_only_stage().into(), run_only);
                         }
-                        Err(e) => notes.push(format!("python peer ({}): {e}", session.arg())),
+                        Err(e) => notes.push(format!(
+                            "python peer ({}): {e}",
+                            session.arg(),
+                            e = crate::util::Chain(&e)
+                        )),
                     }
                 }
             }
         }
-        Err(e) => notes.push(e.to_string()),
+        Err(e) => notes.push(crate::util::chain(&e)),
     }
     Ok(())
 }
@@ -497,14 +501,14 @@ fn python_peer(
         .arg(runs.to_string())
         .arg(session.arg())
         .output()
-        .map_err(|e| peer(format!("cannot run it: {e}")))?;
+        .map_err(|e| peer(format!("cannot run it: {e}", e = crate::util::Chain(&e))))?;
     // Best-effort cleanup of a temporary file.
     std::fs::remove_file(&frame).ok();
     if !out.status.success() {
         return Err(peer(String::from_utf8_lossy(&out.stderr).trim().to_owned()));
     }
     let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| peer(e.to_string()))?;
+        serde_json::from_slice(&out.stdout).map_err(|e| peer(crate::util::chain(&e)))?;
     let timing = |key: &str| -> Result<StageTiming, EvalError> {
         let median = v[key]
             .as_f64()

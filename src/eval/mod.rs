@@ -38,7 +38,7 @@ pub enum EvalError {
     #[error("simulated scene: {0}")]
     Scene(&'static str),
     /// A file could not be written or read.
-    #[error("{}: {source}", .path.display())]
+    #[error("{}", .path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -62,6 +62,6 @@ pub enum EvalError {
         reason: String,
     },
     /// A galvo code could not be computed for the scene.
-    #[error("galvo: {0}")]
+    #[error("galvo")]
     Geometry(#[from] crate::geometry::GeometryError),
 }

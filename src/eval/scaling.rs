@@ -90,7 +90,7 @@ pub fn layout_import_stages(
         let file = temp(&format!("layout-{size}.csv"));
         csv_io::write_layout(&file.0, &layout).map_err(|e| EvalError::Layout {
             path: file.0.clone(),
-            reason: e.to_string(),
+            reason: crate::util::chain(&e),
         })?;
         let mut err = None;
         let t = time_stage(1, runs_for(runs, size), || {
@@ -98,7 +98,7 @@ pub fn layout_import_stages(
                 Ok((l, _)) => {
                     std::hint::black_box(index::HoleIndex::new(&l));
                 }
-                Err(e) => err = Some(e.to_string()),
+                Err(e) => err = Some(crate::util::chain(&e)),
             }
         });
         if let Some(reason) = err {
@@ -154,7 +154,7 @@ fn write_journal(path: &Path, n: usize) -> Result<(), EvalError> {
         let line = journal::chain::encode_line(&header, &Entry::Weld(record)).map_err(|e| {
             EvalError::Layout {
                 path: path.to_path_buf(),
-                reason: format!("cannot encode a record: {e}"),
+                reason: format!("cannot encode a record: {e}", e = crate::util::Chain(&e)),
             }
         })?;
         prev = Some(crate::util::sha256_hex(line.as_bytes()));
@@ -185,7 +185,7 @@ pub fn journal_replay_stages(
         if let Some(e) = err {
             return Err(EvalError::Layout {
                 path: file.0.clone(),
-                reason: e.to_string(),
+                reason: crate::util::chain(&e),
             });
         }
         if found != size {

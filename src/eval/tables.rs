@@ -451,9 +451,9 @@ pub fn evaluate(
         distances_m: request.distances_m.clone(),
         ..EvalParams::default()
     };
-    let report =
-        run(config, cal, &params, progress).map_err(|e| EvaluationError::Run(e.to_string()))?;
-    serde_json::to_value(&report).map_err(|e| EvaluationError::Report(e.to_string()))
+    let report = run(config, cal, &params, progress)
+        .map_err(|e| EvaluationError::Run(crate::util::chain(&e)))?;
+    serde_json::to_value(&report).map_err(|e| EvaluationError::Report(crate::util::chain(&e)))
 }
 
 fn total_trials(params: &EvalParams) -> usize {

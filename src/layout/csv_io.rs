@@ -131,7 +131,7 @@ pub fn read_layout(path: &Path) -> Result<(Layout, Vec<LayoutIssue>), LayoutErro
         errors: vec![LayoutIssue {
             line: 0,
             column: None,
-            message: format!("cannot read the file: {e}"),
+            message: format!("cannot read the file: {e}", e = crate::util::Chain(&e)),
         }],
     })?;
     let source = crate::util::FileIdentity::of_bytes(display.clone(), &bytes);
@@ -418,7 +418,11 @@ pub fn parse_layout(
             Ok(true) => {}
             Err(e) => {
                 let line = e.position().map_or(0, |p| p.line() as usize);
-                errors.push(issue(line, None, format!("unreadable CSV: {e}")));
+                errors.push(issue(
+                    line,
+                    None,
+                    format!("unreadable CSV: {e}", e = crate::util::Chain(&e)),
+                ));
                 continue;
             }
         }
@@ -541,7 +545,7 @@ pub fn check(path: &Path) -> LayoutCheck {
 /// `#` comment first).
 pub fn layout_csv(layout: &Layout) -> std::io::Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(format!("# {}\n", layout.name).into_bytes());
-    let io = |e: csv::Error| std::io::Error::other(e.to_string());
+    let io = |e: csv::Error| std::io::Error::other(crate::util::chain(&e));
     w.write_record(["id", "x_mm", "y_mm", "diameter_mm", "sequence"])
         .map_err(io)?;
     for h in &layout.holes {
@@ -555,7 +559,7 @@ pub fn layout_csv(layout: &Layout) -> std::io::Result<Vec<u8>> {
         .map_err(io)?;
     }
     w.into_inner()
-        .map_err(|e| std::io::Error::other(e.to_string()))
+        .map_err(|e| std::io::Error::other(crate::util::chain(&e)))
 }
 
 /// Writes a layout as CSV, atomically.

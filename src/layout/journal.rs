@@ -298,7 +298,7 @@ pub fn iso8601(t: SystemTime) -> String {
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
     /// Reading or writing the file failed.
-    #[error("weld journal {}: {source}", .path.display())]
+    #[error("weld journal {}", .path.display())]
     Io {
         /// The journal.
         path: PathBuf,
@@ -397,7 +397,10 @@ impl Contents {
                 Ok(chain::Parsed::V2(_, Entry::Weld(r))) => c.push_weld(r, i + 1),
                 Ok(chain::Parsed::V2(_, Entry::Verification(v))) => c.verifications.push(v),
                 Ok(chain::Parsed::V2(_, Entry::Other)) => {}
-                Err(why) => c.report.corrupt_lines.push((i + 1, why.to_string())),
+                Err(why) => c
+                    .report
+                    .corrupt_lines
+                    .push((i + 1, crate::util::chain(&why))),
             }
         }
         if complete < data.len() {
@@ -637,7 +640,7 @@ impl Journal {
         };
         let line = chain::encode_line(&header, entry).map_err(|e| JournalError::Encode {
             path: self.path.clone(),
-            message: e.to_string(),
+            message: crate::util::chain(&e),
         })?;
         let mut bytes = line.clone().into_bytes();
         bytes.push(b'\n');

@@ -257,7 +257,7 @@ impl Procedure {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(ProcedureError::Read {
                 path,
-                reason: e.to_string(),
+                reason: crate::util::chain(&e),
             }),
         }
     }

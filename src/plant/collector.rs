@@ -104,7 +104,7 @@ impl PlantView {
                     e.status_received_unix_s = Some(unix_now_s());
                 }
                 Err(err) => {
-                    self.problem(format!("{topic}: {err}"));
+                    self.problem(format!("{topic}: {err}", err = crate::util::Chain(&err)));
                     return None;
                 }
             },
@@ -255,7 +255,10 @@ pub async fn watch(
                 last_error = None;
                 for f in view.filters() {
                     if let Err(e) = client.try_subscribe(f.as_str(), QoS::AtLeastOnce) {
-                        tracing::warn!("MQTT: cannot subscribe to {f}: {e}");
+                        tracing::warn!(
+                            "MQTT: cannot subscribe to {f}: {e}",
+                            e = crate::util::Chain(&e)
+                        );
                     }
                 }
             }
@@ -266,7 +269,7 @@ pub async fn watch(
             }
             Ok(_) => {}
             Err(e) => {
-                let line = e.to_string();
+                let line = crate::util::chain(&e);
                 if last_error.as_ref() != Some(&line) {
                     tracing::warn!("MQTT {url}: {line}; retrying");
                 }
@@ -276,7 +279,10 @@ pub async fn watch(
         }
     }
     if let Err(e) = client.try_disconnect() {
-        tracing::debug!("MQTT: the disconnect was not sent: {e}");
+        tracing::debug!(
+            "MQTT: the disconnect was not sent: {e}",
+            e = crate::util::Chain(&e)
+        );
     }
     Ok(WatchEnd {
         view,

@@ -51,7 +51,7 @@ pub enum PlantError {
     #[error("MQTT TLS: {0}")]
     Tls(String),
     /// The Modbus address could not be bound.
-    #[error("Modbus server: cannot listen on {addr}: {source}")]
+    #[error("Modbus server: cannot listen on {addr}")]
     Bind {
         /// The address.
         addr: SocketAddr,
@@ -59,7 +59,7 @@ pub enum PlantError {
         source: std::io::Error,
     },
     /// The outbox folder could not be used.
-    #[error("MQTT outbox: {0}")]
+    #[error("MQTT outbox")]
     Outbox(#[from] outbox::OutboxError),
     /// A plant setting of the station file is wrong.
     #[error("{file}: field `{field}`: {message}")]
@@ -75,7 +75,7 @@ pub enum PlantError {
     #[error(transparent)]
     Engine(#[from] crate::engine::EngineError),
     /// A thread or the runtime could not start.
-    #[error("plant link: cannot start its threads: {0}")]
+    #[error("plant link: cannot start its threads")]
     Thread(#[from] std::io::Error),
 }
 

@@ -168,7 +168,10 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
     {
         Ok(l) => l,
         Err(e) => {
-            tracing::error!("Modbus server on {addr:?} cannot start: {e}");
+            tracing::error!(
+                "Modbus server on {addr:?} cannot start: {e}",
+                e = crate::util::Chain(&e)
+            );
             return;
         }
     };
@@ -182,7 +185,10 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
                 return Ok(None);
             }
             if let Err(e) = stream.set_nodelay(true) {
-                tracing::debug!("Modbus: {peer}: cannot set TCP_NODELAY: {e}");
+                tracing::debug!(
+                    "Modbus: {peer}: cannot set TCP_NODELAY: {e}",
+                    e = crate::util::Chain(&e)
+                );
             }
             Ok(Some((PlcService { shared }, stream)))
         }
@@ -192,11 +198,17 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
         // error); an accept error (out of file handles) is waited out.
         let outcome = server
             .serve(&on_connected, |e| {
-                tracing::debug!("Modbus: a connection closed: {e}");
+                tracing::debug!(
+                    "Modbus: a connection closed: {e}",
+                    e = crate::util::Chain(&e)
+                );
             })
             .await;
         if let Err(e) = outcome {
-            tracing::warn!("Modbus server: {e}; accepting again in 1 s");
+            tracing::warn!(
+                "Modbus server: {e}; accepting again in 1 s",
+                e = crate::util::Chain(&e)
+            );
             tokio::time::sleep(std::time::Duration::from_secs(1)).await;
         }
     }

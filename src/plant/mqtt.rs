@@ -195,7 +195,7 @@ impl Credentials {
             source_name: path.display().to_string(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| err(crate::util::chain(&e)))?;
         // The parser's message may quote the line: say only where it failed.
         let creds: Self = toml::from_str(&text).map_err(|e| {
             err(match e.span() {
@@ -278,10 +278,12 @@ fn tls_config(ca_file: Option<&Path>) -> Result<TlsConfiguration, PlantError> {
     };
     let tls_err = |m: String| PlantError::Tls(format!("{}: {m}", ca.display()));
     let mut roots = rustls::RootCertStore::empty();
-    let certs = CertificateDer::pem_file_iter(ca).map_err(|e| tls_err(e.to_string()))?;
+    let certs = CertificateDer::pem_file_iter(ca).map_err(|e| tls_err(crate::util::chain(&e)))?;
     for cert in certs {
-        let cert = cert.map_err(|e| tls_err(e.to_string()))?;
-        roots.add(cert).map_err(|e| tls_err(e.to_string()))?;
+        let cert = cert.map_err(|e| tls_err(crate::util::chain(&e)))?;
+        roots
+            .add(cert)
+            .map_err(|e| tls_err(crate::util::chain(&e)))?;
     }
     if roots.is_empty() {
         return Err(tls_err("no PEM certificate in the file".into()));
@@ -292,7 +294,7 @@ fn tls_config(ca_file: Option<&Path>) -> Result<TlsConfiguration, PlantError> {
     let provider = Arc::new(rustls::crypto::ring::default_provider());
     let config = rustls::ClientConfig::builder_with_provider(provider)
         .with_safe_default_protocol_versions()
-        .map_err(|e| tls_err(e.to_string()))?
+        .map_err(|e| tls_err(crate::util::chain(&e)))?
         .with_root_certificates(roots)
         .with_no_client_auth();
     Ok(TlsConfiguration::Rustls(Arc::new(config)))

@@ -324,7 +324,7 @@ impl Link {
                 ev = ev_rx.recv() => match ev {
                     Some(Ok(ev)) => self.on_event(&mut s, ev, status),
                     Some(Err(e)) => {
-                        self.lost(&s, &e.to_string());
+                        self.lost(&s, &crate::util::chain(&e));
                         return End::Lost { had_connected: s.connected };
                     }
                     None => return End::Lost { had_connected: s.connected },
@@ -432,7 +432,7 @@ impl Link {
                         Ok(()) => {
                             self.state.acked.fetch_add(1, Ordering::Relaxed);
                         }
-                        Err(e) => tracing::error!("MQTT outbox: {e}"),
+                        Err(e) => tracing::error!("MQTT outbox: {e}", e = crate::util::Chain(&e)),
                     }
                     self.state
                         .outbox
@@ -520,7 +520,10 @@ impl Link {
             payload,
         };
         if let Err(e) = tokio::task::block_in_place(|| self.outbox.put(p)) {
-            tracing::error!("MQTT outbox: {e}; this weld is not forwarded");
+            tracing::error!(
+                "MQTT outbox: {e}; this weld is not forwarded",
+                e = crate::util::Chain(&e)
+            );
         }
         self.state
             .outbox
@@ -533,7 +536,7 @@ impl Link {
         };
         let outbox = &mut self.outbox;
         if let Err(e) = tokio::task::block_in_place(|| tail.poll(outbox)) {
-            tracing::error!("MQTT outbox: {e}");
+            tracing::error!("MQTT outbox: {e}", e = crate::util::Chain(&e));
         }
         self.state
             .outbox
@@ -581,7 +584,7 @@ impl Link {
         while !done(&*s) {
             match tokio::time::timeout_at(until, ev_rx.recv()).await {
                 Ok(Some(Ok(ev))) => self.on_event(s, ev, status),
-                Ok(Some(Err(e))) => return Pumped::Closed(e.to_string()),
+                Ok(Some(Err(e))) => return Pumped::Closed(crate::util::chain(&e)),
                 Ok(None) => return Pumped::Closed("its event loop ended".into()),
                 Err(_) => return Pumped::TimedOut,
             }
@@ -632,7 +635,10 @@ impl Link {
         let payload = match serde_json::to_vec(&last) {
             Ok(p) => p,
             Err(e) => {
-                tracing::warn!("MQTT: the final status cannot be encoded ({e}); not sent");
+                tracing::warn!(
+                    "MQTT: the final status cannot be encoded ({e}); not sent",
+                    e = crate::util::Chain(&e)
+                );
                 return true;
             }
         };

@@ -139,7 +139,7 @@ impl Clipper {
         let thread = std::thread::Builder::new()
             .name("ylgs-clips".into())
             .spawn(move || write_jobs(&rx, &done2, &shared))
-            .map_err(|e| RecordError::Thread(e.to_string()))?;
+            .map_err(|e| RecordError::Thread(crate::util::chain(&e)))?;
         Ok(Self {
             options,
             ring: VecDeque::new(),

@@ -41,7 +41,7 @@ const QUEUED_FRAMES: usize = 16;
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// A file could not be created, written or read.
-    #[error("recording {path}: {source}")]
+    #[error("recording {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -427,12 +427,12 @@ pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), Recor
             if let Err(e) = &r
                 && let Ok(mut slot) = s2.error.lock()
             {
-                *slot = Some(e.to_string());
+                *slot = Some(crate::util::chain(&e));
             }
             drain(&rx, &s2);
             r
         })
-        .map_err(|e| RecordError::Thread(e.to_string()))?;
+        .map_err(|e| RecordError::Thread(crate::util::chain(&e)))?;
     Ok((
         Recorder {
             tx,

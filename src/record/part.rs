@@ -95,7 +95,7 @@ pub(super) struct Part {
 fn mcap_err(path: &std::path::Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
     move |e| RecordError::Mcap {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message: crate::util::chain(&e),
     }
 }
 
@@ -207,7 +207,7 @@ impl Part {
     pub(super) fn devices(&mut self, facts: &tape::DeviceFacts) -> Result<(), RecordError> {
         let json = serde_json::to_string(facts).map_err(|e| RecordError::Invalid {
             path: self.path.clone(),
-            message: e.to_string(),
+            message: crate::util::chain(&e),
         })?;
         self.writer
             .write_metadata(&mcap::records::Metadata {

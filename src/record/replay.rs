@@ -216,7 +216,7 @@ impl ReplaySource {
                 .map_err(|e| {
                     invalid(format!(
                         "is not a readable MCAP recording ({})",
-                        e.to_string().to_lowercase()
+                        crate::util::chain(&e).to_lowercase()
                     ))
                 })?;
             if matches!(step, Step::End) {
@@ -225,8 +225,12 @@ impl ReplaySource {
         }
         let devices = devices
             .ok_or_else(|| invalid("has no ylgs.devices metadata record before its first message: not a ylgs recording".into()))?;
-        let devices: DeviceFacts = serde_json::from_str(&devices)
-            .map_err(|e| invalid(format!("ylgs.devices metadata: {e}")))?;
+        let devices: DeviceFacts = serde_json::from_str(&devices).map_err(|e| {
+            invalid(format!(
+                "ylgs.devices metadata: {e}",
+                e = crate::util::Chain(&e)
+            ))
+        })?;
         src.recording_id = session.get("recording_id").cloned().unwrap_or_default();
         src.reader = Some(reader);
         Ok((
@@ -268,7 +272,7 @@ impl ReplaySource {
                     jpeg: img.data.to_vec(),
                 },
                 Err(e) => {
-                    self.problem.get_or_insert_with(|| e.to_string());
+                    self.problem.get_or_insert_with(|| crate::util::chain(&e));
                     return;
                 }
             }
@@ -304,7 +308,8 @@ impl ReplaySource {
                     format!(
                         "{} is cut off or damaged after {} messages ({e}); replayed up to there",
                         reader.path.display(),
-                        self.messages
+                        self.messages,
+                        e = crate::util::Chain(&e)
                     )
                 });
                 false
@@ -609,7 +614,10 @@ impl Camera for ReplayCamera {
                     let image = crate::vision::composite::decode_jpeg(&jpeg).map_err(|e| {
                         DeviceError::Failed {
                             device: self.facts.camera.clone(),
-                            message: format!("recorded frame {seq} does not decode: {e}"),
+                            message: format!(
+                                "recorded frame {seq} does not decode: {e}",
+                                e = crate::util::Chain(&e)
+                            ),
                         }
                     })?;
                     self.wait_until(t_ns);
@@ -885,8 +893,8 @@ pub fn scan_in_background(feed: &PlayFeed) -> Result<(), RecordError> {
         .name("ylgs-replay-scan".into())
         .spawn(move || match scan(&file) {
             Ok(t) => slot.store(Some(std::sync::Arc::new(t))),
-            Err(e) => tracing::warn!("{e}"),
+            Err(e) => tracing::warn!("{e}", e = crate::util::Chain(&e)),
         })
         .map(|_| ())
-        .map_err(|e| RecordError::Thread(e.to_string()))
+        .map_err(|e| RecordError::Thread(crate::util::chain(&e)))
 }

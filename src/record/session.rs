@@ -79,8 +79,15 @@ fn station(header: &Header, file: &Path) -> Result<StationConfig, RecordError> {
     let text = String::from_utf8(a.data.clone())
         .map_err(|_| invalid(file, "its station.toml attachment is not UTF-8".into()))?;
     let name = format!("{} (attached station.toml)", file.display());
-    StationConfig::parse(&text, Path::new(&name))
-        .map_err(|e| invalid(file, format!("its station.toml attachment: {e}")))
+    StationConfig::parse(&text, Path::new(&name)).map_err(|e| {
+        invalid(
+            file,
+            format!(
+                "its station.toml attachment: {e}",
+                e = crate::util::Chain(&e)
+            ),
+        )
+    })
 }
 
 /// The calibration files a recording carries, written into `dir`.

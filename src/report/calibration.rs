@@ -34,7 +34,7 @@ pub enum CalibrationReportError {
     #[error(transparent)]
     File(#[from] CalibFileError),
     /// A file could not be read for its SHA-256.
-    #[error("cannot read {}: {source}", .path.display())]
+    #[error("cannot read {}", .path.display())]
     Read {
         /// The file.
         path: std::path::PathBuf,
@@ -42,13 +42,13 @@ pub enum CalibrationReportError {
         source: std::io::Error,
     },
     /// The station's settings could not be written out for their SHA-256.
-    #[error("cannot write out the station's settings: {0}")]
+    #[error("cannot write out the station's settings")]
     Station(#[from] toml::ser::Error),
     /// The PDF could not be drawn.
     #[error(transparent)]
     Pdf(#[from] pdf::PdfError),
     /// The report file could not be written.
-    #[error("cannot write the calibration report {}: {source}", .path.display())]
+    #[error("cannot write the calibration report {}", .path.display())]
     Write {
         /// The report file.
         path: std::path::PathBuf,

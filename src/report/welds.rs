@@ -243,7 +243,7 @@ pub enum ReportError {
     #[error(transparent)]
     LayoutMismatch(Box<LayoutMismatch>),
     /// The CSV could not be written.
-    #[error("cannot write the CSV report: {0}")]
+    #[error("cannot write the CSV report")]
     Csv(#[from] csv::Error),
     /// The PDF could not be written.
     #[error(transparent)]

@@ -47,7 +47,8 @@ pub fn shared() -> Option<&'static Backdrop> {
             Err(e) => {
                 tracing::warn!(
                     "simulator background: {e}; drawing procedural clutter instead \
-                     (the photo comes with Debian's opencv-doc: scripts/setup.sh installs it)"
+                     (the photo comes with Debian's opencv-doc: scripts/setup.sh installs it)",
+                    e = crate::util::Chain(&e)
                 );
                 None
             }

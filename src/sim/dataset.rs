@@ -24,7 +24,7 @@ pub enum DatasetError {
     #[error("{0}")]
     Argument(String),
     /// A file or folder could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file or folder.
         path: PathBuf,
@@ -87,7 +87,7 @@ fn random_world(
     c.plate.distance_mm = rng.random_range(900.0..1500.0);
     c.plate.tilt_deg = [rng.random_range(-18.0..18.0), rng.random_range(-18.0..18.0)];
     c.plate.offset_mm = [rng.random_range(-80.0..80.0), rng.random_range(-40.0..90.0)];
-    SimWorld::new(&c).map_err(|e| DatasetError::Sim(e.to_string()))
+    SimWorld::new(&c).map_err(|e| DatasetError::Sim(crate::util::chain(&e)))
 }
 
 /// What to write.
@@ -117,7 +117,8 @@ pub fn training_backgrounds(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
             "--backgrounds {}: cannot read the folder ({e}); expected photographs \
              (Debian's opencv-doc installs them at {})",
             dir.display(),
-            composite::OPENCV_DOC_DATA
+            composite::OPENCV_DOC_DATA,
+            e = crate::util::Chain(&e)
         ))
     })?;
     let mut out: Vec<PathBuf> = entries
@@ -152,7 +153,8 @@ pub fn write(
         composites,
         ..
     } = *options;
-    let base = StationConfig::default_sim().map_err(|e| DatasetError::Sim(e.to_string()))?;
+    let base =
+        StationConfig::default_sim().map_err(|e| DatasetError::Sim(crate::util::chain(&e)))?;
     if n == 0 {
         return Err(DatasetError::Argument(
             "--n: expected at least 1 image".into(),
@@ -261,8 +263,13 @@ fn composite_sample(
     let scale = rng.random_range(0.6..1.6) * 1280.0 / f64::from(full.width.max(1));
     let w = ((f64::from(full.width) * scale) as u32).max(size);
     let h = ((f64::from(full.height) * scale) as u32).max(size);
-    let big = composite::resize(&full, w as i32, h as i32)
-        .map_err(|e| DatasetError::Sim(format!("resizing {}: {e}", background.display())))?;
+    let big = composite::resize(&full, w as i32, h as i32).map_err(|e| {
+        DatasetError::Sim(format!(
+            "resizing {}: {e}",
+            background.display(),
+            e = crate::util::Chain(&e)
+        ))
+    })?;
     let crop = big.crop(
         rng.random_range(0..=w - size),
         rng.random_range(0..=h - size),
@@ -276,8 +283,13 @@ fn composite_sample(
         glints: rng.random_range(0..8),
         haze: rng.random::<f64>() < 0.3,
     };
-    let (img, truth) = composite::compose(&crop, spec, rng.random())
-        .map_err(|e| DatasetError::Sim(format!("composite on {}: {e}", background.display())))?;
+    let (img, truth) = composite::compose(&crop, spec, rng.random()).map_err(|e| {
+        DatasetError::Sim(format!(
+            "composite on {}: {e}",
+            background.display(),
+            e = crate::util::Chain(&e)
+        ))
+    })?;
     let label = truth
         .spot
         .filter(|c| visible(&img, *c))

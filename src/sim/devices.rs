@@ -71,7 +71,7 @@ impl SimCamera {
                 .spawn(move || run_feed(&world, started, &tx, &drain, &halt))
                 .map_err(|e| DeviceError::Failed {
                     device: "sim camera".into(),
-                    message: format!("cannot start its thread: {e}"),
+                    message: format!("cannot start its thread: {e}", e = crate::util::Chain(&e)),
                 })?;
             self.feed = Some(Feed {
                 frames: rx,

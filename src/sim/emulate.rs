@@ -66,13 +66,13 @@ pub struct Pty {
 #[derive(Debug, thiserror::Error)]
 pub enum EmulatorError {
     /// No pseudo-terminal could be opened.
-    #[error("cannot open a pseudo-terminal: {0}")]
+    #[error("cannot open a pseudo-terminal")]
     Pty(#[from] serialport::Error),
     /// The pseudo-terminal has no device name.
     #[error("the pseudo-terminal has no device name")]
     Unnamed,
     /// The `--link` symlink could not be made.
-    #[error("cannot link {} to {}: {source}", .link.display(), .target.display())]
+    #[error("cannot link {} to {}", .link.display(), .target.display())]
     Link {
         /// The link asked for.
         link: PathBuf,
@@ -82,7 +82,7 @@ pub enum EmulatorError {
         source: std::io::Error,
     },
     /// A file (the readings log) could not be written.
-    #[error("{}: {source}", .path.display())]
+    #[error("{}", .path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -338,7 +338,7 @@ pub fn run_galvo(
                         seq,
                         Reply::Error {
                             code: 4,
-                            text: e.to_string(),
+                            text: crate::util::chain(&e),
                         },
                     ),
                 },
@@ -355,7 +355,7 @@ pub fn run_galvo(
                         seq,
                         Reply::Error {
                             code: 4,
-                            text: e.to_string(),
+                            text: crate::util::chain(&e),
                         },
                     ),
                 },
@@ -389,7 +389,10 @@ pub fn run_galvo(
                 break_checksum(RangeProtocol::Ascii, &mut text);
             }
             if let Err(e) = port.write_all(&text) {
-                tracing::warn!("galvo bridge emulator: a reply was not sent ({e})");
+                tracing::warn!(
+                    "galvo bridge emulator: a reply was not sent ({e})",
+                    e = crate::util::Chain(&e)
+                );
             }
         }
     }

@@ -10,7 +10,7 @@ pub fn marker_bits(dictionary: &str, id: i32) -> Result<MarkerBits, super::SimEr
     crate::vision::aruco::marker_bits(dictionary, id).map_err(|e| super::SimError::Marker {
         dictionary: dictionary.to_owned(),
         id,
-        reason: e.to_string(),
+        reason: crate::util::chain(&e),
     })
 }
 
@@ -55,9 +55,14 @@ impl CharucoLayout {
     ) -> Result<Self, super::SimError> {
         use super::SimError::Board;
         use opencv::prelude::*;
-        let index =
-            crate::vision::aruco::dictionary_index(dictionary).map_err(|e| Board(e.to_string()))?;
-        let fail = |e: opencv::Error| Board(format!("{squares:?} squares: {e}"));
+        let index = crate::vision::aruco::dictionary_index(dictionary)
+            .map_err(|e| Board(crate::util::chain(&e)))?;
+        let fail = |e: opencv::Error| {
+            Board(format!(
+                "{squares:?} squares: {e}",
+                e = crate::util::Chain(&e)
+            ))
+        };
         let dict = opencv::aruco::get_predefined_dictionary_i32(index).map_err(fail)?;
         let board = opencv::aruco::CharucoBoard::create(
             squares.0,

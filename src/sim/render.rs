@@ -576,7 +576,10 @@ impl Renderer {
             });
         drop(rows);
         if bayer && let Err(e) = demosaic(&self.mosaic, width, height, &self.tone, out) {
-            tracing::warn!("simulated camera: demosaicing failed ({e}); frame left black");
+            tracing::warn!(
+                "simulated camera: demosaicing failed ({e}); frame left black",
+                e = crate::util::Chain(&e)
+            );
         }
         self.jpeg = None;
         if self.sensor.mjpg_quality > 0 {
@@ -586,7 +589,10 @@ impl Renderer {
                     self.jpeg = Some(bytes.into());
                 }
                 Err(e) => {
-                    tracing::warn!("simulated camera: MJPG coding failed ({e}); raw frame kept")
+                    tracing::warn!(
+                        "simulated camera: MJPG coding failed ({e}); raw frame kept",
+                        e = crate::util::Chain(&e)
+                    )
                 }
             }
         }

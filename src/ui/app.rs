@@ -278,7 +278,7 @@ impl YlgsApp {
         if let Some(engine) = self.engine.as_mut() {
             match crate::plant::PlantLink::attach(engine, start.plant.clone()) {
                 Ok(link) => self.plant = link,
-                Err(e) => self.events.push(e.to_string()),
+                Err(e) => self.events.push(crate::util::chain(&e)),
             }
         }
         if let Some(tab) = start.page {
@@ -342,7 +342,7 @@ impl YlgsApp {
                 });
                 self.plant = link;
             }
-            Err(e) => self.events.push(e.to_string()),
+            Err(e) => self.events.push(crate::util::chain(&e)),
         }
     }
 
@@ -834,7 +834,7 @@ pub fn run_native(
                 start.recorder.clone(),
             ) {
                 Ok(e) => YlgsApp::with_engine(info, e, depth),
-                Err(e) => YlgsApp::with_problem(info, e.to_string()),
+                Err(e) => YlgsApp::with_problem(info, crate::util::chain(&e)),
             };
             Ok(Box::new(
                 app.with_config(kept)
@@ -843,5 +843,5 @@ pub fn run_native(
             ))
         }),
     )
-    .map_err(|e| anyhow::anyhow!("could not open the window: {e}"))
+    .map_err(|e| anyhow::anyhow!("could not open the window: {e}", e = crate::util::Chain(&e)))
 }

@@ -59,7 +59,7 @@ pub enum EvalFileError {
 /// Reads the curves of a `ylgs eval --json` result.
 pub fn parse_eval(text: &str) -> Result<Vec<SchemeCurve>, EvalFileError> {
     let v: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| EvalFileError::NotJson(e.to_string()))?;
+        serde_json::from_str(text).map_err(|e| EvalFileError::NotJson(crate::util::chain(&e)))?;
     curves(&v)
 }
 
@@ -174,12 +174,17 @@ impl ErrorPlot {
     /// Loads an evaluation result from `self.path`.
     pub fn load(&mut self) {
         let read = std::fs::read_to_string(&self.path)
-            .map_err(|e| format!("cannot read {}: {e}", self.path))
+            .map_err(|e| format!("cannot read {}: {e}", self.path, e = crate::util::Chain(&e)))
             .and_then(|t| {
                 let v: serde_json::Value = serde_json::from_str(&t).map_err(|e| {
-                    format!("{}: {}", self.path, EvalFileError::NotJson(e.to_string()))
+                    format!(
+                        "{}: {}",
+                        self.path,
+                        EvalFileError::NotJson(crate::util::chain(&e))
+                    )
                 })?;
-                let c = curves(&v).map_err(|e| format!("{}: {e}", self.path))?;
+                let c = curves(&v)
+                    .map_err(|e| format!("{}: {e}", self.path, e = crate::util::Chain(&e)))?;
                 Ok((v, c))
             });
         match read {
@@ -217,7 +222,10 @@ impl ErrorPlot {
                 self.problem = None;
             }
             Err(e) => {
-                self.problem = Some(format!("the engine's report: {e}"));
+                self.problem = Some(format!(
+                    "the engine's report: {e}",
+                    e = crate::util::Chain(&e)
+                ));
                 return;
             }
         }
@@ -226,12 +234,12 @@ impl ErrorPlot {
             return;
         };
         let written = serde_json::to_vec_pretty(report)
-            .map_err(|e| e.to_string())
+            .map_err(|e| crate::util::chain(&e))
             .and_then(|bytes| {
                 if let Some(dir) = path.parent() {
-                    std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+                    std::fs::create_dir_all(dir).map_err(|e| crate::util::chain(&e))?;
                 }
-                crate::util::write_atomic(&path, &bytes).map_err(|e| e.to_string())
+                crate::util::write_atomic(&path, &bytes).map_err(|e| crate::util::chain(&e))
             });
         match written {
             Ok(()) => self.path = path.display().to_string(),

@@ -228,9 +228,13 @@ impl SettingsPanel {
                         text.as_bytes(),
                     ) {
                         Ok(()) => format!("saved {}", self.save_path),
-                        Err(e) => format!("cannot write {}: {e}", self.save_path),
+                        Err(e) => format!(
+                            "cannot write {}: {e}",
+                            self.save_path,
+                            e = crate::util::Chain(&e)
+                        ),
                     },
-                    Some(Err(e)) => e.to_string(),
+                    Some(Err(e)) => crate::util::chain(&e),
                     None => "no station to save".into(),
                 });
             }
@@ -244,7 +248,7 @@ impl SettingsPanel {
 
 /// The station settings could not be written as TOML.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot write the station file: {0}")]
+#[error("cannot write the station file")]
 pub struct SaveStationError(#[from] toml::ser::Error);
 
 /// The station file's text.

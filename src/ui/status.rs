@@ -23,7 +23,7 @@ impl StationInfo {
     pub fn probe() -> Self {
         let opencv = match opencv::core::get_version_string() {
             Ok(v) => format!("OpenCV {v}"),
-            Err(e) => format!("OpenCV unavailable: {e}"),
+            Err(e) => format!("OpenCV unavailable: {e}", e = crate::util::Chain(&e)),
         };
         Self {
             version: env!("CARGO_PKG_VERSION").to_owned(),

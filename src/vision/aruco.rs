@@ -43,7 +43,7 @@ pub enum ArucoError {
     #[error("unknown ArUco dictionary {0:?}; expected one of {list}", list = DICTIONARIES.join(", "))]
     UnknownDictionary(String),
     /// OpenCV failed.
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 

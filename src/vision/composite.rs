@@ -137,7 +137,7 @@ pub fn load_background(path: &Path, width: i32, height: i32) -> Result<Image, Im
     let img = image_io::read_image(path)?;
     resize(&img, width, height).map_err(|e| ImageIoError::Read {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        reason: crate::util::chain(&e),
     })
 }
 

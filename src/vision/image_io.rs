@@ -57,7 +57,7 @@ pub fn write_image(path: &Path, image: &Image) -> Result<(), ImageIoError> {
         path: path.display().to_string(),
         reason,
     };
-    let mat = to_mat(image).map_err(|e| fail(e.to_string()))?;
+    let mat = to_mat(image).map_err(|e| fail(crate::util::chain(&e)))?;
     let name = path
         .to_str()
         .ok_or_else(|| fail("the path is not UTF-8".into()))?;
@@ -66,7 +66,7 @@ pub fn write_image(path: &Path, image: &Image) -> Result<(), ImageIoError> {
         Ok(false) => Err(fail(
             "OpenCV could not encode it (unknown extension or unwritable folder)".into(),
         )),
-        Err(e) => Err(fail(e.to_string())),
+        Err(e) => Err(fail(crate::util::chain(&e))),
     }
 }
 
@@ -83,9 +83,9 @@ pub fn read_image(path: &Path) -> Result<Image, ImageIoError> {
         .to_str()
         .ok_or_else(|| fail("the path is not UTF-8".into()))?;
     let mat = opencv::imgcodecs::imread(name, opencv::imgcodecs::IMREAD_COLOR)
-        .map_err(|e| fail(e.to_string()))?;
+        .map_err(|e| fail(crate::util::chain(&e)))?;
     if mat.empty() {
         return Err(fail("not an image OpenCV can decode".into()));
     }
-    from_mat(&mat).map_err(|e| fail(e.to_string()))
+    from_mat(&mat).map_err(|e| fail(crate::util::chain(&e)))
 }

@@ -77,10 +77,10 @@ fn load(path: &Path) -> Result<ort::environment::Environment, RuntimeError> {
         reason,
     };
     ort::init_from(path)
-        .map_err(|e| fail(e.to_string()))?
+        .map_err(|e| fail(crate::util::chain(&e)))?
         .with_name("ylgs")
         .build()
-        .map_err(|e| fail(e.to_string()))
+        .map_err(|e| fail(crate::util::chain(&e)))
 }
 
 /// One line on the runtime for status displays: where it was loaded from, or why not.
@@ -88,8 +88,8 @@ pub fn status_line() -> String {
     match environment() {
         Ok(_) => match locate() {
             Ok(p) => format!("ONNX Runtime loaded from {}", p.display()),
-            Err(e) => format!("ONNX Runtime loaded ({e})"),
+            Err(e) => format!("ONNX Runtime loaded ({e})", e = crate::util::Chain(&e)),
         },
-        Err(e) => format!("ONNX Runtime unavailable: {e}"),
+        Err(e) => format!("ONNX Runtime unavailable: {e}", e = crate::util::Chain(&e)),
     }
 }

@@ -90,8 +90,8 @@ impl SpotFinder {
                 failures: 0,
                 classic: ClassicDetector::default(),
             }),
-            Err(e) if choice == SpotChoice::Auto => Ok(Self::classic(Some(e.to_string()))),
-            Err(e) => Err(SpotFinderError::Yolo(e.to_string())),
+            Err(e) if choice == SpotChoice::Auto => Ok(Self::classic(Some(crate::util::chain(&e)))),
+            Err(e) => Err(SpotFinderError::Yolo(crate::util::chain(&e))),
         }
     }
 
@@ -153,7 +153,10 @@ impl SpotFinder {
                 Err(e) => {
                     *failures += 1;
                     if *failures == 1 {
-                        tracing::warn!("YOLO spot detection failed ({e}); classic used instead");
+                        tracing::warn!(
+                            "YOLO spot detection failed ({e}); classic used instead",
+                            e = crate::util::Chain(&e)
+                        );
                     }
                     classic.detect_roi(img, roi)
                 }

@@ -102,8 +102,8 @@ struct Letterbox {
 impl YoloDetector {
     /// Loads a model; checks the ONNX Runtime library and the model's shapes.
     pub fn load(model: &Path, params: YoloParams) -> Result<Self, YoloError> {
-        let env =
-            super::runtime::environment().map_err(|e| YoloError::Unavailable(e.to_string()))?;
+        let env = super::runtime::environment()
+            .map_err(|e| YoloError::Unavailable(crate::util::chain(&e)))?;
         if !model.is_file() {
             return Err(YoloError::Unavailable(format!(
                 "model {} does not exist",
@@ -123,7 +123,13 @@ impl YoloDetector {
             .and_then(|b| b.with_intra_op_spinning(false).map_err(Into::into))
             .and_then(|b| b.with_inter_op_spinning(false).map_err(Into::into))
             .and_then(|mut b| b.commit_from_file(model))
-            .map_err(|e| YoloError::Unavailable(format!("cannot load {}: {e}", model.display())))?;
+            .map_err(|e| {
+                YoloError::Unavailable(format!(
+                    "cannot load {}: {e}",
+                    model.display(),
+                    e = crate::util::Chain(&e)
+                ))
+            })?;
         let path = model.display().to_string();
         let input = session
             .inputs()
@@ -264,14 +270,14 @@ impl YoloDetector {
             }
         }
         let tensor = TensorRef::from_array_view(([1usize, 3, mh, mw], &self.buf[..]))
-            .map_err(|e| YoloError::Inference(e.to_string()))?;
+            .map_err(|e| YoloError::Inference(crate::util::chain(&e)))?;
         let outputs = self
             .session
             .run(ort::inputs![self.input_name.as_str() => tensor])
-            .map_err(|e| YoloError::Inference(e.to_string()))?;
+            .map_err(|e| YoloError::Inference(crate::util::chain(&e)))?;
         let (shape, data) = outputs[0]
             .try_extract_tensor::<f32>()
-            .map_err(|e| YoloError::Inference(e.to_string()))?;
+            .map_err(|e| YoloError::Inference(crate::util::chain(&e)))?;
         let dims: Vec<i64> = shape.iter().copied().collect();
         if dims.len() != 3 || dims[1] as usize != 4 + self.classes {
             return Err(YoloError::Inference(format!(

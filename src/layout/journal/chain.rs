@@ -118,7 +118,7 @@ pub enum Parsed {
 #[derive(Debug, thiserror::Error)]
 pub enum LineError {
     /// Not JSON, or JSON without a record's fields.
-    #[error("{0}")]
+    #[error(transparent)]
     Json(#[from] serde_json::Error),
     /// A record of a journal version this build does not read.
     #[error("journal version {found}, this build reads versions 1 and {max}", max = super::JOURNAL_VERSION)]
@@ -405,7 +405,10 @@ pub fn verify_bytes(data: &[u8]) -> ChainReport {
                 w.problem(
                     n,
                     ProblemKind::NotARecord,
-                    format!("line {n} is not a journal record ({why})"),
+                    format!(
+                        "line {n} is not a journal record ({why})",
+                        why = crate::util::Chain(&why)
+                    ),
                 );
                 w.unchained_line(n, line, false);
             }
