@@ -41,6 +41,22 @@ const STICKER_FIT_RMS_PX: f64 = 2.0;
 /// 1603 px), a hand moving at 0.3 m/s between two frames at 30 fps; a
 /// faster move, or a blob further off, is not trusted to be that sticker.
 const STICKER_TRACK_PX: f64 = 15.0;
+/// The tip filters' acceleration noise density, mm/s² (`PoseFilter`'s
+/// process noise): a welder's hand starts and stops the tip at a few
+/// hundred mm/s²; the axis's own density follows from it
+/// (`filter::AXIS_ACCEL_PER_S2`).
+const TIP_ACCEL_MM_S2: f64 = 400.0;
+/// How near, px, the sticker under the laser spot must be seen to the
+/// pixel it had before the spot arrived (the spot pulls its centroid by a
+/// few px): a third of the stickers' closest spacing in the image at the
+/// farthest station distance (56 mm at 1.5 m, f = 1610 px: 60 px), so a
+/// neighbour is never taken for it.
+const LASERED_STICKER_PX: f64 = 20.0;
+/// A sticker that moved more than this between two frames, px, means the
+/// torch moved and the laser cycle restarts: 3 mm at 1.2 m, well above the
+/// centroids' frame-to-frame jitter (below 1 px, docs/RESULTS.md) and the
+/// rest hold's micro-motion.
+const TORCH_MOVED_PX: f64 = 3.0;
 use crate::station::Station;
 use crate::vision::aruco::{ArucoDetector, ArucoMarker, solve_pnp};
 use crate::vision::color::{self, ColorParams};
@@ -135,7 +151,10 @@ impl Pipeline {
             color: ColorParams::default(),
             aruco,
             ylgs: YlgsLoop::new(LoopParams::default(), spot, noise.clone()),
-            filters: Scheme::ALL.iter().map(|_| PoseFilter::new(400.0)).collect(),
+            filters: Scheme::ALL
+                .iter()
+                .map(|_| PoseFilter::new(TIP_ACCEL_MM_S2))
+                .collect(),
             arc: ArcTrigger::new(ArcParams::default()),
             run_loop: true,
             last_stickers: None,
@@ -428,7 +447,7 @@ impl Pipeline {
         // spot, so it keeps the pixel it had before the spot arrived.
         if let Some((_, clean)) = self.ylgs.lasered()
             && let Some(k) = (0..seen.len())
-                .filter(|&k| (seen[k] - clean).norm() < 20.0)
+                .filter(|&k| (seen[k] - clean).norm() < LASERED_STICKER_PX)
                 .min_by(|&a, &b| {
                     (seen[a] - clean)
                         .norm()
@@ -541,7 +560,10 @@ impl Pipeline {
         // The torch moved since the last frame: the cycle restarts.
         if let (Some(now), Some(before)) = (&targets, &self.last_targets)
             && now.len() == before.len()
-            && now.iter().zip(before).any(|(a, b)| (a - b).norm() > 3.0)
+            && now
+                .iter()
+                .zip(before)
+                .any(|(a, b)| (a - b).norm() > TORCH_MOVED_PX)
         {
             self.ylgs.restart_cycle();
             self.cycle_restarted = true;

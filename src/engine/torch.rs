@@ -12,6 +12,13 @@ use crate::config::TorchConfig;
 use crate::geometry::pose::FaceInBody;
 use crate::geometry::torch::fit_rigid;
 
+/// A tool calibration whose fiducials are further than this from the
+/// station file's torch drawing (RMS after the best rigid fit, mm) belongs
+/// to another torch: ten times the stickers' ±0.3 mm placement tolerance
+/// (docs/SIMULATOR.md), far beyond what a calibration of the drawn torch
+/// measures (0.4 mm layout RMS, docs/RESULTS.md).
+const WRONG_TORCH_RMS_MM: f64 = 3.0;
+
 /// One tag: id and its corners in F, in the order ArUco reports them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagGeometry {
@@ -90,7 +97,7 @@ impl TorchGeometry {
             Some(f) if f.len() == drawn.len() => {
                 let fit = fit_rigid(&drawn, f)
                     .map_err(|e| PipelineError::ToolFit(crate::util::chain(&e)))?;
-                if fit.rms_mm > 3.0 {
+                if fit.rms_mm > WRONG_TORCH_RMS_MM {
                     return Err(PipelineError::WrongTorch { rms_mm: fit.rms_mm });
                 }
                 let placed = match cal.tool_uncertainty.fiducials_std_mm {

@@ -295,9 +295,10 @@ mod tests {
         assert_eq!(map.code(map.angle_rad(65535)).unwrap(), 65535);
     }
 
-    #[test]
-    fn model_codes_aim_through_a_camera_point_despite_skew_and_mount() {
-        let model = GalvoModel {
+    /// A mounted head with skewed axes and a Y gain 1 % off, its Y zero at
+    /// `y_zero_code`.
+    fn skewed_model(y_zero_code: f64) -> GalvoModel {
+        GalvoModel {
             cam_from_galvo: Isometry3::new(
                 Vector3::new(80.0, 40.0, 10.0),
                 Vector3::new(0.01, -0.02, 0.005),
@@ -308,10 +309,15 @@ mod tests {
             },
             x_map: GalvoCodeMap::symmetric(0.22),
             y_map: GalvoCodeMap {
-                zero_code: 32800.0,
+                zero_code: y_zero_code,
                 rad_per_code: 0.22 / 32768.0 * 1.01,
             },
-        };
+        }
+    }
+
+    #[test]
+    fn model_codes_aim_through_a_camera_point_despite_skew_and_mount() {
+        let model = skewed_model(32800.0);
         let target = Point3::new(-150.0, 90.0, 1200.0);
         let codes = model.codes_for_target_in_cam(&target).unwrap();
         let ray = model.beam_in_cam(codes).unwrap();
@@ -322,21 +328,7 @@ mod tests {
 
     #[test]
     fn moving_the_y_zero_code_keeps_every_beam() {
-        let model = GalvoModel {
-            cam_from_galvo: Isometry3::new(
-                Vector3::new(80.0, 40.0, 10.0),
-                Vector3::new(0.01, -0.02, 0.005),
-            ),
-            geometry: GalvoGeometry {
-                mirror_separation_mm: 11.0,
-                axis_skew_rad: 0.004,
-            },
-            x_map: GalvoCodeMap::symmetric(0.22),
-            y_map: GalvoCodeMap {
-                zero_code: 32810.0,
-                rad_per_code: 0.22 / 32768.0 * 1.01,
-            },
-        };
+        let model = skewed_model(32810.0);
         let moved = model.with_y_zero_code(32768.0);
         assert_eq!(moved.y_map.zero_code, 32768.0);
         for codes in [(0u16, 0u16), (32768, 32768), (60000, 9000), (12000, 50000)] {

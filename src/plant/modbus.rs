@@ -247,32 +247,18 @@ mod tests {
             panic!("read refused")
         };
         assert_eq!(r, vec![50]);
-        let e = |req| answer(&s, req).unwrap_err();
-        assert_eq!(
-            e(Request::ReadInputRegisters(9999, 1)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadInputRegisters(17, 2)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadHoldingRegisters(99, 1)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadInputRegisters(0, 0)),
-            ExceptionCode::IllegalDataValue
-        );
-        assert_eq!(
-            e(Request::WriteSingleRegister(100, 1)),
-            ExceptionCode::IllegalFunction
-        );
-        assert_eq!(
-            e(Request::WriteSingleRegister(9999, 1)),
-            ExceptionCode::IllegalFunction
-        );
-        assert_eq!(e(Request::ReadCoils(0, 1)), ExceptionCode::IllegalFunction);
+        use ExceptionCode::{IllegalDataAddress, IllegalDataValue, IllegalFunction};
+        for (req, code) in [
+            (Request::ReadInputRegisters(9999, 1), IllegalDataAddress),
+            (Request::ReadInputRegisters(17, 2), IllegalDataAddress),
+            (Request::ReadHoldingRegisters(99, 1), IllegalDataAddress),
+            (Request::ReadInputRegisters(0, 0), IllegalDataValue),
+            (Request::WriteSingleRegister(100, 1), IllegalFunction),
+            (Request::WriteSingleRegister(9999, 1), IllegalFunction),
+            (Request::ReadCoils(0, 1), IllegalFunction),
+        ] {
+            assert_eq!(answer(&s, req.clone()).unwrap_err(), code, "{req:?}");
+        }
         let Ok(Response::ReadHoldingRegisters(h)) =
             answer(&s, Request::ReadHoldingRegisters(100, 4))
         else {
