@@ -168,7 +168,10 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
     {
         Ok(l) => l,
         Err(e) => {
-            tracing::error!("Modbus server on {addr:?} cannot start: {e}");
+            tracing::error!(
+                "Modbus server on {addr:?} cannot start: {e}",
+                e = crate::util::Chain(&e)
+            );
             return;
         }
     };
@@ -182,7 +185,10 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
                 return Ok(None);
             }
             if let Err(e) = stream.set_nodelay(true) {
-                tracing::debug!("Modbus: {peer}: cannot set TCP_NODELAY: {e}");
+                tracing::debug!(
+                    "Modbus: {peer}: cannot set TCP_NODELAY: {e}",
+                    e = crate::util::Chain(&e)
+                );
             }
             Ok(Some((PlcService { shared }, stream)))
         }
@@ -192,11 +198,17 @@ pub(super) async fn serve(listener: std::net::TcpListener, shared: Arc<PlcShared
         // error); an accept error (out of file handles) is waited out.
         let outcome = server
             .serve(&on_connected, |e| {
-                tracing::debug!("Modbus: a connection closed: {e}");
+                tracing::debug!(
+                    "Modbus: a connection closed: {e}",
+                    e = crate::util::Chain(&e)
+                );
             })
             .await;
         if let Err(e) = outcome {
-            tracing::warn!("Modbus server: {e}; accepting again in 1 s");
+            tracing::warn!(
+                "Modbus server: {e}; accepting again in 1 s",
+                e = crate::util::Chain(&e)
+            );
             tokio::time::sleep(std::time::Duration::from_secs(1)).await;
         }
     }
@@ -235,32 +247,18 @@ mod tests {
             panic!("read refused")
         };
         assert_eq!(r, vec![50]);
-        let e = |req| answer(&s, req).unwrap_err();
-        assert_eq!(
-            e(Request::ReadInputRegisters(9999, 1)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadInputRegisters(17, 2)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadHoldingRegisters(99, 1)),
-            ExceptionCode::IllegalDataAddress
-        );
-        assert_eq!(
-            e(Request::ReadInputRegisters(0, 0)),
-            ExceptionCode::IllegalDataValue
-        );
-        assert_eq!(
-            e(Request::WriteSingleRegister(100, 1)),
-            ExceptionCode::IllegalFunction
-        );
-        assert_eq!(
-            e(Request::WriteSingleRegister(9999, 1)),
-            ExceptionCode::IllegalFunction
-        );
-        assert_eq!(e(Request::ReadCoils(0, 1)), ExceptionCode::IllegalFunction);
+        use ExceptionCode::{IllegalDataAddress, IllegalDataValue, IllegalFunction};
+        for (req, code) in [
+            (Request::ReadInputRegisters(9999, 1), IllegalDataAddress),
+            (Request::ReadInputRegisters(17, 2), IllegalDataAddress),
+            (Request::ReadHoldingRegisters(99, 1), IllegalDataAddress),
+            (Request::ReadInputRegisters(0, 0), IllegalDataValue),
+            (Request::WriteSingleRegister(100, 1), IllegalFunction),
+            (Request::WriteSingleRegister(9999, 1), IllegalFunction),
+            (Request::ReadCoils(0, 1), IllegalFunction),
+        ] {
+            assert_eq!(answer(&s, req.clone()).unwrap_err(), code, "{req:?}");
+        }
         let Ok(Response::ReadHoldingRegisters(h)) =
             answer(&s, Request::ReadHoldingRegisters(100, 4))
         else {
