@@ -104,8 +104,6 @@ fn hole_map_stages(
         let n = layout.holes.len();
         let state = HoleMapState {
             welded: std::sync::Arc::new((0..n).map(|i| i % 3 == 0).collect()),
-            welded_count: n.div_ceil(3),
-            candidate: Some(n / 2),
             next: Some(1),
             last_welded: Some(0),
             layout,
@@ -115,7 +113,7 @@ fn hole_map_stages(
         let mut drawn = 0;
         let t =
             crate::eval::bench::time_stage(3, crate::eval::scaling::runs_for(runs, size), || {
-                drawn = headless_frame(&ctx, &mut view, &state, HOLE_MAP_WINDOW)
+                drawn = headless_frame(&ctx, &mut view, &state, Some(n / 2), HOLE_MAP_WINDOW)
                     .0
                     .drawn;
             });

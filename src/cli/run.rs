@@ -220,7 +220,7 @@ pub(super) fn print_session(
             emit_line(json, t, &v);
         }
         if let Some(s) = &snap {
-            loop_stats = Some((s.loop_stats, s.flow));
+            loop_stats = Some((s.tracking.loop_stats, s.camera.flow));
             if s.seq != last_seq.0 {
                 last_seq = (s.seq, std::time::Instant::now());
             } else if last_seq.1.elapsed() > std::time::Duration::from_secs(5) {
@@ -383,6 +383,7 @@ fn emit_line(json: bool, t: f64, v: &serde_json::Value) {
 /// device's state when they do not.
 fn tip_line(s: &crate::engine::Snapshot, t: f64) -> serde_json::Value {
     let devices: serde_json::Map<String, serde_json::Value> = s
+        .facts
         .devices
         .iter()
         .map(|d| {
@@ -390,7 +391,7 @@ fn tip_line(s: &crate::engine::Snapshot, t: f64) -> serde_json::Value {
             (d.role.name().to_owned(), state)
         })
         .collect();
-    if !s.frame_fresh {
+    if !s.camera.fresh {
         return serde_json::json!({
             "event": "heartbeat",
             "at_s": t,
@@ -401,14 +402,14 @@ fn tip_line(s: &crate::engine::Snapshot, t: f64) -> serde_json::Value {
     serde_json::json!({
         "event": "tip",
         "at_s": t,
-        "scheme": s.scheme.name(),
-        "tip_mm": s.tip.map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
-        "tip_in_plate_mm": s.tip_in_plate.map(|p| [p.x, p.y, p.z]),
+        "scheme": s.facts.scheme.name(),
+        "tip_mm": s.tip().map(|e| [e.tip_in_cam.x, e.tip_in_cam.y, e.tip_in_cam.z]),
+        "tip_in_plate_mm": s.tip_in_plate().map(|p| [p.x, p.y, p.z]),
         "sigma_mm": s.sigma_mm(),
-        "hole": s.candidate_hole,
-        "arc": s.arc_on,
-        "fps": s.fps,
-        "frame_ms": s.frame_ms,
+        "hole": s.candidate_hole(),
+        "arc": s.tracking.arc_on,
+        "fps": s.camera.fps,
+        "frame_ms": s.timing.frame_ms,
         "alarms": s.alarms.len(),
     })
 }

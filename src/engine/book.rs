@@ -17,14 +17,17 @@ pub struct HoleMapState {
     pub layout: Arc<Layout>,
     /// By hole index.
     pub welded: Arc<Vec<bool>>,
-    /// How many holes are welded.
-    pub welded_count: usize,
-    /// The hole under the tip now.
-    pub candidate: Option<usize>,
     /// The first hole of the welding sequence not yet welded.
     pub next: Option<usize>,
-    /// The hole welded last.
+    /// The hole of this layout welded last.
     pub last_welded: Option<usize>,
+}
+
+impl HoleMapState {
+    /// How many holes are welded.
+    pub fn welded_count(&self) -> usize {
+        self.welded.iter().filter(|w| **w).count()
+    }
 }
 
 /// The hole under a tip.
@@ -165,13 +168,11 @@ impl HoleBook {
         }
     }
 
-    /// The hole map's data with `candidate` under the tip.
-    pub fn state(&self, candidate: Option<usize>) -> HoleMapState {
+    /// The hole map's data.
+    pub fn state(&self) -> HoleMapState {
         HoleMapState {
             layout: self.layout.clone(),
             welded: self.welded.clone(),
-            welded_count: self.welded.iter().filter(|w| **w).count(),
-            candidate,
             next: self.next,
             last_welded: self.last,
         }

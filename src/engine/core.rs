@@ -16,7 +16,10 @@ use super::health::{DeviceBoard, DeviceRole, RoleError, Transition};
 use super::pipeline::{Estimate, FrameOutput, Pipeline, Scheme};
 use super::welds;
 use super::ylgs::LoopState;
-use super::{Command, EngineSetup, Event, Snapshot};
+use super::{
+    CameraView, Command, EngineSetup, Event, FrameTiming, Readings, Session, Snapshot,
+    StationFacts, TipView, Tracking, WorkProgress,
+};
 use crate::calibration::jobs::{Job, JobResult, SimTechnician};
 use crate::config::DeviceKind;
 use crate::devices::{DeviceError, Frame};
@@ -122,6 +125,12 @@ pub(super) struct Engine {
     pub verification_journal: Option<Journal>,
     /// When the journal was last looked at for new verifications.
     verification_polled: Option<Instant>,
+    /// The spot detector in use, in words (as of the last pipeline built).
+    spot_detector: String,
+    /// The station's facts as last published (replaced when one changes).
+    facts: Arc<StationFacts>,
+    /// The alarms as last published (replaced when they change).
+    published_alarms: Arc<[super::Alarm]>,
 }
 
 /// How often the journal is looked at for lines another writer appended
@@ -165,8 +174,20 @@ impl Engine {
             None => station,
         };
         let station_fps = station.config.camera.fps;
+        let spot_detector = pipeline.spot_detector();
+        let devices = device_board(&station);
+        let verification = super::verify::VerificationStatus::default();
+        let facts = Arc::new(StationFacts {
+            station_name: station.config.name.clone(),
+            spot_detector: spot_detector.clone(),
+            scheme: setup.scheme,
+            devices: devices.statuses().to_vec(),
+            calibration: calibration.clone(),
+            procedure: None,
+            verification: verification.clone(),
+        });
         Self {
-            devices: device_board(&station),
+            devices,
             station,
             pipeline,
             scheme: setup.scheme,
@@ -205,9 +226,12 @@ impl Engine {
             judge: super::weld_quality::WeldJudge::new(station_fps),
             window_replay: super::replay::WindowReplay::new(Arc::new(ArcSwapOption::empty())),
             replay: setup.replay,
-            verification: super::verify::VerificationStatus::default(),
+            verification,
             verification_journal: None,
             verification_polled: None,
+            spot_detector,
+            facts,
+            published_alarms: Arc::new([]),
         }
     }
 
@@ -269,6 +293,7 @@ impl Engine {
     pub fn announce_calibration(&mut self) {
         let st = self.pipeline.calibration_status();
         self.calibration = st.clone();
+        self.spot_detector = self.pipeline.spot_detector();
         let problems = st
             .uncalibrated
             .iter()
@@ -604,75 +629,110 @@ impl Engine {
         }
     }
 
+    /// The snapshot of now: the per-frame part built afresh, the station's
+    /// facts and the alarms shared with the previous snapshot unless they
+    /// changed.
     fn snapshot(&mut self, fresh: bool, notes: Vec<String>) -> Snapshot {
         self.seq = self.seq.wrapping_add(1);
+        self.refresh_facts();
+        if *self.published_alarms != *self.alarms.alarms() {
+            self.published_alarms = self.alarms.alarms().into();
+        }
         let v = &self.view;
-        let cal = &self.pipeline.cal;
-        let cam = &cal.camera;
-        let tip_pixel = v.tip.and_then(|t| {
-            let px = cam.project(&t.tip_in_cam).ok()?;
-            let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
-            Some((px, cov))
-        });
-        let nozzle_pixel = v.tip.and_then(|t| {
-            cam.project(&(t.tip_in_cam - t.axis_in_cam * NOZZLE_DRAWN_MM))
-                .ok()
-        });
-        let tip_in_plate = v
-            .tip
-            .map(|t| cal.cam_from_plate.inverse_transform_point(&t.tip_in_cam));
         Snapshot {
             seq: self.seq,
             clock: self.clock(fresh),
-            frame: v.frame.clone(),
-            frame_fresh: fresh,
-            frame_received: v.received,
-            range: self.station.rangefinder.latest_reading(),
-            galvo: self.galvo_state,
-            devices: self.devices.statuses().to_vec(),
-            calibration: self.calibration.clone(),
-            alarms: self.alarms.alarms().to_vec(),
-            fps: self.arrivals.len() as f64,
-            frame_ms: v.frame_ms,
-            timings: v.timings.clone(),
+            facts: self.facts.clone(),
+            alarms: self.published_alarms.clone(),
+            camera: CameraView {
+                frame: v.frame.clone(),
+                fresh,
+                received: v.received,
+                fps: self.arrivals.len() as f64,
+                flow: self.flow.summary(),
+            },
+            readings: Readings {
+                range: self.station.rangefinder.latest_reading(),
+                galvo: self.galvo_state,
+            },
+            timing: FrameTiming {
+                frame_ms: v.frame_ms,
+                stages: v.timings.clone(),
+            },
             notes,
-            station_name: self.station.config.name.clone(),
-            spot_detector: self.pipeline.spot_detector(),
-            scheme: self.scheme,
-            tip: v.tip,
-            tip_in_plate,
-            attitude: v.tip.map(|t| t.attitude_on(&cal.cam_from_plate)),
-            procedure: self.judge.procedure(),
-            stickers: v.stickers.clone(),
-            tags: v.tags.clone(),
-            loop_state: v.loop_state.unwrap_or(LoopState {
-                target: None,
-                spot: None,
-                codes: None,
-                locked: false,
-            }),
-            arc_on: v.arc_on,
-            candidate_hole: v.candidate.as_ref().map(|c| c.id.clone()),
+            tracking: Tracking {
+                tip: v.tip.map(|t| self.tip_view(t)),
+                stickers: v.stickers.clone(),
+                tags: v.tags.clone(),
+                loop_state: v.loop_state.unwrap_or_default(),
+                arc_on: v.arc_on,
+                loop_stats: self.stats.summary(),
+            },
             candidate: v.candidate.clone(),
-            last_welded: self.last_welded.clone(),
-            last_weld_within_procedure: self.last_weld_within_procedure,
-            welded: self.welded,
-            total_holes: self.holes.as_ref().map_or(0, |b| b.layout.holes.len()),
-            holes: self
-                .holes
-                .as_ref()
-                .map(|b| b.state(v.candidate.as_ref().map(|c| c.index))),
-            tip_pixel,
+            work: WorkProgress {
+                holes: self.holes.as_ref().map(HoleBook::state),
+                welds: self.welded,
+                last_welded: self.last_welded.clone(),
+                last_weld_within_procedure: self.last_weld_within_procedure,
+            },
+            session: Session {
+                recording: self.recorder.as_ref().map(crate::record::Recorder::status),
+                replay: self
+                    .replay
+                    .as_ref()
+                    .map(crate::record::play::PlayFeed::status),
+                guided: self.guided.as_ref().and_then(|g| g.status()),
+            },
+        }
+    }
+
+    /// The tip in force on the plate and in the image, with the
+    /// calibration in force.
+    fn tip_view(&self, t: Estimate) -> TipView {
+        let cal = &self.pipeline.cal;
+        let cam = &cal.camera;
+        let pixel = cam.project(&t.tip_in_cam).ok().and_then(|px| {
+            let cov = cam.project_covariance(&t.tip_in_cam, &t.covariance).ok()?;
+            Some((px, cov))
+        });
+        let nozzle_pixel = cam
+            .project(&(t.tip_in_cam - t.axis_in_cam * NOZZLE_DRAWN_MM))
+            .ok();
+        TipView {
+            estimate: t,
+            in_plate: cal.cam_from_plate.inverse_transform_point(&t.tip_in_cam),
+            attitude: t.attitude_on(&cal.cam_from_plate),
+            pixel,
             nozzle_pixel,
-            loop_stats: self.stats.summary(),
-            flow: self.flow.summary(),
-            recording: self.recorder.as_ref().map(crate::record::Recorder::status),
-            replay: self
-                .replay
-                .as_ref()
-                .map(crate::record::play::PlayFeed::status),
-            verification: self.verification.clone(),
-            guided: self.guided.as_ref().and_then(|g| g.status()),
+        }
+    }
+
+    /// The station's facts as a new `Arc` when one of them changed (compared
+    /// in place: nothing is cloned while they stay the same).
+    fn refresh_facts(&mut self) {
+        let f = &*self.facts;
+        let procedure = self.judge.procedure();
+        let same = f.station_name == self.station.config.name
+            && f.spot_detector == self.spot_detector
+            && f.scheme == self.scheme
+            && f.devices == self.devices.statuses()
+            && f.calibration == self.calibration
+            && match (&f.procedure, &procedure) {
+                (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                (None, None) => true,
+                _ => false,
+            }
+            && f.verification == self.verification;
+        if !same {
+            self.facts = Arc::new(StationFacts {
+                station_name: self.station.config.name.clone(),
+                spot_detector: self.spot_detector.clone(),
+                scheme: self.scheme,
+                devices: self.devices.statuses().to_vec(),
+                calibration: self.calibration.clone(),
+                procedure,
+                verification: self.verification.clone(),
+            });
         }
     }
 

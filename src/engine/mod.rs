@@ -27,6 +27,7 @@ pub mod pipeline;
 mod replay;
 pub mod rest_batch;
 pub mod search;
+mod snapshot;
 pub mod stats;
 pub mod torch;
 pub mod uncertainty;
@@ -39,137 +40,30 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::{Duration, SystemTime};
 
 use arc_swap::ArcSwapOption;
 use crossbeam_channel::{Receiver, Sender};
-use nalgebra::{Point2, Point3};
+use nalgebra::Point2;
 use serde::Serialize;
 
 use crate::calibration::jobs::{Job, SimTechnician};
-use crate::calibration::set::{CalibrationSet, CalibrationStatus};
+use crate::calibration::set::CalibrationSet;
 use crate::config::StationConfig;
-use crate::devices::{Frame, GalvoState, RangeReading};
 use crate::geometry::GalvoCodes;
 use crate::layout::Layout;
 use crate::layout::journal::{Journal, RecordContext};
 use crate::station::{Station, StationError};
-use crate::vision::aruco::ArucoMarker;
 
 pub use alarms::{Alarm, AlarmChange, AlarmKind};
 pub use book::{HoleMapState, HoleUnderTip};
 pub use evaluation::{EvaluateFn, EvaluationError, EvaluationParams, EvaluationRequest};
 pub use guided::GuidedCommand;
 pub use health::{DeviceRole, DeviceState, DeviceStatus};
-use pipeline::{Estimate, Pipeline, Scheme};
-use ylgs::LoopState;
-
-/// What the engine publishes after each frame, and as a heartbeat at
-/// least every 100 ms when no frame comes.
-#[derive(Debug, Clone)]
-pub struct Snapshot {
-    /// +1 per published snapshot (a heartbeat), wrapping.
-    pub seq: u64,
-    /// Station time of this snapshot: the frame's timestamp, or when no
-    /// frame came, the last one's plus the wall time since.
-    pub clock: Duration,
-    /// The newest frame, if any came; see `frame_fresh`.
-    pub frame: Option<Frame>,
-    /// The frame arrived for this snapshot (false: it is stale).
-    pub frame_fresh: bool,
-    /// When the newest frame arrived (wall clock).
-    pub frame_received: Option<SystemTime>,
-    /// The rangefinder's newest reading.
-    pub range: Option<RangeReading>,
-    /// The galvo's newest state.
-    pub galvo: Option<GalvoState>,
-    /// Each role's device and typed state.
-    pub devices: Vec<DeviceStatus>,
-    /// The calibrations in force (the engine's, current after a Save).
-    pub calibration: CalibrationStatus,
-    /// The alarms listed now.
-    pub alarms: Vec<Alarm>,
-    /// Frames per second over the last second.
-    pub fps: f64,
-    /// Time the engine spent on this frame, ms.
-    pub frame_ms: f64,
-    /// Per-stage times of this frame, ms.
-    pub timings: Vec<(&'static str, f64)>,
-    /// Transient problems of this frame (a refused aim), one line each.
-    pub notes: Vec<String>,
-    /// The station file's name.
-    pub station_name: String,
-    /// The spot detector in use ("YOLO (laser-spot.onnx)").
-    pub spot_detector: String,
-    /// The scheme in force.
-    pub scheme: Scheme,
-    /// The tip in force, camera frame: the active scheme's filtered
-    /// estimate, or when it was not updated on this frame the freshest of
-    /// fused, ArUco, colour (its `scheme` says which).
-    pub tip: Option<Estimate>,
-    /// The tip in force in the plate frame, mm (z: standoff from the plate).
-    pub tip_in_plate: Option<Point3<f64>>,
-    /// The torch's attitude on the plate from the tip in force: work
-    /// angle, lean and standoff, each with its σ.
-    pub attitude: Option<crate::geometry::attitude::Attitude>,
-    /// The weld procedure in force (`calib/procedure.toml`), if one.
-    pub procedure: Option<Arc<crate::layout::procedure::Procedure>>,
-    /// Sticker pixels in frame order, when all were seen.
-    pub stickers: Option<Vec<Point2<f64>>>,
-    /// ArUco tags seen.
-    pub tags: Vec<ArucoMarker>,
-    /// The closed loop's state.
-    pub loop_state: LoopState,
-    /// The arc burns.
-    pub arc_on: bool,
-    /// The hole under the tip now.
-    pub candidate: Option<HoleUnderTip>,
-    /// The hole under the tip now, by id.
-    pub candidate_hole: Option<String>,
-    /// The hole welded last, by id.
-    pub last_welded: Option<String>,
-    /// Whether the last weld recorded was within the weld procedure (none:
-    /// no weld yet, or it was not judged).
-    pub last_weld_within_procedure: Option<bool>,
-    /// Welds recorded (this layout, journal included).
-    pub welded: usize,
-    /// Holes in the layout.
-    pub total_holes: usize,
-    /// The layout and each hole's state, for the hole map.
-    pub holes: Option<HoleMapState>,
-    /// The tip in force seen in the image, and its 1σ pixel covariance.
-    pub tip_pixel: Option<(Point2<f64>, nalgebra::Matrix2<f64>)>,
-    /// A point up the nozzle's axis from the tip in force, in the image
-    /// (the live view draws the axis from the tip to it).
-    pub nozzle_pixel: Option<Point2<f64>>,
-    /// How the laser loop serves the job so far.
-    pub loop_stats: stats::LoopSummary,
-    /// The camera's frames: taken, dropped, and their latency.
-    pub flow: stats::FlowSummary,
-    /// The recording being written, if any: its file, messages and drops.
-    pub recording: Option<crate::record::RecordingStatus>,
-    /// This engine replays a recording in the window: where it stands.
-    pub replay: Option<crate::record::play::ReplayStatus>,
-    /// The journal's last verification (`ylgs calibrate verify`) and how
-    /// long a PASS holds.
-    pub verification: verify::VerificationStatus,
-    /// The guided camera capture in progress, if one: its views with their
-    /// errors, coverage, uncertainty map and the next target.
-    pub guided: Option<std::sync::Arc<crate::calibration::guided::GuidedStatus>>,
-}
-
-impl Snapshot {
-    /// The state of one role.
-    pub fn device(&self, role: DeviceRole) -> Option<&DeviceStatus> {
-        self.devices.iter().find(|d| d.role == role)
-    }
-
-    /// The tip's 1σ radius, mm (√trace of its covariance).
-    pub fn sigma_mm(&self) -> Option<f64> {
-        self.tip
-            .map(|t| crate::geometry::metrics::sigma_radius(&t.covariance))
-    }
-}
+use pipeline::{Pipeline, Scheme};
+pub use snapshot::{
+    CameraView, FrameTiming, Readings, Session, Snapshot, StationFacts, TipView, Tracking,
+    WorkProgress,
+};
 
 /// What happened, in order.
 #[derive(Debug, Clone, PartialEq, Serialize)]

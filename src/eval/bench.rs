@@ -74,7 +74,7 @@ pub fn run(
     super::scaling::journal_replay_stages(runs, &mut details, &mut curves)?;
     progress("engine frame", 2, groups);
     engine_stage(&config, calib_dir, runs, &mut details, &mut notes)?;
-    station_stage(
+    let sample = station_stage(
         &config,
         calib_dir,
         runs.clamp(3, STATION_WINDOWS),
@@ -82,7 +82,9 @@ pub fn run(
         &mut notes,
     )?;
     record_stage(&config, runs, &mut details, &mut notes)?;
-    plant_stage(runs, &mut details);
+    if let Some(snap) = sample {
+        plant_stage(runs, &snap, &mut details);
+    }
     for (i, condition) in crate::config::Condition::ALL.into_iter().enumerate() {
         progress(&format!("sim frame, {}", condition.name()), 3 + i, groups);
         let mut c = config.clone();
@@ -193,14 +195,15 @@ const STATION_WARMUP: Duration = Duration::from_secs(2);
 /// calibrations in `calib_dir` and no window: the frames the engine
 /// publishes in each of `windows` seconds (median and 90th percentile),
 /// and the time from a frame's exposure to the snapshot published for it
-/// (its `runs` are the frames).
+/// (its `runs` are the frames). Returns the station's last snapshot (what
+/// [`plant_stage`] samples).
 fn station_stage(
     config: &StationConfig,
     calib_dir: &Path,
     windows: usize,
     details: &mut BTreeMap<String, StageTiming>,
     notes: &mut Vec<String>,
-) -> Result<(), EvalError> {
+) -> Result<Option<std::sync::Arc<crate::engine::Snapshot>>, EvalError> {
     use crate::engine::{self, EngineSetup, pipeline::Pipeline};
     let mut config = config.clone();
     config.sim.realtime = true;
@@ -220,11 +223,11 @@ fn station_stage(
         },
         Box::new(|| {}),
     )?;
-    let frames = || handle.latest().map_or(0, |s| s.flow.frames);
+    let frames = || handle.latest().map_or(0, |s| s.camera.flow.frames);
     std::thread::sleep(STATION_WARMUP);
     let mut per_second = Vec::new();
     let (mut last, mut at) = (frames(), Instant::now());
-    let start = handle.latest().map(|s| s.flow);
+    let start = handle.latest().map(|s| s.camera.flow);
     while per_second.len() < windows {
         std::thread::sleep(Duration::from_millis(5));
         if at.elapsed() >= Duration::from_secs(1) {
@@ -233,7 +236,8 @@ fn station_stage(
             (last, at) = (now, Instant::now());
         }
     }
-    let flow = handle.latest().map(|s| s.flow).unwrap_or_default();
+    let last = handle.latest();
+    let flow = last.as_ref().map(|s| s.camera.flow).unwrap_or_default();
     drop(handle);
     let mut fps = ms_timing(per_second);
     fps.unit = "fps";
@@ -256,7 +260,7 @@ fn station_stage(
             },
         );
     }
-    Ok(())
+    Ok(last)
 }
 
 /// `record_ms`: what recording costs the engine thread per frame (`--record`):
@@ -549,16 +553,20 @@ fn layout_stages(
 }
 
 /// `plant_sample_us`: the plant link's work per sample (20 a second, so at
-/// most one per frame): the station status from a snapshot, the Modbus
-/// register image and the MQTT status JSON. It runs on the plant's own
-/// threads; the engine's only share is the event tap's copy of each event.
-fn plant_stage(runs: usize, details: &mut BTreeMap<String, StageTiming>) {
-    use crate::plant::view::{StationStatus, fixture_snapshot};
-    let snap = fixture_snapshot();
+/// most one per frame): the station status from a snapshot (the simulated
+/// station's, as [`station_stage`] left it), the Modbus register image and
+/// the MQTT status JSON. It runs on the plant's own threads; the engine's
+/// only share is the event tap's copy of each event.
+fn plant_stage(
+    runs: usize,
+    snap: &crate::engine::Snapshot,
+    details: &mut BTreeMap<String, StageTiming>,
+) {
+    use crate::plant::view::StationStatus;
     // 1000 samples per timed run: its milliseconds are µs per sample.
     let t = time_stage(3, runs, || {
         for _ in 0..1000 {
-            let st = StationStatus::from_snapshot(&snap, true, "s1", 7);
+            let st = StationStatus::from_snapshot(snap, true, "s1", 7);
             std::hint::black_box(st.input_registers());
             std::hint::black_box(serde_json::to_vec(&st).map(|v| v.len()).unwrap_or(0));
         }

@@ -170,13 +170,13 @@ pub fn status_bits(s: &Snapshot, running: bool) -> u16 {
         (ok(DeviceRole::Camera), bits::CAMERA_OK),
         (ok(DeviceRole::Galvo), bits::GALVO_OK),
         (ok(DeviceRole::Rangefinder), bits::RANGEFINDER_OK),
-        (!s.calibration.is_uncalibrated(), bits::CALIBRATED),
-        (s.loop_state.locked, bits::LASER_LOCKED),
-        (s.arc_on, bits::ARC_ON),
+        (!s.facts.calibration.is_uncalibrated(), bits::CALIBRATED),
+        (s.tracking.loop_state.locked, bits::LASER_LOCKED),
+        (s.tracking.arc_on, bits::ARC_ON),
         (!s.alarms.is_empty(), bits::ALARM_ACTIVE),
-        (s.tip_in_plate.is_some(), bits::TIP_VALID),
+        (s.tip_in_plate().is_some(), bits::TIP_VALID),
         (
-            s.last_weld_within_procedure == Some(false),
+            s.work.last_weld_within_procedure == Some(false),
             bits::LAST_WELD_OUTSIDE_PROCEDURE,
         ),
     ] {
@@ -212,7 +212,7 @@ impl StationStatus {
     /// The status of a snapshot. `running`: its heartbeat moved within
     /// the last second; `station`: the topic level; `job`: the job number.
     pub fn from_snapshot(s: &Snapshot, running: bool, station: &str, job: u32) -> Self {
-        let layout = s.holes.as_ref().map(|h| h.layout.clone());
+        let layout = s.work.holes.as_ref().map(|h| h.layout.clone());
         let hole = |i: usize| {
             layout
                 .as_ref()
@@ -224,25 +224,30 @@ impl StationStatus {
         };
         Self {
             station: station.to_owned(),
-            name: s.station_name.clone(),
+            name: s.facts.station_name.clone(),
             state: if running { "running" } else { "stalled" }.into(),
             time_unix_s: unix_now_s(),
             heartbeat: s.seq,
             status_bits: status_bits(s, running),
-            scheme: Some(s.scheme),
+            scheme: Some(s.facts.scheme),
             job,
-            welds: s.welded as u64,
-            holes: s.total_holes as u64,
-            last_welded: s.holes.as_ref().and_then(|h| h.last_welded).and_then(hole),
+            welds: s.work.welds as u64,
+            holes: s.total_holes() as u64,
+            last_welded: s
+                .work
+                .holes
+                .as_ref()
+                .and_then(|h| h.last_welded)
+                .and_then(hole),
             hole_under_tip: s.candidate.as_ref().map(|c| HoleRef {
                 index: c.index,
                 id: c.id.clone(),
             }),
-            tip_in_plate_mm: s.tip_in_plate.map(|p| [p.x, p.y, p.z]),
+            tip_in_plate_mm: s.tip_in_plate().map(|p| [p.x, p.y, p.z]),
             sigma_mm: s.sigma_mm(),
-            work_angle_deg: s.attitude.map(|a| a.work_angle_deg.value),
-            work_angle_sigma_deg: s.attitude.map(|a| a.work_angle_deg.sigma),
-            last_weld_within_procedure: s.last_weld_within_procedure,
+            work_angle_deg: s.attitude().map(|a| a.work_angle_deg.value),
+            work_angle_sigma_deg: s.attitude().map(|a| a.work_angle_deg.sigma),
+            last_weld_within_procedure: s.work.last_weld_within_procedure,
             alarms: s.alarms.iter().map(AlarmLine::from_alarm).collect(),
             outbox: 0,
         }
@@ -362,17 +367,21 @@ fn hundredths_i32(mm: f64) -> i32 {
 
 /// A snapshot of a running simulated station (all devices ok, the loop
 /// locked, a tip over hole index 3, one weld on hole index 0, 70 001 welds
-/// counted) on a two-ring layout: for tests and `ylgs bench`.
-pub fn fixture_snapshot() -> Snapshot {
+/// counted) on a two-ring layout, for the plant's tests.
+#[cfg(test)]
+pub(crate) fn fixture_snapshot() -> Snapshot {
     use std::sync::Arc;
     use std::time::Duration;
 
     use nalgebra::{Matrix3, Point3};
 
-    use crate::calibration::set::CalibrationStatus;
     use crate::engine::pipeline::Estimate;
     use crate::engine::ylgs::LoopState;
-    use crate::engine::{DeviceState, DeviceStatus, HoleMapState, HoleUnderTip};
+    use crate::engine::{
+        CameraView, DeviceState, DeviceStatus, HoleMapState, HoleUnderTip, StationFacts, TipView,
+        Tracking, WorkProgress,
+    };
+    use crate::geometry::attitude::{Attitude, WithSigma};
     use crate::layout::generate;
 
     let layout = Arc::new(generate::circular_rings(2, 45.0, 19.0));
@@ -385,85 +394,87 @@ pub fn fixture_snapshot() -> Snapshot {
             state: DeviceState::Simulated,
         })
         .collect();
+    let estimate = Estimate {
+        scheme: Scheme::Ylgs,
+        tip_in_cam: Point3::new(1.0, 2.0, 1200.0),
+        covariance: Matrix3::from_diagonal_element(0.25 / 3.0),
+        axis_in_cam: nalgebra::Vector3::new(0.0, 0.57, 0.82).normalize(),
+        axis_covariance: Matrix3::from_diagonal_element(1e-4),
+        at: Duration::from_secs(3),
+    };
+    let attitude = Attitude {
+        work_angle_deg: WithSigma {
+            value: 36.4,
+            sigma: 0.25,
+        },
+        lean_azimuth_deg: None,
+        standoff_mm: WithSigma {
+            value: 20.004,
+            sigma: 0.3,
+        },
+    };
     Snapshot {
         seq: 70_000,
         clock: Duration::from_secs(3),
-        frame: None,
-        frame_fresh: true,
-        frame_received: None,
-        range: None,
-        galvo: None,
-        devices,
-        calibration: CalibrationStatus::default(),
-        alarms: Vec::new(),
-        fps: 30.0,
-        frame_ms: 10.0,
-        timings: Vec::new(),
-        notes: Vec::new(),
-        station_name: "sim".into(),
-        spot_detector: "classic".into(),
-        scheme: Scheme::Ylgs,
-        tip: Some(Estimate {
+        facts: Arc::new(StationFacts {
+            station_name: "sim".into(),
+            spot_detector: "classic".into(),
             scheme: Scheme::Ylgs,
-            tip_in_cam: Point3::new(1.0, 2.0, 1200.0),
-            covariance: Matrix3::from_diagonal_element(0.25 / 3.0),
-            axis_in_cam: nalgebra::Vector3::new(0.0, 0.57, 0.82).normalize(),
-            axis_covariance: Matrix3::from_diagonal_element(1e-4),
-            at: Duration::from_secs(3),
+            devices,
+            calibration: Default::default(),
+            procedure: None,
+            verification: Default::default(),
         }),
-        tip_in_plate: Some(Point3::new(-12.346, 45.0, 20.004)),
-        attitude: Some(crate::geometry::attitude::Attitude {
-            work_angle_deg: crate::geometry::attitude::WithSigma {
-                value: 36.4,
-                sigma: 0.25,
-            },
-            lean_azimuth_deg: None,
-            standoff_mm: crate::geometry::attitude::WithSigma {
-                value: 20.004,
-                sigma: 0.3,
-            },
-        }),
-        procedure: None,
-        nozzle_pixel: None,
-        stickers: None,
-        tags: Vec::new(),
-        loop_state: LoopState {
-            target: None,
-            spot: None,
-            codes: None,
-            locked: true,
+        alarms: Arc::new([]),
+        camera: CameraView {
+            fresh: true,
+            fps: 30.0,
+            ..Default::default()
         },
-        arc_on: false,
+        readings: Default::default(),
+        timing: crate::engine::FrameTiming {
+            frame_ms: 10.0,
+            stages: Vec::new(),
+        },
+        notes: Vec::new(),
+        tracking: Tracking {
+            tip: Some(TipView {
+                estimate,
+                in_plate: Point3::new(-12.346, 45.0, 20.004),
+                attitude,
+                pixel: None,
+                nozzle_pixel: None,
+            }),
+            loop_state: LoopState {
+                locked: true,
+                ..Default::default()
+            },
+            ..Default::default()
+        },
         candidate: Some(HoleUnderTip {
             index: 3,
             id: layout.holes[3].id.clone(),
             distance_mm: 0.4,
         }),
-        candidate_hole: Some(layout.holes[3].id.clone()),
-        last_welded: Some(layout.holes[0].id.clone()),
-        last_weld_within_procedure: Some(false),
-        welded: 70_001,
-        total_holes: layout.holes.len(),
-        holes: Some(HoleMapState {
-            welded: Arc::new(vec![false; layout.holes.len()]),
-            layout,
-            welded_count: 1,
-            candidate: Some(3),
-            next: Some(1),
-            last_welded: Some(0),
-        }),
-        tip_pixel: None,
-        loop_stats: Default::default(),
-        flow: Default::default(),
-        recording: None,
-        replay: None,
-        verification: Default::default(),
-        guided: None,
+        work: WorkProgress {
+            welds: 70_001,
+            last_welded: Some(layout.holes[0].id.clone()),
+            last_weld_within_procedure: Some(false),
+            holes: Some(HoleMapState {
+                welded: Arc::new(vec![false; layout.holes.len()]),
+                layout,
+                next: Some(1),
+                last_welded: Some(0),
+            }),
+        },
+        session: Default::default(),
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use std::sync::Arc;
+
     use nalgebra::Point3;
 
     use super::*;
@@ -503,22 +514,20 @@ mod tests {
     #[test]
     fn missing_values_read_as_documented() {
         let mut s = fixture_snapshot();
-        s.tip = None;
-        s.tip_in_plate = None;
+        s.tracking.tip = None;
         s.candidate = None;
-        s.holes = None;
-        s.attitude = None;
-        s.last_weld_within_procedure = None;
-        s.arc_on = true;
-        s.alarms = vec![crate::engine::Alarm {
+        s.work.holes = None;
+        s.work.last_weld_within_procedure = None;
+        s.tracking.arc_on = true;
+        s.alarms = Arc::new([crate::engine::Alarm {
             id: 1,
             kind: crate::engine::AlarmKind::SpotLost,
             message: "laser spot not found".into(),
             raised_unix_s: 1.0,
             active: true,
             acknowledged: false,
-        }];
-        s.devices[1].state = DeviceState::Lost {
+        }]);
+        Arc::make_mut(&mut s.facts).devices[1].state = DeviceState::Lost {
             since: std::time::SystemTime::now(),
             reason: "gone".into(),
         };
@@ -599,10 +608,12 @@ mod tests {
         let a = StationStatus::from_snapshot(&s, true, "s1", 0);
         let mut s2 = s.clone();
         s2.seq += 1;
-        s2.tip_in_plate = Some(Point3::new(0.0, 0.0, 0.0));
+        if let Some(t) = &mut s2.tracking.tip {
+            t.in_plate = Point3::new(0.0, 0.0, 0.0);
+        }
         let b = StationStatus::from_snapshot(&s2, true, "s1", 0);
         assert_eq!(a.change_key(), b.change_key());
-        s2.arc_on = true;
+        s2.tracking.arc_on = true;
         let c = StationStatus::from_snapshot(&s2, true, "s1", 0);
         assert_ne!(a.change_key(), c.change_key());
         let back: StationStatus =

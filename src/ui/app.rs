@@ -393,7 +393,7 @@ impl YlgsApp {
         };
         self.shortcuts(ui, &ctx);
         self.title_bar(ui, &ctx);
-        if let Some(r) = snap.as_ref().and_then(|s| s.replay.as_ref()) {
+        if let Some(r) = snap.as_ref().and_then(|s| s.session.replay.as_ref()) {
             let live = self.commands.clone();
             egui::Panel::top("replay_bar").show(ui, |ui| {
                 super::replay_bar::show(ui, r, &|c| {
@@ -415,7 +415,7 @@ impl YlgsApp {
             egui::Panel::bottom("status_bar").show(ui, |ui| {
                 super::status_bar::show(ui, s);
             });
-            if s.calibration.is_uncalibrated() {
+            if s.facts.calibration.is_uncalibrated() {
                 egui::Panel::top("calibration_banner").show(ui, |ui| {
                     super::status_bar::calibration_banner(ui, s);
                 });
@@ -425,7 +425,7 @@ impl YlgsApp {
                     super::status_bar::verification_banner(ui, s);
                 });
             }
-            if let Some(t) = &s.tip {
+            if let Some(t) = s.tip() {
                 self.plot.record(
                     s.clock.as_secs_f64(),
                     crate::geometry::metrics::sigma_radius(&t.covariance),
@@ -504,7 +504,7 @@ impl YlgsApp {
             self.settings.tab = t;
         }
         if let Some(s) = scheme
-            && ctx.snapshot.is_some_and(|snap| snap.scheme != s)
+            && ctx.snapshot.is_some_and(|snap| snap.facts.scheme != s)
         {
             ctx.send(Command::SelectScheme(s));
         }
@@ -521,7 +521,7 @@ impl YlgsApp {
                 ui.separator();
                 self.file_menu(ui);
                 if let Some(s) = ctx.snapshot
-                    && let Some(pick) = super::scheme_selector::show(ui, s.scheme)
+                    && let Some(pick) = super::scheme_selector::show(ui, s.facts.scheme)
                 {
                     ctx.send(Command::SelectScheme(pick));
                 }
@@ -597,7 +597,7 @@ impl YlgsApp {
                 super::operator_view::show(ui, ctx);
             });
         match (ctx.snapshot, &self.problem) {
-            (Some(s), _) if s.frame.is_none() => {
+            (Some(s), _) if s.camera.frame.is_none() => {
                 let why = s
                     .device(engine::DeviceRole::Camera)
                     .and_then(|d| d.state.reason())
@@ -643,9 +643,7 @@ impl YlgsApp {
         {
             *last = Instant::now();
             if let Some((median, worst)) = self.frame_time_ms() {
-                let holes = snap
-                    .and_then(|s| s.holes.as_ref())
-                    .map_or(0, |h| h.layout.holes.len());
+                let holes = snap.map_or(0, engine::Snapshot::total_holes);
                 tracing::info!(
                     "UI frame time: median {median:.2} ms, worst {worst:.2} ms over the last {} frames ({holes} holes, tab {:?})",
                     self.frame_ms.len(),

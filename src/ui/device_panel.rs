@@ -20,12 +20,12 @@ pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>, info: &StationInfo) {
 
 /// Draws the device state of a snapshot.
 fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
-    ui.heading(&snap.station_name);
+    ui.heading(&snap.facts.station_name);
     egui::Grid::new("devices")
         .num_columns(2)
         .striped(true)
         .show(ui, |ui| {
-            for d in &snap.devices {
+            for d in &snap.facts.devices {
                 ui.label(d.role.name());
                 let text = match d.state.reason() {
                     Some(r) => format!("{} · {} · {r}", d.name, super::status_bar::state_text(d)),
@@ -35,18 +35,18 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
                 ui.end_row();
             }
             ui.label("Camera");
-            match &snap.frame {
+            match &snap.camera.frame {
                 Some(f) => ui.label(format!(
                     "frame {} · {:.1} s · {:.0} fps",
                     f.seq,
                     f.timestamp.as_secs_f64(),
-                    snap.fps
+                    snap.camera.fps
                 )),
                 None => ui.colored_label(super::theme::bad(ui), "no frame yet"),
             };
             ui.end_row();
             ui.label("Galvo");
-            match &snap.galvo {
+            match &snap.readings.galvo {
                 Some(g) => ui.label(format!(
                     "X {} Y {} · {}",
                     g.commanded.x,
@@ -57,7 +57,7 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
             };
             ui.end_row();
             ui.label("Range");
-            match &snap.range {
+            match &snap.readings.range {
                 Some(r) => match (r.status, r.distance_mm) {
                     (RangeStatus::Ok, Some(d)) => {
                         ui.label(format!("{d:.1} mm (raw) · strength {}", r.strength))
@@ -68,7 +68,7 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
             };
             ui.end_row();
             ui.label("Stage time");
-            ui.label(format!("{:.2} ms", snap.frame_ms));
+            ui.label(format!("{:.2} ms", snap.timing.frame_ms));
             ui.end_row();
         });
     for h in &snap.notes {
@@ -80,10 +80,10 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
         .striped(true)
         .show(ui, |ui| {
             ui.label("Scheme");
-            ui.label(snap.scheme.name());
+            ui.label(snap.facts.scheme.name());
             ui.end_row();
             ui.label("Tip");
-            match &snap.tip {
+            match snap.tip() {
                 Some(t) => ui.label(format!(
                     "{:.1}, {:.1}, {:.1} mm ± {:.1}",
                     t.tip_in_cam.x,
@@ -95,23 +95,23 @@ fn devices(ui: &mut egui::Ui, snap: &Snapshot) {
             };
             ui.end_row();
             ui.label("Laser");
-            ui.label(if snap.loop_state.locked {
+            ui.label(if snap.tracking.loop_state.locked {
                 "locked"
             } else {
                 "seeking"
             });
             ui.end_row();
             ui.label("Arc");
-            ui.label(if snap.arc_on { "ON" } else { "off" });
+            ui.label(if snap.tracking.arc_on { "ON" } else { "off" });
             ui.end_row();
             ui.label("Hole under the tip");
-            ui.label(snap.candidate_hole.as_deref().unwrap_or("—"));
+            ui.label(snap.candidate_hole().unwrap_or("—"));
             ui.end_row();
             ui.label("Last welded");
-            ui.strong(snap.last_welded.as_deref().unwrap_or("—"));
+            ui.strong(snap.work.last_welded.as_deref().unwrap_or("—"));
             ui.end_row();
             ui.label("Progress");
-            ui.label(format!("{} / {}", snap.welded, snap.total_holes));
+            ui.label(format!("{} / {}", snap.work.welds, snap.total_holes()));
             ui.end_row();
         });
     ui.label("Click the picture to steer the laser spot there (pauses the tracking loop).");

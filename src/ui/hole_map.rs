@@ -51,14 +51,16 @@ pub struct HoleMapStats {
     pub labels: usize,
 }
 
-/// One frame of the map of `state` in a `size` window, laid out and
-/// tessellated into triangles as a screen would get it, without one (the
+/// One frame of the map of `state` (`candidate` under the tip) in a
+/// `size` window, laid out and tessellated into triangles as a screen
+/// would get it, without one (the
 /// `ylgs bench` stage `hole_map_frame_<n>_ms`). Returns what was drawn and
 /// the triangles' vertex count.
 pub fn headless_frame(
     ctx: &egui::Context,
     view: &mut HoleMapView,
     state: &HoleMapState,
+    candidate: Option<usize>,
     size: Vec2,
 ) -> (HoleMapStats, usize) {
     let input = egui::RawInput {
@@ -67,7 +69,7 @@ pub fn headless_frame(
     };
     let mut stats = HoleMapStats::default();
     let out = ctx.run_ui(input, |ui| {
-        stats = view.show(ui, state);
+        stats = view.show(ui, state, candidate);
     });
     let primitives = ctx.tessellate(out.shapes, out.pixels_per_point);
     let vertices = primitives
@@ -83,9 +85,11 @@ pub fn headless_frame(
 impl HoleMapView {
     /// The page: the map of the snapshot's layout, or why there is none.
     pub fn page(&mut self, ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
-        match ctx.snapshot.and_then(|s| s.holes.as_ref()) {
+        let snap = ctx.snapshot;
+        match snap.and_then(|s| s.work.holes.as_ref()) {
             Some(h) => {
-                self.show(ui, h);
+                let candidate = snap.and_then(|s| s.candidate.as_ref()).map(|c| c.index);
+                self.show(ui, h, candidate);
             }
             None => {
                 ui.label("No layout loaded: import one on the Layout page.");
@@ -93,8 +97,14 @@ impl HoleMapView {
         }
     }
 
-    /// Draws the map of `state` filling `ui`'s remaining space.
-    pub fn show(&mut self, ui: &mut egui::Ui, state: &HoleMapState) -> HoleMapStats {
+    /// Draws the map of `state` filling `ui`'s remaining space, the hole
+    /// at index `candidate` under the tip.
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        state: &HoleMapState,
+        candidate: Option<usize>,
+    ) -> HoleMapStats {
         self.header(ui, state);
         legend(ui);
         let size = ui.available_size().max(Vec2::splat(50.0));
@@ -103,7 +113,7 @@ impl HoleMapView {
         painter.rect_filled(rect, 4.0, ui.visuals().extreme_bg_color);
         self.navigate(ui, &response, state);
         let painter = painter.with_clip_rect(rect);
-        let stats = self.draw_holes(&painter, rect, state);
+        let stats = self.draw_holes(&painter, rect, state, candidate);
         if state.layout.holes.is_empty() {
             painter.text(
                 rect.center(),
@@ -130,7 +140,7 @@ impl HoleMapView {
             ui.label(
                 egui::RichText::new(format!(
                     "{} / {}",
-                    state.welded_count,
+                    state.welded_count(),
                     state.layout.holes.len()
                 ))
                 .size(22.0),
@@ -170,6 +180,7 @@ impl HoleMapView {
         painter: &egui::Painter,
         rect: egui::Rect,
         state: &HoleMapState,
+        candidate: Option<usize>,
     ) -> HoleMapStats {
         // Plate x to the right, plate y up.
         let to_screen = |x: f64, y: f64| -> Pos2 {
@@ -192,8 +203,8 @@ impl HoleMapView {
                 10.0
             };
             let r = (d as f32 / 2.0 * self.px_per_mm).max(1.5);
-            painter.circle_filled(p, r, fill_of(state, i));
-            if state.candidate == Some(i) {
+            painter.circle_filled(p, r, fill_of(state, candidate, i));
+            if candidate == Some(i) {
                 painter.circle_stroke(p, r + 3.0, Stroke::new(2.0, CANDIDATE));
             }
             stats.drawn += 1;
@@ -229,12 +240,13 @@ fn legend(ui: &mut egui::Ui) {
     });
 }
 
-/// Hole `i`'s fill: last welded, under the tip, welded, next, or open.
-fn fill_of(state: &HoleMapState, i: usize) -> Color32 {
+/// Hole `i`'s fill: last welded, under the tip (`candidate`), welded,
+/// next, or open.
+fn fill_of(state: &HoleMapState, candidate: Option<usize>, i: usize) -> Color32 {
     let welded = state.welded.get(i).copied().unwrap_or(false);
     if state.last_welded == Some(i) {
         LAST
-    } else if state.candidate == Some(i) {
+    } else if candidate == Some(i) {
         CANDIDATE
     } else if welded {
         WELDED

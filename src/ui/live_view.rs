@@ -24,7 +24,7 @@ impl LiveView {
         snap: &Snapshot,
         overlays: &Overlays,
     ) -> Option<Point2<f64>> {
-        let frame = snap.frame.as_ref()?;
+        let frame = snap.camera.frame.as_ref()?;
         let img = &frame.image;
         if self.shown_seq != Some(frame.seq) {
             self.rgb.clear();
@@ -55,7 +55,7 @@ impl LiveView {
         };
         // A stale frame is greyed and says since when (a replay's frame
         // stays while it is paused: that is not stale).
-        let tint = if snap.frame_fresh || is_recent(snap) || snap.replay.is_some() {
+        let tint = if snap.camera.fresh || is_recent(snap) || snap.session.replay.is_some() {
             egui::Color32::WHITE
         } else {
             egui::Color32::from_gray(90)
@@ -69,7 +69,8 @@ impl LiveView {
         overlays.paint(ui.painter(), response.rect, snap);
         if tint != egui::Color32::WHITE {
             let since = snap
-                .frame_received
+                .camera
+                .received
                 .map(super::status_bar::clock_time)
                 .unwrap_or_default();
             ui.painter().text(
@@ -94,7 +95,8 @@ impl LiveView {
 
 /// The frame is less than half a second old (a heartbeat between frames).
 fn is_recent(snap: &Snapshot) -> bool {
-    snap.frame_received
+    snap.camera
+        .received
         .and_then(|t| t.elapsed().ok())
         .is_some_and(|d| d < std::time::Duration::from_millis(500))
 }

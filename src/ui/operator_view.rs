@@ -97,9 +97,10 @@ pub fn show(ui: &mut egui::Ui, ctx: &ViewerContext<'_>) {
 /// not in view, the laser spot is lost, or, with the markers seen and the
 /// spot found, the torch moves too fast for an estimate to hold together.
 fn held_because(s: &Snapshot) -> &'static str {
-    if s.stickers.is_none() && s.tags.is_empty() {
+    let t = &s.tracking;
+    if t.stickers.is_none() && t.tags.is_empty() {
         "torch not in view"
-    } else if s.loop_state.target.is_some() && s.loop_state.spot.is_none() {
+    } else if t.loop_state.target.is_some() && t.loop_state.spot.is_none() {
         "laser spot lost"
     } else {
         "torch moving fast"
@@ -112,7 +113,7 @@ type Rows = (Vec<Tile>, Vec<Tile>, Vec<Tile>);
 /// The three rows of tiles for a snapshot.
 fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
     let stale = s
-        .tip
+        .tip()
         .is_some_and(|t| s.clock.saturating_sub(t.at) > STALE_AFTER);
     let weak = theme::weak(ui);
     let why = held_because(s);
@@ -123,13 +124,13 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
         }
     };
     let coord = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.1}"));
-    let p = s.tip_in_plate;
+    let p = s.tip_in_plate();
     let mut x = Tile::new("TIP X (mm)", coord(p.map(|p| p.x)));
     let mut y = Tile::new("TIP Y (mm)", coord(p.map(|p| p.y)));
     let mut z = Tile::new("STANDOFF Z (mm)", coord(p.map(|p| p.z)));
     // The tolerance of the hole under the tip, when there is one.
     let tolerance = s.candidate.as_ref().and_then(|c| {
-        let holes = s.holes.as_ref()?;
+        let holes = s.work.holes.as_ref()?;
         holes.layout.holes.get(c.index).map(tolerance_mm)
     });
     let mut sigma = Tile::new(
@@ -145,10 +146,10 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
             sigma.color.unwrap_or(weak),
         ));
     }
-    let procedure = s.procedure.as_deref();
+    let procedure = s.facts.procedure.as_deref();
     let mut work = work_angle_tile(ui, s, procedure.and_then(|p| p.work_angle_deg));
     if let Some(l) = procedure.and_then(|p| p.standoff_mm) {
-        judge_tile(ui, &mut z, s.attitude.map(|a| a.standoff_mm.value), l, "");
+        judge_tile(ui, &mut z, s.attitude().map(|a| a.standoff_mm.value), l, "");
     }
     for t in [&mut x, &mut y, &mut z, &mut sigma, &mut work] {
         held(t);
@@ -171,11 +172,12 @@ fn tiles(ui: &egui::Ui, s: &Snapshot) -> Rows {
     held(&mut hole);
     let last = Tile::new(
         "LAST WELDED",
-        s.last_welded.clone().unwrap_or_else(|| "—".to_owned()),
+        s.work.last_welded.clone().unwrap_or_else(|| "—".to_owned()),
     );
-    let mut progress = Tile::new("PROGRESS", format!("{} / {}", s.welded, s.total_holes));
-    if s.total_holes > 0 {
-        let pct = 100.0 * s.welded as f64 / s.total_holes as f64;
+    let (welds, total) = (s.work.welds, s.total_holes());
+    let mut progress = Tile::new("PROGRESS", format!("{welds} / {total}"));
+    if total > 0 {
+        let pct = 100.0 * welds as f64 / total as f64;
         progress.note = Some((format!("{pct:.0} % welded"), weak));
     }
     let verified = verification_tile(ui, s);
@@ -193,7 +195,7 @@ fn work_angle_tile(
     s: &Snapshot,
     limits: Option<crate::layout::procedure::Limits>,
 ) -> Tile {
-    let angle = s.attitude.map(|a| a.work_angle_deg);
+    let angle = s.attitude().map(|a| a.work_angle_deg);
     let mut t = Tile::new(
         "WORK ANGLE (°)",
         angle.map_or("—".to_owned(), |a| format!("{:.1}", a.value)),
@@ -283,7 +285,7 @@ fn verification_tile(ui: &egui::Ui, s: &Snapshot) -> Tile {
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
-    let v = &s.verification;
+    let v = &s.facts.verification;
     let hours = v.interval_s / 3600.0;
     let (value, note, good) = match v.state(now) {
         Verified::Fresh(age) => (

@@ -53,7 +53,7 @@ impl Overlays {
 
     /// Draws the overlays of `snap` over the picture shown in `rect`.
     pub fn paint(&self, painter: &Painter, rect: Rect, snap: &Snapshot) {
-        let Some(frame) = &snap.frame else {
+        let Some(frame) = &snap.camera.frame else {
             return;
         };
         let img = &frame.image;
@@ -66,7 +66,7 @@ impl Overlays {
         if self.markers {
             paint_markers(&painter, &to, snap);
         }
-        let ls = &snap.loop_state;
+        let ls = &snap.tracking.loop_state;
         if self.target
             && let Some(t) = ls.target
         {
@@ -90,15 +90,16 @@ impl Overlays {
             );
         }
         if self.tip
-            && let Some((px, cov)) = &snap.tip_pixel
+            && let Some(tip) = &snap.tracking.tip
+            && let Some((px, cov)) = &tip.pixel
         {
-            if let Some(up) = &snap.nozzle_pixel {
+            if let Some(up) = &tip.nozzle_pixel {
                 let s = Stroke::new(2.0, Color32::from_rgb(0, 220, 255));
                 painter.line_segment([to.at(px.x, px.y), to.at(up.x, up.y)], s);
             }
             paint_tip(&painter, &to, px, cov);
         }
-        if let Some(t) = snap.guided.as_ref().and_then(|g| g.target.as_ref()) {
+        if let Some(t) = snap.session.guided.as_ref().and_then(|g| g.target.as_ref()) {
             paint_guided_target(&painter, &to, t);
         }
         if self.lock {
@@ -136,7 +137,7 @@ impl ImageToScreen {
 /// The stickers with their order (F1…) and the tags with their ids and x edges.
 fn paint_markers(painter: &Painter, to: &ImageToScreen, snap: &Snapshot) {
     let blue = Color32::from_rgb(90, 200, 255);
-    if let Some(st) = &snap.stickers {
+    if let Some(st) = &snap.tracking.stickers {
         for (k, p) in st.iter().enumerate() {
             let c = to.at(p.x, p.y);
             painter.circle_stroke(c, 9.0, Stroke::new(1.5, blue));
@@ -150,7 +151,7 @@ fn paint_markers(painter: &Painter, to: &ImageToScreen, snap: &Snapshot) {
         }
     }
     let green = Color32::from_rgb(120, 255, 120);
-    for m in &snap.tags {
+    for m in &snap.tracking.tags {
         let c: Vec<Pos2> = m.corners.iter().map(|c| to.at(c[0], c[1])).collect();
         painter.add(egui::Shape::closed_line(c.clone(), Stroke::new(1.5, green)));
         // The tag's x edge (first corner → second) drawn bold.

@@ -39,7 +39,7 @@ pub fn state_text(d: &DeviceStatus) -> String {
 /// Draws the bar for `snap`.
 pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
     ui.horizontal_wrapped(|ui| {
-        for d in &snap.devices {
+        for d in &snap.facts.devices {
             let (r, _) = ui.allocate_exact_size(egui::Vec2::splat(10.0), egui::Sense::hover());
             let color = state_color(ui, &d.state);
             ui.painter().circle_filled(r.center(), 5.0, color);
@@ -53,27 +53,28 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             }
         }
         ui.separator();
-        ui.label(format!("{:.0} fps", snap.fps));
+        ui.label(format!("{:.0} fps", snap.camera.fps));
         ui.separator();
         let stages: Vec<String> = snap
-            .timings
+            .timing
+            .stages
             .iter()
             .map(|(n, ms)| format!("{n} {ms:.1}"))
             .collect();
         if stages.is_empty() {
-            ui.label(format!("engine {:.1} ms", snap.frame_ms));
+            ui.label(format!("engine {:.1} ms", snap.timing.frame_ms));
         } else {
             ui.label(format!(
                 "engine {:.1} ms ({})",
-                snap.frame_ms,
+                snap.timing.frame_ms,
                 stages.join(" · ")
             ));
         }
         ui.separator();
-        ui.label(format!("scheme {}", snap.scheme.name()));
-        ui.label(&snap.spot_detector);
+        ui.label(format!("scheme {}", snap.facts.scheme.name()));
+        ui.label(&snap.facts.spot_detector);
         ui.separator();
-        let arc = if snap.arc_on {
+        let arc = if snap.tracking.arc_on {
             egui::RichText::new(" ARC ON ")
                 .strong()
                 .background_color(egui::Color32::from_rgb(255, 140, 0))
@@ -82,11 +83,11 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
             egui::RichText::new(" arc off ")
         };
         ui.label(arc);
-        if let Some(r) = &snap.recording {
+        if let Some(r) = &snap.session.recording {
             ui.separator();
             recording_label(ui, r);
         }
-        if let Some(r) = &snap.replay {
+        if let Some(r) = &snap.session.replay {
             ui.separator();
             let name = std::path::Path::new(&r.file)
                 .file_name()
@@ -100,11 +101,11 @@ pub fn show(ui: &mut egui::Ui, snap: &Snapshot) {
         }
     });
     // One line cut at the window's width; every line on hover.
-    let lines = snap.calibration.lines.join("  ·  ");
+    let lines = snap.facts.calibration.lines.join("  ·  ");
     ui.add(
         egui::Label::new(egui::RichText::new(format!("Calibration: {lines}")).small()).truncate(),
     )
-    .on_hover_text(snap.calibration.lines.join("\n"));
+    .on_hover_text(snap.facts.calibration.lines.join("\n"));
 }
 
 /// The recording in progress: REC, the part's file, its size and the
@@ -142,7 +143,7 @@ fn recording_label(ui: &mut egui::Ui, r: &crate::record::RecordingStatus) {
 /// The red banner of a station not on its own calibration files, naming
 /// each file, the reason and what is used instead; nothing when calibrated.
 pub fn calibration_banner(ui: &mut egui::Ui, snap: &Snapshot) {
-    let gaps = &snap.calibration.uncalibrated;
+    let gaps = &snap.facts.calibration.uncalibrated;
     if gaps.is_empty() {
         return;
     }
@@ -172,14 +173,14 @@ fn now_unix_s() -> f64 {
 
 /// The station needs a verification now (see [`verification_banner`]).
 pub fn needs_verification(snap: &Snapshot) -> bool {
-    snap.verification.alarm(now_unix_s()).is_some()
+    snap.facts.verification.alarm(now_unix_s()).is_some()
 }
 
 /// The window's warning while the station needs a verification (its
 /// journal holds none, the last PASS is older than the interval, or the
 /// last check failed): the alarm's sentence; nothing otherwise.
 pub fn verification_banner(ui: &mut egui::Ui, snap: &Snapshot) {
-    let Some(message) = snap.verification.alarm(now_unix_s()) else {
+    let Some(message) = snap.facts.verification.alarm(now_unix_s()) else {
         return;
     };
     egui::Frame::new()

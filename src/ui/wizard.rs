@@ -170,7 +170,7 @@ impl Wizard {
             ui.selectable_value(&mut self.page, WizardPage::Verification, "Verification");
         });
         ui.separator();
-        let guided = ctx.snapshot.and_then(|s| s.guided.as_deref());
+        let guided = ctx.snapshot.and_then(|s| s.session.guided.as_deref());
         let commands = match self.page {
             WizardPage::Calibrate => self.draw(ui, guided),
             WizardPage::Verification => self.verification.draw(ui),

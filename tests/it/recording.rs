@@ -498,5 +498,5 @@ fn the_window_refuses_to_replay_a_file_that_is_not_a_recording_in_one_sentence()
             "the window shows the live station"
         );
     }
-    assert!(engine.latest().is_some_and(|s| s.replay.is_none()));
+    assert!(engine.latest().is_some_and(|s| s.session.replay.is_none()));
 }

@@ -302,7 +302,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         support::wait_for(&format!("a range {what}"), Duration::from_secs(30), || {
             engine
                 .latest()
-                .and_then(|s| s.range)
+                .and_then(|s| s.readings.range)
                 .and_then(|r| r.distance_mm)
                 .is_some()
         });
@@ -320,6 +320,7 @@ fn an_unplugged_rangefinder_is_reported_and_recovered_without_a_restart() {
         engine
             .latest()
             .unwrap()
+            .camera
             .frame
             .as_ref()
             .is_some_and(|f| f.seq > 0),

@@ -55,7 +55,7 @@ const SECS_30: std::time::Duration = std::time::Duration::from_secs(30);
 /// Waits for the engine to run `scheme`.
 fn wait_for_scheme(engine: &ylgs::engine::EngineHandle, scheme: ylgs::engine::pipeline::Scheme) {
     support::wait_for(&format!("the engine to run {scheme:?}"), SECS_30, || {
-        engine.latest().is_some_and(|s| s.scheme == scheme)
+        engine.latest().is_some_and(|s| s.facts.scheme == scheme)
     });
 }
 
@@ -105,7 +105,7 @@ fn clicking_the_live_view_steers_the_galvo() {
         (i32::from(c.x) - i32::from(expected.x)).abs() <= 60
             && (i32::from(c.y) - i32::from(expected.y)).abs() <= 60
     };
-    let commanded = || engine.latest().unwrap().galvo.unwrap().commanded;
+    let commanded = || engine.latest().unwrap().readings.galvo.unwrap().commanded;
     support::wait_for(
         &format!("the galvo to aim at the clicked pixel ({expected:?})"),
         SECS_30,
@@ -115,7 +115,7 @@ fn clicking_the_live_view_steers_the_galvo() {
     let now = commanded();
     let seq = |e: &ylgs::engine::EngineHandle| {
         e.latest()
-            .and_then(|s| s.frame.as_ref().map(|f| f.seq))
+            .and_then(|s| s.camera.frame.as_ref().map(|f| f.seq))
             .unwrap_or(0)
     };
     let from = seq(&engine);
@@ -451,8 +451,6 @@ fn the_hole_map_draws_each_state_in_its_colour() {
             source: None,
         }),
         welded: Arc::new(welded),
-        welded_count: 3,
-        candidate: Some(12),
         next: Some(3),
         last_welded: Some(2),
     };
@@ -461,7 +459,7 @@ fn the_hole_map_draws_each_state_in_its_colour() {
     let mut harness = Harness::builder()
         .with_size(egui::vec2(420.0, 380.0))
         .wgpu()
-        .build_ui(|ui| stats = view.show(ui, &state));
+        .build_ui(|ui| stats = view.show(ui, &state, Some(12)));
     harness.run();
     harness.get_by_label("3");
     harness.get_by_label("3 / 20");
@@ -554,6 +552,7 @@ fn the_guided_capture_shows_its_target_and_refuses_a_shaken_view_with_the_reason
     let engine = app.into_engine().unwrap();
     let snap = engine.latest().unwrap();
     let g = snap
+        .session
         .guided
         .as_ref()
         .expect("no guided capture in the snapshot");
@@ -738,49 +737,30 @@ fn bare_snapshot() -> Snapshot {
     Snapshot {
         seq: 1,
         clock: std::time::Duration::from_secs(10),
-        frame: None,
-        frame_fresh: false,
-        frame_received: None,
-        range: None,
-        galvo: None,
-        devices: Vec::new(),
-        calibration: Default::default(),
-        alarms: Vec::new(),
-        fps: 30.0,
-        frame_ms: 5.0,
-        timings: Vec::new(),
-        notes: Vec::new(),
-        station_name: "test station".into(),
-        spot_detector: "classic".into(),
-        scheme: ylgs::engine::pipeline::Scheme::Ylgs,
-        tip: None,
-        tip_in_plate: None,
-        attitude: None,
-        procedure: None,
-        nozzle_pixel: None,
-        stickers: None,
-        tags: Vec::new(),
-        loop_state: ylgs::engine::ylgs::LoopState {
-            target: None,
-            spot: None,
-            codes: None,
-            locked: false,
+        facts: std::sync::Arc::new(ylgs::engine::StationFacts {
+            station_name: "test station".into(),
+            spot_detector: "classic".into(),
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            devices: Vec::new(),
+            calibration: Default::default(),
+            procedure: None,
+            verification: Default::default(),
+        }),
+        alarms: std::sync::Arc::new([]),
+        camera: ylgs::engine::CameraView {
+            fps: 30.0,
+            ..Default::default()
         },
-        arc_on: false,
+        readings: Default::default(),
+        timing: ylgs::engine::FrameTiming {
+            frame_ms: 5.0,
+            stages: Vec::new(),
+        },
+        notes: Vec::new(),
+        tracking: Default::default(),
         candidate: None,
-        candidate_hole: None,
-        last_welded: None,
-        last_weld_within_procedure: None,
-        welded: 0,
-        total_holes: 0,
-        holes: None,
-        tip_pixel: None,
-        loop_stats: Default::default(),
-        flow: Default::default(),
-        recording: None,
-        replay: None,
-        verification: Default::default(),
-        guided: None,
+        work: Default::default(),
+        session: Default::default(),
     }
 }
 
@@ -805,8 +785,6 @@ fn hole_state(n: usize) -> ylgs::engine::HoleMapState {
             source: None,
         }),
         welded: Arc::new(vec![false; n]),
-        welded_count: 0,
-        candidate: None,
         next: None,
         last_welded: None,
     }
@@ -816,33 +794,37 @@ fn hole_state(n: usize) -> ylgs::engine::HoleMapState {
 /// 1σ = `sigma_mm`, over hole B7 (1.26 mm from its centre), after B6 of 95.
 fn operator_snapshot(sigma_mm: f64) -> Snapshot {
     let mut s = bare_snapshot();
-    s.tip = Some(ylgs::engine::pipeline::Estimate {
-        scheme: ylgs::engine::pipeline::Scheme::Ylgs,
-        tip_in_cam: nalgebra::Point3::new(10.0, 60.0, 1195.0),
-        // √trace = σ: the variance split over the three axes.
-        covariance: nalgebra::Matrix3::identity() * (sigma_mm * sigma_mm / 3.0),
-        axis_in_cam: nalgebra::Vector3::new(0.0, 0.57, 0.82).normalize(),
-        axis_covariance: nalgebra::Matrix3::identity() * 1e-4,
-        at: s.clock,
+    s.tracking.tip = Some(ylgs::engine::TipView {
+        estimate: ylgs::engine::pipeline::Estimate {
+            scheme: ylgs::engine::pipeline::Scheme::Ylgs,
+            tip_in_cam: nalgebra::Point3::new(10.0, 60.0, 1195.0),
+            // √trace = σ: the variance split over the three axes.
+            covariance: nalgebra::Matrix3::identity() * (sigma_mm * sigma_mm / 3.0),
+            axis_in_cam: nalgebra::Vector3::new(0.0, 0.57, 0.82).normalize(),
+            axis_covariance: nalgebra::Matrix3::identity() * 1e-4,
+            at: s.clock,
+        },
+        in_plate: nalgebra::Point3::new(12.34, -56.78, 3.21),
+        attitude: attitude(36.4, 3.21),
+        pixel: None,
+        nozzle_pixel: None,
     });
-    s.tip_in_plate = Some(nalgebra::Point3::new(12.34, -56.78, 3.21));
     s.candidate = Some(ylgs::engine::HoleUnderTip {
         index: 6,
         id: "B7".into(),
         distance_mm: 1.26,
     });
-    s.last_welded = Some("B6".into());
-    s.welded = 12;
-    s.total_holes = 95;
-    s.holes = Some(hole_state(95));
-    s.attitude = Some(attitude(36.4, 3.21));
-    s.procedure = Some(std::sync::Arc::new(ylgs::layout::procedure::Procedure {
-        work_angle_deg: Some(ylgs::layout::procedure::Limits {
-            min: Some(20.0),
-            max: Some(50.0),
-        }),
-        ..Default::default()
-    }));
+    s.work.last_welded = Some("B6".into());
+    s.work.welds = 12;
+    s.work.holes = Some(hole_state(95));
+    std::sync::Arc::make_mut(&mut s.facts).procedure =
+        Some(std::sync::Arc::new(ylgs::layout::procedure::Procedure {
+            work_angle_deg: Some(ylgs::layout::procedure::Limits {
+                min: Some(20.0),
+                max: Some(50.0),
+            }),
+            ..Default::default()
+        }));
     s
 }
 
@@ -914,11 +896,11 @@ fn an_old_tip_estimate_is_shown_as_held_and_says_why() {
     // No marker on the frame.
     held(&snap, "held: torch not in view");
     // The stickers seen, the loop aiming, no spot.
-    snap.stickers = Some(vec![nalgebra::Point2::new(600.0, 300.0); 4]);
-    snap.loop_state.target = Some(nalgebra::Point2::new(600.0, 300.0));
+    snap.tracking.stickers = Some(vec![nalgebra::Point2::new(600.0, 300.0); 4]);
+    snap.tracking.loop_state.target = Some(nalgebra::Point2::new(600.0, 300.0));
     held(&snap, "held: laser spot lost");
     // Markers and spot seen, yet no estimate holds: the torch moves.
-    snap.loop_state.spot = Some(nalgebra::Point2::new(600.4, 300.2));
+    snap.tracking.loop_state.spot = Some(nalgebra::Point2::new(600.4, 300.2));
     held(&snap, "held: torch moving fast");
 }
 
@@ -936,7 +918,7 @@ fn alarm(id: u64, kind: AlarmKind, message: &str, active: bool, acknowledged: bo
 #[test]
 fn the_alarm_strip_shows_each_alarm_state_and_acknowledge_sends_the_command() {
     let mut snap = bare_snapshot();
-    snap.alarms = vec![
+    snap.alarms = std::sync::Arc::from(vec![
         alarm(
             1,
             AlarmKind::DeviceLost {
@@ -960,7 +942,7 @@ fn the_alarm_strip_shows_each_alarm_state_and_acknowledge_sends_the_command() {
             true,
             true,
         ),
-    ];
+    ]);
     let (tx, rx) = crossbeam_channel::unbounded();
     {
         let mut harness = page_harness(&snap, &tx, ylgs::ui::alarm_strip::show);
@@ -1257,7 +1239,7 @@ fn a_recording_dropped_on_the_window_replays_frame_by_frame_to_its_weld_on_the_h
     drop(harness);
     let engine = app.into_engine().unwrap();
     assert!(engine.replay().is_none());
-    assert!(engine.latest().unwrap().replay.is_none());
+    assert!(engine.latest().unwrap().session.replay.is_none());
 }
 
 // ----- The daily verification: the window reads the journal -----
@@ -1410,7 +1392,7 @@ fn the_operator_view_without_a_journal_is_not_verified_and_raises_no_alarm() {
     harness.run();
     harness.get_by_label("NOT VERIFIED");
     harness.get_by_label("no journal to know from");
-    assert_eq!(snap.verification.alarm(0.0), None);
+    assert_eq!(snap.facts.verification.alarm(0.0), None);
 }
 
 /// An engine on the calibrated simulated station (a private copy of the
@@ -1510,7 +1492,7 @@ fn the_verification_page_passes_on_the_calibrated_station_and_journals_the_recor
     support::wait_for("the snapshot to hold the PASS", SECS_30, || {
         engine
             .latest()
-            .is_some_and(|s| s.verification.last.as_ref().is_some_and(|l| l.pass))
+            .is_some_and(|s| s.facts.verification.last.as_ref().is_some_and(|l| l.pass))
     });
 }
 
@@ -1574,21 +1556,23 @@ fn the_operator_view_judges_the_work_angle_and_standoff_against_the_procedure() 
         })
     };
     let mut snap = operator_snapshot(2.0);
-    snap.procedure = Some(std::sync::Arc::new(Procedure {
+    std::sync::Arc::make_mut(&mut snap.facts).procedure = Some(std::sync::Arc::new(Procedure {
         work_angle_deg: limits(20.0, 50.0),
         standoff_mm: limits(1.0, 5.0),
         ..Procedure::default()
     }));
     let (tx, _rx) = crossbeam_channel::unbounded();
-    snap.attitude = Some(attitude(35.2, 3.21));
+    let tip = snap.tracking.tip.as_mut().unwrap();
+    tip.attitude = attitude(35.2, 3.21);
     let (harness, red_inside) = operator_red_pixels(&snap, &tx);
     harness.get_by_label("WORK ANGLE (°)");
     harness.get_by_label("35.2");
     harness.get_by_label("±0.3° · within procedure 20.0–50.0°");
     harness.get_by_label("within procedure 1.0–5.0");
     drop(harness);
-    snap.attitude = Some(attitude(61.4, 7.5));
-    snap.tip_in_plate = Some(nalgebra::Point3::new(12.34, -56.78, 7.5));
+    let tip = snap.tracking.tip.as_mut().unwrap();
+    tip.attitude = attitude(61.4, 7.5);
+    tip.in_plate = nalgebra::Point3::new(12.34, -56.78, 7.5);
     let (harness, red_outside) = operator_red_pixels(&snap, &tx);
     harness.get_by_label("61.4");
     harness.get_by_label("7.5");
