@@ -41,52 +41,52 @@ const TIP_SHOWN_FOR: std::time::Duration = std::time::Duration::from_millis(900)
 /// What a frame gave the snapshot; kept for the heartbeats that follow.
 #[derive(Debug, Clone, Default)]
 pub(super) struct FrameView {
-    pub frame: Option<Frame>,
-    pub received: Option<SystemTime>,
-    pub at: Option<Instant>,
-    pub tip: Option<Estimate>,
-    pub candidate: Option<HoleUnderTip>,
-    pub stickers: Option<Vec<nalgebra::Point2<f64>>>,
-    pub tags: Vec<crate::vision::aruco::ArucoMarker>,
-    pub loop_state: Option<LoopState>,
-    pub arc_on: bool,
-    pub timings: Vec<(&'static str, f64)>,
-    pub frame_ms: f64,
+    frame: Option<Frame>,
+    received: Option<SystemTime>,
+    at: Option<Instant>,
+    tip: Option<Estimate>,
+    candidate: Option<HoleUnderTip>,
+    stickers: Option<Vec<nalgebra::Point2<f64>>>,
+    tags: Vec<crate::vision::aruco::ArucoMarker>,
+    loop_state: Option<LoopState>,
+    arc_on: bool,
+    timings: Vec<(&'static str, f64)>,
+    frame_ms: f64,
 }
 
 /// The engine's state on its thread.
 pub(super) struct Engine {
-    pub station: Station,
-    pub pipeline: Pipeline,
-    pub scheme: Scheme,
-    pub holes: Option<HoleBook>,
-    pub journal: Option<Journal>,
-    pub events: Sender<Event>,
+    pub(super) station: Station,
+    pub(super) pipeline: Pipeline,
+    pub(super) scheme: Scheme,
+    pub(super) holes: Option<HoleBook>,
+    pub(super) journal: Option<Journal>,
+    pub(super) events: Sender<Event>,
     /// Recent estimates of the active scheme, for weld attribution.
-    pub history: VecDeque<Estimate>,
-    pub last_welded: Option<String>,
+    pub(super) history: VecDeque<Estimate>,
+    last_welded: Option<String>,
     /// Whether the last weld recorded was within the weld procedure.
-    pub last_weld_within_procedure: Option<bool>,
-    pub welded: usize,
-    pub devices: DeviceBoard,
-    pub alarms: AlarmBoard,
-    pub calib_dir: PathBuf,
-    pub sim_technician: Option<SimTechnician>,
+    last_weld_within_procedure: Option<bool>,
+    pub(super) welded: usize,
+    pub(super) devices: DeviceBoard,
+    pub(super) alarms: AlarmBoard,
+    pub(super) calib_dir: PathBuf,
+    pub(super) sim_technician: Option<SimTechnician>,
     /// A job asked for, run after the commands of this frame.
-    pub job: Option<Job>,
+    pub(super) job: Option<Job>,
     /// A verification asked for, run after the commands of this frame.
-    pub verify: Option<super::verify::VerifyPlan>,
+    pub(super) verify: Option<super::verify::VerifyPlan>,
     /// A finished job's result awaiting Save or Discard.
-    pub finished: Option<(&'static str, JobResult)>,
+    pub(super) finished: Option<(&'static str, JobResult)>,
     /// The guided camera capture, while one runs (and after Finish, until
     /// its result is saved or discarded).
-    pub guided: Option<super::guided::GuidedCapture>,
+    pub(super) guided: Option<super::guided::GuidedCapture>,
     /// Commands that arrived during a job, handled after it.
-    pub deferred: Vec<Command>,
+    pub(super) deferred: Vec<Command>,
     /// What each journal record carries besides the weld.
-    pub record: RecordContext,
+    pub(super) record: RecordContext,
     /// The evaluation thread, while one runs.
-    pub evaluation: super::evaluation::EvaluationRunner,
+    pub(super) evaluation: super::evaluation::EvaluationRunner,
     /// Snapshots published.
     seq: u64,
     /// Frame arrival times over the last second.
@@ -96,33 +96,33 @@ pub(super) struct Engine {
     /// When the loop last saw the spot (or stopped needing it).
     spot_seen: Instant,
     /// The calibrations in force, as last announced (not rebuilt per frame).
-    pub calibration: crate::calibration::set::CalibrationStatus,
+    calibration: crate::calibration::set::CalibrationStatus,
     /// The galvo state read by the last health poll.
     galvo_state: Option<crate::devices::GalvoState>,
     /// How the laser loop serves the job.
-    pub stats: super::stats::LoopStats,
+    stats: super::stats::LoopStats,
     /// The camera's frames as they came.
     flow: super::stats::FrameFlow,
     /// An arc struck whose weld is named once its window has passed.
-    pub weld_window: super::welds::WeldWindow,
+    weld_window: super::welds::WeldWindow,
     /// The session's recorder, if it is recorded.
-    pub recorder: Option<crate::record::Recorder>,
+    pub(super) recorder: Option<crate::record::Recorder>,
     /// Commands besides the channel's (a replay's).
-    pub command_source: Option<super::CommandSource>,
+    pub(super) command_source: Option<super::CommandSource>,
     /// Welds waiting for their clips (`--weld-clips`).
-    pub clips: super::clips::ClipWaits,
+    clips: super::clips::ClipWaits,
     /// The arc's torch attitude, the weld procedure, and the welds waiting
     /// for their arc to go out.
-    pub judge: super::weld_quality::WeldJudge,
+    judge: super::weld_quality::WeldJudge,
     /// The replay this engine runs for the window, if one.
-    pub window_replay: super::replay::WindowReplay,
+    pub(super) window_replay: super::replay::WindowReplay,
     /// This engine replays for the window: its play control.
-    pub replay: Option<crate::record::play::PlayFeed>,
+    replay: Option<crate::record::play::PlayFeed>,
     /// The journal's last verification, as last read.
-    pub verification: super::verify::VerificationStatus,
+    pub(super) verification: super::verify::VerificationStatus,
     /// Without a weld journal: the station file's `[verification]
     /// journal`, once it exists (the window's verifications go there).
-    pub verification_journal: Option<Journal>,
+    pub(super) verification_journal: Option<Journal>,
     /// When the journal was last looked at for new verifications.
     verification_polled: Option<Instant>,
     /// The spot detector in use, in words (as of the last pipeline built).
