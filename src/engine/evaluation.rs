@@ -13,6 +13,7 @@ use std::time::Instant;
 use crossbeam_channel::Sender;
 
 use super::Event;
+use super::eval_report::EvalReport;
 use crate::calibration::set::CalibrationSet;
 use crate::config::{Condition, DeviceKind, StationConfig};
 
@@ -30,23 +31,19 @@ pub enum EvaluationError {
     /// The evaluation stopped.
     #[error("the evaluation stopped: {0}")]
     Run(String),
-    /// Its report could not be turned into JSON.
-    #[error("the evaluation's report could not be written as JSON: {0}")]
-    Report(String),
     /// Its thread could not start.
     #[error("cannot start the evaluation thread: {0}")]
     Thread(String),
 }
 
 /// Runs an evaluation on `config` with the calibrations `cal`, calling
-/// `progress(done, total)` after each trial; returns the report in the JSON
-/// form `ylgs eval --json` prints.
+/// `progress(done, total)` after each trial; returns the report.
 pub type EvaluateFn = fn(
     config: &StationConfig,
     cal: &CalibrationSet,
     request: &EvaluationParams,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<serde_json::Value, EvaluationError>;
+) -> Result<EvalReport, EvaluationError>;
 
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq)]
@@ -135,7 +132,7 @@ fn evaluate(
     });
     match result {
         Ok(report) => send(Event::EvaluationFinished {
-            report,
+            report: Box::new(report),
             seconds: started.elapsed().as_secs_f64(),
         }),
         Err(e) => send(Event::EvaluationFailed {

@@ -16,6 +16,7 @@ mod commands;
 mod core;
 pub mod cycle;
 pub mod error;
+pub mod eval_report;
 pub mod evaluation;
 pub mod filter;
 pub mod guided;
@@ -225,7 +226,8 @@ pub enum Event {
     /// An evaluation finished.
     EvaluationFinished {
         /// Its report, as `ylgs eval --json` prints it.
-        report: serde_json::Value,
+        #[serde(serialize_with = "eval_report::as_json_value")]
+        report: Box<eval_report::EvalReport>,
         /// How long it ran, s.
         seconds: f64,
     },

@@ -18,6 +18,7 @@ use crossbeam_channel::Sender;
 
 use super::part::{Item, Part};
 use super::{Attachment, RecordError, RecordOptions, Shared, Topic, tape};
+use crate::kinds::Scheme;
 
 /// Seconds of station time the ring keeps beyond a clip's own span (the
 /// engine asks for a clip about a second after the arc start, later when
@@ -114,8 +115,9 @@ pub(super) struct Clipper {
     options: ClipOptions,
     ring: VecDeque<Item>,
     newest_frame_ns: Option<u64>,
-    /// The scheme in force at the ring's oldest message.
-    scheme: String,
+    /// The scheme in force at the ring's oldest message (none: the
+    /// session did not say).
+    scheme: Option<Scheme>,
     pending: Vec<ClipRequest>,
     jobs: Option<std::sync::mpsc::Sender<Box<Job>>>,
     thread: Option<JoinHandle<()>>,
@@ -126,7 +128,7 @@ impl Clipper {
     /// Starts the `ylgs-clips` writer thread.
     pub(super) fn start(
         options: ClipOptions,
-        scheme: String,
+        scheme: Option<Scheme>,
         done: Sender<ClipDone>,
         shared: Arc<Shared>,
     ) -> Result<Self, RecordError> {
@@ -173,7 +175,7 @@ impl Clipper {
             if let Some(old) = self.ring.pop_front()
                 && let Some(s) = selected_scheme(&old)
             {
-                self.scheme = s;
+                self.scheme = Some(s);
             }
         }
         self.cut(false, record, devices);
@@ -245,10 +247,10 @@ impl Clipper {
             .skip(start)
             .position(|i| i.topic == Topic::Image && i.t_ns > to)
             .map_or(self.ring.len(), |n| start + n);
-        let mut scheme = self.scheme.clone();
+        let mut scheme = self.scheme;
         for i in self.ring.iter().take(start) {
             if let Some(s) = selected_scheme(i) {
-                scheme = s;
+                scheme = Some(s);
             }
         }
         let items: Vec<Item> = self
@@ -260,7 +262,7 @@ impl Clipper {
             .collect();
         let mut session: BTreeMap<String, String> = record.session.iter().cloned().collect();
         let s = |x: u64| format!("{:.3}", x as f64 / 1e9);
-        session.insert("scheme".into(), scheme);
+        session.insert("scheme".into(), scheme.map_or("", Scheme::name).into());
         session.insert("clip_hole".into(), r.hole.clone());
         session.insert("clip_arc_start_s".into(), s(r.arc_start_ns));
         session.insert(
@@ -306,13 +308,13 @@ impl Clipper {
 }
 
 /// The scheme a recorded `select_scheme` command put in force.
-fn selected_scheme(item: &Item) -> Option<String> {
+fn selected_scheme(item: &Item) -> Option<Scheme> {
     if item.topic != Topic::Commands {
         return None;
     }
     let v: serde_json::Value = serde_json::from_slice(&item.data).ok()?;
     (v.get("command")?.as_str()? == "select_scheme")
-        .then(|| v.get("scheme")?.as_str().map(str::to_owned))
+        .then(|| v.get("scheme")?.as_str().and_then(Scheme::parse))
         .flatten()
 }
 

@@ -411,8 +411,7 @@ pub fn start(options: RecordOptions) -> Result<(Recorder, RecorderThread), Recor
                 .session
                 .iter()
                 .find(|(k, _)| k == "scheme")
-                .map(|(_, v)| v.clone())
-                .unwrap_or_default();
+                .and_then(|(_, v)| crate::kinds::Scheme::parse(v));
             let clipper = clips::Clipper::start(c.clone(), scheme, done_tx, shared.clone())?;
             (Some(clipper), Some(done_rx))
         }

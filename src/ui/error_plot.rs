@@ -14,8 +14,10 @@ use egui_plot::{Legend, Line, LineStyle, Plot, PlotPoints};
 
 use super::context::ViewerContext;
 use crate::config::Condition;
+use crate::engine::eval_report::EvalReport;
 use crate::engine::{Command, EvaluationParams, EvaluationRequest, Event};
 use crate::eval::tables::PAPER;
+use crate::kinds::Scheme;
 
 /// Seconds of uncertainty history kept.
 const TIMELINE_S: f64 = 60.0;
@@ -26,8 +28,8 @@ const PAPER_DISTANCES_M: [f64; 7] = [0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5];
 /// One scheme's curve from an evaluation: (distance m, RMSE mm, MAE mm).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SchemeCurve {
-    /// The scheme's name.
-    pub scheme: String,
+    /// The scheme.
+    pub scheme: Scheme,
     /// (distance m, RMSE mm, MAE mm) per distance group.
     pub points: Vec<(f64, f64, f64)>,
 }
@@ -41,6 +43,9 @@ pub enum EvalFileError {
     /// JSON, but not an evaluation.
     #[error("no \"schemes\" object: is this the output of `ylgs eval --json`?")]
     NoSchemes,
+    /// A scheme the station does not know.
+    #[error("unknown scheme {0:?}")]
+    UnknownScheme(String),
     /// A scheme without its groups.
     #[error("scheme {0}: no \"groups\" list")]
     NoGroups(String),
@@ -68,6 +73,8 @@ pub fn curves(v: &serde_json::Value) -> Result<Vec<SchemeCurve>, EvalFileError> 
     let schemes = v["schemes"].as_object().ok_or(EvalFileError::NoSchemes)?;
     let mut out = Vec::new();
     for (name, s) in schemes {
+        let scheme =
+            Scheme::parse(name).ok_or_else(|| EvalFileError::UnknownScheme(name.clone()))?;
         let groups = s["groups"]
             .as_array()
             .ok_or_else(|| EvalFileError::NoGroups(name.clone()))?;
@@ -86,10 +93,7 @@ pub fn curves(v: &serde_json::Value) -> Result<Vec<SchemeCurve>, EvalFileError> 
             }
             points.push((field("distance_m")?, field("rmse_mm")?, field("mae_mm")?));
         }
-        out.push(SchemeCurve {
-            scheme: name.clone(),
-            points,
-        });
+        out.push(SchemeCurve { scheme, points });
     }
     Ok(out)
 }
@@ -113,13 +117,13 @@ pub fn quick_request() -> EvaluationParams {
 }
 
 /// A scheme's colour: ours solid and the paper's dashed in the same one.
-fn scheme_color(scheme: &str) -> Color32 {
+fn scheme_color(scheme: Scheme) -> Color32 {
     match scheme {
-        "color" => Color32::from_rgb(230, 120, 20),
-        "aruco" => Color32::from_rgb(30, 160, 70),
-        "ylgs" => Color32::from_rgb(40, 110, 230),
-        "fused" => Color32::from_rgb(170, 60, 200),
-        _ => Color32::from_rgb(128, 128, 128),
+        Scheme::Color => Color32::from_rgb(230, 120, 20),
+        Scheme::Aruco => Color32::from_rgb(30, 160, 70),
+        Scheme::Ylgs => Color32::from_rgb(40, 110, 230),
+        Scheme::Fused => Color32::from_rgb(170, 60, 200),
+        Scheme::YlgsPaperFormula => Color32::from_rgb(128, 128, 128),
     }
 }
 
@@ -209,11 +213,20 @@ impl ErrorPlot {
         }
     }
 
-    fn finished(&mut self, report: &serde_json::Value, seconds: f64) {
-        match curves(report) {
+    fn finished(&mut self, report: &EvalReport, seconds: f64) {
+        // Shown and kept as the file `ylgs eval --json` writes, and read as
+        // one is loaded.
+        let report = match serde_json::to_value(report) {
+            Ok(v) => v,
+            Err(e) => {
+                self.problem = Some(format!("the engine's report: {e}"));
+                return;
+            }
+        };
+        match curves(&report) {
             Ok(c) => {
                 self.curves = c;
-                self.about = Some(describe(report, Some(seconds)));
+                self.about = Some(describe(&report, Some(seconds)));
                 self.problem = None;
             }
             Err(e) => {
@@ -225,7 +238,7 @@ impl ErrorPlot {
             self.problem = Some("no user data directory: the result is not kept".into());
             return;
         };
-        let written = serde_json::to_vec_pretty(report)
+        let written = serde_json::to_vec_pretty(&report)
             .map_err(|e| e.to_string())
             .and_then(|bytes| {
                 if let Some(dir) = path.parent() {
@@ -283,7 +296,7 @@ impl ErrorPlot {
                     let pts: Vec<[f64; 2]> = c.points.iter().map(|p| [p.0, p.1]).collect();
                     plot.line(
                         Line::new(format!("ours: {}", c.scheme), PlotPoints::from(pts))
-                            .color(scheme_color(&c.scheme))
+                            .color(scheme_color(c.scheme))
                             .width(2.5),
                     );
                 }
@@ -376,7 +389,7 @@ mod tests {
             {"distance_m": 0.9, "rmse_mm": 0.5, "mae_mm": 0.4, "max_mm": 1.0, "n": 9},
             {"distance_m": 1.0, "rmse_mm": 0.0, "mae_mm": 0.0, "max_mm": 0.0, "n": 0}]}}}"#;
         let c = parse_eval(text).unwrap();
-        assert_eq!(c[0].scheme, "ylgs");
+        assert_eq!(c[0].scheme, Scheme::Ylgs);
         assert_eq!(c[0].points, vec![(0.9, 0.5, 0.4)]);
         let e = parse_eval(r#"{"schemes": {"ylgs": {"groups": [{"n": 3}]}}}"#).unwrap_err();
         assert_eq!(

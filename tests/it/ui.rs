@@ -1105,7 +1105,7 @@ fn run_evaluation_runs_on_the_engine_plots_ours_and_keeps_the_result() {
     assert!(
         curves
             .iter()
-            .any(|c| c.scheme == "ylgs" && c.points.len() == 1)
+            .any(|c| c.scheme == ylgs::kinds::Scheme::Ylgs && c.points.len() == 1)
     );
     assert_eq!(app.settings.eval_json, store.display().to_string());
     // The next start shows it again.
