@@ -606,6 +606,44 @@ mod tests {
         }
     }
 
+    /// A report of `trials` under lab light and fume.
+    fn report(trials: &[Trial]) -> EvalReport {
+        EvalReport {
+            schemes: tables(trials),
+            trials: trials.to_vec(),
+            reps: 1,
+            seed: 1,
+            conditions: vec!["lab", "fume"],
+            hold_frames: 30,
+            protocol: Protocol::Filtered,
+            hold: crate::config::Hold::Rest,
+            realism: crate::config::RealismConfig::ON,
+            noise: Vec::new(),
+            spot_detector: "classic".into(),
+            loop_stats: Default::default(),
+        }
+    }
+
+    #[test]
+    fn the_finished_event_carries_the_report_as_its_json_value_did() {
+        let r = report(&[trial("lab", 0.9, Some(3.0)), trial("fume", 1.5, None)]);
+        let event = crate::engine::Event::EvaluationFinished {
+            report: Box::new(r.clone()),
+            seconds: 1.5,
+        };
+        let value = serde_json::to_value(&r).unwrap();
+        // What the event wrote when the report travelled as a JSON value.
+        let before = serde_json::json!({
+            "event": "evaluation_finished",
+            "report": value,
+            "seconds": 1.5,
+        });
+        assert_eq!(
+            serde_json::to_string(&event).unwrap(),
+            serde_json::to_string(&before).unwrap()
+        );
+    }
+
     #[test]
     fn conditions_are_pooled_per_group_and_summarised_apart() {
         let trials = [
@@ -626,20 +664,7 @@ mod tests {
         assert_eq!((t.groups[0].n, t.groups[0].failures), (2, 0));
         assert!((t.groups[0].rmse_mm - ((9.0 + 900.0) / 6.0f64).sqrt()).abs() < 1e-9);
         assert_eq!((t.groups[1].n, t.groups[1].failures), (1, 1));
-        let md = markdown(&EvalReport {
-            schemes: tables(&trials),
-            trials: trials.to_vec(),
-            reps: 1,
-            seed: 1,
-            conditions: vec!["lab", "fume"],
-            hold_frames: 30,
-            protocol: Protocol::Filtered,
-            hold: crate::config::Hold::Rest,
-            realism: crate::config::RealismConfig::ON,
-            noise: Vec::new(),
-            spot_detector: "classic".into(),
-            loop_stats: Default::default(),
-        });
+        let md = markdown(&report(&trials));
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),
             "{md}"
