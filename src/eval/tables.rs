@@ -10,11 +10,13 @@ use std::time::Duration;
 
 use nalgebra::{Point2, Point3};
 use rand::{RngExt, SeedableRng};
-use serde::Serialize;
 
 use super::EvalError;
 use crate::calibration::set::CalibrationSet;
 use crate::config::{Condition, StationConfig};
+pub use crate::engine::eval_report::{
+    AttitudeTrial, ConditionSummary, EvalReport, Group, PlateCheck, Protocol, SchemeTable, Trial,
+};
 use crate::engine::pipeline::{Estimate, Pipeline, Scheme};
 use crate::engine::{EvaluationError, EvaluationParams};
 use crate::geometry::metrics::{Consistency, ErrorStats};
@@ -40,28 +42,6 @@ pub struct EvalParams {
     pub hold: Option<crate::config::Hold>,
 }
 
-/// Which estimate of a trial is compared with the truth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum Protocol {
-    /// The filtered estimate at the end of the hold (what the station shows).
-    #[default]
-    Filtered,
-    /// One reading per trial, as the paper takes it: each scheme's first
-    /// complete measurement after the hold starts, unfiltered.
-    Paper,
-}
-
-impl Protocol {
-    /// Its name on the command line and in the report.
-    pub fn name(self) -> &'static str {
-        match self {
-            Protocol::Filtered => "filtered",
-            Protocol::Paper => "paper",
-        }
-    }
-}
-
 impl Default for EvalParams {
     fn default() -> Self {
         Self {
@@ -77,47 +57,6 @@ impl Default for EvalParams {
             hold: None,
         }
     }
-}
-
-/// One trial's outcome for one scheme.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Trial {
-    /// The scheme's name (`color`, `aruco`, `ylgs`, …).
-    pub scheme: &'static str,
-    /// The scene condition's name.
-    pub condition: &'static str,
-    /// Plate distance of the trial's group, m.
-    pub distance_m: f64,
-    /// Where the torch was held: `left`, `centre` or `right`.
-    pub position: &'static str,
-    /// Repetition number, from 0.
-    pub rep: usize,
-    /// The true nozzle tip in the camera frame (`tip_in_cam`), mm.
-    pub truth_mm: [f64; 3],
-    /// `None` when the scheme produced no estimate.
-    pub estimate_mm: Option<[f64; 3]>,
-    /// The estimate's covariance as the engine reported it, camera frame,
-    /// mm² (row-major), with the estimate.
-    pub covariance_mm2: Option<[[f64; 3]; 3]>,
-    /// The torch's attitude, estimated against true, with the estimate.
-    pub attitude: Option<AttitudeTrial>,
-}
-
-/// One trial's torch attitude: the estimate's nozzle axis on the
-/// calibrated plate against the true axis on the true plate.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct AttitudeTrial {
-    /// The true work angle, degrees.
-    pub work_angle_truth_deg: f64,
-    /// The estimate's work angle, degrees.
-    pub work_angle_deg: f64,
-    /// Its σ as the engine states it, degrees.
-    pub work_angle_sigma_deg: f64,
-    /// The angle between the estimated and the true nozzle axis, degrees.
-    pub axis_error_deg: f64,
-    /// The axis's normalized error squared over the two directions a unit
-    /// vector can move in (ideal mean 2).
-    pub axis_nees: Option<f64>,
 }
 
 impl AttitudeTrial {
@@ -157,152 +96,28 @@ impl Trial {
     }
 }
 
-/// One distance group of one scheme.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Group {
-    /// Plate distance of the group, m.
-    pub distance_m: f64,
-    /// The paper's RMSE over the three axes, mm.
-    pub rmse_mm: f64,
-    /// The paper's MAE over the three axes, mm.
-    pub mae_mm: f64,
-    /// Largest 3D Euclidean error, mm.
-    pub max_mm: f64,
-    /// Mean 3D Euclidean error, mm.
-    pub mean_euclidean_mm: f64,
-    /// Trials with an estimate.
-    pub n: usize,
-    /// Trials without an estimate.
-    pub failures: usize,
-}
-
-/// One scheme's table.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SchemeTable {
-    /// Per distance group, nearest first.
-    pub groups: Vec<Group>,
-    /// RMSE averaged over the distance groups, mm.
-    pub avg_rmse_mm: f64,
-    /// MAE averaged over the distance groups, mm.
-    pub avg_mae_mm: f64,
-    /// Mean Euclidean error averaged over the distance groups, mm.
-    pub avg_euclidean_mm: f64,
-    /// The 3D RMS error (√(mean |e|²), √3 × the per-axis RMSE) averaged
-    /// over the distance groups, mm.
-    pub avg_rms_3d_mm: f64,
-    /// Per condition, over all its distance groups.
-    pub by_condition: BTreeMap<&'static str, ConditionSummary>,
-    /// Whether the covariances the scheme reported describe its errors:
-    /// `within_1sigma`, `within_2sigma`, `within_3sigma` (0.20, 0.74, 0.97
-    /// for a consistent 3D Gaussian) and `nees_mean` (ideal 3), over every
-    /// trial with an estimate.
-    #[serde(flatten)]
-    pub consistency: Option<Consistency>,
-    /// RMS of the work angle's error over the trials, degrees (the
-    /// estimate on the calibrated plate against the truth).
-    pub work_angle_rmse_deg: Option<f64>,
-    /// RMS of the angle between the estimated and the true nozzle axis,
-    /// degrees.
-    pub axis_rms_error_deg: Option<f64>,
-    /// Mean NEES of the nozzle axis over its two directions (ideal 2).
-    pub axis_nees_mean: Option<f64>,
-    /// Mean squared work-angle error over its stated variance (ideal 1).
-    pub work_angle_nees_mean: Option<f64>,
-}
-
-/// One scheme under one condition, all distance groups pooled.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ConditionSummary {
-    /// The paper's RMSE over the three axes, mm.
-    pub rmse_mm: f64,
-    /// The paper's MAE over the three axes, mm.
-    pub mae_mm: f64,
-    /// Largest 3D Euclidean error, mm.
-    pub max_mm: f64,
-    /// Trials with an estimate.
-    pub n: usize,
-    /// Trials without an estimate.
-    pub failures: usize,
-}
-
-/// The plate calibration in force against the simulator's true plate: its
-/// error beside the σ it states, parameter by parameter.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PlateCheck {
-    /// Calibrated minus true translation, camera frame, mm.
-    pub translation_error_mm: [f64; 3],
-    /// The stated σ of the translation, mm.
-    pub translation_std_mm: Option<[f64; 3]>,
-    /// The calibrated rotation against the true one, about the plate's own
-    /// axes (a rotation vector), degrees.
-    pub rotation_error_deg: [f64; 3],
-    /// The stated σ of the rotation, degrees.
-    pub rotation_std_deg: Option<[f64; 3]>,
-    /// The mean over the six parameters of (error / σ)²: about 1 over many
-    /// stations when the stated σ is honest (one station is one draw).
-    pub normalized_error_sq_mean: Option<f64>,
-}
-
-impl PlateCheck {
-    /// The calibrated plate `cal` (with its stated σ) against the true
-    /// pose.
-    pub fn new(cal: &CalibrationSet, truth: &nalgebra::Isometry3<f64>) -> Self {
-        let c = &cal.cam_from_plate;
-        let t = c.translation.vector - truth.translation.vector;
-        let r = (truth.rotation.inverse() * c.rotation)
-            .scaled_axis()
-            .map(f64::to_degrees);
-        let translation_error_mm = [t.x, t.y, t.z];
-        let rotation_error_deg = [r.x, r.y, r.z];
-        let normalized_error_sq_mean = cal.plate_pose_std.map(|(rs, ts)| {
-            let z = |e: &[f64; 3], s: &[f64; 3]| -> f64 {
-                e.iter().zip(s).map(|(e, s)| (e / s).powi(2)).sum()
-            };
-            (z(&rotation_error_deg, &rs) + z(&translation_error_mm, &ts)) / 6.0
-        });
-        Self {
-            translation_error_mm,
-            translation_std_mm: cal.plate_pose_std.map(|p| p.1),
-            rotation_error_deg,
-            rotation_std_deg: cal.plate_pose_std.map(|p| p.0),
-            normalized_error_sq_mean,
-        }
+/// The calibrated plate `cal` (with its stated σ) against the true pose.
+pub fn plate_check(cal: &CalibrationSet, truth: &nalgebra::Isometry3<f64>) -> PlateCheck {
+    let c = &cal.cam_from_plate;
+    let t = c.translation.vector - truth.translation.vector;
+    let r = (truth.rotation.inverse() * c.rotation)
+        .scaled_axis()
+        .map(f64::to_degrees);
+    let translation_error_mm = [t.x, t.y, t.z];
+    let rotation_error_deg = [r.x, r.y, r.z];
+    let normalized_error_sq_mean = cal.plate_pose_std.map(|(rs, ts)| {
+        let z = |e: &[f64; 3], s: &[f64; 3]| -> f64 {
+            e.iter().zip(s).map(|(e, s)| (e / s).powi(2)).sum()
+        };
+        (z(&rotation_error_deg, &rs) + z(&translation_error_mm, &ts)) / 6.0
+    });
+    PlateCheck {
+        translation_error_mm,
+        translation_std_mm: cal.plate_pose_std.map(|p| p.1),
+        rotation_error_deg,
+        rotation_std_deg: cal.plate_pose_std.map(|p| p.0),
+        normalized_error_sq_mean,
     }
-}
-
-/// The whole evaluation.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct EvalReport {
-    /// Each scheme's table, by scheme name.
-    pub schemes: BTreeMap<&'static str, SchemeTable>,
-    /// Every trial (not serialised: the tables summarise them).
-    #[serde(skip)]
-    pub trials: Vec<Trial>,
-    /// Repetitions per condition, distance and position.
-    pub reps: usize,
-    /// Seed the evaluation ran with.
-    pub seed: u64,
-    /// The conditions that ran, by name.
-    pub conditions: Vec<&'static str>,
-    /// Frames the torch was held still for in each trial.
-    pub hold_frames: usize,
-    /// Which reading of each trial was compared with the truth.
-    pub protocol: Protocol,
-    /// How the torch moved while held: `rest`, `hand` or `off`.
-    pub hold: crate::config::Hold,
-    /// Whether each effect of the simulator's realism was on.
-    pub realism: crate::config::RealismConfig,
-    /// The noise figures the engine used and where each came from.
-    pub noise: Vec<String>,
-    /// The closed loop's spot detector (YOLO and its model, or the classic
-    /// fall-back with the reason).
-    pub spot_detector: String,
-    /// How the laser loop served the held torch: the fix latency from rest
-    /// to the first complete cycle, the time per fix, the fresh share.
-    pub loop_stats: crate::engine::stats::LoopSummary,
-    /// The plate calibration against the true plate (`None`: the truth
-    /// has no plate pose).
-    pub plate: Option<PlateCheck>,
 }
 
 const POSITIONS: [(&str, f64); 3] = [("left", -110.0), ("centre", 0.0), ("right", 110.0)];
@@ -327,7 +142,7 @@ pub fn run(
     // The plate where it was calibrated, before the trials move it.
     let plate = truth
         .parameters()
-        .map(|p| PlateCheck::new(cal, &p.cam_from_plate));
+        .map(|p| plate_check(cal, &p.cam_from_plate));
     let mut st = opened.station;
     let mut pipeline = Pipeline::new(&c, cal.clone())?;
     let spot_detector = pipeline.spot_detector_name();
@@ -437,13 +252,13 @@ fn hold(
 
 /// The evaluation as the engine runs it for the window
 /// ([`crate::engine::Command::RunEvaluation`]): the station file's seed,
-/// the report as `ylgs eval --json` prints it.
+/// its report.
 pub fn evaluate(
     config: &StationConfig,
     cal: &CalibrationSet,
     request: &EvaluationParams,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<serde_json::Value, EvaluationError> {
+) -> Result<EvalReport, EvaluationError> {
     let params = EvalParams {
         reps: request.reps,
         seed: config.sim.seed,
@@ -451,9 +266,7 @@ pub fn evaluate(
         distances_m: request.distances_m.clone(),
         ..EvalParams::default()
     };
-    let report = run(config, cal, &params, progress)
-        .map_err(|e| EvaluationError::Run(crate::util::chain(&e)))?;
-    serde_json::to_value(&report).map_err(|e| EvaluationError::Report(crate::util::chain(&e)))
+    run(config, cal, &params, progress).map_err(|e| EvaluationError::Run(crate::util::chain(&e)))
 }
 
 fn total_trials(params: &EvalParams) -> usize {
@@ -580,13 +393,13 @@ fn by_condition(trials: &[Trial], scheme: &str) -> BTreeMap<&'static str, Condit
 }
 
 /// A paper table: scheme, per-group (RMSE, MAE, max), the "Average" row.
-pub type PaperTable = (&'static str, [[f64; 3]; 7], [f64; 3]);
+pub type PaperTable = (Scheme, [[f64; 3]; 7], [f64; 3]);
 
 /// The paper's Tables 3–5 (RMSE, MAE, maximum per distance group 0.9–1.5 m,
 /// and its "Average" row), mm, as printed.
 pub const PAPER: [PaperTable; 3] = [
     (
-        "color",
+        Scheme::Color,
         [
             [6.27, 6.87, 9.34],
             [5.54, 5.16, 8.95],
@@ -599,7 +412,7 @@ pub const PAPER: [PaperTable; 3] = [
         [8.59, 8.26, 12.17],
     ),
     (
-        "aruco",
+        Scheme::Aruco,
         [
             [4.66, 4.22, 7.19],
             [4.92, 4.51, 8.45],
@@ -612,7 +425,7 @@ pub const PAPER: [PaperTable; 3] = [
         [6.24, 5.85, 9.11],
     ),
     (
-        "ylgs",
+        Scheme::Ylgs,
         [
             [3.19, 2.92, 5.64],
             [3.76, 3.45, 5.18],
@@ -713,7 +526,7 @@ pub fn markdown(report: &EvalReport) -> String {
     }
     s += &consistency_markdown(report);
     for (name, table) in &report.schemes {
-        let paper = PAPER.iter().find(|p| p.0 == *name);
+        let paper = PAPER.iter().find(|p| p.0.name() == *name);
         s += &format!(
             "### {name}\n\n| distance (m) | RMSE (mm) | MAE (mm) | max (mm) | mean 3D (mm) | n | failures |"
         );
@@ -841,6 +654,45 @@ mod tests {
         }
     }
 
+    /// A report of `trials` under lab light and fume.
+    fn report(trials: &[Trial]) -> EvalReport {
+        EvalReport {
+            schemes: tables(trials),
+            trials: trials.to_vec(),
+            reps: 1,
+            seed: 1,
+            conditions: vec!["lab", "fume"],
+            hold_frames: 30,
+            protocol: Protocol::Filtered,
+            hold: crate::config::Hold::Rest,
+            realism: crate::config::RealismConfig::ON,
+            noise: Vec::new(),
+            spot_detector: "classic".into(),
+            loop_stats: Default::default(),
+            plate: None,
+        }
+    }
+
+    #[test]
+    fn the_finished_event_carries_the_report_as_its_json_value_did() {
+        let r = report(&[trial("lab", 0.9, Some(3.0)), trial("fume", 1.5, None)]);
+        let event = crate::engine::Event::EvaluationFinished {
+            report: Box::new(r.clone()),
+            seconds: 1.5,
+        };
+        let value = serde_json::to_value(&r).unwrap();
+        // What the event wrote when the report travelled as a JSON value.
+        let before = serde_json::json!({
+            "event": "evaluation_finished",
+            "report": value,
+            "seconds": 1.5,
+        });
+        assert_eq!(
+            serde_json::to_string(&event).unwrap(),
+            serde_json::to_string(&before).unwrap()
+        );
+    }
+
     #[test]
     fn conditions_are_pooled_per_group_and_summarised_apart() {
         let trials = [
@@ -861,21 +713,7 @@ mod tests {
         assert_eq!((t.groups[0].n, t.groups[0].failures), (2, 0));
         assert!((t.groups[0].rmse_mm - ((9.0 + 900.0) / 6.0f64).sqrt()).abs() < 1e-9);
         assert_eq!((t.groups[1].n, t.groups[1].failures), (1, 1));
-        let md = markdown(&EvalReport {
-            schemes: tables(&trials),
-            trials: trials.to_vec(),
-            reps: 1,
-            seed: 1,
-            conditions: vec!["lab", "fume"],
-            hold_frames: 30,
-            protocol: Protocol::Filtered,
-            hold: crate::config::Hold::Rest,
-            realism: crate::config::RealismConfig::ON,
-            noise: Vec::new(),
-            spot_detector: "classic".into(),
-            loop_stats: Default::default(),
-            plate: None,
-        });
+        let md = markdown(&report(&trials));
         assert!(
             md.contains("| color | 1.73 | 0 of 2 | 17.32 | 1 of 2 |"),
             "{md}"
