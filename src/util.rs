@@ -97,8 +97,8 @@ mod tests {
     }
 }
 
-/// An error and its causes, joined by ": " (as anyhow's `{:#}` prints
-/// them). This crate's errors name only themselves in their `Display` and
+/// An error and its causes, joined by ": " (as the binary's edge prints
+/// its errors). This crate's errors name only themselves in their `Display` and
 /// keep the cause as their `source`, so a message shown to a person (an
 /// event's or an alarm's reason) is printed through this. Some other
 /// crates' errors (csv's, rumqttc's) also print their cause; a cause whose

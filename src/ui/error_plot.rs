@@ -48,12 +48,12 @@ pub enum EvalFileError {
     UnknownScheme(String),
     /// A scheme without its groups.
     #[error("scheme {0}: no \"groups\" list")]
-    NoGroups(String),
+    NoGroups(Scheme),
     /// A group without one of its numbers.
     #[error("scheme {scheme}, group {group}: no number \"{field}\"")]
     NoNumber {
         /// The scheme.
-        scheme: String,
+        scheme: Scheme,
         /// The group, from 1.
         group: usize,
         /// The missing field.
@@ -77,12 +77,12 @@ pub fn curves(v: &serde_json::Value) -> Result<Vec<SchemeCurve>, EvalFileError> 
             Scheme::parse(name).ok_or_else(|| EvalFileError::UnknownScheme(name.clone()))?;
         let groups = s["groups"]
             .as_array()
-            .ok_or_else(|| EvalFileError::NoGroups(name.clone()))?;
+            .ok_or(EvalFileError::NoGroups(scheme))?;
         let mut points = Vec::new();
         for (k, g) in groups.iter().enumerate() {
             let field = |f: &'static str| {
                 g[f].as_f64().ok_or_else(|| EvalFileError::NoNumber {
-                    scheme: name.clone(),
+                    scheme,
                     group: k + 1,
                     field: f,
                 })
