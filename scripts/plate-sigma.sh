@@ -40,14 +40,21 @@ for seed in seeds:
     try:
         p = json.load(open(f"{work}/seed-{seed}/eval.json"))["plate"]
     except (OSError, ValueError, KeyError, TypeError) as e:
-        print(f"seed {seed}: no plate check ({e})")
+        p, why = None, e
+    else:
+        why = "the eval has no plate block"
+    if not p:
+        print(f"seed {seed}: no plate check ({why})")
+        continue
+    m = p["normalized_error_sq_mean"]
+    if m is None or not p["translation_std_mm"] or not p["rotation_std_deg"]:
+        print(f"seed {seed}: the plate calibration states no σ")
         continue
     e = p["translation_error_mm"] + p["rotation_error_deg"]
-    s = (p["translation_std_mm"] or [float("nan")] * 3) + (p["rotation_std_deg"] or [float("nan")] * 3)
-    z = " ".join(f"{a / b:+.2f}" for a, b in zip(e, s))
+    s = p["translation_std_mm"] + p["rotation_std_deg"]
+    z = " ".join(f"{a / b:+.2f}" if b > 0 else "inf" for a, b in zip(e, s))
     t = " ".join(f"{a:+.3f}" for a in p["translation_error_mm"])
     st = " ".join(f"{b:.3f}" for b in s[:3])
-    m = p["normalized_error_sq_mean"]
     means.append(m)
     print(f"seed {seed}: translation error [{t}] mm, σ [{st}] mm; error/σ [{z}]; mean (error/σ)² {m:.2f}")
 if means:

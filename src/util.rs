@@ -101,8 +101,8 @@ mod tests {
 /// its errors). This crate's errors name only themselves in their `Display` and
 /// keep the cause as their `source`, so a message shown to a person (an
 /// event's or an alarm's reason) is printed through this. Some other
-/// crates' errors (csv's, rumqttc's) also print their cause; a cause whose
-/// text is already in the message is left out.
+/// crates' errors (rumqttc's) also print their cause; a cause whose text
+/// is already in the message is left out.
 #[derive(Debug, Clone, Copy)]
 pub struct Chain<'a, E: std::error::Error + ?Sized>(pub &'a E);
 

@@ -739,9 +739,9 @@ fn run_plate(
                 ),
                 _ => "  ±  not determined (the pose fit's Jacobian is singular)".into(),
             },
-            plate_sigma_budget_line(&fit.sigma_budget),
         ]
         .into_iter()
+        .chain(plate_sigma_budget_line(&fit))
         .chain(plate_sigma_missing_line(&fit.sigma_missing))
         .collect(),
         calibration: Calibration::Plate(cal),
@@ -750,10 +750,15 @@ fn run_plate(
 }
 
 /// The plate σ by source, one line: each source's translation σ (the
-/// root sum of squares over the three axes) and rotation σ.
-fn plate_sigma_budget_line(budget: &[plate::SigmaPart]) -> String {
+/// root sum of squares over the three axes) and rotation σ; none when the
+/// σ is not determined.
+fn plate_sigma_budget_line(fit: &plate::PlateFit) -> Option<String> {
+    if fit.translation_std_mm.is_none() || fit.sigma_budget.is_empty() {
+        return None;
+    }
     let rss = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let parts: Vec<String> = budget
+    let parts: Vec<String> = fit
+        .sigma_budget
         .iter()
         .map(|p| {
             format!(
@@ -764,26 +769,21 @@ fn plate_sigma_budget_line(budget: &[plate::SigmaPart]) -> String {
             )
         })
         .collect();
-    format!(
+    Some(format!(
         "  σ by source (translation, rotation): {}",
         parts.join(", ")
-    )
+    ))
 }
 
-/// The calibrations whose error the plate σ cannot carry, one line (none
-/// when every one states its uncertainty).
+/// The calibrations whose error (or part of it) the plate σ does not
+/// carry, one line (none when it carries every one).
 fn plate_sigma_missing_line(missing: &[plate::SigmaSource]) -> Option<String> {
     (!missing.is_empty()).then(|| {
         let names: Vec<&str> = missing.iter().map(|s| s.name()).collect();
         format!(
-            "  the σ leaves out the {} calibration{}: {} no uncertainty",
+            "  the σ leaves out the {} calibration{} (no uncertainty stated, or a direction the pose could not follow)",
             names.join(", "),
-            if names.len() > 1 { "s" } else { "" },
-            if names.len() > 1 {
-                "they state"
-            } else {
-                "it states"
-            }
+            if names.len() > 1 { "s" } else { "" }
         )
     })
 }

@@ -105,11 +105,13 @@ pub struct PlateCalibration {
     /// Points on the plate ranged through the galvo.
     pub points_ranged: usize,
     /// Standard deviation of the rotation about the plate's own x, y, z
-    /// axes, degrees (from the pose fit's Jacobian); absent in older files.
+    /// axes, degrees: the fit's noise (from its Jacobian) and the
+    /// calibrations in [`Self::sigma_budget`]; in older files, without a
+    /// budget, the fit's noise alone; absent in older still.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotation_std_deg: Option<[f64; 3]>,
-    /// Standard deviation of the translation, camera frame, mm (from the
-    /// pose fit's Jacobian); absent in older files.
+    /// Standard deviation of the translation, camera frame, mm, made up as
+    /// [`Self::rotation_std_deg`] is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub translation_std_mm: Option<[f64; 3]>,
     /// What the σ above is made of, source by source: the fit's own noise
@@ -117,8 +119,9 @@ pub struct PlateCalibration {
     /// Empty in older files, whose σ is the fit's noise alone.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sigma_budget: Vec<SigmaPart>,
-    /// The calibrations the pose rests on that state no uncertainty: their
-    /// error is missing from the σ.
+    /// The calibrations the pose rests on that state no uncertainty, or
+    /// along one of whose directions the pose could not be refitted: their
+    /// error (or that part of it) is missing from the σ.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sigma_missing: Vec<SigmaSource>,
 }
@@ -644,7 +647,7 @@ impl PoseUncertainty {
         if let Some(c) = fit_covariance(inputs.camera, pose, holes, &points) {
             parts.push((SigmaSource::Fit, c));
         }
-        let (moves, missing) = moves(inputs);
+        let (moves, mut missing) = moves(inputs);
         for m in &moves {
             let refit = |sign: f64| {
                 let (camera, range, galvo) = m.apply(inputs, sign);
@@ -660,6 +663,10 @@ impl PoseUncertainty {
                 Some(pose_delta(pose, &p))
             };
             let (Some(plus), Some(minus)) = (refit(1.0), refit(-1.0)) else {
+                // A direction the pose cannot follow: its part is missing.
+                if !missing.contains(&m.source()) {
+                    missing.push(m.source());
+                }
                 continue;
             };
             let d = (plus - minus) / 2.0;

@@ -43,8 +43,8 @@ const STICKER_FIT_RMS_PX: f64 = 2.0;
 const STICKER_TRACK_PX: f64 = 15.0;
 /// The tip filters' acceleration noise density, mm/s² (`PoseFilter`'s
 /// process noise): a welder's hand starts and stops the tip at a few
-/// hundred mm/s²; the axis's own density follows from it
-/// (`filter::AXIS_ACCEL_PER_S2`).
+/// hundred mm/s² (`filter::AXIS_ACCEL_PER_S2`, the axis's own density,
+/// was derived from this value).
 const TIP_ACCEL_MM_S2: f64 = 400.0;
 /// How near, px, the sticker under the laser spot must be seen to the
 /// pixel it had before the spot arrived (the spot pulls its centroid by a
@@ -53,7 +53,8 @@ const TIP_ACCEL_MM_S2: f64 = 400.0;
 /// neighbour is never taken for it.
 const LASERED_STICKER_PX: f64 = 20.0;
 /// A sticker that moved more than this between two frames, px, means the
-/// torch moved and the laser cycle restarts: 3 mm at 1.2 m, well above the
+/// torch moved and the laser cycle restarts: 2.2 mm at 1.2 m (f = 1603
+/// px), well above the
 /// centroids' frame-to-frame jitter (below 1 px, docs/RESULTS.md) and the
 /// rest hold's micro-motion.
 const TORCH_MOVED_PX: f64 = 3.0;
